@@ -1,0 +1,35 @@
+# `make test` and `make reproduce` create .venv from environment.txt when it is missing or older
+# than environment.txt / pyproject.toml, then run.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# Pinned thread counts: deterministic numbers and no oversubscription on 2 cores.
+export OMP_NUM_THREADS ?= 2
+export MKL_NUM_THREADS ?= 2
+export MPLBACKEND ?= Agg
+
+.PHONY: test reproduce reproduce-quick lab venv clean
+
+venv: $(STAMP)
+
+$(STAMP): environment.txt pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet -r environment.txt
+	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
+	@touch $(STAMP)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -n 2 --durations=15 -ra
+
+reproduce: $(STAMP)
+	$(BIN)/spcp reproduce --out results
+
+reproduce-quick: $(STAMP)
+	$(BIN)/spcp reproduce --out results-quick --quick
+
+lab: $(STAMP)
+	$(BIN)/jupyter lab --ServerApp.ip=127.0.0.1 --notebook-dir=notebooks
+
+clean:
+	rm -rf $(VENV) results results-quick

@@ -1,0 +1,25 @@
+"""The one exception type that bad user input raises.
+
+Library code raises :class:`InputError` naming the offending file and the problem; only
+``spcp.cli`` turns it into a one-line message on stderr and exit code 2.
+"""
+from __future__ import annotations
+
+import os
+
+
+class InputError(Exception):
+    """Bad user input: a missing or malformed file, an invalid value, an unknown name.
+
+    Args:
+        path: the file (or argument name) the problem is in.
+        problem: a short lower-case description, no trailing period.
+    """
+
+    def __init__(self, path: str | os.PathLike | None, problem: str):
+        self.path = None if path is None else os.fspath(path)
+        self.problem = problem
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        return f"{self.path}: {self.problem}" if self.path else self.problem

@@ -1,0 +1,1 @@
+"""One function per paper figure or table; each returns a matplotlib Figure or a DataFrame."""

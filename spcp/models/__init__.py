@@ -1,0 +1,1 @@
+"""Color prediction models: SPCP-ANN and the six baselines, behind one interface."""

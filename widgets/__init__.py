@@ -1,0 +1,1 @@
+"""Interactive viewers and the trajectory editor (ipywidgets + meshcat)."""
