@@ -1,0 +1,497 @@
+"""The meshcat adapter: the only module in SPCP that touches meshcat (meshcat-python 0.3.2).
+
+It hides meshcat's rules from the rest of the code:
+
+* one visualizer per kernel, created lazily by :func:`get_viewer` and stopped by
+  :func:`stop_viewer` (``Visualizer.close()`` is broken in 0.3.2, so the adapter starts and
+  kills the server process itself);
+* every scene function clears its own path first, so a redraw never leaves stale children;
+* point clouds go out as float32 ``(3, N)`` positions and colors in [0, 1]; meshes as
+  ``(N, 3)`` vertices with ``vertexColors=True`` on the material;
+* calls come from the thread that created the viewer only (zmq sockets are not thread-safe);
+* the servers listen on 127.0.0.1 only. meshcat's stock ``ZMQWebSocketBridge`` binds its zmq
+  socket to 127.0.0.1 but its tornado web server with ``app.listen(port)``, i.e. on every
+  interface (meshcat-dev/meshcat-python issue #14). We run the same bridge from
+  ``python -m widgets.viewer --serve`` with the web server bound to loopback.
+
+Scene coordinates are SPCP's camera frame (x right, y down, z forward, metres). The adapter
+puts everything under one root node whose transform turns the camera frame into meshcat's
+z-up world and centres the workpiece at the origin, so the default orbit camera looks at it.
+"""
+from __future__ import annotations
+
+import argparse
+import atexit
+import os
+import select
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+LOOPBACK = "127.0.0.1"
+ROOT = "spcp"
+
+#: Camera frame (x right, y down, z forward) -> meshcat world (z up): x -> x, z -> y, -y -> z.
+CAMERA_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+# --------------------------------------------------------------------------------------------
+# The server process
+# --------------------------------------------------------------------------------------------
+def _serve(parent_pid: int) -> None:
+    """Run meshcat's zmq <-> websocket bridge with every socket on loopback (child process).
+
+    Prints ``zmq_url=`` and ``web_url=`` lines, then silences stdout (nobody reads it any more,
+    and a full pipe would block the server) and serves until the parent process is gone.
+    """
+    import tornado.ioloop
+    from meshcat.servers import zmqserver
+
+    class _LoopbackBridge(zmqserver.ZMQWebSocketBridge):
+        def make_app(self):
+            app = super().make_app()
+            listen = app.listen
+            # The stock bridge calls app.listen(port): every interface. Pin the address.
+            app.listen = lambda port, **kw: listen(port, address=LOOPBACK, **kw)
+            return app
+
+    bridge = _LoopbackBridge(host=LOOPBACK)
+    print(f"zmq_url={bridge.zmq_url}", flush=True)
+    print(f"web_url={bridge.web_url}", flush=True)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+
+    def watch_parent() -> None:
+        # A kernel killed with SIGKILL runs no atexit hook: the server ends itself.
+        if os.getppid() != parent_pid:
+            tornado.ioloop.IOLoop.current().stop()
+
+    tornado.ioloop.PeriodicCallback(watch_parent, 500).start()
+    bridge.run()
+
+
+class _Server:
+    """A meshcat server child process and the urls it announced."""
+
+    def __init__(self, timeout_s: float = 30.0):
+        repo_root = str(Path(__file__).resolve().parents[1])
+        env = dict(os.environ)
+        env["PYTHONPATH"] = os.pathsep.join(p for p in (repo_root, env.get("PYTHONPATH")) if p)
+        self._log = tempfile.TemporaryFile()
+        self.proc = subprocess.Popen(
+            [sys.executable, "-u", "-m", "widgets.viewer", "--serve",
+             "--parent-pid", str(os.getpid())],
+            stdout=subprocess.PIPE, stderr=self._log, stdin=subprocess.DEVNULL, env=env,
+            start_new_session=True)  # an interrupted cell must not take the server down
+        try:
+            self.zmq_url = self._read_line("zmq_url=", timeout_s)
+            self.web_url = self._read_line("web_url=", timeout_s)
+        except BaseException:
+            self.stop()
+            raise
+        self.proc.stdout.close()
+
+    def _read_line(self, prefix: str, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
+        line = b""
+        while not line.endswith(b"\n"):
+            left = deadline - time.monotonic()
+            if self.proc.poll() is not None or left <= 0:
+                raise RuntimeError(f"meshcat server did not start: {self._log_tail()}")
+            ready, _, _ = select.select([self.proc.stdout], [], [], min(left, 0.2))
+            if ready:
+                chunk = os.read(self.proc.stdout.fileno(), 1)
+                if not chunk:
+                    continue
+                line += chunk
+        text = line.decode("utf-8").strip()
+        if not text.startswith(prefix):
+            raise RuntimeError(f"meshcat server said {text!r}, expected {prefix}...")
+        return text[len(prefix):]
+
+    def _log_tail(self) -> str:
+        self._log.seek(0)
+        return self._log.read().decode("utf-8", "replace").strip()[-2000:] or "(no output)"
+
+    @property
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(timeout_s)
+        self._log.close()
+
+
+class _Window:
+    """What meshcat's ``Visualizer`` needs from a window: ``send``, ``get_scene``, ``web_url``.
+
+    Unlike meshcat's ``ViewerWindow`` its zmq socket times out instead of hanging the kernel
+    when the server is gone, and it never starts a server of its own.
+    """
+
+    def __init__(self, zmq_url: str, web_url: str, timeout_s: float = 10.0):
+        import zmq
+        self._zmq = zmq
+        self.zmq_url = zmq_url
+        self.web_url = web_url
+        self._socket = zmq.Context.instance().socket(zmq.REQ)
+        self._socket.setsockopt(zmq.LINGER, 0)
+        self._socket.setsockopt(zmq.RCVTIMEO, int(timeout_s * 1000))
+        self._socket.setsockopt(zmq.SNDTIMEO, int(timeout_s * 1000))
+        # After a timeout a plain REQ socket refuses to send again; relaxed mode recovers.
+        self._socket.setsockopt(zmq.REQ_RELAXED, 1)
+        self._socket.setsockopt(zmq.REQ_CORRELATE, 1)
+        self._socket.connect(zmq_url)
+
+    def _request(self, frames: list[bytes]) -> bytes:
+        try:
+            self._socket.send_multipart(frames)
+            return self._socket.recv()
+        except self._zmq.Again:
+            raise RuntimeError(f"meshcat server at {self.zmq_url} did not answer") from None
+
+    def send(self, command) -> None:
+        import umsgpack
+        data = command.lower()
+        self._request([data["type"].encode("utf-8"), data["path"].encode("utf-8"),
+                       umsgpack.packb(data)])
+
+    def get_scene(self) -> str:
+        return self._request([b"get_scene"]).decode("utf-8")
+
+    def close(self) -> None:
+        self._socket.close(linger=0)
+
+
+class RecordingWindow:
+    """A window that keeps the lowered commands instead of sending them.
+
+    For headless tests: ``Viewer(window=RecordingWindow())`` runs every scene function without
+    a server, and ``commands`` holds what would have gone out, in order.
+    """
+
+    web_url = "about:blank"
+
+    def __init__(self) -> None:
+        self.commands: list[dict] = []
+
+    def send(self, command) -> None:
+        self.commands.append(command.lower())
+
+    def get_scene(self) -> str:
+        raise RuntimeError("a RecordingWindow has no server to build a static scene")
+
+    def close(self) -> None:
+        pass
+
+
+# --------------------------------------------------------------------------------------------
+# The adapter
+# --------------------------------------------------------------------------------------------
+def _rgb_hex(rgb) -> int:
+    r, g, b = (int(round(255 * float(np.clip(c, 0.0, 1.0)))) for c in rgb)
+    return (r << 16) | (g << 8) | b
+
+
+def _as_points(a, name: str) -> np.ndarray:
+    a = np.asarray(a, dtype=np.float32)
+    if a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (N, 3), got {a.shape}")
+    return a
+
+
+def _as_colors(colors, n: int) -> np.ndarray:
+    c = np.asarray(colors, dtype=np.float32)
+    if c.shape == (3,):
+        c = np.broadcast_to(c, (n, 3))
+    if c.shape != (n, 3):
+        raise ValueError(f"colors must have shape ({n}, 3) or (3,), got {c.shape}")
+    return np.clip(c, 0.0, 1.0)
+
+
+def pose_matrix(position_m, quat_wxyz) -> np.ndarray:
+    """Homogeneous transforms from positions and unit quaternions.
+
+    Args:
+        position_m: (3,) or (F, 3) float, metres.
+        quat_wxyz: (4,) or (F, 4) unit quaternions (w, x, y, z).
+
+    Returns:
+        (4, 4) or (F, 4, 4) float64.
+    """
+    p = np.asarray(position_m, dtype=float)
+    q = np.asarray(quat_wxyz, dtype=float)
+    single = p.ndim == 1
+    p, q = np.atleast_2d(p), np.atleast_2d(q)
+    q = q / np.linalg.norm(q, axis=1, keepdims=True)
+    w, x, y, z = q.T
+    m = np.zeros((len(p), 4, 4))
+    m[:, 0, 0] = 1 - 2 * (y * y + z * z)
+    m[:, 0, 1] = 2 * (x * y - w * z)
+    m[:, 0, 2] = 2 * (x * z + w * y)
+    m[:, 1, 0] = 2 * (x * y + w * z)
+    m[:, 1, 1] = 1 - 2 * (x * x + z * z)
+    m[:, 1, 2] = 2 * (y * z - w * x)
+    m[:, 2, 0] = 2 * (x * z - w * y)
+    m[:, 2, 1] = 2 * (y * z + w * x)
+    m[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    m[:, :3, 3] = p
+    m[:, 3, 3] = 1.0
+    return m[0] if single else m
+
+
+class Viewer:
+    """Draws SPCP scenes in meshcat. Use :func:`get_viewer` for the kernel's live one.
+
+    Every method takes a ``path`` relative to the adapter's root (e.g. ``"workpiece"``) and
+    replaces whatever was there. Coordinates are camera-frame metres.
+
+    Args:
+        window: where commands go: a live server's window (what :func:`get_viewer` passes) or a
+            :class:`RecordingWindow` for headless use.
+    """
+
+    def __init__(self, window: Any):
+        import meshcat
+        self._meshcat = meshcat
+        self._g = meshcat.geometry
+        self.window = window
+        self._vis = meshcat.Visualizer(window=window)
+        self._thread = threading.get_ident()
+        self.closed = False
+        # meshcat's own grid and axes sit at the world origin, i.e. through the centred workpiece.
+        for node in ("/Grid", "/Axes"):
+            self._vis[node].set_property("visible", False)
+
+    # -- plumbing ----------------------------------------------------------------------------
+    def _node(self, path: str):
+        if self.closed:
+            raise RuntimeError("this viewer was closed; call widgets.viewer.get_viewer() again")
+        if threading.get_ident() != self._thread:
+            raise RuntimeError("meshcat calls must come from the thread that created the viewer")
+        return self._vis[f"{ROOT}/{path}".rstrip("/")]
+
+    def _fresh(self, path: str):
+        node = self._node(path)
+        node.delete()
+        return node
+
+    @property
+    def url(self) -> str:
+        """The viewer page served on 127.0.0.1."""
+        return self.window.web_url
+
+    def iframe_html(self, height_px: int = 480) -> str:
+        """An HTML snippet that shows the live viewer (for an ipywidgets.HTML)."""
+        return (f'<div class="spcp-meshcat" style="height:{int(height_px)}px;width:100%;'
+                f'resize:both;overflow:hidden"><iframe src="{self.url}" '
+                f'style="width:100%;height:100%;border:none"></iframe></div>')
+
+    # -- framing -----------------------------------------------------------------------------
+    def frame(self, points_m, *, distance_factor: float = 2.2) -> None:
+        """Centre the scene on ``points_m`` and put the camera in front of them.
+
+        Args:
+            points_m: (N, 3) float, camera-frame metres: the workpiece.
+            distance_factor: camera distance as a multiple of the workpiece's extent.
+        """
+        p = np.asarray(points_m, dtype=float)
+        centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
+        extent = float(np.max(p.max(axis=0) - p.min(axis=0))) or 0.1
+        root = np.eye(4)
+        root[:3, :3] = CAMERA_TO_WORLD
+        root[:3, 3] = -CAMERA_TO_WORLD @ centre
+        self._node("").set_transform(root)
+        # The default camera sits in meshcat's y-up "rotated" frame: world (0, -d, 0.35 d) is
+        # (0, 0.35 d, d) there. World -y looks along camera-frame +z, i.e. like the camera.
+        d = distance_factor * extent
+        cam = self._vis["/Cameras/default/rotated/<object>"]
+        cam.set_property("position", [0.0, 0.35 * d, d])
+
+    # -- scene objects -----------------------------------------------------------------------
+    def points(self, path: str, points_m, colors, *, size_m: float = 0.002) -> None:
+        """A point cloud, colored per point.
+
+        Args:
+            path: scene path under the root.
+            points_m: (N, 3) float, metres.
+            colors: (N, 3) or (3,) float in [0, 1] (sRGB, drawn unlit).
+            size_m: point size, metres.
+        """
+        p = _as_points(points_m, "points_m")
+        c = _as_colors(colors, len(p))
+        # meshcat packs (3, N) arrays column by column: x, y, z of each point in turn.
+        self._fresh(path).set_object(self._g.PointCloud(p.T, c.T, size=float(size_m)))
+
+    def mesh(self, path: str, vertices_m, faces, colors, *, opacity: float = 1.0) -> None:
+        """A triangle mesh, colored per vertex (unlit, so colors show as given).
+
+        Args:
+            vertices_m: (V, 3) float, metres.
+            faces: (F, 3) int vertex indices.
+            colors: (V, 3) or (3,) float in [0, 1].
+        """
+        v = _as_points(vertices_m, "vertices_m")
+        f = np.asarray(faces, dtype=np.uint32)
+        if f.ndim != 2 or f.shape[1] != 3 or (f.size and f.max() >= len(v)):
+            raise ValueError("faces must be (F, 3) indices into vertices_m")
+        c = _as_colors(colors, len(v))
+        geom = self._g.TriangularMeshGeometry(v, f, color=c)
+        mat = self._g.MeshBasicMaterial(vertexColors=True, opacity=float(opacity))
+        self._fresh(path).set_object(geom, mat)
+
+    def segments(self, path: str, starts_m, ends_m, colors) -> None:
+        """Line segments, each with its own color (e.g. a path, gun-on spans highlighted).
+
+        Args:
+            starts_m, ends_m: (S, 3) float, metres.
+            colors: (S, 3) or (3,) float in [0, 1], one per segment.
+        """
+        a, b = _as_points(starts_m, "starts_m"), _as_points(ends_m, "ends_m")
+        if a.shape != b.shape:
+            raise ValueError("starts_m and ends_m differ in shape")
+        c = _as_colors(colors, len(a))
+        pos = np.empty((2 * len(a), 3), np.float32)
+        pos[0::2], pos[1::2] = a, b
+        col = np.repeat(c, 2, axis=0)
+        obj = self._g.LineSegments(self._g.PointsGeometry(pos.T, col.T),
+                                   self._g.LineBasicMaterial(vertexColors=True))
+        self._fresh(path).set_object(obj)
+
+    def polyline(self, path: str, points_m, colors) -> None:
+        """A polyline through ``points_m``; ``colors`` (M-1, 3) color each segment."""
+        p = _as_points(points_m, "points_m")
+        self.segments(path, p[:-1], p[1:], colors)
+
+    def cone(self, path: str, *, length_m: float, radius_m: float, color=(0.2, 0.2, 0.2),
+             opacity: float = 0.35) -> None:
+        """A spray cone with its apex at the node's origin, opening along the node's +z.
+
+        Place it with :meth:`transform` (or :meth:`animate`) using the nozzle pose.
+        """
+        node = self._fresh(path)
+        # three.js cylinders run along y with the top (radius 0 here) at +h/2. Rx(-90 deg)
+        # turns +y into -z; shifting by h/2 puts the apex at the origin, the base at z = h.
+        cyl = self._g.Cylinder(float(length_m), radiusTop=0.0, radiusBottom=float(radius_m))
+        mat = self._g.MeshLambertMaterial(color=_rgb_hex(color), opacity=float(opacity))
+        t = np.eye(4)
+        t[:3, :3] = [[1, 0, 0], [0, 0, 1], [0, -1, 0]]
+        t[2, 3] = 0.5 * float(length_m)
+        node["cone"].set_object(cyl, mat)
+        node["cone"].set_transform(t)
+        nozzle = self._g.Sphere(0.06 * float(length_m))
+        node["nozzle"].set_object(nozzle, self._g.MeshLambertMaterial(color=_rgb_hex(color)))
+
+    def transform(self, path: str, matrix) -> None:
+        """Set a node's pose: (4, 4) homogeneous transform in the root (camera) frame."""
+        self._node(path).set_transform(np.asarray(matrix, dtype=float))
+
+    def visible(self, path: str, flag: bool) -> None:
+        """Show or hide a node."""
+        self._node(path).set_property("visible", bool(flag))
+
+    def animate(self, path: str, t_s, matrices, *, fps: int = 30) -> None:
+        """An animation of a node's pose, played from meshcat's "Animations" panel.
+
+        Replaces the previous animation (meshcat keeps one). It does not autoplay, so live
+        :meth:`transform` calls (a time slider) keep working until someone presses play.
+
+        Args:
+            t_s: (F,) float, increasing times, s.
+            matrices: (F, 4, 4) poses in the root frame.
+        """
+        a = self._meshcat.animation.Animation(default_framerate=fps)
+        t = np.asarray(t_s, dtype=float)
+        m = np.asarray(matrices, dtype=float)
+        node = self._node(path)
+        frames = np.round((t - t[0]) * fps).astype(int)
+        for frame, matrix in zip(frames, m):
+            with a.at_frame(node, int(frame)) as f:
+                f.set_transform(matrix)
+        node.set_animation(a, play=False)
+
+    def delete(self, path: str = "") -> None:
+        """Remove a node and its children (the whole SPCP scene for ``""``)."""
+        self._node(path).delete()
+
+    # -- export ------------------------------------------------------------------------------
+    def static_html(self) -> str:
+        """The current scene as one standalone HTML page (a few MB; never put it in a cell)."""
+        self._node("")
+        return self._vis.static_html()
+
+    def save_html(self, target: str | os.PathLike) -> Path:
+        """Write :meth:`static_html` to ``target`` atomically; returns the path."""
+        from spcp.fileio import write_text
+        target = Path(target)
+        write_text(target, self.static_html())
+        return target
+
+    def close(self) -> None:
+        """Forget this viewer's connection (the server is stopped by :func:`stop_viewer`)."""
+        if not self.closed:
+            self.closed = True
+            self.window.close()
+
+
+# --------------------------------------------------------------------------------------------
+# One viewer per kernel
+# --------------------------------------------------------------------------------------------
+_server: _Server | None = None
+_viewer: Viewer | None = None
+
+
+def get_viewer(*, timeout_s: float = 30.0) -> Viewer:
+    """The kernel's one live viewer, starting its loopback meshcat server on first use.
+
+    A server that died (or was stopped) is replaced by a fresh one with an empty scene.
+    """
+    global _server, _viewer
+    if _viewer is not None and not _viewer.closed and _server is not None and _server.alive:
+        return _viewer
+    stop_viewer()
+    _server = _Server(timeout_s=timeout_s)
+    try:
+        _viewer = Viewer(_Window(_server.zmq_url, _server.web_url))
+    except BaseException:
+        stop_viewer()
+        raise
+    return _viewer
+
+
+def server_pid() -> int | None:
+    """Process id of the running meshcat server, or None."""
+    return _server.proc.pid if _server is not None and _server.alive else None
+
+
+def stop_viewer() -> None:
+    """Stop the kernel's meshcat server and forget its viewer. Safe to call any time, twice."""
+    global _server, _viewer
+    if _viewer is not None:
+        _viewer.close()
+        _viewer = None
+    if _server is not None:
+        _server.stop()
+        _server = None
+
+
+atexit.register(stop_viewer)
+
+
+if __name__ == "__main__":
+    _parser = argparse.ArgumentParser(description="SPCP's loopback-only meshcat server")
+    _parser.add_argument("--serve", action="store_true", required=True)
+    _parser.add_argument("--parent-pid", type=int, required=True)
+    _serve(_parser.parse_args().parent_pid)
