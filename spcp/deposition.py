@@ -1,0 +1,337 @@
+"""Spray deposition models (Eq. 5, generalized) and culled, batched film thickness (Eq. 6).
+
+A gun is described by the cone it sprays onto a calibration plane square to the nozzle at
+distance ``height_m``: :class:`BetaGun` (the paper's beta distribution, Eq. 5) or
+:class:`GaussianGun`. On any surface point, at distance L from the nozzle, at angle theta off
+the nozzle axis and with incidence angle gamma between the point's normal and the ray back to
+the nozzle, the rate is the calibration profile at ``r = H tan(theta)`` carried along the ray:
+
+    q = q_H(r) * (H / L)^2 * cos(gamma) / cos(theta)^3                          # Eq. 5
+
+(The paper prints cos(theta) / cos(gamma)^3. The two agree on a plate square to the gun, but only
+the form above keeps the paint flux per solid angle and so conserves paint on a tilted plate:
+the calibration plane's area per solid angle is H^2 / cos^3(theta), the surface's L^2 / cos(gamma).)
+
+:func:`thickness_um` sums ``q_k dt_k`` over trajectory samples (Eq. 6) with spatial culling;
+:func:`deposition_rate_um_s` is the plain dense reference of the same formula.
+"""
+from __future__ import annotations
+
+import math
+import numbers
+import os
+from dataclasses import MISSING, dataclass, fields
+
+import numpy as np
+
+from spcp.errors import InputError
+from spcp.progress import pbar
+from spcp.trajectory import Samples
+
+GAUSSIAN_CUT_SIGMAS = 3.0   # the Gaussian cone ends at r = 3 sigma (98.9 % of its paint)
+_CELL_POINTS = 128          # points per culling cell
+_TILE_ELEMENTS = 1 << 20    # (points x samples) evaluated per numpy call, bounds memory
+_PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few seconds)
+
+
+def _check_positive(label, **values) -> None:
+    for name, v in values.items():
+        if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) \
+                or v <= 0:
+            raise InputError(label, f"{name} must be a positive number, got {v!r}")
+
+
+@dataclass(frozen=True)
+class BetaGun:
+    """Beta-distribution spray cone (Eq. 5), calibrated on a plane square to the gun.
+
+    On the calibration plane at ``height_m`` the film grows at
+    ``rate_um_s * (1 - r^2 / radius_m^2) ** (beta - 1)`` for r <= radius_m.
+
+    Attributes:
+        rate_um_s: A, film growth rate on the axis at the calibration distance, um/s.
+        radius_m: R, cone radius on the calibration plane, m.
+        height_m: H, calibration distance, m.
+        beta: beta >= 1 (2 gives the paper's parabolic profile).
+    """
+
+    rate_um_s: float
+    radius_m: float
+    height_m: float
+    beta: float = 2.0
+
+    def __post_init__(self) -> None:
+        _check_positive("gun", rate_um_s=self.rate_um_s, radius_m=self.radius_m,
+                        height_m=self.height_m, beta=self.beta)
+        if self.beta < 1:
+            raise InputError("gun", f"beta must be >= 1, got {self.beta!r}")
+
+    @property
+    def tan_half_angle(self) -> float:
+        """tan of the cone's half angle, R / H."""
+        return self.radius_m / self.height_m
+
+    @property
+    def output_um_m2_s(self) -> float:
+        """Paint output as film volume per second, um * m^2 / s: A pi R^2 / beta."""
+        return self.rate_um_s * math.pi * self.radius_m ** 2 / self.beta
+
+    def profile_um_s(self, r2_m2: np.ndarray) -> np.ndarray:
+        """Calibration-plane rate at squared radius r^2 (m^2), um/s; 0 outside the cone."""
+        u = 1.0 - np.asarray(r2_m2, dtype=float) / self.radius_m ** 2
+        return self.rate_um_s * np.where(u > 0.0, np.maximum(u, 0.0) ** (self.beta - 1.0), 0.0)
+
+
+@dataclass(frozen=True)
+class GaussianGun:
+    """Gaussian spray cone, cut at ``GAUSSIAN_CUT_SIGMAS`` sigma, behind the same interface.
+
+    On the calibration plane at ``height_m`` the film grows at
+    ``rate_um_s * exp(-r^2 / (2 sigma_m^2))`` for r <= 3 sigma, 0 beyond.
+
+    Attributes:
+        rate_um_s: A, film growth rate on the axis at the calibration distance, um/s.
+        sigma_m: sigma of the profile on the calibration plane, m.
+        height_m: H, calibration distance, m.
+    """
+
+    rate_um_s: float
+    sigma_m: float
+    height_m: float
+
+    def __post_init__(self) -> None:
+        _check_positive("gun", rate_um_s=self.rate_um_s, sigma_m=self.sigma_m,
+                        height_m=self.height_m)
+
+    @property
+    def radius_m(self) -> float:
+        """Cone radius on the calibration plane, the cut at 3 sigma, m."""
+        return GAUSSIAN_CUT_SIGMAS * self.sigma_m
+
+    @property
+    def tan_half_angle(self) -> float:
+        return self.radius_m / self.height_m
+
+    @property
+    def output_um_m2_s(self) -> float:
+        """Paint output, um * m^2 / s: A 2 pi sigma^2 (1 - exp(-cut^2 / 2))."""
+        return (self.rate_um_s * 2.0 * math.pi * self.sigma_m ** 2
+                * (1.0 - math.exp(-0.5 * GAUSSIAN_CUT_SIGMAS ** 2)))
+
+    def profile_um_s(self, r2_m2: np.ndarray) -> np.ndarray:
+        """Calibration-plane rate at squared radius r^2 (m^2), um/s; 0 beyond the cut."""
+        r2 = np.asarray(r2_m2, dtype=float)
+        inside = r2 <= self.radius_m ** 2
+        return self.rate_um_s * np.where(inside, np.exp(-0.5 * r2 / self.sigma_m ** 2), 0.0)
+
+
+Gun = BetaGun | GaussianGun
+_MODELS = {"beta": BetaGun, "gaussian": GaussianGun}
+
+
+def gun_from_dict(d: dict, source: str | os.PathLike | None = None) -> Gun:
+    """The gun of a capture.json ``"gun"`` entry, e.g.
+    ``{"model": "beta", "rate_um_s": 20, "radius_m": 0.06, "height_m": 0.15, "beta": 2}``.
+
+    Args:
+        d: the entry; ``model`` is ``"beta"`` or ``"gaussian"``, the other keys are the fields
+            of :class:`BetaGun` / :class:`GaussianGun` (``beta`` defaults to 2).
+        source: the file it came from, named in errors.
+    Raises:
+        InputError: (source or "gun", problem) for a missing, unknown or bad key or value.
+    """
+    label = "gun" if source is None else source
+    if not isinstance(d, dict):
+        raise InputError(label, f"gun must be an object, got {type(d).__name__}")
+    model = d.get("model")
+    if model not in _MODELS:
+        raise InputError(label, f"gun model must be one of {', '.join(_MODELS)}, got {model!r}")
+    cls = _MODELS[model]
+    names = [f.name for f in fields(cls)]
+    unknown = sorted(set(d) - set(names) - {"model"})
+    if unknown:
+        raise InputError(label, f"unknown gun key(s) {', '.join(unknown)} for model {model!r}")
+    missing = [f.name for f in fields(cls) if f.name not in d and f.default is MISSING]
+    if missing:
+        raise InputError(label, f"gun model {model!r} needs {', '.join(missing)}")
+    try:
+        return cls(**{n: d[n] for n in names if n in d})
+    except InputError as e:
+        raise InputError(label, e.problem) from None
+
+
+def gun_to_dict(gun: Gun) -> dict:
+    """The capture.json ``"gun"`` entry of a gun (inverse of :func:`gun_from_dict`)."""
+    model = {BetaGun: "beta", GaussianGun: "gaussian"}[type(gun)]
+    return {"model": model, **{f.name: float(getattr(gun, f.name)) for f in fields(gun)}}
+
+
+def _as_cloud(points_m, normals) -> tuple[np.ndarray, np.ndarray]:
+    p = np.asarray(points_m, dtype=float)
+    n = np.asarray(normals, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or n.shape != p.shape:
+        raise ValueError(f"points_m and normals must both be (N, 3), got {p.shape} and {n.shape}")
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    if not (np.isfinite(p).all() and np.isfinite(length).all() and (length > 0).all()):
+        raise ValueError("points_m and normals must be finite, normals non-zero")
+    return p, n / length
+
+
+def deposition_rate_um_s(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
+                         nozzle_m: np.ndarray, axis: np.ndarray) -> np.ndarray:
+    """Dense reference: film growth rate of each nozzle pose onto each point (Eq. 5).
+
+    Evaluates every (pose, point) pair literally from L, theta and gamma; use it to check
+    :func:`thickness_um` and for small problems only (memory is K * N * 3 floats).
+
+    Args:
+        gun: BetaGun or GaussianGun.
+        points_m: (N, 3) surface points, m.
+        normals: (N, 3) unit surface normals.
+        nozzle_m: (K, 3) nozzle positions, m.
+        axis: (K, 3) unit spray axes.
+    Returns:
+        (K, N) rates, um/s; 0 outside the cone, behind the nozzle or for points facing away.
+    """
+    p, nrm = _as_cloud(points_m, normals)
+    nozzle = np.asarray(nozzle_m, dtype=float).reshape(-1, 3)
+    a = np.asarray(axis, dtype=float).reshape(-1, 3)
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    ray = p[None, :, :] - nozzle[:, None, :]                    # nozzle -> point, (K, N, 3)
+    dist = np.linalg.norm(ray, axis=2)                          # L
+    safe = np.where(dist > 0, dist, 1.0)
+    cos_theta = np.einsum("knj,kj->kn", ray, a) / safe
+    cos_gamma = -np.einsum("knj,nj->kn", ray, nrm) / safe       # normal vs ray back to nozzle
+    ok = (dist > 0) & (cos_theta > 0) & (cos_gamma > 0)
+    ct = np.where(ok, cos_theta, 1.0)
+    tan2 = (1.0 - ct ** 2) / ct ** 2
+    r2 = gun.height_m ** 2 * tan2                               # r = H tan(theta)
+    rate = (gun.profile_um_s(r2) * (gun.height_m / safe) ** 2 * cos_gamma / ct ** 3)  # Eq. 5
+    return np.where(ok, rate, 0.0)
+
+
+def _partition(points: np.ndarray, leaf: int) -> list[np.ndarray]:
+    """Split points into compact cells of at most ``leaf`` points (median splits, kd-tree)."""
+    cells, stack = [], [np.arange(points.shape[0])]
+    while stack:
+        idx = stack.pop()
+        if idx.size <= leaf:
+            cells.append(idx)
+            continue
+        sub = points[idx]
+        dim = int(np.argmax(np.ptp(sub, axis=0)))
+        # Split on a multiple of ``leaf`` so that cells come out full.
+        k = (-(-idx.size // leaf) // 2) * leaf
+        order = np.argpartition(sub[:, dim], k)
+        stack += [idx[order[k:]], idx[order[:k]]]
+    return cells
+
+
+def _cone_hits(centre, radius, nozzle, axis, tan_half):
+    """(C, K) True where a cell's bounding sphere may meet a sample's cone (conservative)."""
+    cos_a = 1.0 / math.sqrt(1.0 + tan_half ** 2)
+    sin_a = tan_half * cos_a
+    d = centre[:, None, :] - nozzle[None, :, :]
+    s = np.einsum("ckj,kj->ck", d, axis)
+    dist2 = np.einsum("ckj,ckj->ck", d, d)
+    perp = np.sqrt(np.maximum(dist2 - s * s, 0.0))
+    # Distance from the sphere centre to the (one-sided, solid) cone, in the axis half-plane.
+    beyond_apex = s * cos_a + perp * sin_a <= 0.0
+    gap = np.where(beyond_apex, np.sqrt(dist2), np.maximum(perp * cos_a - s * sin_a, 0.0))
+    return gap <= radius[:, None] * (1.0 + 1e-9) + 1e-12
+
+
+def _tile_rate(gun, p, pp, pn, nrm, nozzle, axis):
+    """Eq. 5 for a tile of points x samples, from dot products (see :func:`thickness_um`).
+
+    With ray = point - nozzle, s = ray . axis = L cos(theta) and w = -ray . normal =
+    L cos(gamma), the factor (H/L)^2 cos(gamma) / cos^3(theta) is H^2 w / s^3 and
+    tan^2(theta) = (L^2 - s^2) / s^2.
+    """
+    s = p @ axis.T - np.einsum("kj,kj->k", nozzle, axis)
+    l2 = pp[:, None] - 2.0 * (p @ nozzle.T) + np.einsum("kj,kj->k", nozzle, nozzle)
+    w = nrm @ nozzle.T - pn[:, None]
+    ok = (s > 0.0) & (w > 0.0)
+    s = np.where(ok, s, 1.0)
+    s2 = s * s
+    r2 = (gun.height_m ** 2) * np.maximum(l2 - s2, 0.0) / s2
+    rate = gun.profile_um_s(r2)
+    rate *= gun.height_m ** 2 * w / (s2 * s)                   # Eq. 5
+    rate[~ok] = 0.0
+    return rate
+
+
+def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
+                 samples: Samples) -> np.ndarray:
+    """Film thickness sum_k q_k dt_k on each point (Eq. 6), for one or a population of paths.
+
+    The points are split into compact cells; only (cell, sample) pairs whose bounding sphere
+    meets the sample's cone are evaluated, all samples of all trajectories at once, so the cost
+    follows the points actually inside each cone. Same formula as
+    :func:`deposition_rate_um_s`, summed.
+
+    Args:
+        gun: BetaGun or GaussianGun.
+        points_m: (N, 3) surface points, m.
+        normals: (N, 3) unit surface normals (e.g. from ``spcp.capture.estimate_normals``).
+        samples: Samples of one trajectory (K, ...) or stacked (P, K, ...) by
+            :func:`spcp.trajectory.stack_samples`.
+    Returns:
+        (N,) thickness, um, or (P, N) for stacked samples.
+    """
+    p, nrm = _as_cloud(points_m, normals)
+    n_points = p.shape[0]
+    dt = samples.dt_s.reshape(-1)
+    n_pop = samples.dt_s.shape[0] if samples.batched else 1
+    pop = np.repeat(np.arange(n_pop), samples.dt_s.shape[-1])
+    keep = dt > 0.0
+    nozzle = samples.position_m.reshape(-1, 3)[keep]
+    axis = samples.direction.reshape(-1, 3)[keep]
+    axis = axis / np.linalg.norm(axis, axis=1, keepdims=True)
+    dt, pop = dt[keep], pop[keep]
+    out = np.zeros((n_pop, n_points))
+    if n_points == 0 or dt.size == 0:
+        return out if samples.batched else out[0]
+
+    # Centred coordinates keep the dot-product expansions of L^2 and s accurate.
+    origin = p.mean(axis=0)
+    p = p - origin
+    nozzle = nozzle - origin
+    cells = _partition(p, _CELL_POINTS)
+    centre = np.stack([p[c].mean(axis=0) for c in cells])
+    radius = np.array([np.sqrt(((p[c] - m) ** 2).sum(axis=1).max()) for c, m in
+                       zip(cells, centre)])
+    chunk = max(1, _TILE_ELEMENTS // len(cells))
+    hit_cell, hit_sample = [], []
+    for k0 in range(0, dt.size, chunk):
+        c, k = np.nonzero(_cone_hits(centre, radius, nozzle[k0:k0 + chunk],
+                                     axis[k0:k0 + chunk], gun.tan_half_angle))
+        hit_cell.append(c)
+        hit_sample.append(k + k0)
+    hit_cell = np.concatenate(hit_cell)
+    hit_sample = np.concatenate(hit_sample)
+    order = np.lexsort((hit_sample, hit_cell))              # by cell, samples ascending
+    hit_cell, hit_sample = hit_cell[order], hit_sample[order]
+    bounds = np.searchsorted(hit_cell, np.arange(len(cells) + 1))
+
+    pp = np.einsum("ij,ij->i", p, p)
+    pn = np.einsum("ij,ij->i", p, nrm)
+    work = sum(cells[c].size * (bounds[c + 1] - bounds[c]) for c in range(len(cells)))
+    loop = range(len(cells))
+    if work > _PBAR_ELEMENTS:
+        loop = pbar(loop, total=len(cells), desc="thickness", unit="cell")
+    for c in loop:
+        ks_all = hit_sample[bounds[c]:bounds[c + 1]]
+        if ks_all.size == 0:
+            continue
+        idx = cells[c]
+        step = max(1, _TILE_ELEMENTS // idx.size)
+        for j0 in range(0, ks_all.size, step):
+            ks = ks_all[j0:j0 + step]
+            rate = _tile_rate(gun, p[idx], pp[idx], pn[idx], nrm[idx], nozzle[ks], axis[ks])
+            # Eq. 6, per trajectory of the population: weight by dt, sum within each one.
+            groups, g = np.unique(pop[ks], return_inverse=True)
+            weight = np.zeros((ks.size, groups.size))
+            weight[np.arange(ks.size), g] = dt[ks]
+            out[groups[:, None], idx[None, :]] += (rate @ weight).T
+    return out if samples.batched else out[0]
