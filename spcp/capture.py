@@ -20,17 +20,15 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterator
+from typing import Iterator
 
 import numpy as np
 
+from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict
 from spcp.errors import InputError
 from spcp.fileio import atomic_path, write_bytes, write_text
 from spcp.palette import Palette, load_palette
-
-if TYPE_CHECKING:  # the runtime imports sit in the functions that need them
-    from spcp.deposition import BetaGun, GaussianGun
-    from spcp.trajectory import Trajectory
+from spcp.trajectory import Trajectory
 
 FORMAT = "spcp-capture/1"
 #: cloud file suffixes accepted under the stems ``pre`` and ``post`` (lower case)
@@ -69,7 +67,7 @@ class CaptureMeta:
     id: str
     paint: str
     base: str
-    gun: "BetaGun | GaussianGun"
+    gun: BetaGun | GaussianGun
     extra: dict = field(default_factory=dict)
 
 
@@ -81,7 +79,7 @@ class Capture:
     meta: CaptureMeta
     pre: Cloud
     post: Cloud
-    trajectory: "Trajectory"
+    trajectory: Trajectory
 
 
 # --------------------------------------------------------------------------- native output
@@ -329,8 +327,6 @@ def estimate_normals(points_m: np.ndarray, *, toward: tuple[float, float, float]
 
 # --------------------------------------------------------------------------- capture.json
 def _parse_meta(path: Path, palette: Palette) -> CaptureMeta:
-    from spcp.deposition import gun_from_dict
-
     if not path.is_file():
         raise InputError(path, "no such file")
     try:
@@ -356,8 +352,6 @@ def _parse_meta(path: Path, palette: Palette) -> CaptureMeta:
 
 def meta_to_json(meta: CaptureMeta) -> str:
     """The ``capture.json`` text of ``meta`` (reserved keys first, then ``extra``)."""
-    from spcp.deposition import gun_to_dict
-
     clash = sorted(set(meta.extra) & set(_RESERVED))
     if clash:
         raise ValueError(f"extra keys clash with reserved capture.json keys: {clash}")
@@ -391,8 +385,6 @@ def load_capture(folder: str | os.PathLike, palette: Palette | None = None) -> C
         InputError: naming the offending file: missing folder or file, bad ``capture.json``
             (format, keys, unknown paint, gun), bad clouds, bad ``trajectory.csv``.
     """
-    from spcp.trajectory import Trajectory
-
     folder = Path(folder)
     if not folder.exists():
         raise InputError(folder, "no such capture folder")
@@ -409,7 +401,7 @@ def load_capture(folder: str | os.PathLike, palette: Palette | None = None) -> C
 
 
 def write_capture(folder: str | os.PathLike, meta: CaptureMeta, pre: Cloud, post: Cloud,
-                  trajectory: "Trajectory", *, extra_files: dict[str, bytes] | None = None
+                  trajectory: Trajectory, *, extra_files: dict[str, bytes] | None = None
                   ) -> Path:
     """Write a ``spcp-capture/1`` folder, all at once.
 

@@ -1,0 +1,59 @@
+"""``spcp simulate CAPTURE_DIR --out thickness.npy``: simulated film thickness (Eq. 3-6).
+
+Writes the thickness in um at each point of the capture's post cloud (or pre cloud with
+``--cloud pre``), in file order, as a float64 ``.npy`` array, using the gun in capture.json and
+the capture's trajectory (or ``--trajectory CSV``).
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from spcp.errors import InputError
+from spcp.fileio import atomic_path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("capture", metavar="CAPTURE_DIR", help="an spcp-capture/1 folder")
+    parser.add_argument("--out", required=True, metavar="NPY",
+                        help="output .npy file: (N,) float64 thickness, um, per cloud point")
+    parser.add_argument("--cloud", choices=("post", "pre"), default="post",
+                        help="cloud to simulate on (default post, the dataset's points)")
+    parser.add_argument("--trajectory", metavar="CSV", default=None,
+                        help="use this trajectory.csv instead of the capture's own")
+    parser.add_argument("--palette", metavar="FILE", default=None,
+                        help="palette JSON with extra paint names (default: built-in paints)")
+
+
+def check_output(out: Path, captures: list[Path]) -> None:
+    """Refuse an output that is a folder or would replace a file inside a capture folder."""
+    if out.is_dir():
+        raise InputError(out, "is a folder; give a file name")
+    for cap in captures:
+        try:
+            inside = out.resolve().is_relative_to(Path(cap).resolve())
+        except OSError:
+            inside = False
+        if inside and out.exists():
+            raise InputError(out, "refusing to overwrite a file inside a capture folder")
+
+
+def run(args: argparse.Namespace) -> int:
+    from spcp.capture import load_capture
+    from spcp.dataset import capture_thickness_um
+    from spcp.palette import load_palette
+    from spcp.trajectory import Trajectory
+
+    out = Path(args.out)
+    check_output(out, [Path(args.capture)])
+    capture = load_capture(args.capture, load_palette(args.palette))
+    traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
+    t = capture_thickness_um(capture, cloud=args.cloud, trajectory=traj,
+                             trajectory_source=args.trajectory)
+    with atomic_path(out) as tmp, open(tmp, "wb") as f:
+        np.save(f, t)
+    print(f"wrote {out}: thickness of {len(t)} {args.cloud} points, "
+          f"{int((t > 0).sum())} painted, max {t.max():.3g} um")
+    return 0
