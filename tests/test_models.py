@@ -1,0 +1,172 @@
+"""Models: features, parameter counts, the gate, safe save/load of every kind, sklearn parity."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+
+from spcp.errors import InputError
+from spcp.models import MODEL_KINDS, features, load_model, make_model
+from spcp.models.features import split_arrays
+from spcp.models.networks import SPCPANNNet
+from spcp.palette import Palette
+
+#: masstone sRGB of the first paints of the default palette (white, red, yellow, blue, green)
+_MASS = np.array([[0.95, 0.95, 0.93], [0.80, 0.10, 0.10], [0.95, 0.85, 0.10],
+                  [0.10, 0.20, 0.70], [0.10, 0.60, 0.20]])
+
+#: tiny settings so every kind fits in well under a second
+FAST_HP = {
+    "spcp-ann": {"width": 8, "hidden": 16, "blocks": 2},
+    "mlp": {"hidden": [16, 16]},
+    "mlp-pso": {"pso_pop": 3, "pso_generations": 2, "pso_epochs": 1, "hidden_range": [4, 24]},
+    "lr": {},
+    "adaboost": {"n_estimators": 5},
+    "rf": {"n_estimators": 4, "max_depth": 4},
+    "svr": {"max_train": 300},
+}
+
+
+def synthetic_dataset(n: int = 3000, seed: int = 0) -> tuple[pd.DataFrame, object, Palette]:
+    """A K-M-like stand-in for a booth dataset: the paint hides the base as the film thickens.
+
+    painted = base * (1 - h) + masstone * h, h = 1 - exp(-t / 8 um), plus 1 % noise.
+    """
+    from spcp.dataset import Normalization
+
+    rng = np.random.default_rng(seed)
+    paint = rng.choice([0, 1, 3, 4], size=n)
+    base = np.clip(_MASS[rng.choice([0, 1, 3, 4], size=n)] + rng.normal(0, 0.03, (n, 3)), 0, 1)
+    t_um = rng.uniform(0.5, 40.0, n)
+    norm = Normalization(thickness_min_um=float(t_um.min()), thickness_max_um=float(t_um.max()))
+    hide = (1.0 - np.exp(-t_um / 8.0))[:, None]
+    painted = np.clip(base * (1 - hide) + _MASS[paint] * hide + rng.normal(0, 0.01, (n, 3)), 0, 1)
+    split = rng.choice(["train", "val", "test"], p=[0.8, 0.1, 0.1], size=n)
+    pal = Palette()
+    df = pd.DataFrame({
+        "capture": "synthetic", "x": rng.normal(size=n), "y": rng.normal(size=n), "z": 0.5,
+        "base_r": base[:, 0], "base_g": base[:, 1], "base_b": base[:, 2], "thickness_um": t_um,
+        "thickness_norm": norm.normalize(t_um), "paint": [pal.name(c) for c in paint],
+        "paint_class": paint, "painted_r": painted[:, 0], "painted_g": painted[:, 1],
+        "painted_b": painted[:, 2], "split": split})
+    return df, norm, pal
+
+
+@pytest.fixture(scope="module")
+def data():
+    df, norm, pal = synthetic_dataset()
+    return split_arrays(df, pal.n_classes), norm, pal
+
+
+@pytest.fixture(scope="module")
+def fitted(data):
+    arrays, norm, pal = data
+    out = {}
+    for kind in MODEL_KINDS:
+        m = make_model(kind, pal.n_classes, normalization=norm, palette=pal, **FAST_HP[kind])
+        m.fit(*arrays["train"], *arrays["val"], epochs=2, seed=0)
+        out[kind] = m
+    return out
+
+
+def test_features_layout():
+    X = features(np.array([[0.1, 0.2, 0.3], [1, 1, 1]]), np.array([0.5, 0.0]),
+                 np.array([2, 0]), 4)
+    assert X.dtype == np.float32 and X.shape == (2, 8)
+    np.testing.assert_allclose(X[0], [0.1, 0.2, 0.3, 0.5, 0, 0, 1, 0], rtol=1e-6)
+    np.testing.assert_allclose(X[1], [1, 1, 1, 0, 1, 0, 0, 0])
+    with pytest.raises(ValueError):
+        features(np.zeros((1, 3)), np.zeros(1), np.array([4]), 4)
+
+
+def test_parameter_counts():
+    # SPCP-ANN with the default palette (8 classes, 12 features), layer by layer:
+    # base/gate/thickness branches 3 x (in*64+64 + 64*64+64), link (136*124+124),
+    # 4 residual blocks of 2 x (124*124+124), output 124*3+3.
+    expect = (3 * 64 + 64 + 4160) + 2 * (64 + 64 + 4160) + (136 * 124 + 124) \
+        + 8 * (124 * 124 + 124) + 375
+    ann = make_model("spcp-ann", 8)
+    assert ann.n_parameters() == expect == 154_355
+    assert make_model("mlp", 8).n_parameters() == 12 * 194 + 194 + 4 * (194 * 194 + 194) \
+        + 194 * 3 + 3 == 154_427
+    assert make_model("mlp-pso", 8, hidden=62, lr=0.01).n_parameters() == 62 * 13 + 62 * 3 + 3
+    assert abs(ann.n_parameters() - 155_000) < 5_000  # Table 3: about 155k
+
+
+def test_gate_really_gates():
+    torch.manual_seed(0)
+    net = SPCPANNNet(4, width=8, hidden=16, blocks=2).eval()
+    x = torch.rand(64, 8)
+    x[:, 4:] = torch.nn.functional.one_hot(torch.randint(0, 4, (64,)), 4).float()
+    # the gate is a function of the thickness column alone and changes with it
+    g_thin = net.gate_values(torch.cat([x[:, :3], torch.zeros(64, 1), x[:, 4:]], 1))
+    g_thick = net.gate_values(torch.cat([x[:, :3], torch.ones(64, 1), x[:, 4:]], 1))
+    assert (g_thin > 0).all() and (g_thin < 1).all()
+    assert not torch.allclose(g_thin, g_thick)
+    x_other_base = x.clone()
+    x_other_base[:, :3] = torch.rand(64, 3)
+    with torch.no_grad():
+        assert torch.allclose(net.gate_values(x), net.gate_values(x_other_base))
+        # gate open: the base color matters; gate closed (zero): it has no influence at all
+        assert not torch.allclose(net(x), net(x_other_base))
+        zero = torch.zeros(64, 8)
+        torch.testing.assert_close(net(x, gate_override=zero), net(x_other_base, zero))
+        # and the gate multiplies the base features element-wise (Eq. 19)
+        half = torch.full((64, 8), 0.5)
+        base_feat = net.base(x[:, :3])
+        z_half = net.link(torch.cat([base_feat * 0.5, net.thick(x[:, 3:4]), x[:, 4:]], 1))
+        torch.testing.assert_close(net(x, half), net.out(net.trunk(z_half)))
+
+
+@pytest.mark.parametrize("kind", MODEL_KINDS)
+def test_save_load_predicts_identically(kind, fitted, data, tmp_path):
+    arrays, norm, pal = data
+    m = fitted[kind]
+    X = arrays["test"][0]
+    m.save(tmp_path / kind)
+    meta = json.loads((tmp_path / kind / "model.json").read_text())
+    assert meta["kind"] == kind and meta["normalization"]["thickness_max_um"] == \
+        norm.thickness_max_um and meta["palette"]["paints"]["blue"] == 3
+    back = load_model(tmp_path / kind)
+    assert type(back) is type(m) and back.n_parameters() == m.n_parameters()
+    np.testing.assert_array_equal(back.predict(X), m.predict(X))
+    assert back.normalization.thickness_min_um == norm.thickness_min_um
+    assert back.history["best_val_rmse"] == m.history["best_val_rmse"]
+
+
+@pytest.mark.parametrize("kind", ["lr", "adaboost", "rf", "svr"])
+def test_numpy_prediction_equals_sklearn(kind, fitted, data):
+    X = data[0]["test"][0]
+    m = fitted[kind]
+    ours = m._predict(X)  # before clipping to [0, 1]
+    np.testing.assert_allclose(ours, m.sk.predict(X), rtol=1e-10, atol=1e-12)
+
+
+def test_predict_painted_keeps_unpainted_and_clips(fitted, data):
+    _, norm, _ = data
+    m = fitted["rf"]
+    base = np.array([[0.2, 0.3, 0.4], [0.2, 0.3, 0.4], [0.2, 0.3, 0.4]])
+    t = np.array([0.0, norm.thickness_max_um, 50 * norm.thickness_max_um])
+    out = m.predict_painted(base, t, 3)
+    np.testing.assert_array_equal(out[0], base[0])  # zero thickness keeps its color
+    np.testing.assert_array_equal(out[1], out[2])   # beyond the training max: clipped to 1
+    assert not np.allclose(out[1], base[1])
+
+
+def test_refuses_unfitted_and_foreign_folders(tmp_path):
+    with pytest.raises(ValueError):
+        make_model("lr", 8).save(tmp_path / "m")
+    capture = tmp_path / "capture"
+    capture.mkdir()
+    (capture / "capture.json").write_text("{}")
+    df, norm, pal = synthetic_dataset(400)
+    a = split_arrays(df, pal.n_classes)
+    m = make_model("lr", pal.n_classes, normalization=norm, palette=pal)
+    m.fit(*a["train"], *a["val"])
+    with pytest.raises(InputError):
+        m.save(capture)  # never write a model over someone's data
+    with pytest.raises(InputError):
+        make_model("gpt", 8)
