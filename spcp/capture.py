@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import io
 import json
 import os
 import shutil
@@ -103,7 +104,10 @@ def _native_output() -> Iterator[list[str]]:
     libc = None
     with contextlib.suppress(OSError):
         libc = ctypes.CDLL(None)
-    with tempfile.TemporaryFile() as sink:
+    # open3d's Python logger prints through Python's sys.stdout; its C parts write to fds.
+    py_sink = io.StringIO()
+    with tempfile.TemporaryFile() as sink, contextlib.redirect_stdout(py_sink), \
+            contextlib.redirect_stderr(py_sink):
         try:
             os.dup2(sink.fileno(), 1)
             os.dup2(sink.fileno(), 2)
@@ -116,7 +120,7 @@ def _native_output() -> Iterator[list[str]]:
             for fd in saved:
                 os.close(fd)
             sink.seek(0)
-            text = sink.read().decode("utf-8", "replace")
+            text = sink.read().decode("utf-8", "replace") + py_sink.getvalue()
             # strip ANSI color codes and open3d's level tags
             for raw in text.splitlines():
                 line = raw

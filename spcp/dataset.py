@@ -205,7 +205,9 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     threshold comes from the change distribution far from the spray (points the nominal cone
     widened by half does not reach). The search is a log grid from R/3 to 3R, then a fine grid
     around the best. A only moves the footprint when ``min_thickness_um > 0``; then, with
-    ``fit_rate``, it is fitted next by the same search over a scale factor.
+    ``fit_rate``, a scale factor of A (0.01 to 100) is searched next and R refitted. A thin
+    film at the footprint's edge may not change color visibly, so R comes out at most a few
+    % small for paints that saturate slowly.
 
     Args:
         capture: a loaded capture.
@@ -251,18 +253,24 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
                                          leave=False)])
         return _best(values, scores), float(scores.max())
 
-    coarse = np.geomspace(v0 / 3, v0 * 3, 41)
-    v, _ = search(coarse, lambda x: replace(gun0, **{param: x}))
-    step = coarse[1] / coarse[0]
-    v, iou = search(np.geomspace(v / step, v * step, 21), lambda x: replace(gun0, **{param: x}))
+    def fit_spread(gun):
+        v = float(getattr(gun, param))
+        coarse = np.geomspace(v / 3, v * 3, 41)
+        v, _ = search(coarse, lambda x: replace(gun, **{param: x}))
+        step = coarse[1] / coarse[0]
+        return search(np.geomspace(v / step, v * step, 21), lambda x: replace(gun, **{param: x}))
+
+    v, iou = fit_spread(gun0)
     gun = replace(gun0, **{param: v})
     if fit_rate and min_thickness_um > 0:
-        base = thick(gun)  # thickness is linear in A: rescale instead of re-simulating
-        scales = np.geomspace(0.1, 10, 81)
+        # Thickness is linear in A: rescale one simulation instead of re-simulating.
+        base = thick(gun)
+        scales = np.geomspace(0.01, 100, 161)
         scores = np.array([_iou(base * s > min_thickness_um, changed) for s in scales])
-        s = _best(scales, scores)
         if scores.max() > iou:
-            gun, iou = replace(gun, rate_um_s=gun.rate_um_s * s), float(scores.max())
+            gun = replace(gun, rate_um_s=gun.rate_um_s * _best(scales, scores))
+            v, iou = fit_spread(gun)  # then the spread again, at the new rate
+            gun = replace(gun, **{param: v})
     return gun, Calibration(capture=capture.meta.id, parameter=param, value_before=v0,
                             value_after=float(getattr(gun, param)),
                             rate_um_s_before=float(gun0.rate_um_s),

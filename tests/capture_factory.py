@@ -8,8 +8,8 @@ base and the paint color by the simulated thickness, plus a little color noise:
     painted = base + (paint - base) * (1 - exp(-thickness / thickness_scale_um))
 
 ``truth.npz`` holds the noiseless thickness and painted color per post point (the booth's keys).
-The gun written into ``capture.json`` may differ from the gun that painted (``radius_meta_m``),
-to test coverage calibration.
+The gun written into ``capture.json`` may differ from the gun that painted (``radius_meta_m``,
+``rate_meta_um_s``), to test coverage calibration.
 """
 from __future__ import annotations
 
@@ -41,6 +41,7 @@ class CaptureSpec:
     rate_um_s: float = 40.0            # A
     radius_true_m: float = 0.04        # R of the gun that painted
     radius_meta_m: float | None = None  # R written to capture.json (default: the true one)
+    rate_meta_um_s: float | None = None  # A written to capture.json (default: the true one)
     speed_m_s: float = 0.1             # line sweep speed
     dwell_s: float = 0.5               # point spray duration
     offset_m: tuple[float, float] = (0.0, 0.0)  # spray centre (x, y) on the plate, m
@@ -115,8 +116,9 @@ def make_capture(folder: str | Path, spec: CaptureSpec | None = None, **changes)
     painted = base_post + (paint - base_post) * w[:, None]
     post_rgb = np.clip(painted + rng.normal(0, spec.noise, post_pts.shape), 0, 1)
     radius_meta = spec.radius_true_m if spec.radius_meta_m is None else spec.radius_meta_m
+    rate_meta = spec.rate_um_s if spec.rate_meta_um_s is None else spec.rate_meta_um_s
     meta = CaptureMeta(id=spec.id, paint=spec.paint, base="synthetic plate",
-                       gun=BetaGun(spec.rate_um_s, radius_meta, spec.height_m),
+                       gun=BetaGun(rate_meta, radius_meta, spec.height_m),
                        extra={"notes": "tests/capture_factory.py", **spec.extra})
     buf = BytesIO()
     np.savez(buf, thickness_um=thick, painted_rgb=np.clip(painted, 0, 1))
