@@ -30,7 +30,7 @@ from spcp.trajectory import Samples
 
 GAUSSIAN_CUT_SIGMAS = 3.0   # the Gaussian cone ends at r = 3 sigma (98.9 % of its paint)
 _CELL_POINTS = 128          # points per culling cell
-_TILE_ELEMENTS = 1 << 20    # (points x samples) evaluated per numpy call, bounds memory
+_TILE_ELEMENTS = 1 << 15    # (points x samples) per tile: small enough to stay in cache
 _PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few seconds)
 
 
@@ -78,8 +78,15 @@ class BetaGun:
 
     def profile_um_s(self, r2_m2: np.ndarray) -> np.ndarray:
         """Calibration-plane rate at squared radius r^2 (m^2), um/s; 0 outside the cone."""
-        u = 1.0 - np.asarray(r2_m2, dtype=float) / self.radius_m ** 2
-        return self.rate_um_s * np.where(u > 0.0, np.maximum(u, 0.0) ** (self.beta - 1.0), 0.0)
+        u = np.asarray(r2_m2, dtype=float) * (-1.0 / self.radius_m ** 2)
+        u += 1.0
+        if self.beta == 1.0:                   # uniform disc, edge included
+            return np.where(u >= 0.0, self.rate_um_s, 0.0)
+        np.maximum(u, 0.0, out=u)
+        if self.beta != 2.0:                   # beta = 2 (the paper's) needs no power
+            u **= self.beta - 1.0
+        u *= self.rate_um_s
+        return u
 
 
 @dataclass(frozen=True)
@@ -121,8 +128,11 @@ class GaussianGun:
     def profile_um_s(self, r2_m2: np.ndarray) -> np.ndarray:
         """Calibration-plane rate at squared radius r^2 (m^2), um/s; 0 beyond the cut."""
         r2 = np.asarray(r2_m2, dtype=float)
-        inside = r2 <= self.radius_m ** 2
-        return self.rate_um_s * np.where(inside, np.exp(-0.5 * r2 / self.sigma_m ** 2), 0.0)
+        q = r2 * (-0.5 / self.sigma_m ** 2)
+        np.exp(q, out=q)
+        q *= self.rate_um_s
+        q[r2 > self.radius_m ** 2] = 0.0
+        return q
 
 
 Gun = BetaGun | GaussianGun
@@ -210,8 +220,12 @@ def deposition_rate_um_s(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     return np.where(ok, rate, 0.0)
 
 
-def _partition(points: np.ndarray, leaf: int) -> list[np.ndarray]:
-    """Split points into compact cells of at most ``leaf`` points (median splits, kd-tree)."""
+def _partition(points: np.ndarray, leaf: int) -> tuple[np.ndarray, np.ndarray]:
+    """Split points into compact cells of at most ``leaf`` points (median splits, kd-tree).
+
+    Returns:
+        perm: (N,) point indices, cell after cell; starts: (C + 1,) cell bounds in ``perm``.
+    """
     cells, stack = [], [np.arange(points.shape[0])]
     while stack:
         idx = stack.pop()
@@ -224,39 +238,60 @@ def _partition(points: np.ndarray, leaf: int) -> list[np.ndarray]:
         k = (-(-idx.size // leaf) // 2) * leaf
         order = np.argpartition(sub[:, dim], k)
         stack += [idx[order[k:]], idx[order[:k]]]
-    return cells
+    starts = np.concatenate([[0], np.cumsum([c.size for c in cells])])
+    return np.concatenate(cells), starts
 
 
-def _cone_hits(centre, radius, nozzle, axis, tan_half):
-    """(C, K) True where a cell's bounding sphere may meet a sample's cone (conservative)."""
+def _cone_hits(centre, radius, nozzle, axis, na, nn, tan_half):
+    """(K, C) True where a sample's cone may meet a cell's bounding sphere (conservative).
+
+    ``na``, ``nn``: (K,) nozzle . axis and nozzle . nozzle.
+    """
     cos_a = 1.0 / math.sqrt(1.0 + tan_half ** 2)
     sin_a = tan_half * cos_a
-    d = centre[:, None, :] - nozzle[None, :, :]
-    s = np.einsum("ckj,kj->ck", d, axis)
-    dist2 = np.einsum("ckj,ckj->ck", d, d)
+    s = axis @ centre.T - na[:, None]                       # along the axis
+    dist2 = (nn[:, None] - 2.0 * (nozzle @ centre.T)) + np.einsum("cj,cj->c", centre, centre)
+    dist2 = np.maximum(dist2, 0.0)
     perp = np.sqrt(np.maximum(dist2 - s * s, 0.0))
     # Distance from the sphere centre to the (one-sided, solid) cone, in the axis half-plane.
     beyond_apex = s * cos_a + perp * sin_a <= 0.0
     gap = np.where(beyond_apex, np.sqrt(dist2), np.maximum(perp * cos_a - s * sin_a, 0.0))
-    return gap <= radius[:, None] * (1.0 + 1e-9) + 1e-12
+    # The margin covers rounding in the expansions above (about 1e-8 m near the apex).
+    return gap <= radius[None, :] * (1.0 + 1e-9) + 1e-7
 
 
-def _tile_rate(gun, p, pp, pn, nrm, nozzle, axis):
-    """Eq. 5 for a tile of points x samples, from dot products (see :func:`thickness_um`).
+def _tile_rate(gun, p_t, pp, pn, nrm_t, nozzle, axis, na, nn):
+    """Eq. 5 for a tile of m samples x B points, from dot products; (m, B) um/s.
 
     With ray = point - nozzle, s = ray . axis = L cos(theta) and w = -ray . normal =
     L cos(gamma), the factor (H/L)^2 cos(gamma) / cos^3(theta) is H^2 w / s^3 and
-    tan^2(theta) = (L^2 - s^2) / s^2.
+    tan^2(theta) = L^2 / s^2 - 1. ``p_t``, ``nrm_t``: (3, B) points and normals;
+    ``pp``, ``pn``: (B,) point . point, point . normal; ``na``, ``nn``: (m,) nozzle . axis,
+    nozzle . nozzle. This is the hot loop: tiles stay small enough for the cache, and
+    operations work in place.
     """
-    s = p @ axis.T - np.einsum("kj,kj->k", nozzle, axis)
-    l2 = pp[:, None] - 2.0 * (p @ nozzle.T) + np.einsum("kj,kj->k", nozzle, nozzle)
-    w = nrm @ nozzle.T - pn[:, None]
-    ok = (s > 0.0) & (w > 0.0)
-    s = np.where(ok, s, 1.0)
-    s2 = s * s
-    r2 = (gun.height_m ** 2) * np.maximum(l2 - s2, 0.0) / s2
-    rate = gun.profile_um_s(r2)
-    rate *= gun.height_m ** 2 * w / (s2 * s)                   # Eq. 5
+    h2 = gun.height_m ** 2
+    s = axis @ p_t
+    s -= na[:, None]
+    l2 = nozzle @ p_t
+    l2 *= -2.0
+    l2 += pp
+    l2 += nn[:, None]
+    w = nozzle @ nrm_t
+    w -= pn
+    ok = s > 0.0
+    ok &= w > 0.0
+    inv = np.divide(1.0, s, out=np.zeros_like(s), where=ok)
+    l2 *= inv
+    l2 *= inv                                     # L^2 / s^2 = 1 + tan^2(theta)
+    l2 -= 1.0
+    l2 *= h2                                      # r^2 = H^2 tan^2(theta)
+    rate = gun.profile_um_s(l2)
+    w *= inv
+    w *= inv
+    w *= inv
+    w *= h2
+    rate *= w                                     # Eq. 5
     rate[~ok] = 0.0
     return rate
 
@@ -265,10 +300,9 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
                  samples: Samples) -> np.ndarray:
     """Film thickness sum_k q_k dt_k on each point (Eq. 6), for one or a population of paths.
 
-    The points are split into compact cells; only (cell, sample) pairs whose bounding sphere
-    meets the sample's cone are evaluated, all samples of all trajectories at once, so the cost
-    follows the points actually inside each cone. Same formula as
-    :func:`deposition_rate_um_s`, summed.
+    The points are split into compact cells; only (sample, cell) pairs whose cone and bounding
+    sphere meet are evaluated, for all samples of all trajectories at once, so the cost follows
+    the points actually inside each cone. Same formula as :func:`deposition_rate_um_s`, summed.
 
     Args:
         gun: BetaGun or GaussianGun.
@@ -297,41 +331,53 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     origin = p.mean(axis=0)
     p = p - origin
     nozzle = nozzle - origin
-    cells = _partition(p, _CELL_POINTS)
-    centre = np.stack([p[c].mean(axis=0) for c in cells])
-    radius = np.array([np.sqrt(((p[c] - m) ** 2).sum(axis=1).max()) for c, m in
-                       zip(cells, centre)])
-    chunk = max(1, _TILE_ELEMENTS // len(cells))
+    na = np.einsum("kj,kj->k", nozzle, axis)
+    nn = np.einsum("kj,kj->k", nozzle, nozzle)
+    perm, starts = _partition(p, _CELL_POINTS)
+    n_cells = starts.size - 1
+    count = np.diff(starts)
+    centre = np.add.reduceat(p[perm], starts[:-1], axis=0) / count[:, None]
+    cell_of = np.repeat(np.arange(n_cells), count)
+    radius = np.sqrt(np.maximum.reduceat(((p[perm] - centre[cell_of]) ** 2).sum(axis=1),
+                                         starts[:-1]))
+
+    chunk = max(1, _TILE_ELEMENTS // n_cells)
     hit_cell, hit_sample = [], []
     for k0 in range(0, dt.size, chunk):
-        c, k = np.nonzero(_cone_hits(centre, radius, nozzle[k0:k0 + chunk],
-                                     axis[k0:k0 + chunk], gun.tan_half_angle))
+        k1 = min(k0 + chunk, dt.size)
+        k, c = np.nonzero(_cone_hits(centre, radius, nozzle[k0:k1], axis[k0:k1], na[k0:k1],
+                                     nn[k0:k1], gun.tan_half_angle))
         hit_cell.append(c)
         hit_sample.append(k + k0)
     hit_cell = np.concatenate(hit_cell)
     hit_sample = np.concatenate(hit_sample)
     order = np.lexsort((hit_sample, hit_cell))              # by cell, samples ascending
     hit_cell, hit_sample = hit_cell[order], hit_sample[order]
-    bounds = np.searchsorted(hit_cell, np.arange(len(cells) + 1))
+    bounds = np.searchsorted(hit_cell, np.arange(n_cells + 1))
 
     pp = np.einsum("ij,ij->i", p, p)
     pn = np.einsum("ij,ij->i", p, nrm)
-    work = sum(cells[c].size * (bounds[c + 1] - bounds[c]) for c in range(len(cells)))
-    loop = range(len(cells))
+    work = float(np.sum(count * np.diff(bounds)))
+    loop = range(n_cells)
     if work > _PBAR_ELEMENTS:
-        loop = pbar(loop, total=len(cells), desc="thickness", unit="cell")
+        loop = pbar(loop, total=n_cells, desc="thickness", unit="cell")
     for c in loop:
         ks_all = hit_sample[bounds[c]:bounds[c + 1]]
         if ks_all.size == 0:
             continue
-        idx = cells[c]
+        idx = perm[starts[c]:starts[c + 1]]
+        p_t, nrm_t = np.ascontiguousarray(p[idx].T), np.ascontiguousarray(nrm[idx].T)
+        ppc, pnc = pp[idx], pn[idx]
         step = max(1, _TILE_ELEMENTS // idx.size)
         for j0 in range(0, ks_all.size, step):
             ks = ks_all[j0:j0 + step]
-            rate = _tile_rate(gun, p[idx], pp[idx], pn[idx], nrm[idx], nozzle[ks], axis[ks])
-            # Eq. 6, per trajectory of the population: weight by dt, sum within each one.
-            groups, g = np.unique(pop[ks], return_inverse=True)
-            weight = np.zeros((ks.size, groups.size))
-            weight[np.arange(ks.size), g] = dt[ks]
-            out[groups[:, None], idx[None, :]] += (rate @ weight).T
+            rate = _tile_rate(gun, p_t, ppc, pnc, nrm_t, nozzle[ks], axis[ks], na[ks], nn[ks])
+            # Eq. 6: weight by dt and sum within each trajectory (ks is sorted, so are pops).
+            pk = pop[ks]
+            if pk[0] == pk[-1]:
+                out[pk[0], idx] += dt[ks] @ rate
+            else:
+                rate *= dt[ks][:, None]
+                first = np.flatnonzero(np.r_[True, pk[1:] != pk[:-1]])
+                out[np.ix_(pk[first], idx)] += np.add.reduceat(rate, first, axis=0)
     return out if samples.batched else out[0]

@@ -149,7 +149,11 @@ class Trajectory:
         _validate(t, pos, quat, on, source, where)
         object.__setattr__(self, "t_s", t)
         object.__setattr__(self, "position_m", pos)
-        object.__setattr__(self, "quat_wxyz", quat / np.linalg.norm(quat, axis=1, keepdims=True))
+        # Renormalize, but leave quaternions that are unit to rounding bit for bit (so that a
+        # CSV round trip is exact).
+        norm = np.linalg.norm(quat, axis=1, keepdims=True)
+        quat = np.where(np.abs(norm - 1.0) > 1e-14, quat / norm, quat)
+        object.__setattr__(self, "quat_wxyz", quat)
         object.__setattr__(self, "on", on == 1)
 
     def __len__(self) -> int:
