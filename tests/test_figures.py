@@ -78,3 +78,114 @@ def test_show_labels_axes_in_mm():
     left, right, bottom, top = view.extent_mm()
     assert left < -29 and right > 29 and bottom > top
     plt.close(fig)
+
+
+# --------------------------------------------------------------------------- Fig. 11, 12
+def _axes_are_labelled(fig) -> None:
+    assert fig._suptitle is not None and fig._suptitle.get_text()
+    for ax in fig.axes:
+        if ax.get_label() == "<colorbar>":
+            assert ax.get_ylabel() or ax.get_xlabel()
+            continue
+        assert ax.get_title(), "every panel has a title"
+        assert ax.get_xlabel() and ax.get_ylabel(), f"unlabelled axes in {ax.get_title()}"
+        for label in (ax.get_xlabel(), ax.get_ylabel()):
+            assert "(" in label, f"{label!r} names no unit"
+
+
+@pytest.fixture(scope="module")
+def trained(small_capture):
+    """Two small captures, their dataset and a quickly trained linear model."""
+    from spcp.capture import load_capture
+    from spcp.dataset import build_dataset
+    from spcp.palette import load_palette
+    from spcp.train import train_model
+
+    a = load_capture(small_capture(id="spot", kind="point", paint="red", n_points=2500))
+    b = load_capture(small_capture(id="line", kind="line", paint="blue", n_points=2500, seed=1,
+                                   base_rgb=(0.2, 0.6, 0.2)))
+    df, norm = build_dataset([a, b], seed=0)
+    model, _ = train_model("rf", df, norm, load_palette(), seed=0, n_estimators=20)
+    return a, b, df, model
+
+
+def test_section_bins_select_the_band():
+    from spcp.figures.cross_section import Section, bin_mean, section_bins
+
+    pts = _plate(n_side=41)                                  # 1.5 mm grid, x, y in +-30 mm
+    sec = Section((-0.03, 0.0), (0.03, 0.0), width_m=0.004)
+    idx, centres = section_bins(pts, sec, bin_m=0.003)
+    inside = idx >= 0
+    assert np.all(np.abs(pts[inside, 1]) <= 0.002 + 1e-12)
+    assert np.all(np.abs(pts[~inside, 1]) > 0.002 - 1e-12)
+    assert len(centres) == 20 and centres[0] == pytest.approx(0.0015)
+    # the mean of x in each bin sits in the bin
+    mx = bin_mean(pts[:, 0], idx, len(centres)) + 0.03
+    assert np.all(np.abs(mx - centres) <= 0.0015 + 1e-12)
+
+
+def test_linear_baseline_recovers_a_line():
+    import pandas as pd
+    from spcp.figures.cross_section import fit_linear, predict_linear
+
+    t = np.linspace(0.5, 20, 200)
+    df = pd.DataFrame({"capture": "c", "split": "train", "thickness_um": t,
+                       "painted_r": 0.9 - 0.01 * t, "painted_g": 0.2 + 0.02 * t,
+                       "painted_b": np.full_like(t, 0.4)})
+    coef = fit_linear(df, ["c"])
+    np.testing.assert_allclose(coef, [[0.9, 0.2, 0.4], [-0.01, 0.02, 0.0]], atol=1e-12)
+    base = np.full((3, 3), 0.5)
+    out = predict_linear(coef, base, np.array([0.0, 10.0, 1e4]))
+    np.testing.assert_allclose(out[0], base[0])              # unpainted keeps its base
+    np.testing.assert_allclose(out[1], [0.8, 0.4, 0.4])
+    assert out.min() >= 0 and out.max() <= 1                 # clipped far out
+
+
+def test_fig11_panels_and_errors(trained, tmp_path):
+    import matplotlib.pyplot as plt
+    from spcp.figures import cross_section
+
+    a, _, df, model = trained
+    fig, info = cross_section.fig11(a, model, (df,))
+    assert len([ax for ax in fig.axes if ax.get_label() != "<colorbar>"]) == 6
+    _axes_are_labelled(fig)
+    titles = [ax.get_title() for ax in fig.axes]
+    assert any(t.startswith("(b)") for t in titles)
+    # (b) has the simulated and the true (dashed) thickness
+    b = next(ax for ax in fig.axes if ax.get_title().startswith("(b)"))
+    assert {ln.get_linestyle() for ln in b.get_lines()} == {"-", "--"}
+    assert 0 <= info["rmse_model"] < 0.5 and 0 <= info["rmse_linear"] < 0.5
+    written = render.save(fig, tmp_path / "fig11")
+    assert [p.suffix for p in written] == [".png", ".svg"] and all(p.stat().st_size for p in written)
+    plt.close(fig)
+    # same inputs, same numbers
+    _, again = cross_section.fig11(a, model, (df,))
+    assert again == info
+    plt.close("all")
+
+
+def test_fig11_section_outside_the_cloud_is_input_error(trained):
+    from spcp.errors import InputError
+    from spcp.figures import cross_section
+
+    a, _, df, model = trained
+    far = cross_section.Section((1.0, 1.0), (1.1, 1.0), 0.004)
+    with pytest.raises(InputError, match="no point"):
+        cross_section.fig11(a, model, (df,), section=far)
+
+
+def test_fig12_rows_and_shared_error_scale(trained):
+    import matplotlib.pyplot as plt
+    from spcp.figures import predicted_vs_actual
+
+    a, b, df, model = trained
+    fig, info = predicted_vs_actual.fig12([a, b], model, dataset_attrs=df.attrs["spcp"])
+    _axes_are_labelled(fig)
+    panels = [ax for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    assert len(panels) == 8
+    images = [ax.get_images()[0] for ax in panels[3::4]]
+    assert len({im.get_clim() for im in images}) == 1          # one error scale for all rows
+    assert [r["capture"] for r in info["rows"]] == ["spot", "line"]
+    for r in info["rows"]:
+        assert r["n"] > 0 and 0 <= r["rmse"] < 0.5 and r["de2000"] >= 0
+    plt.close(fig)

@@ -12,7 +12,9 @@ how a capture looks from the depth camera.
 """
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy import ndimage
@@ -235,3 +237,26 @@ def show(ax, view: View, image: np.ndarray, *, title: str, cmap: str | None = No
     ax.set_title(title)
     ax.set_aspect("equal")
     return im
+
+
+def save(fig, path: str | os.PathLike, *, svg: bool = True, dpi: int = 150) -> list[Path]:
+    """Save a figure atomically as PNG and, with ``svg``, as SVG beside it.
+
+    Args:
+        fig: matplotlib Figure.
+        path: target name; its suffix is replaced by .png / .svg.
+        svg: also write the SVG.
+        dpi: PNG resolution.
+    Returns:
+        The paths written.
+    """
+    from spcp.fileio import atomic_path
+
+    path = Path(path)
+    written = []
+    for suffix in (".png", ".svg") if svg else (".png",):
+        target = path.with_suffix(suffix)
+        with atomic_path(target) as tmp:
+            fig.savefig(tmp, dpi=dpi, format=suffix[1:])
+        written.append(target)
+    return written
