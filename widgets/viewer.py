@@ -402,24 +402,36 @@ class Viewer:
         """Show or hide a node."""
         self._node(path).set_property("visible", bool(flag))
 
-    def animate(self, path: str, t_s, matrices, *, fps: int = 30) -> None:
+    def animate(self, path: str, t_s, position_m, quat_wxyz, scale=None, *,
+                fps: int = 30) -> None:
         """An animation of a node's pose, played from meshcat's "Animations" panel.
 
         Replaces the previous animation (meshcat keeps one). It does not autoplay, so live
         :meth:`transform` calls (a time slider) keep working until someone presses play.
 
         Args:
-            t_s: (F,) float, increasing times, s.
-            matrices: (F, 4, 4) poses in the root frame.
+            t_s: (F,) float, increasing key times, s.
+            position_m: (F, 3) node positions in the root (camera) frame, metres.
+            quat_wxyz: (F, 4) unit quaternions (w, x, y, z).
+            scale: optional (F,) uniform scale of the node.
         """
-        a = self._meshcat.animation.Animation(default_framerate=fps)
+        anim = self._meshcat.animation
         t = np.asarray(t_s, dtype=float)
-        m = np.asarray(matrices, dtype=float)
+        frames = [int(f) for f in np.round((t - t[0]) * fps)]
+        q = np.asarray(quat_wxyz, dtype=float)
+        tracks = {
+            "position": anim.AnimationTrack("position", "vector3", frames,
+                                            np.asarray(position_m, dtype=float).tolist()),
+            # three.js quaternions are (x, y, z, w)
+            "quaternion": anim.AnimationTrack("quaternion", "quaternion", frames,
+                                              q[:, [1, 2, 3, 0]].tolist()),
+        }
+        if scale is not None:
+            s = np.repeat(np.asarray(scale, dtype=float)[:, None], 3, axis=1)
+            tracks["scale"] = anim.AnimationTrack("scale", "vector3", frames, s.tolist())
         node = self._node(path)
-        frames = np.round((t - t[0]) * fps).astype(int)
-        for frame, matrix in zip(frames, m):
-            with a.at_frame(node, int(frame)) as f:
-                f.set_transform(matrix)
+        a = anim.Animation(default_framerate=fps)
+        a.clips[node.path] = anim.AnimationClip(tracks=tracks, fps=fps)
         node.set_animation(a, play=False)
 
     def delete(self, path: str = "") -> None:
