@@ -1,0 +1,241 @@
+"""Run a protocol in the booth and write its captures (``spcp-capture/1`` + ``truth.npz``).
+
+For each step: realize its spraying (and those below it) with the true deposition, scan the
+part before and after with the sensor, render the noiseless colors at the scanned surface
+points (Kubelka-Munk layers over the base coat), add the sensor's noise, and write the capture
+with the nominal gun in ``capture.json`` and the ground truth beside it in ``truth.npz``.
+
+Every random draw comes from a stream seeded by (seed, what, step id), so a capture is the
+same whether it is written alone (``only=``) or with its whole group, and the same seed gives
+byte-identical files.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import os
+import zipfile
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from spcp.booth import protocols, spectra
+from spcp.booth.deposition import Spraying, realize, true_thickness_um
+from spcp.booth.paints import booth_paint
+from spcp.booth.render import render_srgb
+from spcp.booth.sensor import D435I, Camera, Scan, grid_step_px, scan, sense, _scene
+from spcp.booth.workpieces import Workpiece
+from spcp.errors import InputError
+from spcp.fileio import atomic_path
+from spcp.progress import pbar
+
+#: Default points per capture (about what the camera sees of the part at this pitch).
+DEFAULT_POINTS = {"A": 6000, "B": 6000, "lure": 8000}
+#: Below this true thickness (um) a point counts as unpainted (for IoU and figures).
+PAINTED_EPS_UM = 0.01
+INDEX_COLUMNS = ("id", "base", "paint", "height_cm", "folder")
+
+
+def _rng(seed: int, what: str, step_id: str) -> np.random.Generator:
+    key = [int(seed), zlib.crc32(what.encode()), zlib.crc32(step_id.encode())]
+    return np.random.default_rng(np.random.SeedSequence(key))
+
+
+def spraying(step: protocols.Step, work: Workpiece, seed: int) -> Spraying:
+    """The realized (true) spraying of a protocol step."""
+    return realize(step.paint, protocols.trajectory(step, work), _rng(seed, "spray", step.id))
+
+
+def layer_thickness_um(sprayings: list[Spraying], points_m: np.ndarray, normals: np.ndarray
+                       ) -> np.ndarray:
+    """(N, L) true film thickness of each of L sprayings at surface points, um."""
+    cols = [true_thickness_um(s, points_m, normals) for s in sprayings]
+    return np.column_stack(cols) if cols else np.zeros((len(points_m), 0))
+
+
+def surface_colors(coat: str, sprayings: list[Spraying], thickness_um: np.ndarray
+                   ) -> np.ndarray:
+    """Noiseless sRGB of a part's surface points after some sprayings.
+
+    Args:
+        coat: base coat name (``spectra.base_coat``).
+        sprayings: the sprayings in order, bottom first (L of them; only their paints are
+            used here).
+        thickness_um: (N, >= L) true film thickness of each spraying, um
+            (:func:`layer_thickness_um`); columns past L are ignored.
+    Returns:
+        (N, 3) float64 sRGB in [0, 1].
+    """
+    n = len(thickness_um)
+    layers = [(booth_paint(s.paint), thickness_um[:, i]) for i, s in enumerate(sprayings)]
+    rgb = render_srgb(spectra.base_coat(coat), layers)
+    return np.broadcast_to(rgb, (n, 3)).copy() if rgb.shape[0] != n else rgb
+
+
+@dataclass(frozen=True)
+class Shot:
+    """One simulated capture before it is written.
+
+    Attributes:
+        step: the protocol step.
+        spraying: its realized spraying.
+        pre_points_m, post_points_m: (N, 3), (N', 3) measured points, m.
+        pre_rgb8, post_rgb8: (N, 3), (N', 3) uint8 measured colors.
+        truth: arrays for ``truth.npz`` (see :func:`simulate_step`).
+    """
+
+    step: protocols.Step
+    spraying: Spraying
+    pre_points_m: np.ndarray
+    pre_rgb8: np.ndarray
+    post_points_m: np.ndarray
+    post_rgb8: np.ndarray
+    truth: dict
+
+
+def simulate_step(step: protocols.Step, work: Workpiece, step_px: float, *, seed: int = 0,
+                  camera: Camera = D435I, scene=None) -> Shot:
+    """Spray one protocol step and capture the part before and after.
+
+    ``truth`` holds, per post point in file order: ``thickness_um`` (N',) this spraying's
+    true film, ``painted_rgb`` (N', 3) and ``base_rgb`` (N', 3) noiseless colors after and
+    before it, ``surface_m`` (N', 3) the true surface point, ``normals`` (N', 3); per pre
+    point ``pre_rgb`` (N, 3) and ``pre_surface_m`` (N, 3); and this spraying's realized errors
+    ``flow_factor`` (), ``offset_m`` (3,), ``tilt`` (3, 3).
+    """
+    by_id = {s.id: s for s in protocols.steps(step.group)}
+    below = [spraying(by_id[i], work, seed) for i in step.below]
+    this = spraying(step, work, seed)
+    pre = scan(camera, work, step_px, _rng(seed, "pre", step.id), scene)
+    post = scan(camera, work, step_px, _rng(seed, "post", step.id), scene)
+    pre_rgb = surface_colors(step.coat, below,
+                             layer_thickness_um(below, pre.surface_m, pre.normals))
+    thick = layer_thickness_um(below + [this], post.surface_m, post.normals)
+    base_rgb = surface_colors(step.coat, below, thick)
+    painted_rgb = surface_colors(step.coat, below + [this], thick)
+    noise = _rng(seed, "sense", step.id)
+    pre_pts, pre8 = sense(camera, pre.surface_m, pre_rgb, noise)
+    post_pts, post8 = sense(camera, post.surface_m, painted_rgb, noise)
+    truth = {"thickness_um": thick[:, -1], "painted_rgb": painted_rgb, "base_rgb": base_rgb,
+             "surface_m": post.surface_m, "normals": post.normals, "pre_rgb": pre_rgb,
+             "pre_surface_m": pre.surface_m, "flow_factor": np.float64(this.flow_factor),
+             "offset_m": this.offset_m, "tilt": this.tilt}
+    return Shot(step, this, pre_pts, pre8, post_pts, post8, truth)
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """An ``.npz`` (readable by ``np.load``) with fixed zip timestamps: same arrays, same bytes.
+
+    ``np.savez`` stamps each member with the current time, which would make two runs with the
+    same seed differ.
+    """
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name in sorted(arrays):
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.ascontiguousarray(arrays[name]),
+                                      allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, member.getvalue())
+    return buf.getvalue()
+
+
+def _camera_json(camera: Camera) -> dict:
+    return {"model": "virtual D435i (spcp booth)", "width": camera.width,
+            "height": camera.height, "fx": camera.fx, "fy": camera.fy, "cx": camera.cx,
+            "cy": camera.cy}
+
+
+def write_shot(shot: Shot, folder: Path, *, seed: int, camera: Camera = D435I) -> Path:
+    """Write a simulated capture as a ``spcp-capture/1`` folder with ``truth.npz``."""
+    from spcp.capture import CaptureMeta, Cloud, write_capture
+
+    st = shot.step
+    meta = CaptureMeta(id=st.id, paint=st.paint, base=st.base,
+                       gun=protocols.nominal_gun(st.height_cm / 100.0),
+                       extra={"camera": _camera_json(camera),
+                              "booth": {"group": st.group, "experiment": st.experiment,
+                                        "height_cm": st.height_cm, "coat": st.coat,
+                                        "below": list(st.below), "seed": int(seed),
+                                        "truth": "truth.npz"}})
+    pre = Cloud(shot.pre_points_m, shot.pre_rgb8 / 255.0)
+    post = Cloud(shot.post_points_m, shot.post_rgb8 / 255.0)
+    return write_capture(folder, meta, pre, post, shot.spraying.trajectory,
+                         extra_files={"truth.npz": npz_bytes(shot.truth)})
+
+
+def _select(group: str, only) -> list[protocols.Step]:
+    all_steps = protocols.steps(group)
+    if only is None:
+        return all_steps
+    wanted = [str(o).strip() for o in only]
+    known = {s.id for s in all_steps} | {s.experiment for s in all_steps}
+    unknown = [o for o in wanted if o not in known]
+    if unknown:
+        raise InputError("only", f"unknown capture id(s) {', '.join(unknown)} for group "
+                                 f"{group} (e.g. {all_steps[0].id})")
+    return [s for s in all_steps if s.id in wanted or s.experiment in wanted]
+
+
+def _write_index(out_dir: Path, rows: list[dict]) -> None:
+    path = out_dir / "index.csv"
+    old = []
+    if path.exists():
+        with open(path, newline="", encoding="utf-8") as f:
+            old = [r for r in csv.DictReader(f)]
+    new_ids = {r["id"] for r in rows}
+    merged = [r for r in old if r.get("id") not in new_ids] + rows
+    with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
+        w = csv.DictWriter(f, fieldnames=INDEX_COLUMNS, lineterminator="\n",
+                           extrasaction="ignore")
+        w.writeheader()
+        w.writerows(merged)
+
+
+def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
+                points: int | None = None, only: list[str] | None = None) -> list[Path]:
+    """Run a protocol in the booth and write one capture folder per spraying step.
+
+    Args:
+        group: ``"A"`` (Table 1), ``"B"`` (Table 2) or ``"lure"`` (Fig. 14).
+        out_dir: folder for the captures (``out_dir/<id>/``) and ``index.csv``
+            (id, base, paint, height_cm, folder); an existing index is extended.
+        seed: random seed; the same seed gives byte-identical captures.
+        points: points per capture (about; default :data:`DEFAULT_POINTS`).
+        only: capture ids (``1-7``, ``2-3b``) or experiment ids (``2-3``: both its steps)
+            to write instead of the whole protocol.
+    Returns:
+        The capture folders written, in protocol order.
+    Raises:
+        InputError: unknown group or id, a bad point count, or a capture folder that
+            already exists (checked for all before anything is written).
+    """
+    if group not in protocols.GROUPS:
+        raise InputError("group", f"unknown booth group '{group}' "
+                                  f"(use one of {', '.join(protocols.GROUPS)})")
+    n = DEFAULT_POINTS[group] if points is None else points
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 10:
+        raise InputError("points", f"must be an integer >= 10, got {points!r}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "not a folder")
+    todo = _select(group, only)
+    for st in todo:
+        if (out / st.id).exists():
+            raise InputError(out / st.id, "capture folder already exists; "
+                                          "a capture is never overwritten")
+    work = protocols.workpiece(group)
+    step_px = grid_step_px(D435I, work, int(n))
+    scene = _scene(work)
+    written = []
+    for st in pbar(todo, total=len(todo), desc=f"booth {group}"):
+        shot = simulate_step(st, work, step_px, seed=seed, scene=scene)
+        written.append(write_shot(shot, out / st.id, seed=seed))
+        # After each capture, so that the index lists exactly the captures that exist.
+        _write_index(out, [{"id": st.id, "base": st.base, "paint": st.paint,
+                            "height_cm": f"{st.height_cm:g}", "folder": st.id}])
+    return written
