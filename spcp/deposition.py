@@ -29,7 +29,7 @@ from spcp.progress import pbar
 from spcp.trajectory import Samples
 
 GAUSSIAN_CUT_SIGMAS = 3.0   # the Gaussian cone ends at r = 3 sigma (98.9 % of its paint)
-_CELL_POINTS = 128          # points per culling cell
+_CELL_POINTS = 64           # points per culling cell (64-128 measured best on 2 cores)
 _TILE_ELEMENTS = 1 << 15    # (points x samples) per tile: small enough to stay in cache
 _PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few seconds)
 
@@ -88,6 +88,18 @@ class BetaGun:
         u *= self.rate_um_s
         return u
 
+    def _shape_of_sec2(self, q: np.ndarray) -> np.ndarray:
+        """Profile / A from q = 1 + tan^2(theta), in place (hot loop of thickness_um)."""
+        c = (self.height_m / self.radius_m) ** 2    # 1 - r^2/R^2 = (1 + c) - c q
+        q *= -c
+        q += 1.0 + c
+        if self.beta == 1.0:
+            return (q >= 0.0).astype(float)
+        np.maximum(q, 0.0, out=q)
+        if self.beta != 2.0:
+            q **= self.beta - 1.0
+        return q
+
 
 @dataclass(frozen=True)
 class GaussianGun:
@@ -132,6 +144,16 @@ class GaussianGun:
         np.exp(q, out=q)
         q *= self.rate_um_s
         q[r2 > self.radius_m ** 2] = 0.0
+        return q
+
+    def _shape_of_sec2(self, q: np.ndarray) -> np.ndarray:
+        """Profile / A from q = 1 + tan^2(theta), in place (hot loop of thickness_um)."""
+        c = self.height_m ** 2 / self.sigma_m ** 2   # r^2 / sigma^2 = c (q - 1)
+        q -= 1.0
+        cut = q > GAUSSIAN_CUT_SIGMAS ** 2 / c
+        q *= -0.5 * c
+        np.exp(q, out=q)
+        q[cut] = 0.0
         return q
 
 
@@ -207,16 +229,16 @@ def deposition_rate_um_s(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     nozzle = np.asarray(nozzle_m, dtype=float).reshape(-1, 3)
     a = np.asarray(axis, dtype=float).reshape(-1, 3)
     a = a / np.linalg.norm(a, axis=1, keepdims=True)
-    ray = p[None, :, :] - nozzle[:, None, :]                    # nozzle -> point, (K, N, 3)
-    dist = np.linalg.norm(ray, axis=2)                          # L
+    # Components of the ray nozzle -> point, (K, N) each.
+    dx, dy, dz = (p[None, :, j] - nozzle[:, j, None] for j in range(3))
+    dist = np.sqrt(dx * dx + dy * dy + dz * dz)                # L
     safe = np.where(dist > 0, dist, 1.0)
-    cos_theta = np.einsum("knj,kj->kn", ray, a) / safe
-    cos_gamma = -np.einsum("knj,nj->kn", ray, nrm) / safe       # normal vs ray back to nozzle
+    cos_theta = (dx * a[:, 0, None] + dy * a[:, 1, None] + dz * a[:, 2, None]) / safe
+    cos_gamma = -(dx * nrm[:, 0] + dy * nrm[:, 1] + dz * nrm[:, 2]) / safe  # normal vs ray back
     ok = (dist > 0) & (cos_theta > 0) & (cos_gamma > 0)
     ct = np.where(ok, cos_theta, 1.0)
-    tan2 = (1.0 - ct ** 2) / ct ** 2
-    r2 = gun.height_m ** 2 * tan2                               # r = H tan(theta)
-    rate = (gun.profile_um_s(r2) * (gun.height_m / safe) ** 2 * cos_gamma / ct ** 3)  # Eq. 5
+    r2 = gun.height_m ** 2 * (1.0 - ct ** 2) / ct ** 2         # r = H tan(theta)
+    rate = gun.profile_um_s(r2) * (gun.height_m / safe) ** 2 * cos_gamma / ct ** 3  # Eq. 5
     return np.where(ok, rate, 0.0)
 
 
@@ -260,39 +282,31 @@ def _cone_hits(centre, radius, nozzle, axis, na, nn, tan_half):
     return gap <= radius[None, :] * (1.0 + 1e-9) + 1e-7
 
 
-def _tile_rate(gun, p_t, pp, pn, nrm_t, nozzle, axis, na, nn):
-    """Eq. 5 for a tile of m samples x B points, from dot products; (m, B) um/s.
+def _tile_rate(gun, cell_p, cell_n, samp_sl, samp_w):
+    """Eq. 5 for a tile of m samples x B points, without the constant A H^2; (m, B).
 
     With ray = point - nozzle, s = ray . axis = L cos(theta) and w = -ray . normal =
     L cos(gamma), the factor (H/L)^2 cos(gamma) / cos^3(theta) is H^2 w / s^3 and
-    tan^2(theta) = L^2 / s^2 - 1. ``p_t``, ``nrm_t``: (3, B) points and normals;
-    ``pp``, ``pn``: (B,) point . point, point . normal; ``na``, ``nn``: (m,) nozzle . axis,
-    nozzle . nozzle. This is the hot loop: tiles stay small enough for the cache, and
+    1 + tan^2(theta) = L^2 / s^2. s, L^2 and w come out of small matrix products:
+    ``cell_p`` (5, B) rows x, y, z, 1, |p|^2; ``cell_n`` (4, B) rows normal, p . normal;
+    ``samp_sl`` (2m, 5) rows (axis, -nozzle . axis, 0) then (-2 nozzle, |nozzle|^2, 1);
+    ``samp_w`` (m, 4) rows (nozzle, -1). This is the hot loop: tiles stay cache-sized and
     operations work in place.
     """
-    h2 = gun.height_m ** 2
-    s = axis @ p_t
-    s -= na[:, None]
-    l2 = nozzle @ p_t
-    l2 *= -2.0
-    l2 += pp
-    l2 += nn[:, None]
-    w = nozzle @ nrm_t
-    w -= pn
-    ok = s > 0.0
-    ok &= w > 0.0
-    inv = np.divide(1.0, s, out=np.zeros_like(s), where=ok)
+    m = samp_w.shape[0]
+    sl = samp_sl @ cell_p
+    s, l2 = sl[:m], sl[m:]
+    w = samp_w @ cell_n
+    inv = np.zeros_like(s)
+    np.divide(1.0, s, out=inv, where=s > 0.0)        # behind the nozzle: no paint
     l2 *= inv
-    l2 *= inv                                     # L^2 / s^2 = 1 + tan^2(theta)
-    l2 -= 1.0
-    l2 *= h2                                      # r^2 = H^2 tan^2(theta)
-    rate = gun.profile_um_s(l2)
+    l2 *= inv                                         # L^2 / s^2
+    rate = gun._shape_of_sec2(l2)
+    np.maximum(w, 0.0, out=w)                         # facing away: no paint
     w *= inv
     w *= inv
     w *= inv
-    w *= h2
-    rate *= w                                     # Eq. 5
-    rate[~ok] = 0.0
+    rate *= w                                         # Eq. 5 / (A H^2)
     return rate
 
 
@@ -327,19 +341,19 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     if n_points == 0 or dt.size == 0:
         return out if samples.batched else out[0]
 
-    # Centred coordinates keep the dot-product expansions of L^2 and s accurate.
+    # Centred coordinates keep the dot-product expansions of L^2 and s accurate; points are
+    # reordered cell by cell so that each cell is a contiguous slice.
     origin = p.mean(axis=0)
-    p = p - origin
+    perm, starts = _partition(p - origin, _CELL_POINTS)
+    p, nrm = p[perm] - origin, nrm[perm]
     nozzle = nozzle - origin
-    na = np.einsum("kj,kj->k", nozzle, axis)
-    nn = np.einsum("kj,kj->k", nozzle, nozzle)
-    perm, starts = _partition(p, _CELL_POINTS)
     n_cells = starts.size - 1
     count = np.diff(starts)
-    centre = np.add.reduceat(p[perm], starts[:-1], axis=0) / count[:, None]
-    cell_of = np.repeat(np.arange(n_cells), count)
-    radius = np.sqrt(np.maximum.reduceat(((p[perm] - centre[cell_of]) ** 2).sum(axis=1),
-                                         starts[:-1]))
+    centre = np.add.reduceat(p, starts[:-1], axis=0) / count[:, None]
+    radius = np.sqrt(np.maximum.reduceat(
+        ((p - np.repeat(centre, count, axis=0)) ** 2).sum(axis=1), starts[:-1]))
+    na = np.einsum("kj,kj->k", nozzle, axis)
+    nn = np.einsum("kj,kj->k", nozzle, nozzle)
 
     chunk = max(1, _TILE_ELEMENTS // n_cells)
     hit_cell, hit_sample = [], []
@@ -355,8 +369,14 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     hit_cell, hit_sample = hit_cell[order], hit_sample[order]
     bounds = np.searchsorted(hit_cell, np.arange(n_cells + 1))
 
-    pp = np.einsum("ij,ij->i", p, p)
-    pn = np.einsum("ij,ij->i", p, nrm)
+    ones = np.ones(n_points)
+    pts_aug = np.vstack([p.T, ones, np.einsum("ij,ij->i", p, p)])         # (5, N)
+    nrm_aug = np.vstack([nrm.T, np.einsum("ij,ij->i", p, nrm)])           # (4, N)
+    ones = np.ones(dt.size)
+    s_aug = np.c_[axis, -na, np.zeros(dt.size)]                           # (K, 5)
+    l2_aug = np.c_[-2.0 * nozzle, nn, ones]                               # (K, 5)
+    w_aug = np.c_[nozzle, -ones]                                          # (K, 4)
+
     work = float(np.sum(count * np.diff(bounds)))
     loop = range(n_cells)
     if work > _PBAR_ELEMENTS:
@@ -365,19 +385,22 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
         ks_all = hit_sample[bounds[c]:bounds[c + 1]]
         if ks_all.size == 0:
             continue
-        idx = perm[starts[c]:starts[c + 1]]
-        p_t, nrm_t = np.ascontiguousarray(p[idx].T), np.ascontiguousarray(nrm[idx].T)
-        ppc, pnc = pp[idx], pn[idx]
-        step = max(1, _TILE_ELEMENTS // idx.size)
+        a, b = starts[c], starts[c + 1]
+        cell_p, cell_n = pts_aug[:, a:b], nrm_aug[:, a:b]
+        step = max(1, _TILE_ELEMENTS // (b - a))
         for j0 in range(0, ks_all.size, step):
             ks = ks_all[j0:j0 + step]
-            rate = _tile_rate(gun, p_t, ppc, pnc, nrm_t, nozzle[ks], axis[ks], na[ks], nn[ks])
+            rate = _tile_rate(gun, cell_p, cell_n, np.vstack([s_aug[ks], l2_aug[ks]]),
+                              w_aug[ks])
             # Eq. 6: weight by dt and sum within each trajectory (ks is sorted, so are pops).
             pk = pop[ks]
             if pk[0] == pk[-1]:
-                out[pk[0], idx] += dt[ks] @ rate
+                out[pk[0], a:b] += dt[ks] @ rate
             else:
                 rate *= dt[ks][:, None]
                 first = np.flatnonzero(np.r_[True, pk[1:] != pk[:-1]])
-                out[np.ix_(pk[first], idx)] += np.add.reduceat(rate, first, axis=0)
-    return out if samples.batched else out[0]
+                out[pk[first], a:b] += np.add.reduceat(rate, first, axis=0)
+    out *= gun.rate_um_s * gun.height_m ** 2                # the constants of Eq. 5
+    result = np.empty_like(out)
+    result[:, perm] = out
+    return result if samples.batched else result[0]
