@@ -167,12 +167,26 @@ def color_change(pre: Cloud, post: Cloud, *, k: int = CHANGE_NEIGHBOURS) -> np.n
     Returns:
         (N',) float64 Euclidean RGB distance, [0, 1] units.
     """
-    _, nearest = cKDTree(pre.points_m).query(post.points_m)
-    diff = post.colors - pre.colors[nearest]
+    diff = post.colors - pre.colors[nearest_pre_index(pre, post.points_m)]
     k = min(k, len(post))
     _, nbr = cKDTree(post.points_m).query(post.points_m, k=k)
     nbr = nbr.reshape(len(post), k)
     return np.linalg.norm(np.median(diff[nbr], axis=1), axis=1)
+
+
+def pre_noise_change(pre: Cloud, *, k: int = CHANGE_NEIGHBOURS, seed: int = 0) -> np.ndarray:
+    """:func:`color_change` between two random halves of the pre cloud: sensor noise only.
+
+    Two independent samplings of one unchanged surface, as pre and post are where the spray
+    did not reach; the reference for the changed threshold when no region is far from it.
+
+    Returns:
+        (M,) float64 RGB distances for the points of one half.
+    """
+    half = np.random.default_rng(seed).random(len(pre)) < 0.5
+    a = Cloud(pre.points_m[half], pre.colors[half])
+    b = Cloud(pre.points_m[~half], pre.colors[~half])
+    return color_change(b, a, k=k)
 
 
 def change_threshold(change: np.ndarray, far: np.ndarray) -> float:
@@ -203,7 +217,8 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     with the real one; here the spread (R, or sigma for a Gaussian gun) maximizes the IoU
     between ``thickness > min_thickness_um`` and the points whose color changed. The changed
     threshold comes from the change distribution far from the spray (points the nominal cone
-    widened by half does not reach). The search is a log grid from R/3 to 3R, then a fine grid
+    widened by half does not reach) or, where the spray covers nearly everything, from two
+    random halves of the pre cloud compared the same way (:func:`pre_noise_change`). The search is a log grid from R/3 to 3R, then a fine grid
     around the best. A only moves the footprint when ``min_thickness_um > 0``; then, with
     ``fit_rate``, a scale factor of A (0.01 to 100) is searched next and R refitted. A thin
     film at the footprint's edge may not change color visibly, so R comes out at most a few
@@ -217,8 +232,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     Returns:
         The calibrated gun and a :class:`Calibration` with IoU before and after.
     Raises:
-        InputError: the nominal spray covers (nearly) the whole cloud, so there is no
-            unsprayed region to learn the sensor noise from; or nothing changed color.
+        InputError: nothing changed color beyond sensor noise.
     """
     gun0 = capture.meta.gun
     post = capture.post
@@ -236,11 +250,11 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     far = thick(replace(gun0, **{param: 1.5 * v0})) <= 0
     if far.sum() < max(50, 0.05 * len(post)):
         far = thick(gun0) <= 0
-    if far.sum() < max(50, 0.05 * len(post)):
-        raise InputError(source, f"coverage calibration needs unsprayed points to measure "
-                                 f"sensor noise, but the nominal spray covers "
-                                 f"{100 * (1 - far.mean()):.0f}% of post cloud")
-    threshold = change_threshold(change, far)
+    if far.sum() >= max(50, 0.05 * len(post)):
+        threshold = change_threshold(change, far)
+    else:  # the spray covers (nearly) everything: learn the noise from the pre cloud
+        noise = pre_noise_change(capture.pre)
+        threshold = change_threshold(noise, np.ones(len(noise), dtype=bool))
     changed = change > threshold
     if not changed.any():
         raise InputError(source, "coverage calibration: no point of the post cloud changed "
@@ -280,6 +294,19 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
 
 
 # --------------------------------------------------------------------------- dataset
+def nearest_pre_index(pre: Cloud, points_m: np.ndarray) -> np.ndarray:
+    """Eq. 10's t(j): index of the pre point nearest (Euclidean) to each given point.
+
+    Args:
+        pre: the unpainted cloud.
+        points_m: (n, 3) float, m (the painted post points).
+    Returns:
+        (n,) int64 indices into ``pre``.
+    """
+    _, idx = cKDTree(pre.points_m).query(np.asarray(points_m, dtype=np.float64))
+    return np.asarray(idx, dtype=np.int64)
+
+
 def _capture_rows(capture: Capture, palette: Palette, calibrate: bool
                   ) -> tuple[dict, dict]:
     post = capture.post
@@ -290,8 +317,7 @@ def _capture_rows(capture: Capture, palette: Palette, calibrate: bool
     t = capture_thickness_um(capture, gun=gun, normals=normals)
     keep = t > 0                                                        # Eq. 7-9
     pts = post.points_m[keep]
-    _, nearest = cKDTree(capture.pre.points_m).query(pts)               # Eq. 10
-    base = capture.pre.colors[nearest]
+    base = capture.pre.colors[nearest_pre_index(capture.pre, pts)]      # Eq. 10
     painted = post.colors[keep]
     n = int(keep.sum())
     cols = {"capture": np.full(n, capture.meta.id, dtype=object),

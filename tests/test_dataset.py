@@ -199,3 +199,20 @@ def test_rate_is_fitted_only_where_it_matters(small_capture):
     assert gun.rate_um_s == fitted.rate_um_s_after
     _, zero = calibrate_coverage(cap, fit_rate=True)  # thickness > 0: A is irrelevant
     assert zero.rate_um_s_after == 0.4 and zero.iou_after > 0.9
+
+
+def test_noise_threshold_without_an_unsprayed_region(small_capture):
+    from spcp.dataset import change_threshold, pre_noise_change
+
+    cap = load_capture(small_capture(id="noise", seed=6))
+    truth = np.load(cap.path / "truth.npz")["thickness_um"] > 0
+    far = change_threshold(color_change(cap.pre, cap.post), ~truth)
+    noise = pre_noise_change(cap.pre)
+    split = change_threshold(noise, np.ones(len(noise), dtype=bool))
+    assert abs(split / far - 1) < 0.3  # two halves of pre see the same sensor noise
+    # a plate the nominal spray covers entirely still calibrates, from the pre-cloud noise
+    full = load_capture(small_capture(id="full", plate_m=0.07, n_points=1600,
+                                      radius_meta_m=0.05, seed=6))
+    _, cal = calibrate_coverage(full)
+    assert cal.iou_before > 0.95 and cal.iou_after > 0.95
+    assert cal.color_threshold == pytest.approx(split, rel=0.3)
