@@ -218,8 +218,8 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     between ``thickness > min_thickness_um`` and the points whose color changed. The changed
     threshold comes from the change distribution far from the spray (points the nominal cone
     widened by half does not reach) or, where the spray covers nearly everything, from two
-    random halves of the pre cloud compared the same way (:func:`pre_noise_change`). The search is a log grid from R/3 to 3R, then a fine grid
-    around the best. A only moves the footprint when ``min_thickness_um > 0``; then, with
+    random halves of the pre cloud compared the same way (:func:`pre_noise_change`). The
+    search is a log grid from R/3 to 3R, then a fine grid around the best. A only moves the footprint when ``min_thickness_um > 0``; then, with
     ``fit_rate``, a scale factor of A (0.01 to 100) is searched next and R refitted. A thin
     film at the footprint's edge may not change color visibly, so R comes out at most a few
     % small for paints that saturate slowly.
