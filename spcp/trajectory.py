@@ -115,7 +115,7 @@ def _validate(t, pos, quat, on, source, where):
         raise InputError(source, "the gun is never on between two rows")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)   # arrays: compare fields with numpy, not ==
 class Trajectory:
     """Timed nozzle poses; the gun state holds from one row to the next.
 
@@ -244,7 +244,7 @@ class Trajectory:
                             *(repr(float(v)) for v in q), int(o)])
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Samples:
     """Trajectory points of Eq. 4 with their equivalent residence times.
 
