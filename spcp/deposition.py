@@ -23,6 +23,7 @@ import os
 from dataclasses import MISSING, dataclass, fields
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from spcp.errors import InputError
 from spcp.progress import pbar
@@ -243,25 +244,21 @@ def deposition_rate_um_s(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
 
 
 def _partition(points: np.ndarray, leaf: int) -> tuple[np.ndarray, np.ndarray]:
-    """Split points into compact cells of at most ``leaf`` points (median splits, kd-tree).
+    """Split points into compact cells of at most ``leaf`` points: the leaves of a kd-tree.
 
     Returns:
         perm: (N,) point indices, cell after cell; starts: (C + 1,) cell bounds in ``perm``.
     """
-    cells, stack = [], [np.arange(points.shape[0])]
-    while stack:
-        idx = stack.pop()
-        if idx.size <= leaf:
-            cells.append(idx)
-            continue
-        sub = points[idx]
-        dim = int(np.argmax(np.ptp(sub, axis=0)))
-        # Split on a multiple of ``leaf`` so that cells come out full.
-        k = (-(-idx.size // leaf) // 2) * leaf
-        order = np.argpartition(sub[:, dim], k)
-        stack += [idx[order[k:]], idx[order[:k]]]
-    starts = np.concatenate([[0], np.cumsum([c.size for c in cells])])
-    return np.concatenate(cells), starts
+    tree = cKDTree(points, leafsize=leaf, balanced_tree=True, compact_nodes=True)
+    bounds, stack = [], [tree.tree]
+    while stack:                                   # over tree nodes (~2 N / leaf), not points
+        node = stack.pop()
+        if node.split_dim == -1:
+            bounds.append(node.start_idx)
+        else:
+            stack += [node.greater, node.lesser]
+    starts = np.append(np.sort(np.asarray(bounds, dtype=np.int64)), points.shape[0])
+    return tree.indices, starts
 
 
 def _cone_hits(centre, radius, nozzle, axis, na, nn, tan_half):
