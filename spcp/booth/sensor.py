@@ -1,8 +1,9 @@
 """A RealSense D435i-like depth camera: pixel rays onto the workpiece, noisy depth and color.
 
 The camera sits at the origin of the camera frame (x right, y down, z forward) with the
-pinhole intrinsics of a D435i color stream at 640 x 480 (depth aligned to color), the frame
-every capture shares. A capture:
+pinhole intrinsics of a D435 color stream at 640 x 480 (depth aligned to color), rounded from
+a real camera's (librealsense's unit-test recording: fx 613.20, fy 613.42, cx 319.94,
+cy 239.18 px). Every capture shares this frame. A capture:
 
 1. casts one ray per sampled pixel (open3d ``RaycastingScene``; hit points re-solved in
    float64 on the hit triangle) and keeps rays that hit the workpiece;
@@ -44,10 +45,10 @@ class Camera:
 
     width: int = 640
     height: int = 480
-    fx: float = 615.0
-    fy: float = 615.0
-    cx: float = 319.5
-    cy: float = 239.5
+    fx: float = 613.2
+    fy: float = 613.4
+    cx: float = 319.9
+    cy: float = 239.2
     depth_rms_m: float = 0.3e-3
     depth_ref_m: float = 0.30
     color_sigma: float = 2.0
