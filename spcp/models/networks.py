@@ -128,7 +128,7 @@ class SPCPANN(TorchColorModel):
 
     name = "spcp-ann"
     DEFAULTS = {"width": 64, "hidden": 124, "blocks": 4, "block_layers": 2,
-                "branch_layers": 2, "lr": 1e-3, "batch_size": 256, "epochs": 40}
+                "branch_layers": 2, "lr": 1e-3, "batch_size": 512, "epochs": 40}
 
     def build(self) -> nn.Module:
         hp = self.hp
@@ -141,7 +141,7 @@ class MultiLayerMLP(TorchColorModel):
     """Multi-hidden-layer MLP with about SPCP-ANN's parameter count (Table 3)."""
 
     name = "mlp"
-    DEFAULTS = {"hidden": [194] * 5, "lr": 1e-3, "batch_size": 256, "epochs": 40}
+    DEFAULTS = {"hidden": [194] * 5, "lr": 1e-3, "batch_size": 512, "epochs": 40}
 
     def build(self) -> nn.Module:
         return plain_mlp(self.n_features, [int(h) for h in self.hp["hidden"]])
@@ -156,7 +156,7 @@ class PSOMLP(TorchColorModel):
     """
 
     name = "mlp-pso"
-    DEFAULTS = {"hidden": None, "lr": None, "batch_size": 256, "epochs": 40,
+    DEFAULTS = {"hidden": None, "lr": None, "batch_size": 512, "epochs": 40,
                 "hidden_range": [4, 256], "log10_lr_range": [-4.0, -1.0],
                 "pso_pop": 8, "pso_generations": 5, "pso_epochs": 4, "pso_max_train": 20000,
                 "pso_result": None}

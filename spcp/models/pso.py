@@ -46,6 +46,8 @@ class _HiddenLrProblem(Problem):
                 res = fit_network(net, *self.data, epochs=int(self.hp["pso_epochs"]), lr=lr,
                                   batch_size=int(self.hp["batch_size"]), seed=self.seed,
                                   desc=f"pso h={hidden}")
+                if res.interrupted:  # Ctrl-C stops the whole search, not one trial
+                    raise KeyboardInterrupt
                 self.cache[key] = res.best_val_rmse
                 self.trials.append({"hidden": hidden, "lr": lr, "val_rmse": res.best_val_rmse,
                                     "n_parameters": sum(p.numel() for p in net.parameters())})

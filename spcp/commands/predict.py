@@ -1,0 +1,48 @@
+"""``spcp predict MODEL_DIR CAPTURE_DIR [--trajectory CSV] --out predicted.ply``.
+
+Simulates the film thickness that the trajectory (default: the capture's own) leaves on the
+capture's pre-spray cloud with the gun in capture.json (Eq. 3-6), then recolors every point
+with the model's predicted painted color for the capture's paint. Thickness is normalized with
+the model's own dataset normalization (Eq. 11); thicker films than the model was trained on
+are clipped to 1, and points the spray does not reach keep their color.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("model", metavar="MODEL_DIR", help="model folder (spcp train)")
+    parser.add_argument("capture", metavar="CAPTURE_DIR", help="an spcp-capture/1 folder")
+    parser.add_argument("--trajectory", metavar="CSV", default=None,
+                        help="trajectory to predict for (default: the capture's own)")
+    parser.add_argument("--out", required=True, metavar="PLY",
+                        help="output cloud (.ply): pre points, predicted colors")
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from spcp.capture import Cloud, load_capture, save_cloud
+    from spcp.commands.simulate import check_output
+    from spcp.dataset import capture_thickness_um
+    from spcp.models import load_model
+    from spcp.trajectory import Trajectory
+
+    out = Path(args.out)
+    check_output(out, [Path(args.capture)])
+    model = load_model(args.model)
+    capture = load_capture(args.capture, model.palette)
+    paint = model.palette.code(capture.meta.paint, source=Path(args.capture) / "capture.json")
+    traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
+    t = capture_thickness_um(capture, cloud="pre", trajectory=traj,
+                             trajectory_source=args.trajectory)
+    colors = model.predict_painted(capture.pre.colors, t, paint)
+    save_cloud(out, Cloud(points_m=capture.pre.points_m, colors=colors))
+    wet = t > 0
+    clipped = int((model.normalization.normalize(t[wet]) > 1).sum())
+    print(f"wrote {out}: {len(t)} points, {int(wet.sum())} painted ({capture.meta.paint}, "
+          f"{model.name}), max thickness {t.max():.3g} um"
+          + (f", {clipped} above the training maximum (clipped)" if clipped else ""))
+    return 0

@@ -1,0 +1,32 @@
+"""``spcp tables --group {A,B} --out DIR``: the model comparison (Tables 3, 4, 6, Fig. 13).
+
+Writes the group's booth captures and dataset (or uses ``--dataset``), trains all seven models,
+evaluates them on the test split beside the noise floor, and writes the tables (CSV and
+Markdown, with the paper's numbers in their own columns) and Fig. 13 under DIR.
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--group", required=True, choices=("A", "B"),
+                        help="booth group (Table 1: A, Table 2: B)")
+    parser.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    parser.add_argument("--dataset", metavar="PATH", default=None,
+                        help="use this dataset instead of generating booth captures")
+    parser.add_argument("--quick", action="store_true", help="smoke-test sizes")
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--epochs", type=int, default=None, help="network epochs")
+
+
+def run(args: argparse.Namespace) -> int:
+    from spcp.figures.tables import run_comparison, table4, table6, to_markdown
+
+    res = run_comparison(args.group, args.out, dataset_path=args.dataset, quick=args.quick,
+                         seed=args.seed, epochs=args.epochs)
+    print(to_markdown(table4({args.group: res})))
+    print(to_markdown(table6({args.group: res})))
+    print(f"ranking by test RMSE: {', '.join(res['ranking'])}")
+    print(f"wrote {len(res['files'])} files under {args.out}")
+    return 0

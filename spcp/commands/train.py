@@ -1,0 +1,47 @@
+"""``spcp train DATASET --model KIND --out MODEL_DIR``: fit one color model on a dataset.
+
+Trains on the dataset's ``train`` split, keeps the epoch with the lowest validation RMSE
+(Eq. 24) and writes the model folder (``model.json`` + ``weights.safetensors``; no pickle).
+Ctrl-C during network training stops it and saves the best epoch so far (exit code 130).
+"""
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from spcp.models import MODEL_KINDS
+
+    parser.add_argument("dataset", metavar="DATASET", help="dataset Parquet (spcp ingest)")
+    parser.add_argument("--model", required=True, choices=MODEL_KINDS,
+                        help="model kind (spcp-ann: the paper's network)")
+    parser.add_argument("--out", required=True, metavar="MODEL_DIR",
+                        help="model folder to write (new, or an earlier model folder)")
+    parser.add_argument("--epochs", type=int, default=None,
+                        help="network epochs (default: the model's own; ignored by lr, "
+                             "adaboost, rf, svr)")
+    parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from spcp.dataset import read_dataset
+    from spcp.errors import InputError
+    from spcp.train import train_model
+
+    if args.epochs is not None and args.epochs < 1:
+        raise InputError("--epochs", f"must be >= 1, got {args.epochs}")
+    df, norm, palette = read_dataset(args.dataset)
+    model, h = train_model(args.model, df, norm, palette, epochs=args.epochs, seed=args.seed)
+    model.save(args.out)
+    line = (f"wrote {args.out}: {args.model}, {model.n_parameters()} parameters, "
+            f"{h['n_train']} training rows, validation RMSE {h['best_val_rmse']:.4f}")
+    if h.get("epochs_run", 1) > 1 or args.model in ("spcp-ann", "mlp", "mlp-pso"):
+        line += f" (best epoch {h['best_epoch']} of {h['epochs_run']})"
+    print(line)
+    if h.get("note"):
+        print(f"note: {h['note']}")
+    if h.get("interrupted"):
+        print(f"spcp train: interrupted; saved the best epoch so far ({h['best_epoch']})",
+              file=__import__("sys").stderr)
+        return 130
+    return 0
