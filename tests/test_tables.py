@@ -1,0 +1,113 @@
+"""The comparison run: Tables 3, 4, 6 and Fig. 13 files, paper columns, both groups combined."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from spcp.figures import tables
+from test_models import synthetic_dataset
+
+FAST = {"spcp-ann": {"width": 8, "hidden": 16, "blocks": 1}, "mlp": {"hidden": [16, 16]},
+        "mlp-pso": {"hidden_range": [4, 16]}, "adaboost": {"n_estimators": 5},
+        "rf": {"n_estimators": 5}, "svr": {"max_train": 200}}
+
+
+@pytest.fixture(scope="module")
+def small_settings():
+    """Shrink the comparison's models so the whole run takes a few seconds."""
+    orig = tables.comparison_settings
+
+    def settings(quick=False, epochs=None):
+        s = orig(True, 2)
+        for k, v in FAST.items():
+            s[k] = {**s[k], **v}
+        return s
+    tables.comparison_settings = settings
+    yield
+    tables.comparison_settings = orig
+
+
+@pytest.fixture(scope="module")
+def runs(small_settings, tmp_path_factory):
+    from spcp.dataset import write_dataset
+
+    out = {}
+    for group, seed in (("A", 0), ("B", 1)):
+        df, norm, pal = synthetic_dataset(1500, seed=seed)
+        d = tmp_path_factory.mktemp(f"cmp{group}")
+        write_dataset(d / "in.parquet", df, norm, pal)
+        out[group] = (d, tables.run_comparison(group, d / "out", dataset_path=d / "in.parquet",
+                                               quick=True, seed=0))
+    return out
+
+
+def test_run_comparison_writes_tables_and_figure(runs):
+    folder, res = runs["A"]
+    out = folder / "out"
+    for stem in ("table3", "table4", "table6"):
+        assert (out / f"{stem}.csv").is_file() and (out / f"{stem}.md").is_file()
+    assert (out / "fig13.png").stat().st_size > 10_000
+    assert set(res["metrics"]) == set(tables.ALL_KINDS)
+    assert res["ranking"][0] == min(res["metrics"], key=lambda k: res["metrics"][k]["rmse"])
+    assert json.loads((out / "comparison.json").read_text())["ranking"] == res["ranking"]
+    for kind in tables.ALL_KINDS:
+        assert (out / "models" / kind / "model.json").is_file()
+
+
+def test_tables_hold_our_numbers_and_the_papers(runs):
+    folder, res = runs["A"]
+    t4 = pd.read_csv(folder / "out" / "table4.csv")
+    assert list(t4["Model"]) == [tables.LABELS[k] for k in tables.NETWORKS]
+    row = t4[t4["Model"] == "Ours (SPCP-ANN)"].iloc[0]
+    assert row["RMSE"] == pytest.approx(res["metrics"]["spcp-ann"]["rmse"])
+    assert row["RMSE (paper)"] == 0.0288 and row["MRE % (paper)"] == 7.743
+    t6 = pd.read_csv(folder / "out" / "table6.csv")
+    assert list(t6["Model"]) == ["LR", "AdaBoost", "SVR", "Random Forest", "Ours (SPCP-ANN)"]
+    assert t6.set_index("Model").loc["LR", "RMSE (paper)"] == 0.1655
+    assert "subsample of 200" in t6.set_index("Model").loc["SVR", "Note"]
+    t3 = pd.read_csv(folder / "out" / "table3.csv").set_index("Model")
+    pso = res["models"]["mlp-pso"]
+    assert t3.loc["Single-hidden-layer MLP with PSO", "Parameters"] == pso["n_parameters"]
+    assert str(t3.loc["Ours (SPCP-ANN)", "Learning rate (paper)"]) == "0.001"
+    md = (folder / "out" / "table6.md").read_text()
+    assert md.startswith("| Dataset | Model |") and "0.1655" in md
+
+
+def test_combined_has_both_groups(runs, tmp_path):
+    both = {g: tables.load_comparison(runs[g][0] / "out") for g in ("A", "B")}
+    files = tables.write_combined(both, tmp_path)
+    assert len(files) == 7
+    t4 = pd.read_csv(tmp_path / "table4.csv")
+    assert list(t4["Dataset"].unique()) == ["A", "B"]
+    b = t4[(t4["Dataset"] == "B") & (t4["Model"] == "Ours (SPCP-ANN)")].iloc[0]
+    assert b["RMSE (paper)"] == 0.0177
+    fig = tables.fig13(both)
+    assert len(fig.axes) == 2 and fig.axes[1].get_title() == "Group B"
+    assert fig.axes[0].get_xlabel() == "epoch"
+
+
+def test_markdown_cells():
+    df = pd.DataFrame({"a": [0.123456, np.nan], "b": ["x|y", "z"]})
+    assert tables.to_markdown(df).splitlines() == ["| a | b |", "|---|---|",
+                                                  "| 0.1235 | x\\|y |", "|  | z |"]
+
+
+@pytest.mark.slow
+def test_booth_run_with_noise_floor(tmp_path):
+    """The real chain on a small booth group: captures -> dataset -> models -> noise floor."""
+    res = tables.run_comparison("A", tmp_path, quick=True, seed=0, epochs=1,
+                                kinds=("lr", "rf"))
+    nf = res["noise_floor"]
+    assert nf is not None and 0 < nf["rmse"] < res["metrics"]["lr"]["rmse"]
+    t6 = pd.read_csv(tmp_path / "table6.csv")
+    assert tables.FLOOR_LABEL in set(t6["Model"])
+    # a rerun reuses the same captures; other booth options are refused
+    again = tables.run_comparison("A", tmp_path, quick=True, seed=0, epochs=1, kinds=("lr",))
+    assert again["metrics"]["lr"] == res["metrics"]["lr"]
+    from spcp.errors import InputError
+
+    with pytest.raises(InputError):
+        tables.run_comparison("A", tmp_path, quick=True, seed=1, kinds=("lr",))
