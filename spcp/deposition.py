@@ -31,6 +31,7 @@ from spcp.trajectory import Samples
 
 GAUSSIAN_CUT_SIGMAS = 3.0   # the Gaussian cone ends at r = 3 sigma (98.9 % of its paint)
 _CELL_POINTS = 64           # points per culling cell (64-128 measured best on 2 cores)
+_GROUP_CELLS = 16           # cells per group in the first culling pass
 _TILE_ELEMENTS = 1 << 15    # (points x samples) per tile: small enough to stay in cache
 _PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few seconds)
 
@@ -215,7 +216,8 @@ def deposition_rate_um_s(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     """Dense reference: film growth rate of each nozzle pose onto each point (Eq. 5).
 
     Evaluates every (pose, point) pair literally from L, theta and gamma; use it to check
-    :func:`thickness_um` and for small problems only (memory is K * N * 3 floats).
+    :func:`thickness_um` and for small problems only (memory: about a dozen (K, N) float
+    arrays).
 
     Args:
         gun: BetaGun or GaussianGun.
@@ -259,6 +261,14 @@ def _partition(points: np.ndarray, leaf: int) -> tuple[np.ndarray, np.ndarray]:
             stack += [node.greater, node.lesser]
     starts = np.append(np.sort(np.asarray(bounds, dtype=np.int64)), points.shape[0])
     return tree.indices, starts
+
+
+def _spheres(p: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Bounding spheres (centre (C, 3), radius (C,)) of consecutive slices of ``p``."""
+    count = np.diff(starts)
+    centre = np.add.reduceat(p, starts[:-1], axis=0) / count[:, None]
+    d2 = ((p - np.repeat(centre, count, axis=0)) ** 2).sum(axis=1)
+    return centre, np.sqrt(np.maximum.reduceat(d2, starts[:-1]))
 
 
 def _cone_hits(centre, radius, nozzle, axis, na, nn, tan_half):
@@ -344,27 +354,21 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     perm, starts = _partition(p - origin, _CELL_POINTS)
     p, nrm = p[perm] - origin, nrm[perm]
     nozzle = nozzle - origin
-    n_cells = starts.size - 1
-    count = np.diff(starts)
-    centre = np.add.reduceat(p, starts[:-1], axis=0) / count[:, None]
-    radius = np.sqrt(np.maximum.reduceat(
-        ((p - np.repeat(centre, count, axis=0)) ** 2).sum(axis=1), starts[:-1]))
     na = np.einsum("kj,kj->k", nozzle, axis)
     nn = np.einsum("kj,kj->k", nozzle, nozzle)
-
-    chunk = max(1, _TILE_ELEMENTS // n_cells)
-    hit_cell, hit_sample = [], []
-    for k0 in range(0, dt.size, chunk):
-        k1 = min(k0 + chunk, dt.size)
-        k, c = np.nonzero(_cone_hits(centre, radius, nozzle[k0:k1], axis[k0:k1], na[k0:k1],
-                                     nn[k0:k1], gun.tan_half_angle))
-        hit_cell.append(c)
-        hit_sample.append(k + k0)
-    hit_cell = np.concatenate(hit_cell)
-    hit_sample = np.concatenate(hit_sample)
-    order = np.lexsort((hit_sample, hit_cell))              # by cell, samples ascending
-    hit_cell, hit_sample = hit_cell[order], hit_sample[order]
-    bounds = np.searchsorted(hit_cell, np.arange(n_cells + 1))
+    n_cells = starts.size - 1
+    centre, radius = _spheres(p, starts)
+    # Two-level culling: groups of neighbouring cells (consecutive kd-tree leaves) first, then
+    # the cells of each group against the samples that reached the group.
+    g_starts = np.append(starts[:-1:_GROUP_CELLS], n_points)
+    g_centre, g_radius = _spheres(p, g_starts)
+    n_groups = g_starts.size - 1
+    chunk = max(1, _TILE_ELEMENTS // dt.size)
+    group_samples = []
+    for g0 in range(0, n_groups, chunk):
+        hit = _cone_hits(g_centre[g0:g0 + chunk], g_radius[g0:g0 + chunk], nozzle, axis, na,
+                         nn, gun.tan_half_angle)
+        group_samples += [np.flatnonzero(h) for h in hit.T]
 
     ones = np.ones(n_points)
     pts_aug = np.vstack([p.T, ones, np.einsum("ij,ij->i", p, p)])         # (5, N)
@@ -374,29 +378,38 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     l2_aug = np.c_[-2.0 * nozzle, nn, ones]                               # (K, 5)
     w_aug = np.c_[nozzle, -ones]                                          # (K, 4)
 
-    work = float(np.sum(count * np.diff(bounds)))
-    loop = range(n_cells)
+    work = sum(float(ks.size) * (g_starts[g + 1] - g_starts[g])
+               for g, ks in enumerate(group_samples))                     # an upper bound
+    loop = range(n_groups)
     if work > _PBAR_ELEMENTS:
-        loop = pbar(loop, total=n_cells, desc="thickness", unit="cell")
-    for c in loop:
-        ks_all = hit_sample[bounds[c]:bounds[c + 1]]
-        if ks_all.size == 0:
+        loop = pbar(loop, total=n_groups, desc="thickness", unit="cell group")
+    for g in loop:
+        ks_group = group_samples[g]
+        if ks_group.size == 0:
             continue
-        a, b = starts[c], starts[c + 1]
-        cell_p, cell_n = pts_aug[:, a:b], nrm_aug[:, a:b]
-        step = max(1, _TILE_ELEMENTS // (b - a))
-        for j0 in range(0, ks_all.size, step):
-            ks = ks_all[j0:j0 + step]
-            rate = _tile_rate(gun, cell_p, cell_n, np.vstack([s_aug[ks], l2_aug[ks]]),
-                              w_aug[ks])
-            # Eq. 6: weight by dt and sum within each trajectory (ks is sorted, so are pops).
-            pk = pop[ks]
-            if pk[0] == pk[-1]:
-                out[pk[0], a:b] += dt[ks] @ rate
-            else:
-                rate *= dt[ks][:, None]
-                first = np.flatnonzero(np.r_[True, pk[1:] != pk[:-1]])
-                out[pk[first], a:b] += np.add.reduceat(rate, first, axis=0)
+        c0, c1 = g * _GROUP_CELLS, min((g + 1) * _GROUP_CELLS, n_cells)
+        fine = _cone_hits(centre[c0:c1], radius[c0:c1], nozzle[ks_group], axis[ks_group],
+                          na[ks_group], nn[ks_group], gun.tan_half_angle)
+        for c in range(c0, c1):
+            ks_all = ks_group[fine[:, c - c0]]          # ascending, so pops are sorted too
+            if ks_all.size == 0:
+                continue
+            a, b = starts[c], starts[c + 1]
+            cell_p, cell_n = pts_aug[:, a:b], nrm_aug[:, a:b]
+            step = max(1, _TILE_ELEMENTS // (b - a))
+            for j0 in range(0, ks_all.size, step):
+                ks = ks_all[j0:j0 + step]
+                rate = _tile_rate(gun, cell_p, cell_n, np.vstack([s_aug[ks], l2_aug[ks]]),
+                                  w_aug[ks])
+                # Eq. 6: weight by dt and sum within each trajectory of the population.
+                pk = pop[ks]
+                if pk[0] == pk[-1]:
+                    out[pk[0], a:b] += dt[ks] @ rate
+                else:
+                    rate *= dt[ks][:, None]
+                    first = np.flatnonzero(pk[1:] != pk[:-1]) + 1
+                    first = np.concatenate([[0], first])
+                    out[pk[first], a:b] += np.add.reduceat(rate, first, axis=0)
     out *= gun.rate_um_s * gun.height_m ** 2                # the constants of Eq. 5
     result = np.empty_like(out)
     result[:, perm] = out

@@ -264,3 +264,15 @@ def test_bad_gun_dicts_name_the_source(d, problem):
     with pytest.raises(InputError) as e:
         gun_from_dict(d, source="capture.json")
     assert e.value.path == "capture.json" and problem in e.value.problem, e.value.problem
+
+
+def test_progress_bar_path_gives_the_same_result(monkeypatch):
+    import spcp.deposition as dep
+
+    gun = GUNS["beta2"]
+    rng = np.random.default_rng(9)
+    pts, nrm = wavy_surface(1500, rng)
+    s = discretize(random_path(rng), step_m=5e-3)
+    quiet = thickness_um(gun, pts, nrm, s)
+    monkeypatch.setattr(dep, "_PBAR_ELEMENTS", 0)
+    np.testing.assert_array_equal(thickness_um(gun, pts, nrm, s), quiet)
