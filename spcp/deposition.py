@@ -152,6 +152,7 @@ class GaussianGun:
         """Profile / A from q = 1 + tan^2(theta), in place (hot loop of thickness_um)."""
         c = self.height_m ** 2 / self.sigma_m ** 2   # r^2 / sigma^2 = c (q - 1)
         q -= 1.0
+        np.maximum(q, 0.0, out=q)                  # behind the nozzle q = 0: keep exp finite
         cut = q > GAUSSIAN_CUT_SIGMAS ** 2 / c
         q *= -0.5 * c
         np.exp(q, out=q)
@@ -305,7 +306,8 @@ def _tile_rate(gun, cell_p, cell_n, samp_sl, samp_w):
     s, l2 = sl[:m], sl[m:]
     w = samp_w @ cell_n
     inv = np.zeros_like(s)
-    np.divide(1.0, s, out=inv, where=s > 0.0)        # behind the nozzle: no paint
+    # Behind the nozzle (s <= 0) no paint; the tiny floor only keeps 1/s^3 finite.
+    np.divide(1.0, s, out=inv, where=s > 1e-30)
     l2 *= inv
     l2 *= inv                                         # L^2 / s^2
     rate = gun._shape_of_sec2(l2)

@@ -163,6 +163,11 @@ def test_no_paint_behind_the_nozzle_or_on_faces_turned_away():
     np.testing.assert_array_equal(rate[0, 1:], 0.0)
     assert rate[0, 0] == pytest.approx(gun.rate_um_s)
     np.testing.assert_array_equal(thickness_um(gun, pts, nrm, fixed_spray(1.0))[1:], 0.0)
+    # A narrow cone far from its calibration height: exp() must not overflow behind the gun.
+    narrow = GaussianGun(rate_um_s=20.0, sigma_m=1e-3, height_m=1.0)
+    th = thickness_um(narrow, pts, nrm, fixed_spray(1.0))
+    assert np.isfinite(th).all() and th[0] > 0
+    np.testing.assert_array_equal(th[1:], 0.0)
 
 
 def wavy_surface(n, rng):
