@@ -200,3 +200,20 @@ def test_npz_bytes_roundtrip_and_fixed():
     with np.load(io.BytesIO(blob), allow_pickle=False) as z:
         assert sorted(z.files) == ["a", "b"]
         assert np.array_equal(z["a"], arrays["a"]) and z["a"].dtype == np.float32
+
+
+def test_noise_floor_function_and_figures(booth, tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from spcp.booth import noise_floor
+    from spcp.figures import booth as fb
+
+    nf = noise_floor(booth / "A" / "1-1")
+    assert nf["points"] > 100 and 0.01 < nf["rmse"] < 0.02 and nf["mre"] > 0
+    with pytest.raises(InputError, match="truth"):
+        noise_floor(tmp_path)
+    table = fb.experiments_table("A", booth / "A")
+    assert len(table) == 24 and table.painted_points.notna().sum() == 4
+    fig = fb.capture_views(booth / "B" / "2-1b")
+    assert len(fig.axes) >= 6 and all(ax.get_title() for ax in fig.axes[:6])

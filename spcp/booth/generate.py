@@ -25,7 +25,7 @@ from spcp.booth import protocols, spectra
 from spcp.booth.deposition import Spraying, realize, true_thickness_um
 from spcp.booth.paints import booth_paint
 from spcp.booth.render import render_srgb
-from spcp.booth.sensor import D435I, Camera, Scan, grid_step_px, scan, sense, _scene
+from spcp.booth.sensor import D435I, Camera, raycasting_scene, grid_step_px, scan, sense
 from spcp.booth.workpieces import Workpiece
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
@@ -168,6 +168,37 @@ def write_shot(shot: Shot, folder: Path, *, seed: int, camera: Camera = D435I) -
                          extra_files={"truth.npz": npz_bytes(shot.truth)})
 
 
+def noise_floor(folder: str | os.PathLike) -> dict:
+    """How well a perfect predictor could do on a booth capture (its noise floor).
+
+    Compares the noiseless painted color in ``truth.npz`` with the captured post colors over
+    the truly painted points (thickness > :data:`PAINTED_EPS_UM`).
+
+    Returns:
+        ``{"rmse": ..., "mre": ..., "points": n}``: RMSE with the Eq. 24 norm (the mean over
+        points of the squared RGB distance, rooted) and MRE as Eq. 25, colors in [0, 1].
+    Raises:
+        InputError: the folder has no readable ``truth.npz`` (not a booth capture).
+    """
+    from spcp.capture import load_cloud
+
+    folder = Path(folder)
+    path = folder / "truth.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            thick, truth = z["thickness_um"], z["painted_rgb"]
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+        raise InputError(path, "no readable booth truth (thickness_um, painted_rgb)") from None
+    post = load_cloud(folder / "post.ply")
+    if len(post) != len(thick):
+        raise InputError(path, f"{len(thick)} truth rows for {len(post)} post points")
+    painted = thick > PAINTED_EPS_UM
+    err = np.linalg.norm(post.colors[painted] - truth[painted], axis=1)
+    return {"rmse": float(np.sqrt(np.mean(err ** 2))),                       # Eq. 24
+            "mre": float(np.mean(err / np.linalg.norm(post.colors[painted], axis=1))),
+            "points": int(painted.sum())}
+
+
 def _select(group: str, only) -> list[protocols.Step]:
     all_steps = protocols.steps(group)
     if only is None:
@@ -230,7 +261,7 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
                                           "a capture is never overwritten")
     work = protocols.workpiece(group)
     step_px = grid_step_px(D435I, work, int(n))
-    scene = _scene(work)
+    scene = raycasting_scene(work)
     written = []
     for st in pbar(todo, total=len(todo), desc=f"booth {group}"):
         shot = simulate_step(st, work, step_px, seed=seed, scene=scene)

@@ -86,7 +86,8 @@ class Scan:
         return len(self.surface_m)
 
 
-def _scene(work: Workpiece):
+def raycasting_scene(work: Workpiece):
+    """An open3d ``RaycastingScene`` of the workpiece's mesh, to reuse across scans."""
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()
@@ -125,7 +126,7 @@ def raycast(camera: Camera, work: Workpiece, pixels: np.ndarray, scene=None) -> 
     """
     import open3d as o3d
 
-    scene = scene if scene is not None else _scene(work)
+    scene = scene if scene is not None else raycasting_scene(work)
     px = np.asarray(pixels, dtype=float).reshape(-1, 2)
     d = np.column_stack([(px[:, 0] - camera.cx) / camera.fx,
                          (px[:, 1] - camera.cy) / camera.fy, np.ones(len(px))])

@@ -2,6 +2,7 @@
 
 - :func:`paint_spectra`: measured masstones of the paints and the brushed base coats.
 - :func:`hiding_curves`: contrast ratio over black and white vs. film thickness (ISO 6504-1).
+- :func:`color_ramps`: the color of a paint over a base coat as the film grows.
 - :func:`capture_views`: one capture as camera images (pre, post, true thickness) and as
   shaded 3D views of the pre and post clouds.
 - :func:`lure_views`: the lure mesh, its raster and the capture sprayed with it (Fig. 14).
@@ -89,6 +90,33 @@ def hiding_curves(names: list[str] | None = None, *, max_um: float = 100.0):
     return fig
 
 
+def color_ramps(pairs: list[tuple[str, str]] | None = None, *, max_um: float = 80.0):
+    """Noiseless color of a paint film over a base coat as the film grows (Kubelka-Munk).
+
+    Args:
+        pairs: (base coat, paint) names, one strip each (default: Table 1's twelve pairs).
+        max_um: the thickest film shown, um.
+    Returns:
+        matplotlib Figure: one strip per pair, film thickness along x.
+    """
+    from spcp.booth.render import render_srgb
+
+    plt = _plt()
+    if pairs is None:
+        pairs = list(dict.fromkeys((b, p) for b, p, _ in protocols.TABLE_1))
+    x = np.linspace(0.0, max_um, 321)
+    strips = np.stack([render_srgb(spectra.base_coat(b), [(paints.booth_paint(p), x)])
+                       for b, p in pairs])
+    fig, ax = plt.subplots(figsize=(8, 0.32 * len(pairs) + 1.2))
+    ax.imshow(strips, aspect="auto", extent=(0, max_um, len(pairs) - 0.5, -0.5),
+              interpolation="nearest")
+    ax.set_yticks(range(len(pairs)), [f"{p} over {b}" for b, p in pairs], fontsize=8)
+    ax.set_xlabel("dry film thickness (um)")
+    ax.set_title("Painted color vs. film thickness (K-M over the base coat, D65, sRGB)")
+    fig.tight_layout()
+    return fig
+
+
 def _truth(folder: Path) -> dict | None:
     path = folder / "truth.npz"
     if not path.is_file():
@@ -138,19 +166,21 @@ def capture_views(folder: str | os.PathLike, *, azimuth_deg: float = 35.0,
                  title=f"{what} cloud, 3D view (az {azimuth_deg:g}, el {elevation_deg:g} deg)")
     ax = axes[1, 2]
     traj = cap.trajectory
-    uv = rnd.View.project(view, traj.position_m)
+    # Where the gun aims: each pose carried along its spray axis by the gun's height.
+    aim = traj.position_m + cap.meta.gun.height_m * traj.direction()
+    uv = view.project(aim)
     pts = view.project(cap.post.points_m)
     ax.scatter(pts[:, 0] * 1e3, pts[:, 1] * 1e3, s=1, c=cap.post.colors, rasterized=True)
-    on = np.append(traj.on[:-1], False)
     for i in range(len(traj) - 1):
-        ax.plot(uv[i:i + 2, 0] * 1e3, uv[i:i + 2, 1] * 1e3, color="k" if on[i] else "0.6",
-                ls="-" if on[i] else ":", lw=1.5)
+        on = bool(traj.on[i])
+        ax.plot(uv[i:i + 2, 0] * 1e3, uv[i:i + 2, 1] * 1e3, color="k" if on else "0.5",
+                ls="-" if on else ":", lw=1.5)
     ax.plot(uv[:, 0] * 1e3, uv[:, 1] * 1e3, "k.", ms=6)
     ax.invert_yaxis()
     ax.set_aspect("equal")
     ax.set_xlabel("camera x (mm)")
     ax.set_ylabel("camera y (mm)")
-    ax.set_title(f"nozzle path (solid: gun on), {traj.on_time_s():.1f} s on")
+    ax.set_title(f"aim of the gun (solid: on), {traj.on_time_s():.1f} s on")
     fig.suptitle(f"Capture {cap.meta.id}: {cap.meta.paint} over {cap.meta.base}, "
                  f"gun {100 * cap.meta.gun.height_m:g} cm")
     fig.tight_layout()
@@ -180,8 +210,8 @@ def lure_views(case: "protocols.LureCase | None" = None, folder: str | os.PathLi
     rgb = rnd.shade(base, work.normals, view)
     rnd.show(ax, view, rnd.render(view, work.points_m[front], rgb[front], fill_px=3),
              title=f"lure mesh ({len(work.triangles)} triangles) and raster")
-    uv = view.project(case.trajectory.position_m)
     traj = case.trajectory
+    uv = view.project(traj.position_m)
     for i in range(len(traj) - 1):
         on = bool(traj.on[i])
         ax.plot(uv[i:i + 2, 0] * 1e3, uv[i:i + 2, 1] * 1e3, color="k" if on else "0.5",
