@@ -167,8 +167,11 @@ def test_existing_captures_are_never_overwritten(tmp_path):
 @pytest.mark.parametrize("kwargs, problem", [
     ({"group": "C"}, "unknown booth group"),
     ({"only": ["1-99"]}, "unknown capture id"),
-    ({"points": 5}, "integer >= 10"),
-    ({"points": 2.5}, "integer >= 10"),
+    ({"points": 5}, "integer from 10"),
+    ({"points": 2.5}, "integer from 10"),
+    ({"points": 10 ** 8}, "integer from 10"),
+    ({"seed": -1}, "non-negative integer"),
+    ({"only": [" "]}, "no capture ids"),
 ])
 def test_bad_arguments_are_input_errors(tmp_path, kwargs, problem):
     args = {"group": "A", "out_dir": tmp_path / "x", "points": 200, **kwargs}

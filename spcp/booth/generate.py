@@ -33,6 +33,8 @@ from spcp.progress import pbar
 
 #: Default points per capture (about what the camera sees of the part at this pitch).
 DEFAULT_POINTS = {"A": 6000, "B": 6000, "lure": 8000}
+#: Most points per capture (a grid finer than the camera's pixels already at about 300,000).
+MAX_POINTS = 1_000_000
 #: Below this true thickness (um) a point counts as unpainted (for IoU and figures).
 PAINTED_EPS_UM = 0.01
 INDEX_COLUMNS = ("id", "base", "paint", "height_cm", "folder")
@@ -203,7 +205,9 @@ def _select(group: str, only) -> list[protocols.Step]:
     all_steps = protocols.steps(group)
     if only is None:
         return all_steps
-    wanted = [str(o).strip() for o in only]
+    wanted = [str(o).strip() for o in only if str(o).strip()]
+    if not wanted:
+        raise InputError("only", "no capture ids given")
     known = {s.id for s in all_steps} | {s.experiment for s in all_steps}
     unknown = [o for o in wanted if o not in known]
     if unknown:
@@ -242,15 +246,17 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
     Returns:
         The capture folders written, in protocol order.
     Raises:
-        InputError: unknown group or id, a bad point count, or a capture folder that
-            already exists (checked for all before anything is written).
+        InputError: unknown group or id, an empty ``only``, a bad point count or seed, or a
+            capture folder that already exists (checked for all before anything is written).
     """
     if group not in protocols.GROUPS:
         raise InputError("group", f"unknown booth group '{group}' "
                                   f"(use one of {', '.join(protocols.GROUPS)})")
     n = DEFAULT_POINTS[group] if points is None else points
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 10:
-        raise InputError("points", f"must be an integer >= 10, got {points!r}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 10 <= n <= MAX_POINTS:
+        raise InputError("points", f"must be an integer from 10 to {MAX_POINTS}, got {points!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise InputError("seed", f"must be a non-negative integer, got {seed!r}")
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(out, "not a folder")
@@ -259,6 +265,10 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
         if (out / st.id).exists():
             raise InputError(out / st.id, "capture folder already exists; "
                                           "a capture is never overwritten")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(out, f"cannot create the folder ({e.strerror or e})") from None
     work = protocols.workpiece(group)
     step_px = grid_step_px(D435I, work, int(n))
     scene = raycasting_scene(work)
