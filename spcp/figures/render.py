@@ -13,7 +13,7 @@ how a capture looks from the depth camera.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,8 @@ class View:
         pixel_m: pixel size, m.
         shape: (H, W) image size, pixels.
         axis_labels: names of the u and v axes (without units), for plots.
+        center_m: (3,) point the image coordinates are measured from, m, camera frame (zero
+            for the camera's own view, so that u, v are camera x, y).
     """
 
     right: np.ndarray
@@ -45,6 +47,7 @@ class View:
     pixel_m: float
     shape: tuple[int, int]
     axis_labels: tuple[str, str] = ("camera x", "camera y")
+    center_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def project(self, points_m: np.ndarray) -> np.ndarray:
         """Image-plane coordinates of points.
@@ -52,9 +55,10 @@ class View:
         Args:
             points_m: (N, 3) float, m, camera frame.
         Returns:
-            (N, 3) float, m: u (right), v (down), depth (along ``forward``).
+            (N, 3) float, m: u (right), v (down), depth (along ``forward``), from
+            ``center_m``.
         """
-        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3) - self.center_m
         return p @ np.stack([self.right, self.down, self.forward], axis=1)
 
     def extent_mm(self) -> tuple[float, float, float, float]:
@@ -118,7 +122,7 @@ def fit_view(*clouds_m: np.ndarray, azimuth_deg: float = 0.0, elevation_deg: flo
         *clouds_m: one or more (N_i, 3) float arrays, m, camera frame.
         azimuth_deg, elevation_deg: turn the view away from the camera's (see
             :func:`orbit_axes`); both 0 gives the camera's own view.
-        pixel_m: pixel size, m; None: 1.5 x the clouds' point spacing, made
+        pixel_m: pixel size, m; None: 1.5 x the coarsest cloud's point spacing, made
             coarser if needed so that the longer image side is at most ``max_px``.
         max_px: the longest image side, pixels, when ``pixel_m`` is None.
         margin_px: empty pixels around the framed points.
@@ -129,13 +133,18 @@ def fit_view(*clouds_m: np.ndarray, azimuth_deg: float = 0.0, elevation_deg: flo
     if len(pts) == 0:
         raise ValueError("fit_view needs at least one point")
     right, down, forward = orbit_axes(azimuth_deg, elevation_deg)
-    uv = pts @ np.stack([right, down], axis=1)
+    camera_view = azimuth_deg == 0 and elevation_deg == 0
+    # A turned view measures from the middle of the points: its u, v are not camera x, y.
+    center = np.zeros(3) if camera_view else 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    uv = (pts - center) @ np.stack([right, down], axis=1)
     lo, hi = uv.min(axis=0), uv.max(axis=0)
     span = float(np.max(hi - lo))
     if pixel_m is None:
         # 1.5 x the nearest-neighbour spacing: about one point per pixel for scattered points
-        # as well as for the sensor's grid, so that filling closes the few holes left.
-        pixel_m = 1.5 * point_spacing_m(pts, axes=np.stack([right, down], axis=1))
+        # as well as for the sensor's grid, so that filling closes the few holes left. Per
+        # cloud (two interleaved scans are each rendered alone), the coarsest one.
+        plane = np.stack([right, down], axis=1)
+        pixel_m = 1.5 * max(point_spacing_m(c, axes=plane) for c in clouds_m)
         if span > 0:
             pixel_m = max(pixel_m, span / max(1, max_px - 2 * margin_px))
         if pixel_m <= 0:
@@ -144,9 +153,8 @@ def fit_view(*clouds_m: np.ndarray, azimuth_deg: float = 0.0, elevation_deg: flo
         raise ValueError("pixel_m must be positive")
     w, h = (np.floor((hi - lo) / pixel_m).astype(int) + 1 + 2 * margin_px)
     origin = lo - margin_px * pixel_m
-    labels = (("camera x", "camera y") if azimuth_deg == 0 and elevation_deg == 0
-              else ("view u", "view v"))
-    return View(right, down, forward, origin, float(pixel_m), (int(h), int(w)), labels)
+    labels = ("camera x", "camera y") if camera_view else ("view u", "view v")
+    return View(right, down, forward, origin, float(pixel_m), (int(h), int(w)), labels, center)
 
 
 def render(view: View, points_m: np.ndarray, values: np.ndarray, *,
