@@ -189,3 +189,54 @@ def test_fig12_rows_and_shared_error_scale(trained):
     for r in info["rows"]:
         assert r["n"] > 0 and 0 <= r["rmse"] < 0.5 and r["de2000"] >= 0
     plt.close(fig)
+
+
+# --------------------------------------------------------------------------- Figs. 14-15
+@pytest.fixture(scope="module")
+def lure_trained(tmp_path_factory):
+    """A small booth lure capture and an SPCP-ANN trained two epochs on it."""
+    from spcp.booth import write_group
+    from spcp.capture import load_capture
+    from spcp.dataset import build_dataset
+    from spcp.palette import load_palette
+    from spcp.train import train_model
+
+    folder = write_group("lure", tmp_path_factory.mktemp("lure"), seed=0, points=900)[0]
+    cap = load_capture(folder)
+    df, norm = build_dataset([cap], seed=0)
+    model, _ = train_model("spcp-ann", df, norm, load_palette(), epochs=2, seed=0)
+    return cap, df, model
+
+
+def test_fig14_panels(lure_trained):
+    import matplotlib.pyplot as plt
+    from spcp.figures import lure
+
+    cap, df, model = lure_trained
+    fig, info = lure.fig14(cap, model, dataset_attrs=df.attrs["spcp"])
+    _axes_are_labelled(fig)
+    titles = [ax.get_title() for ax in fig.axes if ax.get_label() != "<colorbar>"]
+    assert [t[:3] for t in titles] == ["(a)", "(b)", "(c)", "(d)", "(e)", "(f)"]
+    f = next(ax for ax in fig.axes if ax.get_title().startswith("(f)"))
+    assert len(f.get_lines()[0].get_xdata()) == 2                 # two epochs of history
+    assert 0 < info["painted_points"] <= info["points"] == len(cap.post)
+    assert info["thickness_max_um"] > 0
+    plt.close(fig)
+
+
+def test_fig15_metrics_match_the_metrics_module(lure_trained):
+    import matplotlib.pyplot as plt
+    from spcp.figures import lure
+    from spcp.figures.predicted_vs_actual import surface
+    from spcp.metrics import color_metrics
+
+    cap, df, model = lure_trained
+    fig, info = lure.fig15(cap, model, dataset_attrs=df.attrs["spcp"])
+    _axes_are_labelled(fig)
+    s = surface(cap, model, dataset_attrs=df.attrs["spcp"])
+    wet = s.thickness_um > 0
+    ref = color_metrics(s.predicted_rgb[wet], cap.post.colors[wet])
+    assert info["rmse"] == pytest.approx(ref["rmse"]) and info["n"] == ref["n"]
+    # the painted rows are the dataset's rows (same gun, Eq. 7)
+    assert info["n"] == len(df)
+    plt.close(fig)
