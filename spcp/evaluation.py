@@ -61,15 +61,18 @@ def evaluate_model(model, df: pd.DataFrame, split: str | None = "test", *,
     return color_metrics(model.predict(X), Y)
 
 
-def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike]) -> np.ndarray:
-    """Noiseless painted color of each dataset row, from its capture's ``truth.npz``.
+def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
+                key: str = "painted_rgb") -> np.ndarray:
+    """A ``truth.npz`` array (per post point) for each dataset row, matched by coordinates.
 
     Args:
         df: dataset rows; ``capture`` names the capture id, ``x, y, z`` the post point.
         capture_dirs: booth capture folders (capture.json + post cloud + truth.npz).
+        key: ``"painted_rgb"`` (noiseless painted color, (N', 3)) or ``"thickness_um"``
+            (true film thickness, (N',)).
 
     Returns:
-        (len(df), 3) float64 true painted color, rows in ``df`` order.
+        (len(df), 3) or (len(df),) float64, rows in ``df`` order.
 
     Raises:
         InputError: a capture of ``df`` is not among the folders, has no truth.npz, or a row
@@ -83,7 +86,9 @@ def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike]) -> np.n
     for d in capture_dirs:
         cap = load_capture(d)
         by_id[cap.meta.id] = cap
-    truth = np.full((len(df), 3), np.nan)
+    if len(df) == 0:
+        raise InputError(None, "no dataset rows to match")
+    truth = None
     pos = np.arange(len(df))
     for cid, idx in df.groupby("capture", sort=False).indices.items():
         if cid not in by_id:
@@ -94,16 +99,20 @@ def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike]) -> np.n
         if not tpath.is_file():
             raise InputError(tpath, "no truth.npz (only booth captures have a noise floor)")
         with np.load(tpath, allow_pickle=False) as z:
-            painted = np.asarray(z["painted_rgb"], dtype=np.float64)
-        if painted.shape != (len(cap.post.points_m), 3):
-            raise InputError(tpath, f"painted_rgb has shape {painted.shape}, expected "
-                                    f"({len(cap.post.points_m)}, 3)")
+            if key not in z:
+                raise InputError(tpath, f"no array '{key}'")
+            values = np.asarray(z[key], dtype=np.float64)
+        if values.shape[0] != len(cap.post.points_m):
+            raise InputError(tpath, f"{key} has {values.shape[0]} rows, the post cloud "
+                                    f"{len(cap.post.points_m)} points")
+        if truth is None:
+            truth = np.full((len(df),) + values.shape[1:], np.nan)
         xyz = df.iloc[idx][["x", "y", "z"]].to_numpy(np.float64)
         dist, nearest = cKDTree(cap.post.points_m).query(xyz)
         if np.any(dist > MATCH_TOL_M):
             raise InputError(tpath, f"{int((dist > MATCH_TOL_M).sum())} dataset rows have no "
                                     f"post point at their coordinates")
-        truth[pos[idx]] = painted[nearest]
+        truth[pos[idx]] = values[nearest]
     return truth
 
 
@@ -117,3 +126,23 @@ def noise_floor(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
     rows = split_rows(df, split)
     truth = match_truth(rows, capture_dirs)
     return color_metrics(truth, rows[PAINTED_COLUMNS].to_numpy(np.float64))
+
+
+def with_true_thickness(df: pd.DataFrame, capture_dirs: list[str | os.PathLike]):
+    """Diagnostic: the dataset with the booth's *true* film thickness in place of the simulated
+    one (re-normalized by Eq. 11 over all rows).
+
+    A model trained on it shows how much of its error comes from the simulated thickness
+    (nominal gun vs the booth's true deposition) rather than from the model.
+
+    Returns:
+        (frame, Normalization) like ``spcp.dataset.build_dataset``.
+    """
+    from spcp.dataset import Normalization
+
+    t = match_truth(df, capture_dirs, "thickness_um")
+    norm = Normalization(float(t.min()), float(t.max()))
+    out = df.copy()
+    out["thickness_um"] = t
+    out["thickness_norm"] = norm.normalize(t)
+    return out, norm

@@ -222,3 +222,20 @@ def test_predict_command(small_capture, dataset_file, tmp_path, capsys):
     # never writes over a capture's own file
     assert main(["predict", str(model), str(cap), "--out", str(cap / "pre.ply")]) == 2
     assert "capture folder" in _one_error_line(capsys)
+
+
+def test_with_true_thickness_replaces_the_simulated_one(small_capture):
+    from spcp.capture import load_capture
+    from spcp.dataset import build_dataset
+    from spcp.evaluation import with_true_thickness
+
+    same = small_capture(id="tt-same", seed=4)
+    wider = small_capture(id="tt-wider", seed=4, radius_meta_m=0.07)
+    for cap, close in ((same, True), (wider, False)):
+        df, _ = build_dataset([load_capture(cap)], seed=0)
+        true_df, norm = with_true_thickness(df, [cap])
+        assert norm.thickness_min_um == true_df["thickness_um"].min()
+        assert true_df["thickness_norm"].max() == pytest.approx(1.0)
+        r = np.corrcoef(true_df["thickness_um"], df["thickness_um"])[0, 1]
+        assert (r > 0.99) if close else (r < 0.99)
+        assert true_df["painted_r"].equals(df["painted_r"])

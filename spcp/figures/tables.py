@@ -164,12 +164,14 @@ def fig13(results: dict[str, dict]):
     return fig
 
 
-def save_figure(fig, path: str | os.PathLike) -> Path:
+def save_figure(fig, path: str | os.PathLike, *, close: bool = True) -> Path:
+    """Write ``fig`` as PNG (atomic); close it unless a notebook still shows it."""
     import matplotlib.pyplot as plt
 
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=120)
-    plt.close(fig)
+    if close:
+        plt.close(fig)
     return Path(path)
 
 
@@ -215,7 +217,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
 
     Returns:
         The JSON-able result, also written to ``comparison.json``: ``group``, ``dataset``,
-        ``models`` (per kind: folder, n_parameters, lr, hyperparameters, history, seconds),
+        ``captures`` (folders, when known), ``models`` (per kind: folder, n_parameters, lr, hyperparameters, history, seconds),
         ``metrics`` (per kind: rmse, mre, de2000, n on the test split), ``noise_floor`` and
         ``noise_floor_val`` (or None), ``ranking`` (kinds by test RMSE), ``files``.
     """
@@ -239,6 +241,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
     result: dict = {"group": group, "dataset": str(dataset_path), "quick": bool(quick),
                     "seed": int(seed), "n_rows": {s: int((df["split"] == s).sum())
                                                  for s in ("train", "val", "test")},
+                    "captures": [str(d) for d in capture_dirs or []],
                     "models": {}, "metrics": {}, "noise_floor": None, "noise_floor_val": None}
     if capture_dirs:
         result["noise_floor"] = noise_floor(df, capture_dirs, "test")
