@@ -1,0 +1,348 @@
+"""Fast predicted color for fixed base colors: the model tabulated over thickness.
+
+While a trajectory is optimized (or edited) the base color and the paint of every point stay
+fixed; only the simulated thickness changes. :class:`Predictor` therefore asks the model once
+per distinct base color for its color at a ladder of thicknesses and afterwards answers any
+number of thickness fields (a whole population at once) by linear interpolation in that table.
+
+The ladder is placed where the model's color bends: nodes are added one at a time where
+linear interpolation of the model (for a few representative bases, on a fine grid) errs most.
+A Kubelka-Munk-like curve bends near zero thickness and saturates beyond the hiding
+thickness, so most nodes land in the first microns; a ReLU network's kinks get a node each.
+Measured against the model this is an order of magnitude more accurate than a fixed
+quadratic ladder of the same size (see docs/optimization.md).
+
+Several paint passes (a sequence of paints, each pass's predicted color the base of the next)
+tabulate jointly: the table of pass ``j`` is indexed by the thicknesses of passes ``1..j`` and
+interpolated multilinearly, so the color of a stack of layers is one table look-up too.
+
+:func:`predict_colors` is the direct (untabulated) path: features (Eq. 14) from base color,
+thickness normalized with the model's dataset ``Normalization`` (Eq. 11) and the paint's class,
+then ``model.predict``. The table is built with it and tested against it.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from spcp.errors import InputError
+from spcp.progress import pbar
+
+#: rows per model call while tabulating (bounds the feature matrix to a few tens of MB)
+_CHUNK_ROWS = 262_144
+#: tabulate every distinct base color directly up to this many model rows ...
+EXACT_ROWS = 200_000
+#: ... beyond that, on a lattice in RGB with this spacing, interpolated trilinearly
+RGB_STEP = 1.0 / 32.0
+#: fine grid (points, quadratically spaced) and representative bases for node placement
+_FINE = 1001
+_REPRESENTATIVES = 16
+#: the second node, as a share of the table's span: 0 is the bare base, any film from here
+#: on is the model's (``predict_painted`` switches from base to model at 0)
+_FIRST_FILM = 1e-9
+
+
+def _paint_class(model, paint: str | int) -> int:
+    if isinstance(paint, (int, np.integer)):
+        if not 0 <= int(paint) < model.n_classes:
+            raise InputError("paint", f"paint class {paint} outside [0, {model.n_classes})")
+        return int(paint)
+    return model.palette.code(paint, source="paint")
+
+
+def predict_colors(model, base_rgb: np.ndarray, thickness_um: np.ndarray,
+                   paint: str | int) -> np.ndarray:
+    """The model's painted color, directly (no table).
+
+    Uses the model's own ``predict_painted``: features (Eq. 14) with the thickness normalized
+    by the dataset's min/max (Eq. 11) and clipped to the training range (a film thicker than
+    any the model saw shows the color at the largest one), and the base color itself where
+    the thickness is 0.
+
+    Args:
+        model: a fitted ``spcp.models`` model.
+        base_rgb: (N, 3) base color in [0, 1].
+        thickness_um: (N,) simulated thickness, um.
+        paint: paint name (looked up in the model's palette) or class code.
+
+    Returns:
+        (N, 3) float64 predicted color in [0, 1].
+    """
+    if getattr(model, "normalization", None) is None:
+        raise InputError("model", "the model carries no thickness normalization")
+    code = _paint_class(model, paint)
+    base = np.asarray(base_rgb, dtype=np.float64).reshape(-1, 3)
+    t = np.asarray(thickness_um, dtype=np.float64).reshape(-1)
+    return np.asarray(model.predict_painted(base, t, code), dtype=np.float64)
+
+
+def _predict_rows(model, base: np.ndarray, nodes_um: np.ndarray, paint, bar) -> np.ndarray:
+    """(B, G, 3): the model at every (base, node) pair, in bounded chunks."""
+    g = len(nodes_um)
+    n_rows = len(base) * g
+    out = np.empty((n_rows, 3))
+    t_all = np.tile(nodes_um, len(base))
+    for lo in range(0, n_rows, _CHUNK_ROWS):
+        hi = min(n_rows, lo + _CHUNK_ROWS)
+        out[lo:hi] = predict_colors(model, base[np.arange(lo, hi) // g], t_all[lo:hi], paint)
+        if bar is not None:
+            bar.update(hi - lo)
+    return out.reshape(len(base), g, 3)
+
+
+def tabulate(model, base_rgb: np.ndarray, nodes_um: np.ndarray, paint: str | int, *,
+             rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS, bar=None) -> np.ndarray:
+    """The model's color for each base color at each tabulated thickness.
+
+    Few bases (``B * G <= exact_rows``) are tabulated directly. Many bases (a noisy capture,
+    or the colors a previous pass can leave) are tabulated on a lattice of spacing
+    ``rgb_step`` spanning their bounding box and interpolated trilinearly; whichever of the
+    two needs fewer model rows is used. The lattice keeps the cost independent of the number
+    of points; its error against the model is measured in ``tests/test_prediction.py``.
+
+    Args:
+        model: fitted model (see :func:`predict_colors`).
+        base_rgb: (B, 3) base colors in [0, 1].
+        nodes_um: (G,) thicknesses, um.
+        paint: paint name or class code.
+        rgb_step: lattice spacing, in color units.
+        exact_rows: the direct-tabulation budget, model rows.
+        bar: optional tqdm bar advanced by model rows.
+
+    Returns:
+        (B, G, 3) float64 colors.
+    """
+    base = np.asarray(base_rgb, dtype=np.float64)
+    g = len(nodes_um)
+    lo = np.floor(base.min(axis=0) / rgb_step) * rgb_step
+    n_ax = np.maximum(np.ceil((base.max(axis=0) - lo) / rgb_step - 1e-9).astype(int), 1) + 1
+    if len(base) * g <= exact_rows or int(np.prod(n_ax)) >= len(base):
+        return _predict_rows(model, base, nodes_um, paint, bar)
+    axes = [lo[i] + rgb_step * np.arange(n_ax[i]) for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    lattice = _predict_rows(model, grid, nodes_um, paint, bar).reshape(*n_ax, g, 3)
+    from scipy import sparse
+
+    u = (base - lo) / rgb_step
+    i = np.clip(np.floor(u).astype(np.int64), 0, n_ax - 2)
+    f = np.clip(u - i, 0.0, 1.0)
+    # trilinear weights as a sparse (B, lattice) matrix: 8 entries per base
+    cols, vals = [], []
+    for corner in range(8):
+        bits = [(corner >> a) & 1 for a in range(3)]
+        vals.append(np.prod([f[:, a] if bits[a] else 1.0 - f[:, a] for a in range(3)], axis=0))
+        cols.append(np.ravel_multi_index(tuple(i[:, a] + bits[a] for a in range(3)), n_ax))
+    W = sparse.csr_matrix((np.concatenate(vals), (np.tile(np.arange(len(base)), 8),
+                                                  np.concatenate(cols))),
+                          shape=(len(base), int(np.prod(n_ax))))
+    return np.asarray(W @ lattice.reshape(-1, g * 3)).reshape(len(base), g, 3)
+
+
+def adaptive_nodes(model, base_rgb: np.ndarray, paint: str | int, thickness_max_um: float,
+                   levels: int) -> np.ndarray:
+    """A ladder of ``levels`` thicknesses 0..max where linear interpolation errs least.
+
+    Greedy refinement on a fine grid (quadratically spaced, denser toward thin films): start
+    from the ends and repeatedly add the fine-grid thickness where the interpolated color of
+    the representative bases is farthest from the model's. The result follows the model's
+    bends, including a ReLU network's kinks (a node on a kink removes its error), and spends
+    few nodes where the color has saturated. The first node is 0 (the bare base color), the
+    second the grid's thinnest film (``_FIRST_FILM`` of the span).
+
+    Args:
+        model: fitted model; base_rgb: (R, 3) representative base colors.
+        paint: paint name or class code; thickness_max_um: the last node, um.
+        levels: number of nodes (>= 3).
+
+    Returns:
+        (levels,) float64 increasing thicknesses, first 0, last ``thickness_max_um``.
+    """
+    u = np.linspace(0.0, 1.0, _FINE) ** 2
+    t = thickness_max_um * (_FIRST_FILM + (1.0 - _FIRST_FILM) * u)
+    c = _predict_rows(model, np.asarray(base_rgb, dtype=np.float64), t, paint, None)
+    chosen = np.zeros(len(t), dtype=bool)
+    chosen[[0, -1]] = True
+    for _ in range(max(0, levels - 3)):  # a loop over nodes (tens), each vectorized
+        idx = np.flatnonzero(chosen)
+        j = np.clip(np.searchsorted(idx, np.arange(len(t)), side="right") - 1, 0,
+                    len(idx) - 2)
+        lo, hi = idx[j], idx[j + 1]
+        w = ((t - t[lo]) / (t[hi] - t[lo]))[None, :, None]
+        err = np.abs(c[:, lo] + w * (c[:, hi] - c[:, lo]) - c).max(axis=(0, 2))
+        err[chosen] = -1.0
+        if err.max() <= 0:
+            break
+        chosen[int(np.argmax(err))] = True
+    nodes = np.concatenate([[0.0], t[chosen]])
+    if len(nodes) < levels:  # a model linear in thickness: pad uniformly
+        extra = np.linspace(t[0], thickness_max_um, levels - len(nodes) + 2)[1:-1]
+        nodes = np.sort(np.concatenate([nodes, extra]))
+    nodes[-1] = thickness_max_um
+    return nodes
+
+
+def _representatives(colors: np.ndarray, k: int) -> np.ndarray:
+    """Up to ``k`` colors spread over the set (quantiles of brightness), deterministic."""
+    order = np.argsort(colors.sum(axis=1), kind="stable")
+    pick = order[np.unique(np.linspace(0, len(order) - 1, min(k, len(order))).astype(int))]
+    return colors[pick]
+
+
+class Predictor:
+    """Predicted color of fixed points as a function of their film thickness(es).
+
+    Args:
+        model: a fitted ``spcp.models`` model (see :func:`predict_colors`).
+        base_rgb: (N, 3) base (unpainted) color of every point, in [0, 1].
+        paints: one paint name, or a sequence of paints sprayed in order (passes).
+        thickness_max_um: the largest thickness tabulated, per pass (scalar or one per pass);
+            larger thicknesses are clamped to it.
+        levels: table nodes per pass; default 33 for one pass, 25 per pass for several.
+        rgb_step: lattice spacing in base-color space when the bases are too many to ask the
+            model about each one (see :func:`tabulate`).
+        exact_rows: ask the model about every base color directly up to this many rows.
+        show_progress: a progress bar while tabulating.
+
+    Calling it with ``thickness_um`` of shape (..., N) (one paint) or (L, ..., N) (L passes)
+    returns (..., N, 3) float32 colors.
+    """
+
+    def __init__(self, model, base_rgb: np.ndarray, paints: str | Sequence[str],
+                 *, thickness_max_um: float | Sequence[float], levels: int | None = None,
+                 rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS,
+                 show_progress: bool = True):
+        self.single = isinstance(paints, (str, int, np.integer))
+        self.paints = [paints] if self.single else list(paints)
+        if not self.paints:
+            raise InputError("paints", "no paint given")
+        n_pass = len(self.paints)
+        for p in self.paints:
+            _paint_class(model, p)  # unknown paint -> InputError before any work
+        base = np.asarray(base_rgb, dtype=np.float64)
+        if base.ndim != 2 or base.shape[1] != 3 or len(base) == 0:
+            raise InputError("base_rgb", f"need (N, 3) base colors, got {base.shape}")
+        if not np.all(np.isfinite(base)):
+            raise InputError("base_rgb", "base colors are not finite")
+        t_max = np.broadcast_to(np.asarray(thickness_max_um, dtype=np.float64), (n_pass,))
+        if not np.all(np.isfinite(t_max)) or np.any(t_max <= 0):
+            raise InputError("thickness_max_um", f"must be > 0, got {thickness_max_um}")
+        if levels is None:
+            levels = 33 if n_pass == 1 else 25
+        if levels < 3:
+            raise InputError("levels", f"need at least 3 table levels, got {levels}")
+        if not 0 < rgb_step <= 1:
+            raise InputError("rgb_step", f"must be in (0, 1], got {rgb_step}")
+        self.rgb_step = float(rgb_step)
+        self.exact_rows = int(exact_rows)
+        self.n_points = len(base)
+        self.levels = int(levels)
+        # one table row per distinct base color
+        self.base_unique, self.inverse = np.unique(base, axis=0, return_inverse=True)
+        self.inverse = self.inverse.reshape(-1).astype(np.int64)
+        self.nodes_um: list[np.ndarray] = []
+        self.table = self._tabulate(model, t_max, show_progress)  # (U, G, .., G, 3) float32
+        self._prepare_lookup()
+
+    def _tabulate(self, model, t_max: np.ndarray, show_progress: bool) -> np.ndarray:
+        u, g = len(self.base_unique), self.levels
+        colors = self.base_unique.astype(np.float64)  # (U * G^j, 3): bases of the next pass
+        reps = _representatives(colors, _REPRESENTATIVES)
+        bar = pbar(desc="tabulating colors", unit="row") if show_progress else None
+        try:
+            for j, paint in enumerate(self.paints):
+                nodes = adaptive_nodes(model, reps, paint, float(t_max[j]), g)
+                self.nodes_um.append(nodes)
+                nxt = tabulate(model, colors, nodes, paint, rgb_step=self.rgb_step,
+                               exact_rows=self.exact_rows, bar=bar)
+                # the next pass's representatives: this pass's colors over its ladder
+                reps = _representatives(_predict_rows(model, reps, nodes[::4], paint, None)
+                                        .reshape(-1, 3), _REPRESENTATIVES)
+                colors = nxt.reshape(-1, 3)
+        finally:
+            if bar is not None:
+                bar.close()
+        return colors.reshape((u,) + (g,) * len(self.paints) + (3,)).astype(np.float32)
+
+    def _prepare_lookup(self) -> None:
+        g = self.levels
+        # A uniform fine grid of cell indices finds any thickness's cell in O(1); a fine bin
+        # may hold a few node boundaries, stepped over after the look-up.
+        self._lut, self._lut_scale, self._lut_steps = [], [], []
+        for nodes in self.nodes_um:
+            width = np.diff(nodes)
+            n_bins = int(np.clip(np.ceil(nodes[-1] / max(width[width > 0].min(), 1e-12)),
+                                 g, 1 << 16))
+            edges = np.arange(n_bins) * (nodes[-1] / n_bins)
+            lut = np.clip(np.searchsorted(nodes, edges, side="right") - 1, 0, g - 2)
+            ends = np.clip(np.searchsorted(nodes, edges + nodes[-1] / n_bins, side="right")
+                           - 1, 0, g - 2)
+            self._lut.append(lut.astype(np.int32))
+            self._lut_scale.append(n_bins / nodes[-1])
+            self._lut_steps.append(int((ends - lut).max()))
+        self._nodes32 = [n.astype(np.float32) for n in self.nodes_um]
+        self._inv_w32 = [(1.0 / np.maximum(np.diff(n), 1e-12)).astype(np.float32)
+                         for n in self.nodes_um]
+        if self.single:  # per cell [c_i, c_i+1 - c_i]: one gather of 6 floats per point
+            t = self.table
+            self._coef = np.concatenate([t[:, :-1], t[:, 1:] - t[:, :-1]], axis=2) \
+                .reshape(-1, 6)
+
+    def _locate(self, j: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        nodes = self._nodes32[j]
+        tc = np.clip(t.astype(np.float32, copy=False), 0.0, nodes[-1])
+        b = np.minimum((tc * np.float32(self._lut_scale[j])).astype(np.int32),
+                       len(self._lut[j]) - 1)
+        i = self._lut[j][b]
+        for _ in range(self._lut_steps[j]):
+            i += (tc >= nodes[np.minimum(i + 1, self.levels - 1)]) & (i < self.levels - 2)
+        frac = np.clip((tc - nodes[i]) * self._inv_w32[j][i], 0.0, 1.0)
+        return i, frac
+
+    def __call__(self, thickness_um: np.ndarray) -> np.ndarray:
+        """Colors (..., N, 3) float32 for thickness (..., N) um, or (L, ..., N) for L passes."""
+        t = np.asarray(thickness_um)
+        if self.single:
+            t = t[None]
+        if t.ndim < 2 or t.shape[0] != len(self.paints) or t.shape[-1] != self.n_points:
+            raise ValueError(f"thickness shape {np.shape(thickness_um)} does not match "
+                             f"{len(self.paints)} pass(es) over {self.n_points} points")
+        lead = t.shape[1:-1]
+        flat = t.reshape(len(self.paints), -1, self.n_points)
+        out = self.colors_points_first(np.ascontiguousarray(flat.transpose(0, 2, 1)))
+        return np.ascontiguousarray(out.transpose(1, 0, 2)).reshape(lead + (self.n_points, 3))
+
+    def colors_points_first(self, thickness_um: np.ndarray) -> np.ndarray:
+        """The same look-up in points-major layout, for callers that keep it (the optimizer).
+
+        Args:
+            thickness_um: (L, N, P) um (L passes; L = 1 for one paint), C-contiguous.
+
+        Returns:
+            (N, P, 3) float32 colors. Walking the table point by point keeps each point's
+            block in cache while all P individuals read it (about twice as fast as (P, N)).
+        """
+        t = thickness_um
+        g = self.levels
+        n_pass = len(self.paints)
+        located = [self._locate(j, t[j]) for j in range(n_pass)]
+        row = self.inverse[:, None]
+        if self.single:
+            i, frac = located[0]
+            c = np.take(self._coef, row * (g - 1) + i, axis=0)
+            return c[..., :3] + frac[..., None] * c[..., 3:]
+        table = self.table.reshape(-1, 3)
+        stride = [g ** (n_pass - 1 - j) for j in range(n_pass)]
+        base_idx = row * g ** n_pass + sum(i * s for (i, _), s in zip(located, stride))
+        out = np.zeros(t.shape[1:] + (3,), dtype=np.float32)
+        for corner in range(2 ** n_pass):  # multilinear: 2 corners per pass
+            offset = 0
+            w = np.ones(t.shape[1:], dtype=np.float32)
+            for j, (_, frac) in enumerate(located):
+                if (corner >> j) & 1:
+                    offset += stride[j]
+                    w *= frac
+                else:
+                    w *= 1.0 - frac
+            out += w[..., None] * np.take(table, base_idx + offset, axis=0)
+        return out

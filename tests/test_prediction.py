@@ -1,0 +1,159 @@
+"""The color table (spcp.prediction.Predictor) against the model's direct prediction."""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import pytest
+
+from spcp.errors import InputError
+from spcp.prediction import Predictor, adaptive_nodes, predict_colors, tabulate
+
+#: Kubelka-Munk masstone reflectances (per RGB channel) of the synthetic paints
+MASSTONE = {"green": (0.10, 0.45, 0.12), "blue": (0.08, 0.12, 0.55)}
+T_MAX_UM = 40.0
+
+
+def km_rows(n: int, seed: int):
+    """A K-M-like dataset: random bases, one layer of green or blue, and some blue over green.
+
+    Returns (base (M, 3), thickness_um (M,), paint code (M,), painted (M, 3)).
+    """
+    from spcp.kubelka_munk import ks_from_r_inf, layer_reflectance
+    from spcp.palette import Palette
+
+    pal = Palette()
+    rng = np.random.default_rng(seed)
+    s = 0.12  # scattering, 1/um: hiding within about 20 um
+
+    def paint(name, base, t):
+        r_inf = np.asarray(MASSTONE[name])
+        return layer_reflectance(ks_from_r_inf(r_inf) * s, s, t[:, None], base)
+
+    base = rng.uniform(0.35, 0.98, (n, 3))
+    t = T_MAX_UM * rng.random(n) ** 1.5
+    names = rng.choice(["green", "blue"], n)
+    out = np.where((names == "green")[:, None], paint("green", base, t), paint("blue", base, t))
+    # blue over green-over-base, the second pass of a two-paint case
+    m = n // 3
+    t1 = T_MAX_UM * rng.random(m) ** 1.5
+    b2 = paint("green", base[:m], t1)
+    t2 = T_MAX_UM * rng.random(m) ** 1.5
+    base = np.vstack([base, b2])
+    t = np.concatenate([t, t2])
+    codes = np.concatenate([[pal.code(x) for x in names], np.full(m, pal.code("blue"))])
+    out = np.vstack([out, paint("blue", b2, t2)])
+    return base, t, codes, out
+
+
+@functools.lru_cache(maxsize=None)
+def km_model():
+    """A small MLP trained (through the models API) on :func:`km_rows`; cached per process."""
+    from spcp.dataset import Normalization
+    from spcp.models import make_model
+    from spcp.models.features import features
+    from spcp.palette import Palette
+
+    base, t, codes, y = km_rows(4000, seed=0)
+    norm = Normalization(0.0, T_MAX_UM)
+    pal = Palette()
+    X = features(base, norm.normalize(t), codes, pal.n_classes)
+    model = make_model("mlp", pal.n_classes, normalization=norm, palette=pal,
+                       hidden=[32, 32], lr=3e-3, batch_size=128)
+    n_val = len(X) // 8
+    model.fit(X[n_val:], y[n_val:].astype(np.float32), X[:n_val], y[:n_val].astype(np.float32),
+              epochs=12, seed=0)
+    return model
+
+
+@pytest.fixture(scope="module")
+def model():
+    return km_model()
+
+
+def _bases(n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return np.clip(np.array([0.85, 0.8, 0.7]) + 0.03 * rng.standard_normal((n, 3)), 0, 1)
+
+
+def _films(shape, rng) -> np.ndarray:
+    """Thicknesses over the table, denser toward thin films; none inside the first cell
+    (0 .. 1e-9 of the span, where the table blends the bare base into the model's thinnest
+    film)."""
+    return T_MAX_UM * np.maximum(rng.random(shape) ** 2, 1e-8)
+
+
+def test_table_matches_direct_prediction_one_pass(model):
+    base = _bases(300)
+    pred = Predictor(model, base, "green", thickness_max_um=T_MAX_UM, show_progress=False)
+    rng = np.random.default_rng(1)
+    t = _films((5, len(base)), rng)
+    direct = predict_colors(model, np.tile(base, (5, 1)), t.reshape(-1), "green")
+    err = np.abs(pred(t) - direct.reshape(5, -1, 3)).max(axis=-1)
+    print(f"one pass, {pred.levels} levels: |table - model| max {err.max():.2e}, "
+          f"99th percentile {np.percentile(err, 99):.2e}")
+    # the largest errors sit at the ReLU network's kinks, which linear interpolation rounds
+    assert err.max() < 1e-2 and np.percentile(err, 99) < 2e-3
+
+
+def test_table_matches_direct_prediction_two_passes(model):
+    base = _bases(120)
+    pred = Predictor(model, base, ["green", "blue"], thickness_max_um=T_MAX_UM,
+                     show_progress=False)
+    rng = np.random.default_rng(2)
+    t = _films((2, 3, len(base)), rng)
+    first = predict_colors(model, np.tile(base, (3, 1)), t[0].reshape(-1), "green")
+    direct = predict_colors(model, first, t[1].reshape(-1), "blue").reshape(3, -1, 3)
+    err = np.abs(pred(t) - direct).max(axis=-1)
+    print(f"two passes, {pred.levels}^2 levels: |table - model| max {err.max():.2e}, "
+          f"99th percentile {np.percentile(err, 99):.2e}")
+    assert err.max() < 3e-2 and np.percentile(err, 99) < 2e-2
+
+
+def test_lattice_tabulation_matches_direct(model):
+    """Many distinct bases go through an RGB lattice; it stays close to the model."""
+    base = _bases(2000, seed=3)
+    nodes = adaptive_nodes(model, base[:8], "blue", T_MAX_UM, 17)
+    direct = tabulate(model, base, nodes, "blue", exact_rows=10 ** 9)
+    lattice = tabulate(model, base, nodes, "blue", exact_rows=100, rgb_step=1 / 32)
+    err = np.abs(direct - lattice).max()
+    print(f"RGB lattice 1/32: max |lattice - model| = {err:.2e}")
+    assert err < 5e-3
+    assert not np.array_equal(direct, lattice)  # the lattice path did run
+
+
+def test_zero_thickness_is_the_base_and_beyond_max_saturates(model):
+    base = _bases(50)
+    pred = Predictor(model, base, "blue", thickness_max_um=T_MAX_UM, show_progress=False)
+    np.testing.assert_allclose(pred(np.zeros(len(base))), base, atol=1e-6)
+    np.testing.assert_allclose(pred(np.full(len(base), 3 * T_MAX_UM)),
+                               pred(np.full(len(base), T_MAX_UM)), atol=1e-6)
+
+
+def test_shapes_and_layouts_agree(model):
+    base = _bases(40)
+    pred = Predictor(model, base, "green", thickness_max_um=T_MAX_UM, show_progress=False)
+    t = np.random.default_rng(4).random((2, 3, len(base))) * T_MAX_UM
+    c = pred(t)
+    assert c.shape == (2, 3, len(base), 3) and c.dtype == np.float32
+    np.testing.assert_array_equal(c[1, 2], pred(t[1, 2]))
+    pf = pred.colors_points_first(np.ascontiguousarray(t.reshape(1, 6, -1).transpose(0, 2, 1)))
+    np.testing.assert_array_equal(pf.transpose(1, 0, 2).reshape(c.shape), c)
+    with pytest.raises(ValueError):
+        pred(np.zeros(len(base) + 1))
+
+
+def test_nodes_follow_the_bend(model):
+    nodes = adaptive_nodes(model, _bases(4), "green", 200.0, 33)
+    assert nodes[0] == 0 and nodes[-1] == 200.0 and np.all(np.diff(nodes) >= 0)
+    # the color changes in the first tens of microns and saturates after: nodes crowd there
+    assert np.count_nonzero(nodes < 50.0) > 16
+
+
+def test_bad_inputs(model):
+    with pytest.raises(InputError, match="unknown paint"):
+        Predictor(model, _bases(5), "chartreuse", thickness_max_um=10.0)
+    with pytest.raises(InputError):
+        Predictor(model, _bases(5), "green", thickness_max_um=-1.0)
+    with pytest.raises(InputError):
+        Predictor(model, np.zeros((0, 3)), "green", thickness_max_um=10.0)
