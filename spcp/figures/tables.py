@@ -140,6 +140,7 @@ def fig13(results: dict[str, dict]):
     The dotted line is the noise floor on the validation split when known.
     """
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     groups = list(results)
     fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4.2), squeeze=False)
@@ -154,6 +155,7 @@ def fig13(results: dict[str, dict]):
         if floor:
             ax.axhline(floor, color="gray", ls=":", label="noise floor (val)")
         ax.set_yscale("log")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("epoch")
         ax.set_ylabel("validation RMSE (Eq. 24, normalized RGB)")
         ax.set_title(f"Group {group}")
