@@ -17,6 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
+from spcp.errors import InputError
 from spcp.progress import pbar
 
 
@@ -159,8 +160,6 @@ def train_model(kind: str, df, normalization, palette, *, epochs: int | None = N
     arrays = split_arrays(df, palette.n_classes)
     for s in ("train", "val"):
         if arrays[s][0].shape[0] == 0:
-            from spcp.errors import InputError
-
             raise InputError(None, f"dataset has no '{s}' rows")
     model = make_model(kind, palette.n_classes, normalization=normalization, palette=palette,
                        **hyperparameters)

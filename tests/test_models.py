@@ -170,3 +170,10 @@ def test_refuses_unfitted_and_foreign_folders(tmp_path):
         m.save(capture)  # never write a model over someone's data
     with pytest.raises(InputError):
         make_model("gpt", 8)
+
+
+def test_cli_lists_every_kind():
+    from spcp.commands.train import KINDS
+    from spcp.figures.tables import ALL_KINDS
+
+    assert KINDS == MODEL_KINDS == ALL_KINDS

@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import argparse
 
+#: ``spcp.models.MODEL_KINDS``, repeated here so that building the parser does not import torch
+KINDS = ("spcp-ann", "mlp", "mlp-pso", "lr", "adaboost", "rf", "svr")
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from spcp.models import MODEL_KINDS
-
     parser.add_argument("dataset", metavar="DATASET", help="dataset Parquet (spcp ingest)")
-    parser.add_argument("--model", required=True, choices=MODEL_KINDS,
+    parser.add_argument("--model", required=True, choices=KINDS,
                         help="model kind (spcp-ann: the paper's network)")
     parser.add_argument("--out", required=True, metavar="MODEL_DIR",
                         help="model folder to write (new, or an earlier model folder)")
