@@ -26,10 +26,11 @@ ON_THRESHOLD = 0.5
 
 @dataclass(frozen=True)
 class Raster:
-    """A path over a surface, equally spaced in surface arc length.
+    """A path over a surface, sampled every few millimetres.
 
     Attributes:
-        anchor_m: (M, 3) float, metres, camera frame: points on (or between) surface slices.
+        anchor_m: (M, 3) float, metres, camera frame: points on (or between) surface slices,
+            a few millimetres apart (see :func:`slice_cloud`).
         normal: (M, 3) unit outward normals there; the gun sits along +normal and sprays along
             -normal.
         s_m: (M,) float, metres: arc length along the anchors, ``s_m[0] == 0``.
@@ -94,25 +95,33 @@ def _median_spacing(points: np.ndarray) -> float:
     return float(np.median(d[:, 1]))
 
 
-def _resample(poly: np.ndarray, nrm: np.ndarray, row: np.ndarray, step_m: float):
-    """Resample a polyline (and its normals, rows) at equal arc length ``step_m``."""
-    seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
-    s = np.concatenate([[0.0], np.cumsum(seg)])
-    keep = np.concatenate([[True], seg > 1e-12])
-    poly, nrm, row, s = poly[keep], nrm[keep], row[keep], s[keep]
-    n_out = max(2, int(np.ceil(s[-1] / step_m)) + 1)
-    s_new = np.linspace(0.0, s[-1], n_out)
-    anchor = np.stack([np.interp(s_new, s, poly[:, i]) for i in range(3)], axis=1)
-    normal = np.stack([np.interp(s_new, s, nrm[:, i]) for i in range(3)], axis=1)
+def _resample(poly: np.ndarray, nrm: np.ndarray, row: np.ndarray, step_m: float,
+              lever_m: float = 0.0):
+    """Resample a polyline (and its normals, rows) every ``step_m`` of |da| + lever |dn|.
+
+    With a lever the steps shrink where the normal turns, so that a nozzle ``lever_m`` above
+    the surface also moves at most about ``step_m`` from one anchor to the next.
+    """
+    da = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+    dn = np.linalg.norm(np.diff(nrm, axis=0), axis=1)
+    m = np.concatenate([[0.0], np.cumsum(da + lever_m * dn)])
+    keep = np.concatenate([[True], np.diff(m) > 1e-12])
+    poly, nrm, row, m = poly[keep], nrm[keep], row[keep], m[keep]
+    n_out = max(2, int(np.ceil(m[-1] / step_m)) + 1)
+    m_new = np.linspace(0.0, m[-1], n_out)
+    anchor = np.stack([np.interp(m_new, m, poly[:, i]) for i in range(3)], axis=1)
+    normal = np.stack([np.interp(m_new, m, nrm[:, i]) for i in range(3)], axis=1)
     normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
-    # A transition takes the row it leaves: the last source vertex at or before s_new.
-    idx = np.clip(np.searchsorted(s, s_new, side="right") - 1, 0, len(s) - 1)
+    # A transition takes the row it leaves: the last source vertex at or before m_new.
+    idx = np.clip(np.searchsorted(m, m_new, side="right") - 1, 0, len(m) - 1)
+    s_new = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(anchor, axis=0), axis=1))])
     return anchor, normal, s_new, row[idx]
 
 
 def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
                 step_m: float = 2e-3, sweep: np.ndarray | None = None,
-                bin_m: float | None = None, overrun_m: float = 0.0) -> Raster:
+                bin_m: float | None = None, overrun_m: float = 0.0,
+                lever_m: float = 0.0) -> Raster:
     """Slice a surface cloud with parallel planes into a boustrophedon raster (ref. [26]).
 
     The sweep direction (along each slice) defaults to the cloud's longest principal axis; the
@@ -120,7 +129,10 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     cloud, so every point lies within ``spacing_m / 2`` of a slice plane. Each slice is the
     band of points within ``spacing_m / 2`` of its plane, binned along the sweep (bins of
     ``bin_m``); a bin's anchor is its points' mean projected onto the plane, its normal their
-    mean normal. Slices alternate direction and are joined by straight transitions.
+    mean normal. Slices alternate direction and are joined by straight transitions. The path
+    is resampled every ``step_m`` of surface arc length, or, with a ``lever_m``, of
+    ``|d anchor| + lever_m |d normal|`` (finer where the surface turns, so that a nozzle
+    that far off the surface moves about ``step_m`` per anchor too).
 
     Args:
         points_m: (N, 3) float, metres, camera frame.
@@ -131,6 +143,8 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
         bin_m: bin length along a slice, metres; default max(step_m, 3 x point spacing).
         overrun_m: extend each slice beyond the cloud's edge by this much, metres (>= 0), so
             the spray starts and stops off the part.
+        lever_m: nozzle distance the spacing accounts for, metres (>= 0; typically the
+            largest height).
 
     Returns:
         The :class:`Raster`.
@@ -149,8 +163,9 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     for name, val in (("spacing_m", spacing_m), ("step_m", step_m)):
         if not (np.isfinite(val) and val > 0):
             raise InputError(name, f"must be > 0, got {val}")
-    if not (np.isfinite(overrun_m) and overrun_m >= 0):
-        raise InputError("overrun_m", f"must be >= 0, got {overrun_m}")
+    for name, val in (("overrun_m", overrun_m), ("lever_m", lever_m)):
+        if not (np.isfinite(val) and val >= 0):
+            raise InputError(name, f"must be >= 0, got {val}")
 
     centre = pts.mean(axis=0)
     _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
@@ -201,7 +216,7 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     if not polys:
         raise InputError("points_m", "no slice of the cloud has enough points")
     anchor, normal, s, row = _resample(np.vstack(polys), np.vstack(nrms), np.concatenate(rows),
-                                       step_m)
+                                       step_m, lever_m)
     return Raster(anchor, normal, s, row.astype(np.int64))
 
 

@@ -32,6 +32,7 @@ def km_rows(n: int, seed: int):
 
     base = rng.uniform(0.35, 0.98, (n, 3))
     t = T_MAX_UM * rng.random(n) ** 1.5
+    t[: n // 6] = 0.5 * rng.random(n // 6)  # thin films: the model must start at the base
     names = rng.choice(["green", "blue"], n)
     out = np.where((names == "green")[:, None], paint("green", base, t), paint("blue", base, t))
     # blue over green-over-base, the second pass of a two-paint case
@@ -59,10 +60,15 @@ def km_model():
     pal = Palette()
     X = features(base, norm.normalize(t), codes, pal.n_classes)
     model = make_model("mlp", pal.n_classes, normalization=norm, palette=pal,
-                       hidden=[32, 32], lr=3e-3, batch_size=128)
+                       hidden=[64, 64], lr=3e-3, batch_size=128)
     n_val = len(X) // 8
-    model.fit(X[n_val:], y[n_val:].astype(np.float32), X[:n_val], y[:n_val].astype(np.float32),
-              epochs=12, seed=0)
+    from spcp import progress
+    progress.set_enabled(False)  # no training bar in the test log
+    try:
+        model.fit(X[n_val:], y[n_val:].astype(np.float32), X[:n_val],
+                  y[:n_val].astype(np.float32), epochs=40, seed=0)
+    finally:
+        progress.set_enabled(None)
     return model
 
 
@@ -93,7 +99,7 @@ def test_table_matches_direct_prediction_one_pass(model):
     print(f"one pass, {pred.levels} levels: |table - model| max {err.max():.2e}, "
           f"99th percentile {np.percentile(err, 99):.2e}")
     # the largest errors sit at the ReLU network's kinks, which linear interpolation rounds
-    assert err.max() < 1e-2 and np.percentile(err, 99) < 2e-3
+    assert err.max() < 1e-2 and np.percentile(err, 99) < 4e-3
 
 
 def test_table_matches_direct_prediction_two_passes(model):

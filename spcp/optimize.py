@@ -1,0 +1,553 @@
+"""Spray-gun trajectory optimization on predicted color with NSGA-II (Sec. 4.5, Eq. 26).
+
+Given a workpiece, a target sample (how it should look) and an initial trajectory, find the
+trajectories that trade color error f1 against spray time f2 (Eq. 26). The problem is
+vectorized: pymoo hands the whole population to :class:`TrajectoryProblem`, which evaluates it
+with :meth:`spcp.objective.ColorObjective.evaluate` (all individuals' thickness in one matrix
+product, then one color-table look-up), locally or in fixed-size chunks on a Dask cluster.
+
+The run is seeded (the initial population is the initial trajectory plus uniform samples drawn
+from the seed; pymoo's operators draw from the same seed), so the same seed gives the same
+front, locally or on a cluster. Progress comes through a pymoo ``Callback`` (no history
+copies). :func:`choose` picks a solution from the front: the knee, or the lowest f1 within a
+spray-time budget. :func:`write_outputs` writes a run's files and :func:`run_lure_case` runs
+the booth's lure case (Figs. 16-18) end to end.
+"""
+from __future__ import annotations
+
+import contextlib
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+from pymoo.core.callback import Callback
+from pymoo.core.problem import Problem
+
+from spcp.errors import InputError
+from spcp.fileio import atomic_path
+from spcp.objective import Bounds, ColorObjective
+from spcp.progress import pbar
+
+
+def non_dominated(F: np.ndarray) -> np.ndarray:
+    """(S,) bool: rows of F (S, M) that no other row dominates (all <=, one <)."""
+    F = np.asarray(F, dtype=np.float64)
+    le = np.all(F[:, None, :] <= F[None, :, :], axis=2)
+    lt = np.any(F[:, None, :] < F[None, :, :], axis=2)
+    dominated = np.any(le & lt, axis=0)  # [i, j]: i dominates j
+    return ~dominated
+
+
+class _ChunkRunner:
+    """Evaluates a population chunk by chunk, locally or on a Dask cluster."""
+
+    def __init__(self, objective: ColorObjective, client=None):
+        self.objective = objective
+        self.client = client
+        self._remote = None
+        if client is not None:
+            # one copy of the tables per worker, sent once
+            self._remote = client.scatter(objective, broadcast=True, hash=False)
+
+    def __call__(self, X: np.ndarray) -> np.ndarray:
+        chunks = self.objective.chunks(X)
+        if self.client is None:
+            return np.vstack([self.objective._evaluate_chunk(c) for c in chunks])
+        futures = [self.client.submit(_evaluate_remote, self._remote, c, pure=False)
+                   for c in chunks]
+        return np.vstack(self.client.gather(futures))
+
+
+def _evaluate_remote(objective: ColorObjective, X: np.ndarray) -> np.ndarray:
+    return objective._evaluate_chunk(X)
+
+
+class TrajectoryProblem(Problem):
+    """Eq. 26 as a vectorized pymoo problem: ``F = [f1, f2]`` for the whole population.
+
+    Args:
+        objective: the :class:`spcp.objective.ColorObjective`.
+        client: optional ``dask.distributed.Client``; chunks of the population then run on
+            its workers (the same chunks, hence the same F, as locally).
+    """
+
+    def __init__(self, objective: ColorObjective, client=None):
+        super().__init__(n_var=objective.n_var, n_obj=2, xl=objective.xl, xu=objective.xu)
+        self.runner = _ChunkRunner(objective, client)
+        self.n_evaluations = 0
+        self.evaluation_s = 0.0
+
+    def _evaluate(self, X, out, *args, **kwargs):
+        t0 = time.perf_counter()
+        out["F"] = self.runner(np.asarray(X, dtype=np.float64))
+        self.evaluation_s += time.perf_counter() - t0
+        self.n_evaluations += len(X)
+
+    def __getstate__(self):  # pymoo may copy the problem; a Dask client does not travel
+        state = super().__getstate__()
+        state["runner"] = _ChunkRunner(self.runner.objective)
+        return state
+
+
+class ProgressCallback(Callback):
+    """A progress bar over generations and a small per-generation record.
+
+    ``records`` holds one dict per generation: ``gen``, ``n_eval``, ``f1_min`` (best color
+    error in the population) and ``f2_at_f1_min``.
+    """
+
+    def __init__(self, n_gen: int, show: bool = True):
+        super().__init__()
+        self.records: list[dict] = []
+        self.bar = pbar(total=n_gen, desc="NSGA-II", unit="gen") if show else None
+
+    def notify(self, algorithm) -> None:
+        F = algorithm.pop.get("F")
+        i = int(np.argmin(F[:, 0]))
+        self.records.append({"gen": int(algorithm.n_gen), "n_eval": int(algorithm.evaluator.n_eval),
+                             "f1_min": float(F[i, 0]), "f2_at_f1_min": float(F[i, 1])})
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(f1=f"{F[i, 0]:.4f}")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def choose(F: np.ndarray, *, time_budget_s: float | None = None) -> int:
+    """Index of the chosen solution of a front F (S, 2) = [f1, f2].
+
+    With a budget: the lowest f1 among solutions with f2 <= budget (the fastest one if none
+    fits). Otherwise the knee: after scaling both objectives to [0, 1] over the front, the
+    solution farthest below the line through the two extremes.
+    """
+    F = np.asarray(F, dtype=np.float64)
+    if time_budget_s is not None:
+        ok = np.flatnonzero(F[:, 1] <= time_budget_s)
+        if ok.size == 0:
+            return int(np.argmin(F[:, 1]))
+        return int(ok[np.argmin(F[ok, 0])])
+    if len(F) <= 2:
+        return int(np.argmin(F[:, 0]))
+    lo, hi = F.min(axis=0), F.max(axis=0)
+    G = (F - lo) / np.where(hi > lo, hi - lo, 1.0)
+    a, b = G[np.argmin(G[:, 0])], G[np.argmin(G[:, 1])]  # best f1, best f2
+    d = b - a
+    if np.linalg.norm(d) == 0:
+        return int(np.argmin(F[:, 0]))
+
+    def side(p: np.ndarray) -> np.ndarray:  # signed distance from the chord a -> b
+        return (d[0] * (p[..., 1] - a[1]) - d[1] * (p[..., 0] - a[0])) / np.linalg.norm(d)
+
+    toward_ideal = np.sign(side(np.zeros(2))) or 1.0
+    return int(np.argmax(toward_ideal * side(G)))
+
+
+@dataclass(frozen=True)
+class OptimizationResult:
+    """The outcome of one NSGA-II run.
+
+    Attributes:
+        X: (S, n_var) the non-dominated solutions, by increasing spray time.
+        F: (S, 2) their [f1, f2] (color RMS, spray time in s).
+        x_initial: (n_var,) the initial trajectory's decision vector; F_initial: its (2,).
+        chosen: index into X / F of the chosen solution (:func:`choose`).
+        n_evaluations: individuals evaluated; wall_s: the run's seconds (tables excluded);
+        evaluation_s: seconds spent evaluating.
+        history: per-generation records (:class:`ProgressCallback`).
+        seed: the seed.
+    """
+
+    X: np.ndarray
+    F: np.ndarray
+    x_initial: np.ndarray
+    F_initial: np.ndarray
+    chosen: int
+    n_evaluations: int
+    wall_s: float
+    evaluation_s: float
+    history: list = field(default_factory=list)
+    seed: int = 0
+
+    @property
+    def x_chosen(self) -> np.ndarray:
+        return self.X[self.chosen]
+
+    @property
+    def F_chosen(self) -> np.ndarray:
+        return self.F[self.chosen]
+
+    @property
+    def evaluations_per_s(self) -> float:
+        return self.n_evaluations / max(self.wall_s, 1e-9)
+
+
+def _check_run_args(pop_size: int, n_gen: int) -> None:
+    if isinstance(pop_size, bool) or int(pop_size) != pop_size or pop_size < 4:
+        raise InputError("--pop", f"population must be an integer >= 4, got {pop_size}")
+    if isinstance(n_gen, bool) or int(n_gen) != n_gen or n_gen < 1:
+        raise InputError("--gens", f"generations must be an integer >= 1, got {n_gen}")
+
+
+def initial_population(objective: ColorObjective, x0: np.ndarray, pop_size: int,
+                       seed: int) -> np.ndarray:
+    """(pop_size, n_var): the initial trajectory, then individuals uniform in the bounds.
+
+    The sample's painted area lies within what the initial raster reaches, so every second
+    random individual keeps the initial trajectory's gun state only on a random share
+    (10-60 %) of the control points and has the gun off (confidence < 0.5) elsewhere;
+    heights and speeds stay uniform. Drawn from ``seed`` alone.
+    """
+    rng = np.random.default_rng(seed)
+    n = pop_size - 1
+    X = objective.xl + rng.random((n, objective.n_var)) * (objective.xu - objective.xl)
+    conf = objective.confidence_index
+    keep = rng.random((n, conf.size)) < rng.uniform(0.1, 0.6, size=(n, 1))
+    sparse = np.where(keep, x0[conf], 0.5 * rng.random((n, conf.size)))
+    X[1::2, conf] = sparse[1::2]
+    return np.vstack([x0, X])
+
+
+def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int = 100,
+             n_gen: int = 100, seed: int = 0, client=None, time_budget_s: float | None = None,
+             show_progress: bool = True) -> OptimizationResult:
+    """Solve Eq. 26 with NSGA-II, starting from an initial trajectory.
+
+    Args:
+        objective: the problem's objectives and bounds.
+        x_initial: (n_var,) decision vector of the initial trajectory (clipped to the bounds);
+            it is one member of the initial population (see :func:`initial_population`).
+        pop_size: NSGA-II population (and offspring per generation).
+        n_gen: generations (the initial population counts as the first).
+        seed: the random seed; the same seed gives the same front.
+        client: optional Dask client (see :class:`TrajectoryProblem`).
+        time_budget_s: pick the lowest f1 within this spray time instead of the knee.
+        show_progress: a progress bar over generations.
+
+    Returns:
+        The :class:`OptimizationResult`.
+    """
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.optimize import minimize
+
+    _check_run_args(pop_size, n_gen)
+    x0 = np.clip(np.asarray(x_initial, dtype=np.float64).reshape(-1), objective.xl,
+                 objective.xu)
+    if x0.shape != (objective.n_var,):
+        raise InputError("trajectory", f"initial decision vector has {x0.size} values, "
+                                       f"expected {objective.n_var}")
+    init = initial_population(objective, x0, int(pop_size), seed)
+    problem = TrajectoryProblem(objective, client)
+    callback = ProgressCallback(int(n_gen), show_progress)
+    t0 = time.perf_counter()
+    try:
+        res = minimize(problem, NSGA2(pop_size=int(pop_size), sampling=init,
+                                      eliminate_duplicates=True),
+                       ("n_gen", int(n_gen)), seed=int(seed), callback=callback,
+                       verbose=False, copy_algorithm=False)
+    finally:
+        callback.close()
+    wall = time.perf_counter() - t0
+    X = np.atleast_2d(res.X)
+    F = np.atleast_2d(res.F)
+    keep = non_dominated(F)
+    X, F = X[keep], F[keep]
+    _, first = np.unique(F, axis=0, return_index=True)
+    first = np.sort(first)
+    X, F = X[first], F[first]
+    order = np.lexsort((F[:, 0], F[:, 1]))
+    X, F = X[order], F[order]
+    F0 = objective.evaluate(x0[None])[0]
+    return OptimizationResult(X, F, x0, F0, choose(F, time_budget_s=time_budget_s),
+                              problem.n_evaluations, wall, problem.evaluation_s,
+                              callback.records, int(seed))
+
+
+def run_from(objective: ColorObjective, x: np.ndarray, *, generations: int = 10,
+             seed: int = 0, pop_size: int = 40) -> tuple[np.ndarray, np.ndarray]:
+    """A short NSGA-II run seeded with ``x`` (for the editor's "optimize" button).
+
+    Returns:
+        X (S, n_var) and F (S, 2) of the final non-dominated front.
+    """
+    res = optimize(objective, x, pop_size=pop_size, n_gen=generations, seed=seed,
+                   show_progress=True)
+    return res.X, res.F
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None,
+                *, processes: bool = True) -> Iterator[object]:
+    """A Dask client for the run: a scheduler's address, a LocalCluster, or None.
+
+    Args:
+        scheduler: address of a running scheduler (``tcp://host:8786``).
+        workers: start a LocalCluster with this many single-threaded workers instead.
+        processes: LocalCluster workers as processes (True) or threads.
+
+    Yields:
+        A ``dask.distributed.Client``, or None when neither is given.
+    """
+    if scheduler and workers:
+        raise InputError("--scheduler", "give either --scheduler or --workers, not both")
+    if not scheduler and not workers:
+        yield None
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="10s")
+        except (OSError, TimeoutError, ValueError) as e:
+            raise InputError("--scheduler", f"cannot reach Dask scheduler {scheduler} "
+                                            f"({e.__class__.__name__})") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    if int(workers) < 1:
+        raise InputError("--workers", f"need at least 1 worker, got {workers}")
+    with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
+                      dashboard_address=None) as cluster, Client(cluster) as client:
+        yield client
+
+
+def _pareto_frame(case, res: OptimizationResult):
+    import pandas as pd
+
+    cols = []
+    for j, p in enumerate(case.objective.passes):
+        pre = "" if len(case.objective.passes) == 1 else f"pass{j + 1}_{p.paint}_"
+        k = p.path.n_control
+        cols += [f"{pre}{name}_{i + 1}" for name in ("height_m", "speed_m_s", "conf")
+                 for i in range(k)]
+    df = pd.DataFrame(res.X, columns=cols)
+    df.insert(0, "f2", res.F[:, 1])
+    df.insert(0, "f1", res.F[:, 0])
+    return df
+
+
+def write_outputs(out_dir, case, res: OptimizationResult, *, title: str = "optimization",
+                  figure_stem: str = "fig17_before_after", extra: dict | None = None,
+                  figures: bool = True) -> dict:
+    """Write a run's files: pareto.csv, best_trajectory*.csv, figures and summary.json.
+
+    ``pareto.csv`` has columns f1, f2, then the decision vector (``height_m_k``,
+    ``speed_m_s_k``, ``conf_k``; prefixed ``passJ_<paint>_`` when there are several passes).
+    ``best_trajectory.csv`` is the chosen solution's first pass in trajectory.csv format;
+    further passes go to ``best_trajectory_pass2.csv``, ... (a pass whose gun never opens
+    has no file).
+
+    Returns:
+        The summary dict (also written to summary.json).
+    """
+    import json
+
+    from spcp.fileio import write_text
+    from spcp.figures import optimization as figs
+    from spcp.figures import render
+
+    out = Path(out_dir)
+    if (out / "capture.json").exists():
+        raise InputError(out, "is a capture folder; write the optimization elsewhere")
+    out.mkdir(parents=True, exist_ok=True)
+    obj = case.objective
+    with atomic_path(out / "pareto.csv") as tmp:
+        _pareto_frame(case, res).to_csv(tmp, index=False, float_format="%.9g")
+    names = {}
+    best = case.trajectories(res.x_chosen)
+    for j, (p, traj) in enumerate(zip(obj.passes, best)):
+        name = "best_trajectory.csv" if j == 0 else f"best_trajectory_pass{j + 1}.csv"
+        if traj is not None:
+            traj.to_csv(out / name)
+        names[f"{j + 1}:{p.paint}"] = name if traj is not None else None
+    written = []
+    if figures:
+        import matplotlib.pyplot as plt
+
+        _, c0, _ = obj.simulate(res.x_initial[None])
+        _, c1, _ = obj.simulate(res.x_chosen[None])
+        fig = figs.pareto_front([res], [title])
+        written += render.save(fig, out / "fig16_pareto.png", svg=False)
+        plt.close(fig)
+        fig = figs.before_after(obj.points_m, obj.base_rgb, obj.target_rgb, c0[0], c1[0],
+                                title=title, f_initial=res.F_initial, f_optimized=res.F_chosen,
+                                initial_paths=case.aim_paths(res.x_initial),
+                                optimized_paths=case.aim_paths(res.x_chosen))
+        written += render.save(fig, out / f"{figure_stem}.png", svg=False)
+        plt.close(fig)
+    summary = {
+        "initial": {"f1": float(res.F_initial[0]), "f2": float(res.F_initial[1])},
+        "chosen": {"f1": float(res.F_chosen[0]), "f2": float(res.F_chosen[1])},
+        "evaluations": int(res.n_evaluations),
+        "evaluations_per_s": float(res.evaluations_per_s),
+        "wall_s": float(res.wall_s),
+        "front_size": int(len(res.F)),
+        "best_f1": float(res.F[:, 0].min()),
+        "seed": int(res.seed),
+        "paints": [p.paint for p in obj.passes],
+        "n_points": int(len(obj.points_m)),
+        "n_samples": [int(p.path.n_samples) for p in obj.passes],
+        "n_control": [int(p.path.n_control) for p in obj.passes],
+        "trajectories": names,
+        "target_match_median_mm": float(1e3 * np.median(case.target_distance_m)),
+        "figures": [p.name for p in written],
+        **(extra or {}),
+    }
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+#: a point counts as painted where its color is this far (RGB distance, 0-1) from the base
+PAINTED_DELTA = 0.1
+
+
+def painted_mask(colors: np.ndarray, base_rgb: np.ndarray,
+                 delta: float = PAINTED_DELTA) -> np.ndarray:
+    """(N,) bool: points whose color differs from the base by more than ``delta``."""
+    return np.linalg.norm(np.asarray(colors) - np.asarray(base_rgb), axis=-1) > delta
+
+
+def region_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two (N,) bool masks (1 when both are empty)."""
+    a, b = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 1.0
+
+
+#: The lure cases of Figs. 17-18: each is the sample's paint passes, every pass a booth lure
+#: raster (keywords of ``spcp.booth.protocols.lure_raster``).
+LURE_CASES: dict[str, tuple[tuple[str, dict], ...]] = {
+    # case 1: the booth's own L-1 spraying, green over the back of the front part
+    "case1": (("green", {}),),
+    # case 2: green over the back, then blue along the top: a dark back over the white belly
+    # with a green gradient between
+    "case2": (("green", {"x_range_m": (-0.065, 0.045), "dorsal_m": (0.022, 0.010)}),
+              ("blue", {"x_range_m": (-0.065, 0.045), "dorsal_m": (0.030,)})),
+}
+LURE_BOUNDS = Bounds(height_m=(0.05, 0.14), speed_m_s=(0.03, 0.30))
+
+
+def lure_sample(case: str, *, n_points: int = 20000, seed: int = 0) -> dict:
+    """The booth's lure as the camera sees it, before and after a case's sample spraying.
+
+    Returns:
+        dict with ``points_m`` (N, 3) measured points, ``base_rgb`` and ``target_rgb`` (N, 3)
+        measured colors before and after (8-bit levels / 255), ``thickness_um`` (N, L) the
+        true film of each pass, ``paints`` and ``trajectories`` (the sample's passes) and
+        ``gun`` (the booth's nominal gun).
+    """
+    from spcp.booth import protocols
+    from spcp.booth.deposition import realize
+    from spcp.booth.generate import layer_thickness_um, surface_colors
+    from spcp.booth.sensor import D435I, grid_step_px, scan, sense
+    from spcp.booth.workpieces import lure
+
+    if case not in LURE_CASES:
+        raise InputError("case", f"unknown lure case {case!r} (use {', '.join(LURE_CASES)})")
+
+    def rng(what: str) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([int(seed), len(what),
+                                                             sum(map(ord, what)), 8]))
+
+    work = lure()
+    surf = scan(D435I, work, grid_step_px(D435I, work, int(n_points)), rng("scan"))
+    passes = LURE_CASES[case]
+    trajs = [protocols.lure_raster(work, **kw) for _, kw in passes]
+    sprayings = [realize(p, tr, rng(f"spray{j}{case}")) for j, ((p, _), tr) in
+                 enumerate(zip(passes, trajs))]
+    thick = layer_thickness_um(sprayings, surf.surface_m, surf.normals)
+    base = surface_colors(protocols.LURE_COAT, [], thick)
+    painted = surface_colors(protocols.LURE_COAT, sprayings, thick)
+    pts, base8 = sense(D435I, surf.surface_m, base, rng("pre" + case))
+    _, post8 = sense(D435I, surf.surface_m, painted, rng("post" + case))
+    return {"points_m": pts, "base_rgb": base8 / 255.0, "target_rgb": post8 / 255.0,
+            "thickness_um": thick, "paints": [p for p, _ in passes], "trajectories": trajs,
+            "gun": protocols.nominal_gun(protocols.LURE_HEIGHT_M)}
+
+
+def run_lure_case(out_dir, *, model_dir, quick: bool = False, seed: int = 0,
+                  cases: tuple[str, ...] = ("case1", "case2"), pop_size: int | None = None,
+                  n_gen: int | None = None, n_points: int | None = None,
+                  show_progress: bool = True) -> dict:
+    """The lure optimization cases end to end: Figs. 16-18 and one folder per case.
+
+    For each case the booth paints a sample on the lure (:func:`lure_sample`); the
+    optimizer starts from the slicing raster of the whole visible flank, gun on everywhere
+    (which does not match the sample's painted area), and NSGA-II searches Eq. 26. The chosen
+    solution is the lowest f1 that sprays no longer than the initial raster. The painted
+    region (color more than ``PAINTED_DELTA`` from the base) of the prediction is compared
+    with the sample's (IoU).
+
+    Args:
+        out_dir: output folder (``fig16_pareto.png``, ``fig17_before_after.png``,
+            ``fig18_before_after.png``, ``<case>/`` with each run's files, ``summary.json``).
+        model_dir: trained model folder (must know the cases' paints: green and blue).
+        quick: a small run (fewer points, population 32, 12 generations).
+        seed: the seed of the booth and of NSGA-II.
+        cases, pop_size, n_gen, n_points: override the defaults (100, 100, 20000).
+
+    Returns:
+        ``{"cases": {case: summary}, "figures": [paths]}``.
+    """
+    import json
+
+    import matplotlib.pyplot as plt
+
+    from spcp.capture import estimate_normals
+    from spcp.fileio import write_text
+    from spcp.figures import optimization as figs
+    from spcp.figures import render
+    from spcp.models import load_model
+    from spcp.objective import prepare
+
+    model = load_model(model_dir)
+    pop = pop_size or (32 if quick else 100)
+    gens = n_gen or (12 if quick else 100)
+    npts = n_points or (6000 if quick else 20000)
+    out = Path(out_dir)
+    summaries, results, written = {}, [], []
+    for i, name in enumerate(cases):
+        sample = lure_sample(name, n_points=npts, seed=seed)
+        pts = sample["points_m"]
+        nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
+        t0 = time.perf_counter()
+        case = prepare(model, pts, nrm, sample["base_rgb"], pts, sample["target_rgb"],
+                       sample["paints"], sample["gun"], bounds=LURE_BOUNDS, n_control=24,
+                       spacing_m=0.010, step_m=1.5e-3, show_progress=show_progress)
+        setup_s = time.perf_counter() - t0
+        f0 = case.objective.evaluate(case.x_initial[None])[0]
+        res = optimize(case.objective, case.x_initial, pop_size=pop, n_gen=gens, seed=seed,
+                       time_budget_s=float(f0[1]), show_progress=show_progress)
+        obj = case.objective
+        _, c_opt, _ = obj.simulate(res.x_chosen[None])
+        _, c_init, _ = obj.simulate(res.x_initial[None])
+        # the painted region by color (the sample's true film is only known here, not to
+        # the optimizer: its >= 1 um region is the reference)
+        truth = sample["thickness_um"].sum(axis=1) >= 1.0
+        target = painted_mask(obj.target_rgb, obj.base_rgb)
+        extra = {"case": name, "setup_s": setup_s, "painted_delta": PAINTED_DELTA,
+                 "iou_initial": region_iou(target, painted_mask(c_init[0], obj.base_rgb)),
+                 "iou_chosen": region_iou(target, painted_mask(c_opt[0], obj.base_rgb)),
+                 "iou_target_vs_true_film": region_iou(target, truth)}
+        fig_no = 17 + i
+        summaries[name] = write_outputs(out / name, case, res, extra=extra,
+                                        title=f"Fig. {fig_no}: lure {name} "
+                                              f"({' then '.join(sample['paints'])})",
+                                        figure_stem=f"fig{fig_no}_before_after")
+        results.append(res)
+        src = out / name / f"fig{fig_no}_before_after.png"
+        dst = out / f"fig{fig_no}_before_after.png"
+        with atomic_path(dst) as tmp:
+            tmp.write_bytes(src.read_bytes())
+        written.append(dst)
+    fig = figs.pareto_front(results, [f"lure {c}" for c in cases])
+    written += render.save(fig, out / "fig16_pareto.png", svg=False)
+    plt.close(fig)
+    summary = {"cases": summaries, "figures": [str(p) for p in written]}
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary

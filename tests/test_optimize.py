@@ -1,0 +1,241 @@
+"""Eq. 26 and its NSGA-II solution: tables vs. direct evaluation, fronts, seeds, Dask, CLI."""
+from __future__ import annotations
+
+import functools
+import json
+
+import numpy as np
+import pytest
+
+from spcp.cli import main
+from spcp.errors import InputError
+from spcp.objective import Bounds, DepositionTable, prepare
+from spcp.optimize import (choose, dask_client, non_dominated, optimize, painted_mask,
+                           region_iou)
+from test_prediction import km_model
+from test_raster import dome
+
+K = 8  # control points per pass in these small cases
+BOUNDS = Bounds(height_m=(0.06, 0.16), speed_m_s=(0.04, 0.3))
+
+
+def _gun():
+    from spcp.deposition import BetaGun
+
+    return BetaGun(rate_um_s=60.0, radius_m=0.012, height_m=0.10)
+
+
+def _base(n: int) -> np.ndarray:
+    rng = np.random.default_rng(5)
+    return np.clip(np.array([0.85, 0.82, 0.75]) + 0.01 * rng.standard_normal((n, 3)), 0, 1)
+
+
+def _x_true(obj) -> np.ndarray:
+    """The known trajectory that painted the sample: slow, gun on over the first 30 %."""
+    x = []
+    for p in obj.passes:
+        k = p.path.n_control
+        conf = (np.arange(k) < 0.3 * k).astype(float)
+        x.append(np.concatenate([np.full(k, 0.09), np.full(k, 0.06), conf]))
+    return np.concatenate(x)
+
+
+@functools.lru_cache(maxsize=None)
+def world(paints: tuple[str, ...] = ("green",), n: int = 1500):
+    """A curved part, a sample painted by :func:`_x_true` (through the same model and gun),
+    and the case set up from the slicing raster, gun on everywhere."""
+    p, nrm = dome(n)
+    base = _base(n)
+    model = km_model()
+    kw = dict(bounds=BOUNDS, n_control=K, spacing_m=0.012, step_m=3e-3, show_progress=False)
+    blank = prepare(model, p, nrm, base, p, base, list(paints), _gun(), **kw)
+    x_true = _x_true(blank.objective)
+    t_true, c_true, _ = blank.objective.simulate(x_true[None])
+    case = prepare(model, p, nrm, base, p, c_true[0].astype(float), list(paints), _gun(), **kw)
+    return case, x_true, t_true[:, 0].sum(axis=0)
+
+
+def _population(obj, n: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return obj.xl + rng.random((n, obj.n_var)) * (obj.xu - obj.xl)
+
+
+def test_deposition_table_matches_thickness_um():
+    from spcp.deposition import thickness_um
+
+    case, _, _ = world()
+    obj = case.objective
+    path = obj.passes[0].path
+    X = _population(obj, 4, seed=1)
+    fast = obj.tables[0].thickness_um(path.samples(X))
+    ref = thickness_um(_gun(), obj.points_m, obj.normals, path.to_samples(X))
+    err = np.abs(fast - ref).max() / ref.max()
+    rms = np.sqrt(np.mean((fast - ref) ** 2)) / np.sqrt(np.mean(ref ** 2))
+    print(f"height table ({len(obj.tables[0].heights_m)} levels in 1/H): max error "
+          f"{err:.2%} of the peak, RMS {rms:.2%}")
+    assert err < 0.03 and rms < 0.01
+    # at the tabulated heights themselves the table is exact
+    h = obj.tables[0].heights_m[3]
+    X[:, :K] = h
+    fast = obj.tables[0].thickness_um(path.samples(X))
+    ref = thickness_um(_gun(), obj.points_m, obj.normals, path.to_samples(X))
+    np.testing.assert_allclose(fast, ref, rtol=1e-4, atol=1e-4 * ref.max())
+
+
+@pytest.mark.parametrize("paints", [("green",), ("green", "blue")])
+def test_vectorized_and_per_individual_evaluation_agree(paints):
+    case, _, _ = world(paints)
+    obj = case.objective
+    X = _population(obj, 3, seed=2)
+    X = np.vstack([X, case.x_initial])
+    F = obj.evaluate(X)
+    R = np.array([obj.evaluate_reference(x) for x in X])
+    print(f"{'+'.join(paints)}: |f1 fast - f1 direct| max {np.abs(F[:, 0] - R[:, 0]).max():.1e}")
+    np.testing.assert_allclose(F[:, 1], R[:, 1], rtol=1e-6)  # f2: the same spray time
+    np.testing.assert_allclose(F[:, 0], R[:, 0], rtol=1e-2)
+    # any split into chunks gives identical numbers (what the Dask path relies on)
+    np.testing.assert_array_equal(np.vstack([obj.evaluate(X[:2]), obj.evaluate(X[2:])]), F)
+
+
+def test_bounds_front_and_seeds():
+    case, _, _ = world()
+    obj = case.objective
+    a = optimize(obj, case.x_initial, pop_size=16, n_gen=6, seed=3, show_progress=False)
+    assert np.all(a.X >= obj.xl - 1e-12) and np.all(a.X <= obj.xu + 1e-12)
+    assert non_dominated(a.F).all() and len(a.F) >= 2
+    from pymoo.util.nds.non_dominated_sorting import NonDominatedSorting
+    assert len(NonDominatedSorting().do(a.F, only_non_dominated_front=True)) == len(a.F)
+    np.testing.assert_allclose(obj.evaluate(a.X), a.F)  # F belongs to X
+    assert a.n_evaluations == 16 * 6 and a.evaluations_per_s > 0
+    assert [r["gen"] for r in a.history] == list(range(1, 7))
+    b = optimize(obj, case.x_initial, pop_size=16, n_gen=6, seed=3, show_progress=False)
+    np.testing.assert_array_equal(a.X, b.X)
+    np.testing.assert_array_equal(a.F, b.F)
+    c = optimize(obj, case.x_initial, pop_size=16, n_gen=6, seed=4, show_progress=False)
+    assert a.F.shape != c.F.shape or not np.array_equal(a.F, c.F)
+
+
+def test_dask_local_cluster_gives_the_local_front():
+    case, _, _ = world()
+    obj = case.objective
+    local = optimize(obj, case.x_initial, pop_size=12, n_gen=3, seed=7, show_progress=False)
+    old_chunk = obj.chunk
+    obj.chunk = 4  # several chunks per generation, spread over the workers
+    try:
+        local4 = optimize(obj, case.x_initial, pop_size=12, n_gen=3, seed=7,
+                          show_progress=False)
+        with dask_client(workers=2, processes=False) as client:
+            remote = optimize(obj, case.x_initial, pop_size=12, n_gen=3, seed=7,
+                              client=client, show_progress=False)
+    finally:
+        obj.chunk = old_chunk
+    np.testing.assert_array_equal(local4.X, remote.X)
+    np.testing.assert_array_equal(local4.F, remote.F)
+    np.testing.assert_allclose(local.F, local4.F)
+
+
+def test_optimization_recovers_the_painted_region():
+    case, x_true, _ = world()
+    obj = case.objective
+    res = optimize(obj, case.x_initial, pop_size=40, n_gen=40, seed=0, show_progress=False)
+    f1_true = obj.evaluate(x_true[None])[0, 0]
+    best = int(np.argmin(res.F[:, 0]))
+    target = painted_mask(obj.target_rgb, obj.base_rgb)
+    iou0 = region_iou(target, painted_mask(obj.simulate(case.x_initial[None])[1][0],
+                                           obj.base_rgb))
+    iou = region_iou(target, painted_mask(obj.simulate(res.X[best][None])[1][0], obj.base_rgb))
+    print(f"f1 initial {res.F_initial[0]:.3f} -> best {res.F[best, 0]:.3f} (sample's own "
+          f"trajectory {f1_true:.3f}); IoU of the painted region {iou0:.2f} -> {iou:.2f}")
+    assert 0.3 < target.mean() < 0.7  # the sample paints part of the workpiece
+    assert res.F[best, 0] < 0.4 * res.F_initial[0]
+    assert iou > 0.85 and iou > iou0 + 0.25
+
+
+def test_choose_knee_and_budget():
+    f2 = np.linspace(0.0, 10.0, 11)
+    F = np.column_stack([np.where(f2 < 3, 1.0 - 0.3 * f2, 0.1 - 0.005 * (f2 - 3)), f2])
+    assert choose(F) == 3  # where the steep part meets the flat one
+    assert choose(F, time_budget_s=5.0) == 5
+    assert choose(F, time_budget_s=-1.0) == 0
+
+
+def test_bad_bounds_raise():
+    with pytest.raises(InputError, match="height"):
+        Bounds(height_m=(0.2, 0.1))
+    with pytest.raises(InputError, match="speed"):
+        Bounds(speed_m_s=(0.0, 0.1))
+    with pytest.raises(InputError):
+        Bounds(height_m=(0.05, float("nan")))
+
+
+# ---------------------------------------------------------------------------------- CLI
+@pytest.fixture(scope="module")
+def cli_files(tmp_path_factory):
+    from spcp.capture import Cloud, save_cloud
+
+    case, x_true, _ = world()
+    obj = case.objective
+    d = tmp_path_factory.mktemp("optimize_cli")
+    km_model().save(d / "model")
+    save_cloud(d / "work.ply", Cloud(obj.points_m, obj.base_rgb))
+    save_cloud(d / "target.ply", Cloud(obj.points_m, obj.target_rgb))
+    (d / "empty.ply").write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\n"
+                                 "property float y\nproperty float z\nproperty uchar red\n"
+                                 "property uchar green\nproperty uchar blue\nend_header\n")
+    (d / "gun.json").write_text(json.dumps({"gun": {"model": "beta", "rate_um_s": 60.0,
+                                                    "radius_m": 0.012, "height_m": 0.1}}))
+    return d
+
+
+def _cli(d, *extra, out="out"):
+    return main(["optimize", str(d / "model"), "--workpiece", str(d / "work.ply"),
+                 "--target", str(d / "target.ply"), "--paint", "green", "--gun",
+                 str(d / "gun.json"), "--control-points", "6", "--pop", "8", "--gens", "3",
+                 "--height-bounds", "0.06", "0.16", "--speed-bounds", "0.04", "0.3",
+                 "--raster-spacing", "0.012", "--out", str(d / out), *extra])
+
+
+def test_cli_writes_the_run(cli_files):
+    from spcp.trajectory import Trajectory
+    import pandas as pd
+
+    d = cli_files
+    assert _cli(d) == 0
+    out = d / "out"
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("initial", "chosen", "evaluations", "evaluations_per_s"):
+        assert key in summary
+    assert summary["evaluations"] == 24
+    front = pd.read_csv(out / "pareto.csv")
+    assert list(front.columns[:3]) == ["f1", "f2", "height_m_1"] and front.shape[1] == 2 + 18
+    assert non_dominated(front[["f1", "f2"]].to_numpy()).all()
+    traj = Trajectory.from_csv(out / "best_trajectory.csv")
+    assert abs(traj.on_time_s() - summary["chosen"]["f2"]) < 1e-6 * max(1, traj.on_time_s())
+    for name in ("fig16_pareto.png", "fig17_before_after.png"):
+        assert (out / name).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("change, message", [
+    (["--height-bounds", "0.2", "0.1"], "height-bounds"),
+    (["--speed-bounds", "-1", "0.3"], "speed-bounds"),
+    (["--paint", "chartreuse"], "unknown paint"),
+    (["--target", "{d}/empty.ply"], ""),
+    (["--pop", "2"], "--pop"),
+])
+def test_cli_bad_inputs_exit_2(cli_files, capsys, change, message):
+    d = cli_files
+    change = [c.format(d=d) for c in change]
+    assert _cli(d, *change, out="bad") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("spcp optimize: ") and message in err[0]
+    assert "Traceback" not in err[0]
+    assert not (d / "bad" / "summary.json").exists()
+
+
+def test_outputs_never_go_into_a_capture(cli_files, capsys):
+    d = cli_files
+    (d / "cap").mkdir()
+    (d / "cap" / "capture.json").write_text("{}")
+    assert _cli(d, out="cap") == 2
+    assert "capture folder" in capsys.readouterr().err
+    assert sorted(p.name for p in (d / "cap").iterdir()) == ["capture.json"]
