@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
 from spcp.errors import InputError
 from spcp.fileio import write_text
 from spcp.progress import pbar
@@ -159,7 +161,8 @@ def run_stages(out: str | os.PathLike, stages: list[Stage], *, sizes: Sizes, see
         else:
             stamp_path.unlink(missing_ok=True)
             t0 = time.perf_counter()
-            info = stage.run(ctx) or {}
+            # as a reused stage would see it: read back from JSON
+            info = json.loads(json.dumps(stage.run(ctx) or {}, default=_jsonable))
             seconds = time.perf_counter() - t0
             missing = [o for o in stage.outputs if not (out / o).exists()]
             if missing:
@@ -172,7 +175,7 @@ def run_stages(out: str | os.PathLike, stages: list[Stage], *, sizes: Sizes, see
             stamp["run_id"] = hashlib.sha256(
                 json.dumps(stamp, sort_keys=True, default=str).encode()
                 + os.urandom(16)).hexdigest()[:16]
-            write_text(stamp_path, json.dumps(stamp, indent=1, sort_keys=True, default=str))
+            write_text(stamp_path, json.dumps(stamp, indent=1, sort_keys=True))
             status = "ran"
         run_ids[stage.name] = stamp["run_id"]
         ctx.infos[stage.name] = info
@@ -181,6 +184,14 @@ def run_stages(out: str | os.PathLike, stages: list[Stage], *, sizes: Sizes, see
         if log is not None:
             log(f"{stage.name:<12} {status:<6} {seconds:7.1f} s  {stage.title}")
     return reports
+
+
+def _jsonable(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
 
 
 def _version() -> str:
@@ -213,6 +224,10 @@ SIZES: dict[str, Sizes] = {
                   only={"A": FIG12_IDS, "B": ("2-1",), "lure": None}, epochs=2, quick=True,
                   optimize={"pop_size": 8, "n_gen": 2, "n_points": 1200}),
 }
+
+
+#: training rows the `model` stage's SPCP-ANN sees in all (epochs x rows), at most
+LINE_MODEL_ROWS = 2_000_000
 
 
 def _capture_dirs(ctx: Context, group: str) -> list[Path]:
@@ -315,8 +330,11 @@ def _line_model(ctx: Context) -> dict:
 
     folder = ctx.fresh("models/spcp-ann")
     df, norm, palette = read_dataset(ctx.out / "datasets" / "all.parquet")
-    model, history = train_model("spcp-ann", df, norm, palette, epochs=_network_epochs(ctx.sizes),
-                                 seed=ctx.seed)
+    # All captures together are ~3x group A's rows: cap the rows seen instead of the epochs,
+    # so that this stage costs about what one group's SPCP-ANN does.
+    n_train = max(1, int((df["split"] == "train").sum()))
+    epochs = int(np.clip(round(LINE_MODEL_ROWS / n_train), 1, _network_epochs(ctx.sizes)))
+    model, history = train_model("spcp-ann", df, norm, palette, epochs=epochs, seed=ctx.seed)
     model.save(folder)
     return {"test": evaluate_model(model, df, "test"), "epochs": len(history["val_rmse"]),
             "seconds": history.get("seconds")}
@@ -324,24 +342,20 @@ def _line_model(ctx: Context) -> dict:
 
 def _fig11(ctx: Context) -> dict:
     import matplotlib.pyplot as plt
-    import pandas as pd
     from spcp.dataset import read_dataset
     from spcp.figures import cross_section, render
 
     folder = ctx.fresh("figures/fig11")
-    index = pd.read_csv(ctx.out / "captures" / "A" / "index.csv", dtype=str)
-    row = index[index["id"] == FIG11_ID].iloc[0]
-    pair = index[(index["base"] == row["base"]) & (index["paint"] == row["paint"])]["id"]
-    fig, info = cross_section.fig11(ctx.out / "captures" / "A" / FIG11_ID,
-                                    ctx.out / "comparison" / "A" / "models" / "spcp-ann",
-                                    read_dataset(ctx.out / "datasets" / "A.parquet"),
-                                    pair_ids=list(pair))
+    fig, info = cross_section.fig11(
+        ctx.out / "captures" / "A" / FIG11_ID, ctx.out / "comparison" / "A" / "models" / "spcp-ann",
+        read_dataset(ctx.out / "datasets" / "A.parquet"),
+        pair_ids=cross_section.pair_ids(ctx.out / "captures" / "A", FIG11_ID))
     render.save(fig, folder / "fig11.png")
     plt.close(fig)
     info["entries"] = [{
         "label": "Fig. 11", "image": "figures/fig11/fig11.png", "svg": "figures/fig11/fig11.svg",
         "title": "Cross-section of a spray spot: actual, SPCP-ANN and linear-in-thickness RGB",
-        "sentence": f"Across capture {FIG11_ID} ({row['paint']} on {row['base']}) the RMSE "
+        "sentence": f"Across capture {FIG11_ID} ({info['paint']} on {info['base']}) the RMSE "
                     f"of SPCP-ANN's color against the actual one is {info['rmse_model']:.4f}, "
                     f"that of a per-channel line in simulated thickness "
                     f"{info['rmse_linear']:.4f}; the dashed true thickness shows where the "
@@ -381,7 +395,7 @@ def _fig14_15(ctx: Context) -> dict:
     attrs = read_dataset(ctx.out / "datasets" / "all.parquet")[0].attrs["spcp"]
     cap = _capture_dirs(ctx, "lure")[0]
     model = ctx.out / "models" / "spcp-ann"
-    fig, i14 = lure.fig14(cap, model, dataset_attrs=attrs)
+    fig, i14 = lure.fig14(cap, model, dataset_attrs=attrs, trained_on="every booth capture")
     render.save(fig, folder / "fig14.png")
     plt.close(fig)
     fig, i15 = lure.fig15(cap, model, dataset_attrs=attrs)
@@ -471,8 +485,27 @@ def stages() -> list[Stage]:
     return out
 
 
+def select(chain: list[Stage], names: list[str] | tuple[str, ...] | None) -> list[Stage]:
+    """The named stages and every stage they depend on, in chain order (None: all)."""
+    if names is None:
+        return list(chain)
+    by_name = {st.name: st for st in chain}
+    unknown = [n for n in names if n not in by_name]
+    if unknown:
+        raise InputError("stages", f"unknown stage(s) {', '.join(unknown)} "
+                                   f"(known: {', '.join(by_name)})")
+    wanted, todo = set(), list(names)
+    while todo:
+        n = todo.pop()
+        if n not in wanted:
+            wanted.add(n)
+            todo += by_name[n].deps
+    return [st for st in chain if st.name in wanted]
+
+
 def reproduce(out: str | os.PathLike, *, quick: bool = False, force: bool = False,
               seed: int = 0, sizes: Sizes | str | None = None,
+              only: list[str] | tuple[str, ...] | None = None,
               log: Callable[[str], None] | None = None) -> list[StageReport]:
     """Generate the captures, train every model, write every table and figure and the index.
 
@@ -482,6 +515,8 @@ def reproduce(out: str | os.PathLike, *, quick: bool = False, force: bool = Fals
         force: redo every stage.
         seed: seed of every random step (booth, splits, weights, NSGA-II).
         sizes: a :class:`Sizes` or a key of :data:`SIZES`, overriding ``quick``.
+        only: run just these stages and what they depend on (the notebooks prepare their
+            inputs this way); None: every stage.
         log: called with one line per stage.
     Returns:
         One :class:`StageReport` per stage; ``out/index.html`` and ``out/README.md`` list the
@@ -494,7 +529,8 @@ def reproduce(out: str | os.PathLike, *, quick: bool = False, force: bool = Fals
             raise InputError("sizes", f"unknown sizes {sizes!r} (use {', '.join(SIZES)})")
         sizes = SIZES[sizes]
     t0 = time.perf_counter()
-    reports = run_stages(out, stages(), sizes=sizes, seed=seed, force=force, log=log)
+    reports = run_stages(out, select(stages(), only), sizes=sizes, seed=seed, force=force,
+                         log=log)
     write_index(out, reports, sizes=sizes, seed=seed, wall_s=time.perf_counter() - t0)
     return reports
 

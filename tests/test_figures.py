@@ -240,3 +240,13 @@ def test_fig15_metrics_match_the_metrics_module(lure_trained):
     # the painted rows are the dataset's rows (same gun, Eq. 7)
     assert info["n"] == len(df)
     plt.close(fig)
+
+
+def test_section_through_turns_and_shifts():
+    from spcp.figures.cross_section import section_through
+
+    s = section_through((0.01, 0.02, 0.3), angle_deg=90, length_m=0.1, width_m=0.004,
+                        offset_m=0.005)
+    np.testing.assert_allclose(s.start_m, (0.005, -0.03), atol=1e-15)
+    np.testing.assert_allclose(s.end_m, (0.005, 0.07), atol=1e-15)
+    assert s.length_m == pytest.approx(0.1) and s.width_m == 0.004

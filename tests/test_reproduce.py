@@ -153,3 +153,15 @@ def _untimed(d):
     if isinstance(d, list):
         return [_untimed(v) for v in d]
     return d
+
+
+def test_select_pulls_in_dependencies():
+    from spcp.reproduce import select, stages
+
+    chain = stages()
+    assert [s.name for s in select(chain, ["fig11"])] == ["booth", "datasets", "compare-A",
+                                                          "fig11"]
+    assert [s.name for s in select(chain, ["fig14-15"])] == ["booth", "datasets", "model",
+                                                             "fig14-15"]
+    with pytest.raises(InputError, match="unknown stage"):
+        select(chain, ["fig99"])

@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -60,13 +61,38 @@ def default_section(points_m: np.ndarray, thickness_um: np.ndarray,
         width_m: band width, m; None: 4 x the point spacing (bins of half of it then hold a
             few points each).
     """
-    w = np.clip(thickness_um, 0, None)
-    centre = (points_m[:, :2] * w[:, None]).sum(axis=0) / w.sum()
+    centre = spot_center_m(points_m, thickness_um)
     if width_m is None:
         width_m = 4.0 * render.point_spacing_m(points_m)
     x = points_m[:, 0]
     return Section((float(x.min()), float(centre[1])), (float(x.max()), float(centre[1])),
                    float(width_m))
+
+
+def section_through(center_m, *, angle_deg: float = 0.0, length_m: float, width_m: float,
+                    offset_m: float = 0.0) -> Section:
+    """A section of a given length centred on a point, turned and shifted sideways.
+
+    Args:
+        center_m: (2,) or (3,) point the line passes through (before ``offset_m``), m; only
+            camera x, y are used.
+        angle_deg: direction of the line from camera +x toward camera +y, degrees.
+        length_m: line length, m.
+        width_m: band width, m.
+        offset_m: shift of the whole line perpendicular to itself, m.
+    """
+    c = np.asarray(center_m, dtype=float)[:2]
+    a = np.radians(angle_deg)
+    d = np.array([np.cos(a), np.sin(a)])
+    c = c + offset_m * np.array([-d[1], d[0]])
+    s, e = c - 0.5 * length_m * d, c + 0.5 * length_m * d
+    return Section((float(s[0]), float(s[1])), (float(e[0]), float(e[1])), float(width_m))
+
+
+def spot_center_m(points_m: np.ndarray, thickness_um: np.ndarray) -> np.ndarray:
+    """(2,) thickness-weighted centre (camera x, y) of the sprayed area, m."""
+    w = np.clip(thickness_um, 0, None)
+    return (np.asarray(points_m)[:, :2] * w[:, None]).sum(axis=0) / w.sum()
 
 
 def section_bins(points_m: np.ndarray, section: Section, bin_m: float
@@ -103,6 +129,24 @@ def bin_mean(values: np.ndarray, idx: np.ndarray, n_bins: int) -> np.ndarray:
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = sums / count[:, None]
     return mean[:, 0] if v.ndim == 1 else mean
+
+
+def pair_ids(captures_dir: str | os.PathLike, capture_id: str) -> list[str]:
+    """Ids of the captures of a booth folder (its ``index.csv``) with the same base and paint.
+
+    Raises:
+        InputError: no index.csv, or ``capture_id`` not in it.
+    """
+    path = Path(captures_dir) / "index.csv"
+    try:
+        index = pd.read_csv(path, dtype=str)
+    except FileNotFoundError:
+        raise InputError(path, "no such file (a folder written by spcp.booth.write_group)") from None
+    row = index[index["id"] == capture_id]
+    if row.empty:
+        raise InputError(path, f"no capture '{capture_id}'")
+    same = (index["base"] == row["base"].iloc[0]) & (index["paint"] == row["paint"].iloc[0])
+    return list(index.loc[same, "id"])
 
 
 def fit_linear(df: pd.DataFrame, capture_ids: list[str]) -> np.ndarray:

@@ -47,13 +47,15 @@ def _draw_path(ax, view: render.View, trajectory) -> None:
     ax.plot(uv[:1, 0], uv[:1, 1], "k^", ms=6, label="start")
 
 
-def fig14(capture, model, *, dataset_attrs: dict | None = None):
+def fig14(capture, model, *, dataset_attrs: dict | None = None,
+          trained_on: str = "the lure dataset"):
     """Fig. 14 for a lure capture and the model trained on the lure dataset.
 
     Args:
         capture: the lure capture (loaded or its folder).
         model: the fitted model (or its folder); its training history gives panel (f).
         dataset_attrs: ``df.attrs["spcp"]`` of the lure dataset (the gun used per capture).
+        trained_on: what the model was trained on, for panel (f)'s title.
     Returns:
         (figure, info) with the painted point count and the thickness range, um.
     """
@@ -104,7 +106,7 @@ def fig14(capture, model, *, dataset_attrs: dict | None = None):
                 transform=ax.transAxes)
     ax.set_xlabel("epoch (passes over the training rows)")
     ax.set_ylabel("RMSE (Eq. 24, normalized RGB)")
-    ax.set_title(f"(f) training {model.name} on the lure dataset")
+    ax.set_title(f"(f) training {model.name} on {trained_on}")
     ax.grid(True, which="both", alpha=0.3)
     fig.suptitle(f"Fig. 14: collecting data on the lure bait (capture {cap.meta.id}) and "
                  f"training the model")
