@@ -27,12 +27,16 @@ def run(args: argparse.Namespace) -> int:
     from spcp.capture import Cloud, load_capture, save_cloud
     from spcp.commands.simulate import check_output
     from spcp.dataset import capture_thickness_um
+    from spcp.errors import InputError
     from spcp.models import load_model
     from spcp.trajectory import Trajectory
 
     out = Path(args.out)
     check_output(out, [Path(args.capture)])
     model = load_model(args.model)
+    if model.normalization is None:
+        raise InputError(args.model, "model has no thickness normalization (train it on a "
+                                     "dataset with spcp train)")
     capture = load_capture(args.capture, model.palette)
     paint = model.palette.code(capture.meta.paint, source=Path(args.capture) / "capture.json")
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None

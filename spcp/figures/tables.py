@@ -45,11 +45,11 @@ PAPER_METRICS = {
 def comparison_settings(quick: bool = False, epochs: int | None = None) -> dict[str, dict]:
     """Hyperparameter overrides per model kind for the comparison (full or quick).
 
-    Full mode trains the networks 60 epochs (Fig. 13 runs past the paper's epoch 30) and gives
+    Full mode trains the networks 40 epochs (Fig. 13 runs past the paper's epoch 30) and gives
     PSO 8 particles x 6 generations of 4-epoch runs on 20k rows; quick mode is a smoke run.
     The scikit-learn kinds keep the Table 5 settings in both modes.
     """
-    n = epochs if epochs is not None else (4 if quick else 60)
+    n = epochs if epochs is not None else (4 if quick else 40)
     pso = ({"pso_pop": 4, "pso_generations": 2, "pso_epochs": 1, "pso_max_train": 4000}
            if quick else {"pso_pop": 8, "pso_generations": 6, "pso_epochs": 4,
                           "pso_max_train": 20000})
