@@ -239,3 +239,31 @@ def test_with_true_thickness_replaces_the_simulated_one(small_capture):
         r = np.corrcoef(true_df["thickness_um"], df["thickness_um"])[0, 1]
         assert (r > 0.99) if close else (r < 0.99)
         assert true_df["painted_r"].equals(df["painted_r"])
+
+
+def test_predict_follows_the_given_trajectory(small_capture, dataset_file, tmp_path, capsys):
+    import dataclasses
+
+    from spcp.capture import load_capture, load_cloud
+    from spcp.trajectory import Trajectory
+
+    model = tmp_path / "lr"
+    assert main(["train", str(dataset_file), "--model", "lr", "--out", str(model)]) == 0
+    cap = small_capture(id="predict-traj", paint="red", kind="point")
+    traj = load_capture(cap).trajectory
+    shifted = dataclasses.replace(traj, position_m=traj.position_m + [0.06, 0.0, 0.0])
+    Trajectory.to_csv(shifted, tmp_path / "shifted.csv")
+    own, moved = tmp_path / "own.ply", tmp_path / "moved.ply"
+    assert main(["predict", str(model), str(cap), "--out", str(own)]) == 0
+    assert main(["predict", str(model), str(cap), "--trajectory", str(tmp_path / "shifted.csv"),
+                 "--out", str(moved)]) == 0
+    pre = load_capture(cap).pre
+    x = pre.points_m[:, 0]
+    changed = [np.abs(load_cloud(p).colors - pre.colors).sum(1) > 0.05 for p in (own, moved)]
+    # the painted spot moves +6 cm in x with the trajectory
+    assert np.mean(x[changed[1]]) - np.mean(x[changed[0]]) == pytest.approx(0.06, abs=0.01)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,x\n0,1\n")
+    assert main(["predict", str(model), str(cap), "--trajectory", str(bad),
+                 "--out", str(tmp_path / "x.ply")]) == 2
+    assert "bad.csv" in _one_error_line(capsys)
