@@ -19,8 +19,9 @@ $(STAMP): environment.txt pyproject.toml
 	$(BIN)/python -m pip install --quiet --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
+# Two pytest workers on two cores: one BLAS/OpenMP thread each, or they oversubscribe.
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 --durations=15 -ra
+	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -n 2 --durations=15 -ra
 
 reproduce: $(STAMP)
 	$(BIN)/spcp reproduce --out results
