@@ -14,8 +14,11 @@ The editor is three layers, the lower two plain functions that tests call direct
 from __future__ import annotations
 
 import copy
+import functools
 import json
 import os
+import threading
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -146,7 +149,10 @@ class Evaluation:
         colors: (N, 3) float32 predicted color in [0, 1].
         f1: color RMSE to the target (Eq. 26).
         f2_s: spray (gun-on) time, s (Eq. 26).
-        trajectory: the timed :class:`spcp.trajectory.Trajectory`.
+        motion: the nozzle's timed poses along the raster, as a
+            :class:`spcp.trajectory.Trajectory` with the gun on throughout (a valid
+            trajectory needs the gun on somewhere; the real gun states are ``on``).
+        on: (M,) bool gun state from anchor i to i + 1.
     """
 
     state: EditState
@@ -154,7 +160,12 @@ class Evaluation:
     colors: np.ndarray
     f1: float
     f2_s: float
-    trajectory: object
+    motion: object
+    on: np.ndarray
+
+    @property
+    def gun_ever_on(self) -> bool:
+        return bool(self.on[:-1].any())
 
 
 @dataclass
@@ -235,8 +246,9 @@ class EditorCase:
         thickness, colors, time_s = obj.simulate(state.x[None])
         colors = colors[0]
         f1 = float(rms_color_error(colors, obj.target_rgb))
-        return Evaluation(state, thickness[0, 0], colors, f1, float(time_s[0]),
-                          self.path.trajectory(state.x))
+        H, v, on = self.path.at_anchors(state.x[None])
+        motion = self.path.raster.trajectory(H[0], v[0], True)
+        return Evaluation(state, thickness[0, 0], colors, f1, float(time_s[0]), motion, on[0])
 
     def knot_positions(self, x: np.ndarray) -> np.ndarray:
         """(K, 3) nozzle positions of the control points, metres."""
@@ -306,10 +318,9 @@ def _point_size_m(case: EditorCase) -> float:
 
 def draw_path(viewer, case: EditorCase, ev: Evaluation, selected: int | None = None) -> None:
     """The nozzle path (gun-on spans highlighted) and its control points."""
-    traj = ev.trajectory
-    seg_on = traj.on[:-1]
+    seg_on = ev.on[:-1]
     colors = np.where(seg_on[:, None], np.float32(ON_RGB), np.float32(OFF_RGB))
-    viewer.polyline("path", traj.position_m, colors)
+    viewer.polyline("path", ev.motion.position_m, colors)
     knots = case.knot_positions(ev.state.x)
     kc = np.tile(np.float32(KNOT_RGB), (len(knots), 1))
     if selected is not None:
@@ -331,8 +342,8 @@ def gun_pose(traj, t_s: float) -> np.ndarray:
 
 def move_gun(viewer, case: EditorCase, ev: Evaluation, fraction: float) -> None:
     """Put the spray cone at ``fraction`` (0..1) of the pass's duration (a time scrub)."""
-    traj = ev.trajectory
-    h = _height_at(case, ev, traj)
+    traj = ev.motion
+    h = _height_at(case, traj)
     t = traj.t_s[0] + float(np.clip(fraction, 0.0, 1.0)) * (traj.t_s[-1] - traj.t_s[0])
     s = float(np.interp(t, traj.t_s, h))
     viewer.transform("gun", gun_pose(traj, t) @ np.diag([s, s, s, 1.0]))
@@ -345,18 +356,18 @@ def draw_gun(viewer, case: EditorCase, ev: Evaluation, fraction: float, *,
     Args:
         create: (re)create the cone geometry first (once per scene).
     """
-    traj = ev.trajectory
+    traj = ev.motion
     gun = case.gun
     if create:
         # Unit length; the pose's scale stretches it to the current nozzle height.
         viewer.cone("gun", length_m=1.0, radius_m=gun.tan_half_angle)
     move_gun(viewer, case, ev, fraction)
-    h = _height_at(case, ev, traj)
+    h = _height_at(case, traj)
     idx = np.unique(np.linspace(0, len(traj) - 1, min(len(traj), max_frames)).astype(int))
     viewer.animate("gun", traj.t_s[idx], traj.position_m[idx], traj.quat_wxyz[idx], h[idx])
 
 
-def _height_at(case: EditorCase, ev: Evaluation, traj) -> np.ndarray:
+def _height_at(case: EditorCase, traj) -> np.ndarray:
     """(M,) nozzle height above the raster anchors, m."""
     r = case.path.raster
     return np.einsum("ij,ij->i", traj.position_m - r.anchor_m, r.normal)
@@ -367,7 +378,7 @@ def draw_scene(viewer, case: EditorCase, ev: Evaluation, view: str, *,
                create: bool = False) -> None:
     """Everything: workpiece, path, control points, gun. ``create`` also frames the camera."""
     if create:
-        viewer.frame(case.objective.points_m)
+        viewer.frame(np.vstack([case.objective.points_m, ev.motion.position_m]))
     draw_workpiece(viewer, case, ev, view)
     draw_path(viewer, case, ev, selected)
     draw_gun(viewer, case, ev, fraction, create=create)
@@ -394,6 +405,10 @@ def export_trajectory(case: EditorCase, state: EditState, target: str | os.PathL
         raise InputError(target, "export to a .csv file")
     if (target.parent / "capture.json").exists():
         raise InputError(target, "this folder is a capture; export somewhere else")
+    _, _, on = case.path.at_anchors(state.x[None])
+    if not on[0, :-1].any():
+        raise InputError(target, "the gun is never on (every confidence below 0.5); "
+                                 "nothing to export")
     case.path.trajectory(state.x).to_csv(target)
     write_text(controls_path(target), json.dumps(
         {"format": CONTROLS_FORMAT, "paint": state.paint, "n_control": case.n_control,
@@ -469,6 +484,35 @@ def run_nsga2(case: EditorCase, x: np.ndarray, paint: str, generations: int, see
 # --------------------------------------------------------------------------------------------
 # The panel
 # --------------------------------------------------------------------------------------------
+def _callback(method):
+    """Run a widget callback under the editor's lock, reporting failures in its status line.
+
+    JupyterLab 4 delivers widget messages on a kernel subshell: callbacks run in their own
+    thread, possibly while a cell runs, and an exception raised there is dropped silently.
+    So callbacks are serialized, and an error shows in the panel (and in ``last_error``).
+    """
+    @functools.wraps(method)
+    def run(self, *args, **kwargs):
+        with self._lock:
+            try:
+                return method(self, *args, **kwargs)
+            except InputError as e:
+                self._report(str(e), error=True)
+            except Exception as e:
+                self.last_error = traceback.format_exc()
+                self._report(f"{type(e).__name__}: {e}", error=True)
+    return run
+
+
+def _locked(method):
+    """Run a public method under the editor's lock (callbacks may run in another thread)."""
+    @functools.wraps(method)
+    def run(self, *args, **kwargs):
+        with self._lock:
+            return method(self, *args, **kwargs)
+    return run
+
+
 class TrajectoryEditor:
     """The ipywidgets editor over an :class:`EditorCase`, with a live meshcat view.
 
@@ -489,6 +533,8 @@ class TrajectoryEditor:
 
         from widgets import viewer as viewer_mod
         self.case = case
+        self._lock = threading.RLock()
+        self.last_error: str | None = None
         self._own_viewer = viewer is None
         self.viewer = viewer_mod.get_viewer() if viewer is None else viewer
         self.history = History(case.initial_state())
@@ -514,7 +560,7 @@ class TrajectoryEditor:
         self.time = W.IntSlider(0, 0, 200, description="time", readout=False, **slider)
         self.play = W.Play(value=0, min=0, max=200, interval=60, description="play the pass")
         W.jslink((self.play, "value"), (self.time, "value"))
-        self.f1_label = W.HTML()
+        self.f1_label = W.HTML(layout=W.Layout(margin="0 24px 0 0"))
         self.f2_label = W.HTML()
         self.time_label = W.HTML()
         self.legend = W.HTML()
@@ -543,16 +589,16 @@ class TrajectoryEditor:
         self.paint.observe(self._on_paint, "value")
         self.view.observe(self._on_view, "value")
         self.time.observe(self._on_time, "value")
-        self.reset_button.on_click(lambda _: self.apply(self.history.reset()))
-        self.undo_button.on_click(lambda _: self.apply(self.history.undo()))
-        self.load_button.on_click(lambda _: self.load(self.file.value))
-        self.export_button.on_click(lambda _: self.export(self.file.value))
-        self.optimize_button.on_click(lambda _: self.optimize(self.generations.value))
-        self.adopt_button.on_click(lambda _: self.adopt(self.solutions.value))
+        self.reset_button.on_click(self._on_button)
+        self.undo_button.on_click(self._on_button)
+        self.load_button.on_click(self._on_button)
+        self.export_button.on_click(self._on_button)
+        self.optimize_button.on_click(self._on_button)
+        self.adopt_button.on_click(self._on_button)
 
         controls = W.VBox([
             W.HTML(f"<b>{case.name}</b>: {k} control points"),
-            W.HBox([self.f1_label, self.f2_label], layout=W.Layout(gap="24px")), self.plot,
+            W.HBox([self.f1_label, self.f2_label]), self.plot,
             self.point, self.height, self.speed, self.confidence, self.paint,
             self.view, self.legend, W.HBox([self.play, self.time_label]), self.time,
             W.HBox([self.reset_button, self.undo_button, self.load_button,
@@ -560,8 +606,9 @@ class TrajectoryEditor:
             W.HBox([self.generations, self.optimize_button]), self.progress,
             W.HBox([self.solutions, self.adopt_button]), self.status,
         ], layout=W.Layout(width="430px"))
-        self.widget = W.HBox([W.Box([self.view_html], layout=W.Layout(flex="1 1 auto")),
-                              controls])
+        self.view_html.layout = W.Layout(width="100%")
+        self.widget = W.HBox([W.Box([self.view_html], layout=W.Layout(
+            flex="1 1 auto", min_width="520px")), controls], layout=W.Layout(width="100%"))
         self._figure = None
         self._plot_call = None
         self._plot_time = 0.0
@@ -576,11 +623,28 @@ class TrajectoryEditor:
     def state(self) -> EditState:
         return self.history.current
 
+    @_callback
+    def _on_button(self, button) -> None:
+        if button is self.reset_button:
+            self.apply(self.history.reset())
+        elif button is self.undo_button:
+            self.apply(self.history.undo())
+        elif button is self.load_button:
+            self.load(self.file.value)
+        elif button is self.export_button:
+            self.export(self.file.value)
+        elif button is self.optimize_button:
+            self.optimize(self.generations.value)
+        elif button is self.adopt_button:
+            self.adopt(self.solutions.value)
+
+    @_callback
     def _on_point(self, change) -> None:
         self._sync_sliders()
         if self.evaluation is not None:
             draw_path(self.viewer, self.case, self.evaluation, self.point.value - 1)
 
+    @_callback
     def _on_slider(self, name: str, display_value: float) -> None:
         if self._syncing:
             return
@@ -590,19 +654,23 @@ class TrajectoryEditor:
         self.history.push(new, key=(name, self.point.value))
         self.refresh()
 
+    @_callback
     def _on_paint(self, change) -> None:
         if self._syncing:
             return
         self.history.push(EditState(self.state.x, change["new"]))
         self.refresh()
 
+    @_callback
     def _on_view(self, change) -> None:
         draw_workpiece(self.viewer, self.case, self.evaluation, change["new"])
         self._show_legend()
 
+    @_callback
     def _on_time(self, change) -> None:
         self._draw_gun_only()
 
+    @_locked
     def apply(self, state: EditState) -> None:
         """Make ``state`` current (an undo step unless it is the current one) and redraw."""
         self.history.push(state)
@@ -622,6 +690,7 @@ class TrajectoryEditor:
             self._syncing = False
         self.undo_button.disabled = not self.history.can_undo
 
+    @_locked
     def refresh(self, *, create: bool = False) -> Evaluation:
         """Evaluate the current state, update the scene first, then labels and plot."""
         ev = self.case.evaluate(self.state)
@@ -655,6 +724,7 @@ class TrajectoryEditor:
         else:
             self._plot_call = loop.call_later(PLOT_DELAY_S, self._draw_plot)
 
+    @_callback
     def _draw_plot(self) -> None:
         import time
         self._plot_call = None
@@ -667,7 +737,7 @@ class TrajectoryEditor:
         self._show_time()
 
     def _show_time(self) -> None:
-        traj = self.evaluation.trajectory
+        traj = self.evaluation.motion
         total = traj.t_s[-1] - traj.t_s[0]
         self.time_label.value = f"t = {self.time.value / self.time.max * total:.2f} / " \
                                 f"{total:.2f} s"
@@ -695,6 +765,7 @@ class TrajectoryEditor:
         color = "#b00020" if error else "#1b5e20"
         self.status.value = f'<span style="color:{color}">{message}</span>'
 
+    @_locked
     def export(self, target: str | os.PathLike) -> Path | None:
         """Export the current trajectory.csv; bad paths are reported, not raised."""
         try:
@@ -705,6 +776,7 @@ class TrajectoryEditor:
         self._report(f"exported {path}")
         return path
 
+    @_locked
     def load(self, source: str | os.PathLike) -> EditState | None:
         """Load a trajectory.csv (an undoable step); bad files are reported, not raised."""
         try:
@@ -720,25 +792,33 @@ class TrajectoryEditor:
         self._report(f"loaded {source}")
         return state
 
+    @_locked
     def optimize(self, generations: int, seed: int = 0) -> None:
-        """Run a few NSGA-II generations from the current trajectory; list the front."""
+        """Run a few NSGA-II generations from the current trajectory; list the front by f1
+        and preselect its knee (:func:`spcp.optimize.choose`)."""
+        from spcp.optimize import choose
         self.progress.clear_output()
         with self.progress:
             X, F = self.optimizer(self.case, self.state.x, self.state.paint, int(generations),
                                   seed)
-        order = np.argsort(F[:, 0])
+        order = np.argsort(F[:, 0], kind="stable")
         self.front = (X[order], F[order])
-        self.solutions.options = [(f"f1 {f1:.4f}, f2 {f2:.2f} s", i)
-                                  for i, (f1, f2) in enumerate(self.front[1])]
-        self.adopt_button.disabled = len(order) == 0
+        knee = int(np.flatnonzero(order == choose(F))[0]) if len(order) else None
+        self.solutions.options = [
+            (f"f1 {f1:.4f}, f2 {f2:.2f} s" + (" (knee)" if i == knee else ""), i)
+            for i, (f1, f2) in enumerate(self.front[1])]
+        self.solutions.value = knee
+        self.adopt_button.disabled = knee is None
         self._report(f"{len(order)} non-dominated solutions after {generations} generations")
 
+    @_locked
     def adopt(self, index: int | None) -> None:
         """Adopt solution ``index`` of the last front as the current trajectory."""
         if self.front is None or index is None:
             return
         self.apply(EditState(self.front[0][int(index)], self.state.paint))
 
+    @_locked
     def save_html(self, target: str | os.PathLike) -> Path:
         """The current scene as a standalone HTML file (for sharing; not for a cell output)."""
         return self.viewer.save_html(target)

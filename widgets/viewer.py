@@ -8,7 +8,10 @@ It hides meshcat's rules from the rest of the code:
 * every scene function clears its own path first, so a redraw never leaves stale children;
 * point clouds go out as float32 ``(3, N)`` positions and colors in [0, 1]; meshes as
   ``(N, 3)`` vertices with ``vertexColors=True`` on the material;
-* calls come from the thread that created the viewer only (zmq sockets are not thread-safe);
+* one request at a time on the zmq socket: JupyterLab 4 sends widget messages on a kernel
+  subshell, so ipywidgets callbacks run in a thread of their own, possibly while a cell runs
+  in the main one; a lock serializes every request (a zmq socket must never be used by two
+  threads at once);
 * the servers listen on 127.0.0.1 only. meshcat's stock ``ZMQWebSocketBridge`` binds its zmq
   socket to 127.0.0.1 but its tornado web server with ``app.listen(port)``, i.e. on every
   interface (meshcat-dev/meshcat-python issue #14). We run the same bridge from
@@ -144,6 +147,7 @@ class _Window:
     def __init__(self, zmq_url: str, web_url: str, timeout_s: float = 10.0):
         import zmq
         self._zmq = zmq
+        self._lock = threading.Lock()
         self.zmq_url = zmq_url
         self.web_url = web_url
         self._socket = zmq.Context.instance().socket(zmq.REQ)
@@ -156,11 +160,12 @@ class _Window:
         self._socket.connect(zmq_url)
 
     def _request(self, frames: list[bytes]) -> bytes:
-        try:
-            self._socket.send_multipart(frames)
-            return self._socket.recv()
-        except self._zmq.Again:
-            raise RuntimeError(f"meshcat server at {self.zmq_url} did not answer") from None
+        with self._lock:  # one request-reply at a time, whatever thread asks
+            try:
+                self._socket.send_multipart(frames)
+                return self._socket.recv()
+            except self._zmq.Again:
+                raise RuntimeError(f"meshcat server at {self.zmq_url} did not answer") from None
 
     def send(self, command) -> None:
         import umsgpack
@@ -172,7 +177,8 @@ class _Window:
         return self._request([b"get_scene"]).decode("utf-8")
 
     def close(self) -> None:
-        self._socket.close(linger=0)
+        with self._lock:
+            self._socket.close(linger=0)
 
 
 class RecordingWindow:
@@ -269,7 +275,6 @@ class Viewer:
         self._g = meshcat.geometry
         self.window = window
         self._vis = meshcat.Visualizer(window=window)
-        self._thread = threading.get_ident()
         self.closed = False
         # meshcat's own grid and axes sit at the world origin, i.e. through the centred workpiece.
         for node in ("/Grid", "/Axes"):
@@ -279,8 +284,6 @@ class Viewer:
     def _node(self, path: str):
         if self.closed:
             raise RuntimeError("this viewer was closed; call widgets.viewer.get_viewer() again")
-        if threading.get_ident() != self._thread:
-            raise RuntimeError("meshcat calls must come from the thread that created the viewer")
         return self._vis[f"{ROOT}/{path}".rstrip("/")]
 
     def _fresh(self, path: str):
@@ -300,12 +303,16 @@ class Viewer:
                 f'style="width:100%;height:100%;border:none"></iframe></div>')
 
     # -- framing -----------------------------------------------------------------------------
-    def frame(self, points_m, *, distance_factor: float = 2.2) -> None:
-        """Centre the scene on ``points_m`` and put the camera in front of them.
+    def frame(self, points_m, *, view_dir=(0.8, -1.0, 0.6), distance_factor: float = 1.4) -> None:
+        """Centre the scene on ``points_m`` and aim the orbit camera at them.
 
         Args:
-            points_m: (N, 3) float, camera-frame metres: the workpiece.
-            distance_factor: camera distance as a multiple of the workpiece's extent.
+            points_m: (N, 3) float, camera-frame metres: what must be in view (the workpiece
+                and the nozzle path).
+            view_dir: (3,) direction from the scene centre to the camera in meshcat's world
+                (z up; -y is toward the capturing camera, so the default looks at the painted
+                face obliquely, from the right and above).
+            distance_factor: camera distance as a multiple of the points' extent.
         """
         p = np.asarray(points_m, dtype=float)
         centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
@@ -314,11 +321,11 @@ class Viewer:
         root[:3, :3] = CAMERA_TO_WORLD
         root[:3, 3] = -CAMERA_TO_WORLD @ centre
         self._node("").set_transform(root)
-        # The default camera sits in meshcat's y-up "rotated" frame: world (0, -d, 0.35 d) is
-        # (0, 0.35 d, d) there. World -y looks along camera-frame +z, i.e. like the camera.
-        d = distance_factor * extent
+        d = distance_factor * extent * np.asarray(view_dir, dtype=float) / np.linalg.norm(view_dir)
+        # The default camera sits in meshcat's y-up "rotated" frame: world (x, y, z) is
+        # (x, z, -y) there.
         cam = self._vis["/Cameras/default/rotated/<object>"]
-        cam.set_property("position", [0.0, 0.35 * d, d])
+        cam.set_property("position", [float(d[0]), float(d[2]), float(-d[1])])
 
     # -- scene objects -----------------------------------------------------------------------
     def points(self, path: str, points_m, colors, *, size_m: float = 0.002) -> None:
@@ -375,8 +382,8 @@ class Viewer:
         p = _as_points(points_m, "points_m")
         self.segments(path, p[:-1], p[1:], colors)
 
-    def cone(self, path: str, *, length_m: float, radius_m: float, color=(0.2, 0.2, 0.2),
-             opacity: float = 0.35) -> None:
+    def cone(self, path: str, *, length_m: float, radius_m: float, color=(0.55, 0.6, 0.7),
+             opacity: float = 0.3) -> None:
         """A spray cone with its apex at the node's origin, opening along the node's +z.
 
         Place it with :meth:`transform` (or :meth:`animate`) using the nozzle pose.
@@ -391,8 +398,8 @@ class Viewer:
         t[2, 3] = 0.5 * float(length_m)
         node["cone"].set_object(cyl, mat)
         node["cone"].set_transform(t)
-        nozzle = self._g.Sphere(0.06 * float(length_m))
-        node["nozzle"].set_object(nozzle, self._g.MeshLambertMaterial(color=_rgb_hex(color)))
+        nozzle = self._g.Sphere(0.03 * float(length_m))
+        node["nozzle"].set_object(nozzle, self._g.MeshLambertMaterial(color=0x303030))
 
     def transform(self, path: str, matrix) -> None:
         """Set a node's pose: (4, 4) homogeneous transform in the root (camera) frame."""
@@ -463,6 +470,7 @@ class Viewer:
 # --------------------------------------------------------------------------------------------
 _server: _Server | None = None
 _viewer: Viewer | None = None
+_singleton_lock = threading.RLock()
 
 
 def get_viewer(*, timeout_s: float = 30.0) -> Viewer:
@@ -471,16 +479,17 @@ def get_viewer(*, timeout_s: float = 30.0) -> Viewer:
     A server that died (or was stopped) is replaced by a fresh one with an empty scene.
     """
     global _server, _viewer
-    if _viewer is not None and not _viewer.closed and _server is not None and _server.alive:
-        return _viewer
-    stop_viewer()
-    _server = _Server(timeout_s=timeout_s)
-    try:
-        _viewer = Viewer(_Window(_server.zmq_url, _server.web_url))
-    except BaseException:
+    with _singleton_lock:
+        if _viewer is not None and not _viewer.closed and _server is not None and _server.alive:
+            return _viewer
         stop_viewer()
-        raise
-    return _viewer
+        _server = _Server(timeout_s=timeout_s)
+        try:
+            _viewer = Viewer(_Window(_server.zmq_url, _server.web_url))
+        except BaseException:
+            stop_viewer()
+            raise
+        return _viewer
 
 
 def server_pid() -> int | None:
@@ -491,12 +500,13 @@ def server_pid() -> int | None:
 def stop_viewer() -> None:
     """Stop the kernel's meshcat server and forget its viewer. Safe to call any time, twice."""
     global _server, _viewer
-    if _viewer is not None:
-        _viewer.close()
-        _viewer = None
-    if _server is not None:
-        _server.stop()
-        _server = None
+    with _singleton_lock:
+        if _viewer is not None:
+            _viewer.close()
+            _viewer = None
+        if _server is not None:
+            _server.stop()
+            _server = None
 
 
 atexit.register(stop_viewer)
