@@ -482,9 +482,15 @@ def test_live_editor_updates_the_server_scene(plate_case, live) -> None:
 
 
 def test_close_stops_the_editors_own_server(plate_case) -> None:
+    import ipywidgets
+
+    other = ipywidgets.IntSlider()
     ed = TrajectoryEditor(plate_case)
     pid = V.server_pid()
     assert pid is not None and "127.0.0.1" in ed.view_html.value
     ed.close()
     assert V.server_pid() is None
+    assert ed.height.comm is None and ed.widget.comm is None  # its widgets are closed
+    assert other.comm is not None  # and only its own
+    other.close()
     ed.close()  # twice is fine

@@ -828,7 +828,7 @@ class TrajectoryEditor:
         self._closed = True
         if self._plot_call is not None:
             self._plot_call.cancel()
-        self.widget.close_all() if hasattr(self.widget, "close_all") else self.widget.close()
+        _close_tree(self.widget)
         if self._own_viewer:
             from widgets.viewer import stop_viewer
             stop_viewer()
@@ -836,6 +836,14 @@ class TrajectoryEditor:
     def _ipython_display_(self) -> None:
         from IPython.display import display
         display(self.widget)
+
+
+def _close_tree(widget) -> None:
+    """Close a widget and its descendants (``Widget.close_all`` would close every widget of
+    the kernel)."""
+    for child in getattr(widget, "children", ()):
+        _close_tree(child)
+    widget.close()
 
 
 def _history_figure():
