@@ -31,6 +31,9 @@ from spcp.raster import ControlPath, PathSamples
 
 #: default number of nozzle heights tabulated between the height bounds
 HEIGHT_LEVELS = 9
+#: path samples per cone radius: the nozzle moves at most this share of the footprint's
+#: radius from one sample to the next
+SAMPLE_STEP = 0.15
 
 
 @dataclass(frozen=True)
@@ -204,7 +207,7 @@ class ColorObjective:
     def __init__(self, model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
                  target_rgb: np.ndarray, passes: Sequence[PaintPass], bounds: Bounds, *,
                  height_levels: int = HEIGHT_LEVELS, color_levels: int | None = None,
-                 thickness_cap_um: float | None = None, chunk: int = 50,
+                 thickness_cap_um: float | None = None, chunk: int = 100,
                  show_progress: bool = True):
         self.points_m = np.asarray(points_m, dtype=np.float64)
         self.normals = np.asarray(normals, dtype=np.float64)
@@ -277,12 +280,19 @@ class ColorObjective:
 
     def _simulate_points_first(self, X: np.ndarray):
         blocks = self.split(X)
-        thick, time_s = [], np.zeros(len(blocks[0]))
+        n = len(blocks[0])
+        weights, time_s = [], np.zeros(n)
         for p, tab, xb in zip(self.passes, self.tables, blocks):
             ps = p.path.samples(xb)
-            thick.append(tab.thickness_points_first(ps))
+            weights.append(tab.weights(ps))
             time_s += ps.spray_time_s
-        t = np.stack(thick)  # (L, N, P)
+        t = np.empty((len(self.passes), len(self.points_m), n), dtype=np.float32)
+        # passes over the same table share one matrix product (wider is faster in BLAS)
+        for tab in {id(tb): tb for tb in self.tables}.values():
+            js = [j for j, tb in enumerate(self.tables) if tb is tab]
+            prod = tab.rates_t @ np.vstack([weights[j] for j in js]).T  # Eq. 6
+            for k, j in enumerate(js):
+                t[j] = prod[:, k * n:(k + 1) * n]
         return t, self.predictor.colors_points_first(t), time_s
 
     def simulate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -373,7 +383,7 @@ def initial_decision(path: ControlPath, height_m, speed_m_s, confidence) -> np.n
 def prepare(model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
             target_points_m: np.ndarray, target_rgb: np.ndarray, paints: Sequence[str], gun,
             *, bounds: Bounds | None = None, n_control: int = 24, trajectory=None,
-            spacing_m: float | None = None, step_m: float = 2e-3,
+            spacing_m: float | None = None, step_m: float | None = None,
             initial_height_m: float | None = None, initial_speed_m_s: float | None = None,
             **objective_kwargs) -> OptimizationCase:
     """Set up Eq. 26 for a workpiece cloud, a target sample and a list of paints.
@@ -393,7 +403,11 @@ def prepare(model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarr
         bounds: box constraints (default :class:`Bounds`).
         n_control: K control points per pass.
         trajectory: optional initial :class:`spcp.trajectory.Trajectory`.
-        spacing_m, step_m: raster pitch and anchor spacing, metres.
+        spacing_m: raster pitch, metres.
+        step_m: path sampling, metres of ``|d anchor| + H_min |d normal|``; default
+            ``SAMPLE_STEP`` of the cone radius at the lowest height, so that the nozzle moves
+            at most that share of the spray footprint from one sample to the next at any
+            height (finer where the surface turns).
         **objective_kwargs: passed to :class:`ColorObjective` (levels, chunk, progress).
 
     Raises:
@@ -403,16 +417,20 @@ def prepare(model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarr
     from spcp.raster import path_from_trajectory, slice_cloud
 
     bounds = bounds or Bounds()
+    # Samples every SAMPLE_STEP of the cone's radius: the footprint radius is
+    # tan(half angle) * H, the nozzle's step |d anchor| + H |d normal|, so the lowest
+    # height binds for the first term and the angular step for any height.
+    h_min = bounds.height_m[0]
+    if step_m is None:
+        step_m = SAMPLE_STEP * gun.tan_half_angle * h_min
     if not paints:
         raise InputError("--paint", "no paint given")
     for p in paints:
         model.palette.code(p, source="--paint")
     target_rgb, dist = match_target(points_m, target_points_m, target_rgb)
     if trajectory is None:
-        # anchors close enough that the nozzle, even at the largest height, steps about
-        # step_m: the per-segment samples then resolve the spray cone on curved parts
         raster = slice_cloud(points_m, normals, spacing_m=spacing_m or gun.radius_m,
-                             step_m=step_m, lever_m=bounds.height_m[1])
+                             step_m=step_m, lever_m=h_min)
         h = gun.height_m if initial_height_m is None else initial_height_m
         v = (float(np.sqrt(bounds.speed_m_s[0] * bounds.speed_m_s[1]))
              if initial_speed_m_s is None else initial_speed_m_s)

@@ -518,7 +518,7 @@ def run_lure_case(out_dir, *, model_dir, quick: bool = False, seed: int = 0,
         t0 = time.perf_counter()
         case = prepare(model, pts, nrm, sample["base_rgb"], pts, sample["target_rgb"],
                        sample["paints"], sample["gun"], bounds=LURE_BOUNDS, n_control=24,
-                       spacing_m=0.010, step_m=1.5e-3, show_progress=show_progress)
+                       spacing_m=0.010, show_progress=show_progress)
         setup_s = time.perf_counter() - t0
         f0 = case.objective.evaluate(case.x_initial[None])[0]
         res = optimize(case.objective, case.x_initial, pop_size=pop, n_gen=gens, seed=seed,

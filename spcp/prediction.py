@@ -35,6 +35,10 @@ _CHUNK_ROWS = 262_144
 EXACT_ROWS = 200_000
 #: ... beyond that, on a lattice in RGB with this spacing, interpolated trilinearly
 RGB_STEP = 1.0 / 32.0
+#: bins of the look-up grid that turns a thickness into its table cell
+_LUT_BINS = 1 << 16
+#: the per-cell coefficient layout (fastest) while it needs at most this much memory
+_COEF_BYTES = 512 * 2 ** 20
 #: fine grid (points, quadratically spaced) and representative bases for node placement
 _FINE = 1001
 _REPRESENTATIVES = 16
@@ -266,38 +270,46 @@ class Predictor:
 
     def _prepare_lookup(self) -> None:
         g = self.levels
-        # A uniform fine grid of cell indices finds any thickness's cell in O(1); a fine bin
-        # may hold a few node boundaries, stepped over after the look-up.
-        self._lut, self._lut_scale, self._lut_steps = [], [], []
+        # Each thickness's fractional cell coordinate u = i + frac comes from a uniform fine
+        # grid of _LUT_BINS bins over the table's span, linear within a bin: exact except in
+        # the few bins a node falls inside, whose width is 1/_LUT_BINS of the span (the
+        # first of them blends the bare base into the thinnest film).
+        self._u_lut, self._du_lut, self._lut_scale = [], [], []
         for nodes in self.nodes_um:
-            width = np.diff(nodes)
-            n_bins = int(np.clip(np.ceil(nodes[-1] / max(width[width > 0].min(), 1e-12)),
-                                 g, 1 << 16))
-            edges = np.arange(n_bins) * (nodes[-1] / n_bins)
-            lut = np.clip(np.searchsorted(nodes, edges, side="right") - 1, 0, g - 2)
-            ends = np.clip(np.searchsorted(nodes, edges + nodes[-1] / n_bins, side="right")
-                           - 1, 0, g - 2)
-            self._lut.append(lut.astype(np.int32))
-            self._lut_scale.append(n_bins / nodes[-1])
-            self._lut_steps.append(int((ends - lut).max()))
-        self._nodes32 = [n.astype(np.float32) for n in self.nodes_um]
-        self._inv_w32 = [(1.0 / np.maximum(np.diff(n), 1e-12)).astype(np.float32)
-                         for n in self.nodes_um]
-        if self.single:  # per cell [c_i, c_i+1 - c_i]: one gather of 6 floats per point
-            t = self.table
-            self._coef = np.concatenate([t[:, :-1], t[:, 1:] - t[:, :-1]], axis=2) \
-                .reshape(-1, 6)
+            edges = np.linspace(0.0, nodes[-1], _LUT_BINS + 1)
+            i = np.clip(np.searchsorted(nodes, edges, side="right") - 1, 0, g - 2)
+            u = i + np.clip((edges - nodes[i]) / np.maximum(nodes[i + 1] - nodes[i], 1e-300),
+                            0.0, 1.0)
+            self._u_lut.append(u[:-1].astype(np.float32))
+            self._du_lut.append(np.diff(u).astype(np.float32))
+            self._lut_scale.append(np.float32(_LUT_BINS / nodes[-1]))
+        t = self.table
+        n_pass = len(self.paints)
+        cells = (g - 1) ** n_pass
+        if n_pass <= 2 and len(t) * cells * 3 * 2 ** n_pass * 4 <= _COEF_BYTES:
+            # per cell, the multilinear form's coefficient colors, gathered at once:
+            # one pass [c0, c1 - c0]; two passes [c00, c10 - c00, c01 - c00, c11 - c10 - c01
+            # + c00] (first index: pass 1)
+            if n_pass == 1:
+                coef = [t[:, :-1], t[:, 1:] - t[:, :-1]]
+            else:
+                c00, c10 = t[:, :-1, :-1], t[:, 1:, :-1]
+                c01, c11 = t[:, :-1, 1:], t[:, 1:, 1:]
+                coef = [c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00]
+            self._coef = np.ascontiguousarray(np.stack(coef, axis=-2)).reshape(
+                len(t) * cells, -1)
+        else:
+            self._coef = None
 
     def _locate(self, j: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        nodes = self._nodes32[j]
-        tc = np.clip(t.astype(np.float32, copy=False), 0.0, nodes[-1])
-        b = np.minimum((tc * np.float32(self._lut_scale[j])).astype(np.int32),
-                       len(self._lut[j]) - 1)
-        i = self._lut[j][b]
-        for _ in range(self._lut_steps[j]):
-            i += (tc >= nodes[np.minimum(i + 1, self.levels - 1)]) & (i < self.levels - 2)
-        frac = np.clip((tc - nodes[i]) * self._inv_w32[j][i], 0.0, 1.0)
-        return i, frac
+        b = np.clip(t.astype(np.float32, copy=False) * self._lut_scale[j], 0.0,
+                    np.float32(_LUT_BINS * (1 - 1e-7)))
+        bi = b.astype(np.int32)
+        # (float32 - int32 would promote to float64: subtract float32 copies)
+        u = np.take(self._u_lut[j], bi) + (b - bi.astype(np.float32)) * np.take(
+            self._du_lut[j], bi)
+        i = np.minimum(u.astype(np.int32), self.levels - 2)
+        return i, np.minimum(u - i.astype(np.float32), np.float32(1.0))
 
     def __call__(self, thickness_um: np.ndarray) -> np.ndarray:
         """Colors (..., N, 3) float32 for thickness (..., N) um, or (L, ..., N) for L passes."""
@@ -327,10 +339,14 @@ class Predictor:
         n_pass = len(self.paints)
         located = [self._locate(j, t[j]) for j in range(n_pass)]
         row = self.inverse[:, None]
-        if self.single:
-            i, frac = located[0]
-            c = np.take(self._coef, row * (g - 1) + i, axis=0)
-            return c[..., :3] + frac[..., None] * c[..., 3:]
+        if self._coef is not None:
+            cell = located[0][0] if n_pass == 1 else located[0][0] * (g - 1) + located[1][0]
+            c = np.take(self._coef, row * (g - 1) ** n_pass + cell, axis=0)
+            f1 = located[0][1][..., None]
+            if n_pass == 1:
+                return c[..., :3] + f1 * c[..., 3:]
+            f2 = located[1][1][..., None]
+            return c[..., :3] + f1 * c[..., 3:6] + f2 * (c[..., 6:9] + f1 * c[..., 9:])
         table = self.table.reshape(-1, 3)
         stride = [g ** (n_pass - 1 - j) for j in range(n_pass)]
         base_idx = row * g ** n_pass + sum(i * s for (i, _), s in zip(located, stride))

@@ -95,6 +95,21 @@ def _median_spacing(points: np.ndarray) -> float:
     return float(np.median(d[:, 1]))
 
 
+def _smooth(normals: np.ndarray, half: int) -> np.ndarray:
+    """Moving average of unit normals over 2 * half + 1 neighbours along a polyline.
+
+    Estimated normals of a sensed cloud are noisy from bin to bin; the spray only sees them
+    averaged over its footprint, and the nozzle offset (height x normal) would turn that
+    noise into a jittering path.
+    """
+    if len(normals) < 3:
+        return normals
+    k = np.ones(2 * half + 1)
+    padded = np.pad(normals, ((half, half), (0, 0)), mode="edge")
+    out = np.stack([np.convolve(padded[:, i], k, mode="valid") for i in range(3)], axis=1)
+    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+
+
 def _resample(poly: np.ndarray, nrm: np.ndarray, row: np.ndarray, step_m: float,
               lever_m: float = 0.0):
     """Resample a polyline (and its normals, rows) every ``step_m`` of |da| + lever |dn|.
@@ -129,7 +144,7 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     cloud, so every point lies within ``spacing_m / 2`` of a slice plane. Each slice is the
     band of points within ``spacing_m / 2`` of its plane, binned along the sweep (bins of
     ``bin_m``); a bin's anchor is its points' mean projected onto the plane, its normal their
-    mean normal. Slices alternate direction and are joined by straight transitions. The path
+    mean normal, smoothed along the slice over half a pitch. Slices alternate direction and are joined by straight transitions. The path
     is resampled every ``step_m`` of surface arc length, or, with a ``lever_m``, of
     ``|d anchor| + lever_m |d normal|`` (finer where the surface turns, so that a nozzle
     that far off the surface moves about ``step_m`` per anchor too).
@@ -202,6 +217,7 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
         mean_p /= cnt[ok, None]
         mean_p += ((wp - (mean_p - centre) @ w))[:, None] * w  # onto the slice plane
         mean_n /= np.maximum(np.linalg.norm(mean_n, axis=1, keepdims=True), 1e-12)
+        mean_n = _smooth(mean_n, max(1, int(round(0.5 * spacing_m / bin_m))))
         if overrun_m > 0 and len(mean_p) >= 2:
             t0 = mean_p[0] - mean_p[1]
             t1 = mean_p[-1] - mean_p[-2]

@@ -47,7 +47,7 @@ def world(paints: tuple[str, ...] = ("green",), n: int = 1500):
     p, nrm = dome(n)
     base = _base(n)
     model = km_model()
-    kw = dict(bounds=BOUNDS, n_control=K, spacing_m=0.012, step_m=3e-3, show_progress=False)
+    kw = dict(bounds=BOUNDS, n_control=K, spacing_m=0.012, show_progress=False)
     blank = prepare(model, p, nrm, base, p, base, list(paints), _gun(), **kw)
     x_true = _x_true(blank.objective)
     t_true, c_true, _ = blank.objective.simulate(x_true[None])

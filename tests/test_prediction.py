@@ -83,10 +83,10 @@ def _bases(n: int, seed: int = 0) -> np.ndarray:
 
 
 def _films(shape, rng) -> np.ndarray:
-    """Thicknesses over the table, denser toward thin films; none inside the first cell
-    (0 .. 1e-9 of the span, where the table blends the bare base into the model's thinnest
+    """Thicknesses over the table, denser toward thin films; none in the look-up's first
+    bin (1/65536 of the span, where the table blends the bare base into the model's thinnest
     film)."""
-    return T_MAX_UM * np.maximum(rng.random(shape) ** 2, 1e-8)
+    return T_MAX_UM * np.maximum(rng.random(shape) ** 2, 1e-4)
 
 
 def test_table_matches_direct_prediction_one_pass(model):
@@ -147,6 +147,21 @@ def test_shapes_and_layouts_agree(model):
     np.testing.assert_array_equal(pf.transpose(1, 0, 2).reshape(c.shape), c)
     with pytest.raises(ValueError):
         pred(np.zeros(len(base) + 1))
+
+
+def test_coefficient_and_corner_layouts_agree(model, monkeypatch):
+    import spcp.prediction as prediction
+
+    base = _bases(60)
+    t = _films((2, 4, len(base)), np.random.default_rng(5))
+    for paints, tt in (("green", t[0]), (["green", "blue"], t)):
+        fast = Predictor(model, base, paints, thickness_max_um=T_MAX_UM, show_progress=False)
+        monkeypatch.setattr(prediction, "_COEF_BYTES", 0)
+        corners = Predictor(model, base, paints, thickness_max_um=T_MAX_UM,
+                            show_progress=False)
+        monkeypatch.undo()
+        assert fast._coef is not None and corners._coef is None
+        np.testing.assert_allclose(fast(tt), corners(tt), atol=2e-6)
 
 
 def test_nodes_follow_the_bend(model):

@@ -56,9 +56,9 @@ def test_slices_cover_the_cloud_and_alternate(cloud):
     # rows together span the cloud's length
     assert r.anchor_m[:, 0].min() < p[:, 0].min() + 0.01
     assert r.anchor_m[:, 0].max() > p[:, 0].max() - 0.01
-    # anchors equally spaced in arc length
-    np.testing.assert_allclose(np.diff(r.s_m), r.s_m[1], rtol=1e-9)
-    assert abs(r.s_m[1] - 2e-3) < 2e-3 / 2
+    # anchors every step of arc length along the slice polylines (chords cut their corners)
+    ds = np.diff(r.s_m)
+    assert ds.max() <= 2e-3 * (1 + 1e-9) and abs(np.median(ds) - 2e-3) < 1e-4
     np.testing.assert_allclose(np.linalg.norm(r.normal, axis=1), 1.0)
 
 
@@ -71,6 +71,18 @@ def test_sweep_direction_and_overrun(cloud):
     plain = slice_cloud(p, n, spacing_m=0.01)
     longer = slice_cloud(p, n, spacing_m=0.01, overrun_m=0.01)
     assert longer.length_m > plain.length_m + 2 * 0.01 * plain.n_rows * 0.9
+
+
+def test_lever_keeps_nozzle_steps_short(cloud):
+    p, n = cloud
+    lever, step = 0.1, 2e-3
+    plain = slice_cloud(p, n, spacing_m=0.01, step_m=step)
+    r = slice_cloud(p, n, spacing_m=0.01, step_m=step, lever_m=lever)
+    nozzle = np.diff(r.poses(lever)[0], axis=0)
+    # a nozzle `lever` off the surface moves at most about a step between anchors
+    assert np.linalg.norm(nozzle, axis=1).max() < 1.1 * step
+    assert np.linalg.norm(np.diff(plain.poses(lever)[0], axis=0), axis=1).max() > 2 * step
+    assert len(r.s_m) > len(plain.s_m)
 
 
 def test_bad_slicing_inputs(cloud):

@@ -42,6 +42,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS", help="Dask scheduler to evaluate on")
     p.add_argument("--workers", type=int, metavar="N",
                    help="evaluate on a local Dask cluster of N worker processes")
+    p.add_argument("--chunk", type=int, default=100, metavar="N",
+                   help="individuals per batched evaluation (100); on a cluster, smaller "
+                        "chunks spread a generation over the workers; the same chunk gives "
+                        "the same front locally and on a cluster")
     p.add_argument("--height-bounds", type=float, nargs=2, default=(0.05, 0.25),
                    metavar=("MIN", "MAX"), help="nozzle height bounds, m (0.05 0.25)")
     p.add_argument("--speed-bounds", type=float, nargs=2, default=(0.03, 0.5),
@@ -90,6 +94,8 @@ def run(args: argparse.Namespace) -> int:
     bounds = Bounds(tuple(args.height_bounds), tuple(args.speed_bounds))
     if args.control_points < 2:
         raise InputError("--control-points", f"need at least 2, got {args.control_points}")
+    if args.chunk < 1:
+        raise InputError("--chunk", f"need at least 1, got {args.chunk}")
     if args.raster_spacing is not None and not args.raster_spacing > 0:
         raise InputError("--raster-spacing", f"must be > 0, got {args.raster_spacing}")
     model = load_model(model_dir)
@@ -106,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     normals = estimate_normals(work.points_m, toward=(0.0, 0.0, 0.0))
     case = prepare(model, work.points_m, normals, work.colors, target.points_m, target.colors,
                    args.paint, gun, bounds=bounds, n_control=args.control_points,
-                   trajectory=traj, spacing_m=args.raster_spacing)
+                   trajectory=traj, spacing_m=args.raster_spacing, chunk=args.chunk)
     with dask_client(args.scheduler, args.workers) as client:
         res = optimize(case.objective, case.x_initial, pop_size=args.pop, n_gen=args.gens,
                        seed=args.seed, client=client, time_budget_s=args.time_budget)
