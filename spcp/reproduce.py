@@ -210,15 +210,20 @@ FIG11_ID = "1-9"
 PAPER_ORDER = ("Fig. 11", "Fig. 12", "Table 3", "Fig. 13", "Table 4", "Table 6", "Fig. 14",
                "Fig. 15", "Fig. 16", "Fig. 17", "Fig. 18")
 
+#: network epochs in --quick
+QUICK_EPOCHS = 30
+
 SIZES: dict[str, Sizes] = {
     # The whole protocols at the booth's default sampling, every model at its default size.
     "full": Sizes("full", only={g: None for g in GROUPS}),
     # Both heights of Fig. 12's three pairs, two of group B's six experiments, fewer points,
-    # the comparison's and the optimization's quick modes.
+    # the comparison's and the optimization's quick modes; on these few rows the networks
+    # can afford QUICK_EPOCHS (the comparison's own quick mode, 4 epochs, leaves them far
+    # from converged, which would make Figs. 11-15 show an untrained model).
     "quick": Sizes("quick", points={"A": 1500, "B": 1500, "lure": 3000},
                    only={"A": ("1-9", "1-10", "1-17", "1-18", "1-19", "1-20"),
                          "B": ("2-1", "2-4"), "lure": None},
-                   quick=True),
+                   epochs=QUICK_EPOCHS, quick=True),
     # Smoke test of the whole chain (tests/test_reproduce.py).
     "tiny": Sizes("tiny", points={"A": 500, "B": 500, "lure": 800},
                   only={"A": FIG12_IDS, "B": ("2-1",), "lure": None}, epochs=2, quick=True,
@@ -226,8 +231,8 @@ SIZES: dict[str, Sizes] = {
 }
 
 
-#: training rows the `model` stage's SPCP-ANN sees in all (epochs x rows), at most
-LINE_MODEL_ROWS = 2_000_000
+#: training rows a `model*` stage's SPCP-ANN sees in all (epochs x rows), at most
+MODEL_ROWS = 2_000_000
 
 
 def _capture_dirs(ctx: Context, group: str) -> list[Path]:
@@ -262,9 +267,10 @@ def _datasets(ctx: Context) -> dict:
     palette = load_palette()
     caps = {g: [load_capture(d, palette) for d in _capture_dirs(ctx, g)] for g in GROUPS}
     info = {}
-    # One dataset per group (Sec. 2.4), and one over everything for the model that serves the
-    # lure (Figs. 14-18): the optimization's second case sprays blue, which the lure protocol
-    # never does, and the paper's aim is one model for the whole line (Sec. 3.2).
+    # One dataset per group (Sec. 2.4; the lure's trains Figs. 14-15's model), and one over
+    # everything for the optimization's model (Figs. 16-18): its second case sprays blue, which
+    # the lure protocol never does, and the paper aims at one model for the whole line
+    # (Sec. 3.2).
     for name, group_caps in [*caps.items(), ("all", [c for g in GROUPS for c in caps[g]])]:
         # calibrate: Sec. 2.3 step b, the simulated coverage fitted to the changed region
         df, norm = build_dataset(group_caps, seed=ctx.seed, calibrate=True, palette=palette)
@@ -322,22 +328,25 @@ def _tables(ctx: Context) -> dict:
     return {"entries": entries}
 
 
-def _line_model(ctx: Context) -> dict:
-    """SPCP-ANN on every capture (plates and lure): Figs. 14-15 and the optimization."""
-    from spcp.dataset import read_dataset
-    from spcp.evaluation import evaluate_model
-    from spcp.train import train_model
+def _spcp_ann(dataset: str, rel: str) -> Callable[[Context], dict]:
+    """A stage training SPCP-ANN on ``datasets/<dataset>.parquet`` into ``out/<rel>``."""
+    def run(ctx: Context) -> dict:
+        from spcp.dataset import read_dataset
+        from spcp.evaluation import evaluate_model
+        from spcp.train import train_model
 
-    folder = ctx.fresh("models/spcp-ann")
-    df, norm, palette = read_dataset(ctx.out / "datasets" / "all.parquet")
-    # All captures together are ~3x group A's rows: cap the rows seen instead of the epochs,
-    # so that this stage costs about what one group's SPCP-ANN does.
-    n_train = max(1, int((df["split"] == "train").sum()))
-    epochs = int(np.clip(round(LINE_MODEL_ROWS / n_train), 1, _network_epochs(ctx.sizes)))
-    model, history = train_model("spcp-ann", df, norm, palette, epochs=epochs, seed=ctx.seed)
-    model.save(folder)
-    return {"test": evaluate_model(model, df, "test"), "epochs": len(history["val_rmse"]),
-            "seconds": history.get("seconds")}
+        folder = ctx.fresh(rel)
+        df, norm, palette = read_dataset(ctx.out / "datasets" / f"{dataset}.parquet")
+        # All captures together are ~3x group A's rows: cap the rows seen rather than the
+        # epochs, so that such a stage costs about what one group's SPCP-ANN does.
+        n_train = max(1, int((df["split"] == "train").sum()))
+        epochs = int(np.clip(round(MODEL_ROWS / n_train), 1, _network_epochs(ctx.sizes)))
+        model, history = train_model("spcp-ann", df, norm, palette, epochs=epochs,
+                                     seed=ctx.seed)
+        model.save(folder)
+        return {"test": evaluate_model(model, df, "test"), "epochs": len(history["val_rmse"]),
+                "seconds": history.get("seconds")}
+    return run
 
 
 def _fig11(ctx: Context) -> dict:
@@ -392,10 +401,10 @@ def _fig14_15(ctx: Context) -> dict:
     from spcp.figures import lure, render
 
     folder = ctx.fresh("figures/lure")
-    attrs = read_dataset(ctx.out / "datasets" / "all.parquet")[0].attrs["spcp"]
+    attrs = read_dataset(ctx.out / "datasets" / "lure.parquet")[0].attrs["spcp"]
     cap = _capture_dirs(ctx, "lure")[0]
-    model = ctx.out / "models" / "spcp-ann"
-    fig, i14 = lure.fig14(cap, model, dataset_attrs=attrs, trained_on="every booth capture")
+    model = ctx.out / "models" / "lure"
+    fig, i14 = lure.fig14(cap, model, dataset_attrs=attrs, trained_on="the lure dataset")
     render.save(fig, folder / "fig14.png")
     plt.close(fig)
     fig, i15 = lure.fig15(cap, model, dataset_attrs=attrs)
@@ -470,14 +479,16 @@ def stages() -> list[Stage]:
               ("booth", "datasets"), _comparison("B")),
         Stage("tables", "Tables 3, 4, 6 and Fig. 13", ("tables/table4.md",),
               ("compare-A", "compare-B"), _tables),
-        Stage("model", "SPCP-ANN on every capture (for the lure)", ("models/spcp-ann",),
-              ("datasets",), _line_model),
+        Stage("model-lure", "SPCP-ANN on the lure dataset (Figs. 14-15)",
+              ("models/lure/model.json",), ("datasets",), _spcp_ann("lure", "models/lure")),
+        Stage("model", "SPCP-ANN on every capture (the optimization, Figs. 16-18)",
+              ("models/spcp-ann/model.json",), ("datasets",), _spcp_ann("all", "models/spcp-ann")),
         Stage("fig11", "Fig. 11 cross-section", ("figures/fig11/fig11.png",),
               ("booth", "datasets", "compare-A"), _fig11),
         Stage("fig12", "Fig. 12 predicted vs actual", ("figures/fig12/fig12.png",),
               ("booth", "datasets", "compare-A"), _fig12),
         Stage("fig14-15", "Figs. 14-15 lure bait", ("figures/lure/fig15.png",),
-              ("booth", "datasets", "model"), _fig14_15),
+              ("booth", "datasets", "model-lure"), _fig14_15),
     ]
     if _has_optimization():
         out.append(Stage("optimize", "Figs. 16-18 trajectory optimization on the lure",

@@ -106,11 +106,12 @@ def test_reproduce_tiny_end_to_end_reuse_and_force(tmp_path):
     t_first = time.perf_counter() - t0
     assert all(r.status == "ran" for r in first)
     names = [r.name for r in first]
-    assert names[:9] == ["booth", "datasets", "compare-A", "compare-B", "tables", "model",
-                         "fig11", "fig12", "fig14-15"]
+    assert names[:10] == ["booth", "datasets", "compare-A", "compare-B", "tables",
+                          "model-lure", "model", "fig11", "fig12", "fig14-15"]
     for rel in ("figures/fig11/fig11.png", "figures/fig12/fig12.png", "figures/lure/fig14.png",
                 "figures/lure/fig15.png", "tables/table3.md", "tables/table4.md",
-                "tables/table6.md", "tables/fig13.png", "models/spcp-ann/model.json"):
+                "tables/table6.md", "tables/fig13.png", "models/spcp-ann/model.json",
+                "models/lure/model.json"):
         assert (out / rel).is_file(), rel
     readme = (out / "README.md").read_text(encoding="utf-8")
     page = (out / "index.html").read_text(encoding="utf-8")
@@ -161,7 +162,7 @@ def test_select_pulls_in_dependencies():
     chain = stages()
     assert [s.name for s in select(chain, ["fig11"])] == ["booth", "datasets", "compare-A",
                                                           "fig11"]
-    assert [s.name for s in select(chain, ["fig14-15"])] == ["booth", "datasets", "model",
+    assert [s.name for s in select(chain, ["fig14-15"])] == ["booth", "datasets", "model-lure",
                                                              "fig14-15"]
     with pytest.raises(InputError, match="unknown stage"):
         select(chain, ["fig99"])
