@@ -156,11 +156,15 @@ def main() -> None:
     finally:
         V.stop_viewer()
 
-    ms = lambda a, q: 1e3 * float(np.percentile(a, q))  # noqa: E731
+    def ms(a, q: float) -> float:
+        return 1e3 * float(np.percentile(a, q))
+
     print(f"\n{args.edits} slider edits (height of a random control point):")
-    print(f"  slider -> scene sent      median {ms(scene, 50):6.1f} ms   p95 {ms(scene, 95):6.1f} ms"
-          f"   goal <= 100 ms: {'met' if ms(scene, 95) <= 100 else 'NOT met'}")
-    print(f"  whole callback            median {ms(total, 50):6.1f} ms   p95 {ms(total, 95):6.1f} ms")
+    print(f"  slider -> scene sent      median {ms(scene, 50):6.1f} ms   "
+          f"p95 {ms(scene, 95):6.1f} ms   goal <= 100 ms: "
+          f"{'met' if ms(scene, 95) <= 100 else 'NOT met'}")
+    print(f"  whole callback            median {ms(total, 50):6.1f} ms   "
+          f"p95 {ms(total, 95):6.1f} ms")
     print(f"  of which evaluation       median {ms(t_eval, 50):6.1f} ms")
     print(f"  reference evaluation      median {ms(t_ref, 50):6.1f} ms "
           f"({args.reference_edits} edits: discretize + culled thickness + model)")

@@ -854,6 +854,8 @@ def _history_figure():
     ax2 = ax.twinx()
     (l1,) = ax.plot([], [], "o-", color="tab:red", ms=3, label="f1")
     (l2,) = ax2.plot([], [], "s-", color="tab:blue", ms=3, label="f2")
+    from matplotlib.ticker import MaxNLocator
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("update #")
     ax.set_ylabel("f1 color RMSE (RGB)", color="tab:red")
     ax2.set_ylabel("f2 spray time (s)", color="tab:blue")

@@ -303,7 +303,8 @@ class Viewer:
                 f'style="width:100%;height:100%;border:none"></iframe></div>')
 
     # -- framing -----------------------------------------------------------------------------
-    def frame(self, points_m, *, view_dir=(0.8, -1.0, 0.6), distance_factor: float = 1.4) -> None:
+    def frame(self, points_m, *, view_dir=(0.8, -1.0, 0.6),
+              distance_factor: float = 1.2) -> None:
         """Centre the scene on ``points_m`` and aim the orbit camera at them.
 
         Args:
