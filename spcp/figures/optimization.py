@@ -45,7 +45,7 @@ def pareto_front(results: Sequence, titles: Sequence[str]):
         ax.set_ylabel("color error f1 (RMS RGB distance, 0-1 scale)")
         ax.set_title(title)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8, loc="upper right")
+        ax.legend(fontsize=8, loc="best", framealpha=0.8)
     fig.suptitle("Fig. 16: Pareto fronts found by NSGA-II (Eq. 26)")
     fig.tight_layout()
     return fig
