@@ -106,7 +106,8 @@ class ProgressCallback(Callback):
     def notify(self, algorithm) -> None:
         F = algorithm.pop.get("F")
         i = int(np.argmin(F[:, 0]))
-        self.records.append({"gen": int(algorithm.n_gen), "n_eval": int(algorithm.evaluator.n_eval),
+        self.records.append({"gen": int(algorithm.n_gen),
+                             "n_eval": int(algorithm.evaluator.n_eval),
                              "f1_min": float(F[i, 0]), "f2_at_f1_min": float(F[i, 1])})
         if self.bar is not None:
             self.bar.update(1)

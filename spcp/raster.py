@@ -3,9 +3,10 @@
 The paper (Sec. 4.5, its ref. [26]) starts the optimization from a raster obtained by slicing
 the workpiece's cloud with parallel planes. :func:`slice_cloud` cuts the cloud with planes
 ``spacing_m`` apart, turns each slice into a polyline of surface points and normals, orders the
-slices boustrophedon (every other one reversed) and resamples the whole path at equal surface
-arc length. The result, a :class:`Raster`, is a path *on the surface*: a nozzle pose is that
-path offset by a height along the local normal, spraying back along it.
+slices boustrophedon (every other one reversed) and resamples the whole path every few
+millimetres (finer where the surface turns). The result, a :class:`Raster`, is a path *on
+the surface*: a nozzle pose is that path offset by a height along the local normal, spraying
+back along it.
 
 :class:`ControlPath` is the decision-vector view of Eq. 26: K control points, equally spaced in
 arc length, carry a height, a speed and a confidence; every other path point gets them by linear
@@ -144,8 +145,9 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     cloud, so every point lies within ``spacing_m / 2`` of a slice plane. Each slice is the
     band of points within ``spacing_m / 2`` of its plane, binned along the sweep (bins of
     ``bin_m``); a bin's anchor is its points' mean projected onto the plane, its normal their
-    mean normal, smoothed along the slice over half a pitch. Slices alternate direction and are joined by straight transitions. The path
-    is resampled every ``step_m`` of surface arc length, or, with a ``lever_m``, of
+    mean normal, smoothed along the slice over half a pitch. Slices alternate direction and
+    are joined by straight transitions. The path is resampled every ``step_m`` of surface arc
+    length, or, with a ``lever_m``, of
     ``|d anchor| + lever_m |d normal|`` (finer where the surface turns, so that a nozzle
     that far off the surface moves about ``step_m`` per anchor too).
 

@@ -9,7 +9,7 @@ import pytest
 
 from spcp.cli import main
 from spcp.errors import InputError
-from spcp.objective import Bounds, DepositionTable, prepare
+from spcp.objective import Bounds, prepare
 from spcp.optimize import (choose, dask_client, non_dominated, optimize, painted_mask,
                            region_iou)
 from test_prediction import km_model
