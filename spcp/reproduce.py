@@ -211,7 +211,7 @@ PAPER_ORDER = ("Fig. 11", "Fig. 12", "Table 3", "Fig. 13", "Table 4", "Table 6",
                "Fig. 15", "Fig. 16", "Fig. 17", "Fig. 18")
 
 #: network epochs in --quick
-QUICK_EPOCHS = 30
+QUICK_EPOCHS = 20
 
 SIZES: dict[str, Sizes] = {
     # The whole protocols at the booth's default sampling, every model at its default size.
@@ -272,13 +272,17 @@ def _datasets(ctx: Context) -> dict:
     # the lure protocol never does, and the paper aims at one model for the whole line
     # (Sec. 3.2).
     for name, group_caps in [*caps.items(), ("all", [c for g in GROUPS for c in caps[g]])]:
-        # calibrate: Sec. 2.3 step b, the simulated coverage fitted to the changed region
-        df, norm = build_dataset(group_caps, seed=ctx.seed, calibrate=True, palette=palette)
+        # The group datasets calibrate (Sec. 2.3 step b: the simulated coverage fitted to the
+        # changed region). The optimization simulates with the nominal gun, so its model's
+        # dataset does not.
+        calibrate = name != "all"
+        df, norm = build_dataset(group_caps, seed=ctx.seed, calibrate=calibrate, palette=palette)
         write_dataset(root / f"{name}.parquet", df, norm, palette)
-        ious = [c["calibration"]["iou_after"] for c in df.attrs["spcp"]["captures"].values()]
         info[name] = {"rows": int(len(df)), "captures": len(group_caps),
-                      "thickness_max_um": norm.thickness_max_um,
-                      "calibration_iou_min": float(min(ious))}
+                      "thickness_max_um": norm.thickness_max_um}
+        if calibrate:
+            info[name]["calibration_iou_min"] = float(min(
+                c["calibration"]["iou_after"] for c in df.attrs["spcp"]["captures"].values()))
     return info
 
 

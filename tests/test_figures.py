@@ -203,7 +203,7 @@ def lure_trained(tmp_path_factory):
 
     folder = write_group("lure", tmp_path_factory.mktemp("lure"), seed=0, points=900)[0]
     cap = load_capture(folder)
-    df, norm = build_dataset([cap], seed=0)
+    df, norm = build_dataset([cap], seed=0, calibrate=True)   # the figures must follow it
     model, _ = train_model("spcp-ann", df, norm, load_palette(), epochs=2, seed=0)
     return cap, df, model
 
@@ -237,8 +237,9 @@ def test_fig15_metrics_match_the_metrics_module(lure_trained):
     wet = s.thickness_um > 0
     ref = color_metrics(s.predicted_rgb[wet], cap.post.colors[wet])
     assert info["rmse"] == pytest.approx(ref["rmse"]) and info["n"] == ref["n"]
-    # the painted rows are the dataset's rows (same gun, Eq. 7)
+    # the painted points are the dataset's rows: same calibrated gun and path (Eq. 7-9)
     assert info["n"] == len(df)
+    np.testing.assert_allclose(s.thickness_um[wet], df["thickness_um"].to_numpy())
     plt.close(fig)
 
 

@@ -33,7 +33,7 @@ class Surface:
     Attributes:
         capture: the loaded capture.
         base_rgb: (N', 3) base color from the nearest pre point (Eq. 10), [0, 1].
-        thickness_um: (N',) simulated thickness with the dataset's gun (Eq. 5-6), um.
+        thickness_um: (N',) simulated thickness as the dataset simulated it (Eq. 5-6), um.
         predicted_rgb: (N', 3) the model's painted color (base color where thickness is 0).
         true_thickness_um: (N',) the booth's true thickness, or None without ``truth.npz``.
     """
@@ -54,14 +54,28 @@ def load_model_arg(model):
     return model
 
 
-def dataset_gun(capture: Capture, dataset_attrs: dict | None):
-    """The gun the dataset simulated this capture with (calibrated or not), else capture.json's."""
+def dataset_simulation(capture: Capture, dataset_attrs: dict | None):
+    """The gun and trajectory the dataset simulated this capture with.
+
+    With coverage calibration (Sec. 2.3 step b) the dataset records the fitted gun and, when
+    the calibration also moved the path, its shift; without a record, capture.json's gun and
+    the capture's own trajectory.
+
+    Returns:
+        (gun, trajectory).
+    """
     from spcp.deposition import gun_from_dict
 
-    info = ((dataset_attrs or {}).get("captures") or {}).get(capture.meta.id)
-    if info and info.get("gun"):
-        return gun_from_dict(info["gun"], source=f"dataset gun of {capture.meta.id}")
-    return capture.meta.gun
+    info = ((dataset_attrs or {}).get("captures") or {}).get(capture.meta.id) or {}
+    gun, traj = capture.meta.gun, capture.trajectory
+    if info.get("gun"):
+        gun = gun_from_dict(info["gun"], source=f"dataset gun of {capture.meta.id}")
+    calib = info.get("calibration") or {}
+    if any(calib.get("shift_m") or ()):
+        from spcp.dataset import Calibration
+
+        traj = Calibration.from_dict(calib).apply(traj)
+    return gun, traj
 
 
 def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict | None = None
@@ -72,7 +86,8 @@ def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict 
         capture: a loaded capture or its folder.
         model: a fitted model or its folder; ``model.predict_painted`` does Eq. 11 and 14.
         dataset_attrs: ``df.attrs["spcp"]`` of the dataset the model was trained on, for the
-            gun it used per capture (coverage calibration); None: capture.json's gun.
+            gun and path shift it used per capture (:func:`dataset_simulation`); None:
+            capture.json's gun and the capture's trajectory.
     Returns:
         The :class:`Surface`.
     """
@@ -80,7 +95,8 @@ def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict 
 
     cap = capture if isinstance(capture, Capture) else load_capture(capture)
     model = load_model_arg(model)
-    t = capture_thickness_um(cap, gun=dataset_gun(cap, dataset_attrs))
+    gun, traj = dataset_simulation(cap, dataset_attrs)
+    t = capture_thickness_um(cap, gun=gun, trajectory=traj)
     _, nearest = cKDTree(cap.pre.points_m).query(cap.post.points_m)      # Eq. 10
     base = cap.pre.colors[nearest]
     code = model.palette.code(cap.meta.paint, source=cap.path / "capture.json")
