@@ -9,7 +9,8 @@ base and the paint color by the simulated thickness, plus a little color noise:
 
 ``truth.npz`` holds the noiseless thickness and painted color per post point (the booth's keys).
 The gun written into ``capture.json`` may differ from the gun that painted (``radius_meta_m``,
-``rate_meta_um_s``), to test coverage calibration.
+``rate_meta_um_s``), and the path that painted may be offset from the one written to
+``trajectory.csv`` (``aim_offset_m``, a registration / aim error), to test coverage calibration.
 """
 from __future__ import annotations
 
@@ -45,6 +46,7 @@ class CaptureSpec:
     speed_m_s: float = 0.1             # line sweep speed
     dwell_s: float = 0.5               # point spray duration
     offset_m: tuple[float, float] = (0.0, 0.0)  # spray centre (x, y) on the plate, m
+    aim_offset_m: tuple[float, float] = (0.0, 0.0)  # painting path minus written path (x, y), m
     base_rgb: tuple[float, float, float] = (0.85, 0.85, 0.82)
     base_right_rgb: tuple[float, float, float] | None = None  # color of the x > 0 half
     paint_rgb: tuple[float, float, float] | None = None       # default from PAINT_RGB
@@ -89,10 +91,14 @@ def spec_trajectory(spec: CaptureSpec) -> Trajectory:
 
 
 def true_thickness_um(spec: CaptureSpec, points_m: np.ndarray) -> np.ndarray:
-    """Thickness the painting gun (radius_true_m) leaves on plate points, um."""
+    """Thickness the painting gun (radius_true_m, on the path offset by aim_offset_m) leaves
+    on plate points, um."""
     gun = BetaGun(spec.rate_um_s, spec.radius_true_m, spec.height_m)
     normals = np.tile([0.0, 0.0, -1.0], (len(points_m), 1))  # the plate faces the camera
-    return thickness_um(gun, points_m, normals, discretize(spec_trajectory(spec)))
+    traj = spec_trajectory(spec)
+    aim = np.array([*spec.aim_offset_m, 0.0])
+    traj = Trajectory(traj.t_s, traj.position_m + aim, traj.quat_wxyz, traj.on)
+    return thickness_um(gun, points_m, normals, discretize(traj))
 
 
 def make_capture(folder: str | Path, spec: CaptureSpec | None = None, **changes) -> Path:

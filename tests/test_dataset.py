@@ -216,3 +216,105 @@ def test_noise_threshold_without_an_unsprayed_region(small_capture):
     _, cal = calibrate_coverage(full)
     assert cal.iou_before > 0.95 and cal.iou_after > 0.95
     assert cal.color_threshold == pytest.approx(split, rel=0.3)
+
+
+# --------------------------------------------------------------------------- aim shift (step b)
+@pytest.mark.parametrize("gun_kind", ["beta", "gaussian"])
+def test_footprint_radius_is_where_the_dense_reference_paints(halves, gun_kind):
+    from spcp.capture import estimate_normals
+    from spcp.dataset import STEP_M, footprint_radius_m
+    from spcp.deposition import BetaGun, GaussianGun, deposition_rate_um_s
+    from spcp.trajectory import discretize
+
+    gun = BetaGun(40.0, 0.04, 0.2) if gun_kind == "beta" else GaussianGun(40.0, 0.013, 0.2)
+    pts = halves.post.points_m
+    normals = estimate_normals(pts)
+    samples = discretize(halves.trajectory, STEP_M)
+    shifts = np.array([[0.0, 0.0, 0.0], [0.003, -0.002, 0.0], [-0.001, 0.004, 0.002]])
+    exact = footprint_radius_m(pts, normals, samples, gun.height_m, shifts, candidates=None)
+    nearest = footprint_radius_m(pts, normals, samples, gun.height_m, shifts)
+    for s, q_exact, q_near in zip(shifts, exact, nearest):
+        rate = deposition_rate_um_s(gun, pts, normals, samples.position_m + s, samples.direction)
+        painted = (rate * samples.dt_s[:, None]).sum(axis=0) > 0      # Eq. 6, densely
+        assert 0 < painted.sum() < len(pts)
+        np.testing.assert_array_equal(q_exact < gun.radius_m, painted)
+        np.testing.assert_allclose(q_near, q_exact, rtol=1e-5, atol=1e-7)  # float32 search
+
+
+@pytest.fixture(scope="module")
+def aimed(small_capture):
+    """Point sprays whose gun really sprayed off the recorded aim, with a wrong R."""
+    def make(name, aim, radius_meta, kind="point", seed=2):
+        return load_capture(small_capture(id=name, kind=kind, aim_offset_m=aim,
+                                          radius_meta_m=radius_meta, plate_m=0.16,
+                                          n_points=6400, seed=seed))
+    return make
+
+
+@pytest.mark.parametrize("aim,radius_meta", [((0.0035, -0.0025), 0.045),
+                                             ((-0.006, 0.0042), 0.036)])
+def test_calibration_recovers_a_known_aim_shift(aimed, aim, radius_meta):
+    cap = aimed(f"aim-{aim[0]}", aim, radius_meta)
+    gun, cal = calibrate_coverage(cap)
+    np.testing.assert_allclose(cal.shift_m, [*aim, 0.0], atol=0.5e-3)  # axis +z: shift in xy
+    assert abs(cal.value_after / 0.04 - 1) < 0.03 and gun.radius_m == cal.value_after
+    assert cal.iou_after > cal.iou_before + 0.1 and cal.iou_after > 0.95
+    # without the shift, R alone cannot make up for the aim error
+    _, r_only = calibrate_coverage(cap, fit_shift=False)
+    assert r_only.shift_m == (0.0, 0.0, 0.0) and r_only.iou_after < cal.iou_after - 0.05
+    again = calibrate_coverage(cap)[1]
+    assert again == cal                                                # deterministic
+
+
+def test_shift_along_a_pass_that_leaves_the_plate_stays_small(aimed):
+    # A sweep along x past both edges: only the y part of the aim error is visible.
+    cap = aimed("aim-line", (0.0, 0.003), 0.046, kind="line")
+    _, cal = calibrate_coverage(cap)
+    assert abs(cal.shift_m[1] - 0.003) < 0.5e-3 and abs(cal.shift_m[0]) < 2e-3
+    assert abs(cal.value_after / 0.04 - 1) < 0.03 and cal.iou_after > cal.iou_before + 0.05
+
+
+def test_calibrated_dataset_uses_the_shifted_trajectory(aimed, tmp_path):
+    from spcp.dataset import dataset_simulation
+
+    cap = aimed("aim-ds", (0.004, 0.003), 0.04)
+    truth = np.load(cap.path / "truth.npz")["thickness_um"] > 0
+    plain, _ = build_dataset([cap])
+    df, norm = build_dataset([cap], calibrate=True)
+    cal = df.attrs["spcp"]["captures"]["aim-ds"]["calibration"]
+    assert np.hypot(cal["shift_m"][0] - 0.004, cal["shift_m"][1] - 0.003) < 0.5e-3
+
+    def rows_iou(frame):
+        rows = np.isin(cap.post.points_m[:, 0], frame["x"].to_numpy())
+        return (rows & truth).sum() / (rows | truth).sum()
+    assert rows_iou(df) > 0.97 and rows_iou(df) > rows_iou(plain) + 0.05
+    write_dataset(tmp_path / "d.parquet", df, norm, load_palette())
+    back, _, _ = read_dataset(tmp_path / "d.parquet")
+    assert back.attrs["spcp"]["captures"]["aim-ds"]["calibration"] == cal
+    # what the dataset simulated can be simulated again from its metadata alone
+    gun, traj = dataset_simulation(cap, back.attrs["spcp"])
+    t = capture_thickness_um(cap, gun=gun, trajectory=traj)
+    np.testing.assert_allclose(t[t > 0], df["thickness_um"], rtol=1e-12)
+    gun0, traj0 = dataset_simulation(cap, None)
+    assert gun0 == cap.meta.gun
+    np.testing.assert_array_equal(traj0.position_m, cap.trajectory.position_m)
+
+
+def test_calibration_summary_and_the_tables_note(aimed, halves):
+    from spcp.dataset import calibration_summary
+    from spcp.figures.tables import dataset_note
+
+    cap = aimed("aim-sum", (-0.003, 0.002), 0.04)
+    df, _ = build_dataset([cap, halves], calibrate=True)
+    s = calibration_summary(df.attrs["spcp"])
+    cals = [i["calibration"] for i in df.attrs["spcp"]["captures"].values()]
+    assert s["captures"] == s["calibrated"] == 2
+    assert s["iou_after"] == pytest.approx(np.mean([c["iou_after"] for c in cals]))
+    assert s["iou_after"] > s["iou_before"]
+    assert s["shift_mm_max"] == pytest.approx(1e3 * max(np.linalg.norm(c["shift_m"])
+                                                          for c in cals))
+    assert 3.0 < s["shift_mm_max"] < 4.2
+    assert calibration_summary(build_dataset([halves])[0].attrs["spcp"]) is None
+    note = dataset_note({"A": {"calibration": s}, "B": {"calibration": None}})
+    assert "Group A" in note and "step b" in note and f"{s['iou_after']:.3f}" in note
+    assert "Group B: dataset without coverage calibration" in note

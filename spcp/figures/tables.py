@@ -124,13 +124,34 @@ def to_markdown(df: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_table(df: pd.DataFrame, out_dir: str | os.PathLike, stem: str) -> list[Path]:
-    """``stem.csv`` and ``stem.md`` in ``out_dir`` (atomic)."""
+def write_table(df: pd.DataFrame, out_dir: str | os.PathLike, stem: str,
+                note: str = "") -> list[Path]:
+    """``stem.csv`` and ``stem.md`` in ``out_dir`` (atomic); ``note`` goes under the
+    Markdown table."""
     out = Path(out_dir)
     with atomic_path(out / f"{stem}.csv") as tmp:
         df.to_csv(tmp, index=False)
-    write_text(out / f"{stem}.md", to_markdown(df))
+    write_text(out / f"{stem}.md", to_markdown(df) + (f"\n{note}\n" if note else ""))
     return [out / f"{stem}.csv", out / f"{stem}.md"]
+
+
+def dataset_note(results: dict[str, dict]) -> str:
+    """How each group's dataset simulated its thickness: with the coverage calibration of
+    Sec. 2.3 step b (aim shift and R fitted per capture, mean IoU before -> after) or with
+    capture.json's gun and trajectory as recorded."""
+    lines = []
+    for group, res in results.items():
+        c = res.get("calibration")
+        if c:
+            lines.append(f"Group {group}: thickness simulated after the coverage calibration "
+                         f"(Sec. 2.3 step b) of {c['calibrated']} of {c['captures']} captures: "
+                         f"aim shift (mean {c['shift_mm_mean']:.1f} mm, max "
+                         f"{c['shift_mm_max']:.1f} mm) and R fitted to the color-changed "
+                         f"region, mean IoU {c['iou_before']:.3f} -> {c['iou_after']:.3f}.")
+        elif "calibration" in res:
+            lines.append(f"Group {group}: dataset without coverage calibration (step b): "
+                         f"thickness from capture.json's gun on the recorded trajectory.")
+    return "\n\n".join(lines)
 
 
 # -- Fig. 13 ---------------------------------------------------------------------------------
@@ -209,7 +230,8 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
         group: "A" or "B" (the booth protocol of Table 1 or 2).
         out_dir: output folder: ``captures/`` (when generated), ``dataset.parquet``,
             ``models/<kind>/``, ``table3|4|6.csv|md``, ``fig13.png``, ``comparison.json``.
-        dataset_path: an existing dataset; None generates booth captures and the dataset.
+        dataset_path: an existing dataset; None generates booth captures and the dataset,
+            with the coverage calibration of step b (Sec. 2.3) as the paper always does it.
         quick: smoke-test sizes (fewer booth points and epochs, a tiny PSO budget).
         seed: booth, split, weights and ensembles.
         epochs: network epochs (overrides the mode's default).
@@ -219,12 +241,14 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
 
     Returns:
         The JSON-able result, also written to ``comparison.json``: ``group``, ``dataset``,
-        ``captures`` (folders, when known), ``models`` (per kind: folder, n_parameters, lr, hyperparameters, history, seconds),
+        ``captures`` (folders, when known), ``calibration`` (the dataset's step b,
+        :func:`spcp.dataset.calibration_summary`, or None), ``models`` (per kind: folder,
+        n_parameters, lr, hyperparameters, history, seconds),
         ``metrics`` (per kind: rmse, mre, de2000, n on the test split), ``noise_floor`` and
         ``noise_floor_val`` (or None), ``ranking`` (kinds by test RMSE), ``files``.
     """
     from spcp.capture import load_capture
-    from spcp.dataset import build_dataset, read_dataset, write_dataset
+    from spcp.dataset import build_dataset, calibration_summary, read_dataset, write_dataset
     from spcp.evaluation import evaluate_model, noise_floor
     from spcp.palette import load_palette
     from spcp.train import train_model
@@ -234,8 +258,10 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
     if dataset_path is None:
         capture_dirs = _booth_captures(group, out / "captures", seed, 1500 if quick else None)
         palette = load_palette()
+        # Sec. 2.3 step b, as the paper always does: each capture's simulated coverage is
+        # fitted to its color-changed region (aim shift and R) before the rows are taken.
         df, norm = build_dataset([load_capture(d, palette) for d in capture_dirs], seed=seed,
-                                 palette=palette)
+                                 calibrate=True, palette=palette)
         dataset_path = out / "dataset.parquet"
         write_dataset(dataset_path, df, norm, palette)
     df, norm, palette = read_dataset(dataset_path)
@@ -244,6 +270,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
                     "seed": int(seed), "n_rows": {s: int((df["split"] == s).sum())
                                                  for s in ("train", "val", "test")},
                     "captures": [str(d) for d in capture_dirs or []],
+                    "calibration": calibration_summary(df.attrs.get("spcp")),
                     "models": {}, "metrics": {}, "noise_floor": None, "noise_floor_val": None}
     if capture_dirs:
         result["noise_floor"] = noise_floor(df, capture_dirs, "test")
@@ -269,9 +296,10 @@ def write_outputs(results: dict[str, dict], out_dir: str | os.PathLike) -> list[
     """Tables 3, 4 and 6 as CSV + Markdown, and Fig. 13 as PNG."""
     out = Path(out_dir)
     files = []
-    for stem, df in (("table3", table3(results)), ("table4", table4(results)),
-                     ("table6", table6(results))):
-        files += write_table(df, out, stem)
+    note = dataset_note(results)
+    for stem, df, n in (("table3", table3(results), ""), ("table4", table4(results), note),
+                        ("table6", table6(results), note)):
+        files += write_table(df, out, stem, n)
     files.append(save_figure(fig13(results), out / "fig13.png"))
     return [str(f) for f in files]
 
