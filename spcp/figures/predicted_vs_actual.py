@@ -54,30 +54,6 @@ def load_model_arg(model):
     return model
 
 
-def dataset_simulation(capture: Capture, dataset_attrs: dict | None):
-    """The gun and trajectory the dataset simulated this capture with.
-
-    With coverage calibration (Sec. 2.3 step b) the dataset records the fitted gun and, when
-    the calibration also moved the path, its shift; without a record, capture.json's gun and
-    the capture's own trajectory.
-
-    Returns:
-        (gun, trajectory).
-    """
-    from spcp.deposition import gun_from_dict
-
-    info = ((dataset_attrs or {}).get("captures") or {}).get(capture.meta.id) or {}
-    gun, traj = capture.meta.gun, capture.trajectory
-    if info.get("gun"):
-        gun = gun_from_dict(info["gun"], source=f"dataset gun of {capture.meta.id}")
-    calib = info.get("calibration") or {}
-    if any(calib.get("shift_m") or ()):
-        from spcp.dataset import Calibration
-
-        traj = Calibration.from_dict(calib).apply(traj)
-    return gun, traj
-
-
 def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict | None = None
             ) -> Surface:
     """Simulate, pair and predict every post point of a capture.
@@ -86,12 +62,12 @@ def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict 
         capture: a loaded capture or its folder.
         model: a fitted model or its folder; ``model.predict_painted`` does Eq. 11 and 14.
         dataset_attrs: ``df.attrs["spcp"]`` of the dataset the model was trained on, for the
-            gun and path shift it used per capture (:func:`dataset_simulation`); None:
+            gun and path shift it used per capture (``spcp.dataset.dataset_simulation``); None:
             capture.json's gun and the capture's trajectory.
     Returns:
         The :class:`Surface`.
     """
-    from spcp.dataset import capture_thickness_um
+    from spcp.dataset import capture_thickness_um, dataset_simulation
 
     cap = capture if isinstance(capture, Capture) else load_capture(capture)
     model = load_model_arg(model)
