@@ -3,11 +3,13 @@
 Loads the captures, simulates thickness on each post cloud, keeps the painted points, pairs
 them with the nearest pre points, normalizes thickness over all captures, splits
 0.9 / 0.05 / 0.05 with ``--seed`` and writes one Parquet file. ``--calibrate`` first fits each
-capture's spray radius to the region whose color changed and prints IoU before and after.
+capture's aim shift and spray radius to the region whose color changed (step b,
+``spcp.coverage``) and prints the fit: spread before and after, shift in mm, IoU before and after.
 """
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from spcp.commands.simulate import check_output
@@ -21,7 +23,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the train/val/test split (default 0)")
     parser.add_argument("--calibrate", action="store_true",
-                        help="fit each capture's spray radius to its changed region first")
+                        help="fit each capture's aim shift and spray radius to its changed "
+                             "region first")
     parser.add_argument("--palette", metavar="FILE", default=None,
                         help="palette JSON with extra paint names (default: built-in paints)")
 
@@ -46,6 +49,9 @@ def run(args: argparse.Namespace) -> int:
     if args.calibrate:
         for cid, info in df.attrs["spcp"]["captures"].items():
             c = info["calibration"]
+            shift_mm = [1e3 * float(x) for x in c["shift_m"]]
             print(f"calibrated {cid}: {c['parameter']} {c['value_before']:.4g} -> "
-                  f"{c['value_after']:.4g} m, IoU {c['iou_before']:.3f} -> {c['iou_after']:.3f}")
+                  f"{c['value_after']:.4g} m, shift ({shift_mm[0]:+.2f}, {shift_mm[1]:+.2f}, "
+                  f"{shift_mm[2]:+.2f}) mm (|{math.hypot(*shift_mm):.2f}| mm), "
+                  f"IoU {c['iou_before']:.3f} -> {c['iou_after']:.3f}")
     return 0

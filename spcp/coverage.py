@@ -1,0 +1,480 @@
+"""Coverage calibration: fit the simulated footprint to the region whose color changed.
+
+Step b of Sec. 2.3. The paper adjusts the spraying simulation by hand until the simulated
+coating range coincides with the painted one; here that is a search. A post point counts as
+changed when its color, median-filtered, differs from the nearest pre point's (the pairing of
+Eq. 10) by more than the sensor noise; the fit then maximizes the IoU of that region and the
+simulated footprint (thickness > 0, Eq. 3-6) over an in-plane shift of the whole path (the
+camera-to-robot registration and aim error) and the cone's spread (R, or sigma). The result is
+a :class:`Calibration`; ``spcp.dataset`` simulates the dataset's thickness with its gun and
+shifted trajectory.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from spcp.capture import Capture, Cloud, estimate_normals
+from spcp.deposition import BetaGun, GaussianGun, thickness_um
+from spcp.errors import InputError
+from spcp.progress import pbar
+from spcp.trajectory import Samples, Trajectory, discretize
+
+STEP_M = 1e-3                        # Eq. 4 arc-length step d (the dataset's simulation too)
+CHANGE_NEIGHBOURS = 16               # color change is median-filtered over this many points
+CHANGE_SIGMAS = 6.0                  # changed = above the far-field median + 6 robust sigmas
+CHANGE_FLOOR = 0.5 / 255             # never below half an 8-bit level (noiseless data)
+MAX_SHIFT_M = 0.012                  # aim search +-12 mm: hand-eye 1-3 mm + aim error
+SHIFT_COARSE_M = 2e-3                # shift grid, then a finer one around its best node
+SHIFT_FINE_M = 0.5e-3
+SEARCH_STEP_M = 3e-3                 # path samples kept for the footprint search
+REACH_CANDIDATES = 32                # samples per point in that search (+-48 mm of a line)
+SHIFT_PRIOR = 0.01                   # IoU given up for a shift of MAX_SHIFT_M (ties -> small)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """Result of fitting the simulated coverage to the changed region of one capture (step b).
+
+    Attributes:
+        capture: capture id.
+        parameter: the fitted spread, ``radius_m`` (BetaGun) or ``sigma_m`` (GaussianGun).
+        value_before, value_after: that parameter in capture.json and fitted, m.
+        rate_um_s_before, rate_um_s_after: A before and after (changes only when fitted).
+        iou_before, iou_after: IoU of simulated footprint and changed region, with the
+            capture as recorded and with the fitted gun and shift.
+        color_threshold: color distance above which a point counts as changed, [0, 1] RGB.
+        changed_points: number of post points counted as changed.
+        shift_m: (3,) fitted translation of every nozzle position, m, camera frame,
+            perpendicular to the mean spray axis (registration and aim error).
+    """
+
+    capture: str
+    parameter: str
+    value_before: float
+    value_after: float
+    rate_um_s_before: float
+    rate_um_s_after: float
+    iou_before: float
+    iou_after: float
+    color_threshold: float
+    changed_points: int
+    shift_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def apply(self, trajectory: Trajectory) -> Trajectory:
+        """The trajectory moved by :attr:`shift_m` (what the dataset's thickness used)."""
+        return shift_trajectory(trajectory, self.shift_m)
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "shift_m": [float(x) for x in self.shift_m]}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Calibration":
+        return cls(**{**d, "shift_m": tuple(float(x) for x in d.get("shift_m", (0, 0, 0)))})
+
+
+# --------------------------------------------------------------------------- color change
+def nearest_pre_index(pre: Cloud, points_m: np.ndarray) -> np.ndarray:
+    """Eq. 10's t(j): index of the pre point nearest (Euclidean) to each given point.
+
+    Args:
+        pre: the unpainted cloud.
+        points_m: (n, 3) float, m (the painted post points).
+    Returns:
+        (n,) int64 indices into ``pre``.
+    """
+    _, idx = cKDTree(pre.points_m).query(np.asarray(points_m, dtype=np.float64))
+    return np.asarray(idx, dtype=np.int64)
+
+
+def color_change(pre: Cloud, post: Cloud, *, k: int = CHANGE_NEIGHBOURS) -> np.ndarray:
+    """How much each post point's color differs from the nearest pre point's (Eq. 10 pairing).
+
+    The per-channel difference is median-filtered over the ``k`` nearest post points, which
+    suppresses sensor noise without moving a sharp coverage edge (half the neighbours of an
+    edge point lie on each side).
+
+    Returns:
+        (N',) float64 Euclidean RGB distance, [0, 1] units.
+    """
+    diff = post.colors - pre.colors[nearest_pre_index(pre, post.points_m)]
+    k = min(k, len(post))
+    _, nbr = cKDTree(post.points_m).query(post.points_m, k=k)
+    nbr = nbr.reshape(len(post), k)
+    return np.linalg.norm(np.median(diff[nbr], axis=1), axis=1)
+
+
+def pre_noise_change(pre: Cloud, *, k: int = CHANGE_NEIGHBOURS, seed: int = 0) -> np.ndarray:
+    """:func:`color_change` between two random halves of the pre cloud: sensor noise only.
+
+    Two independent samplings of one unchanged surface, as pre and post are where the spray
+    did not reach; the reference for the changed threshold when no region is far from it.
+
+    Returns:
+        (M,) float64 RGB distances for the points of one half.
+    """
+    half = np.random.default_rng(seed).random(len(pre)) < 0.5
+    a = Cloud(pre.points_m[half], pre.colors[half])
+    b = Cloud(pre.points_m[~half], pre.colors[~half])
+    return color_change(b, a, k=k)
+
+
+def change_threshold(change: np.ndarray, far: np.ndarray) -> float:
+    """Noise-robust threshold: median + CHANGE_SIGMAS robust sigmas of the far-field change."""
+    ref = change[far]
+    med = float(np.median(ref))
+    sigma = 1.4826 * float(np.median(np.abs(ref - med)))
+    return max(med + CHANGE_SIGMAS * sigma, CHANGE_FLOOR)
+
+
+# --------------------------------------------------------------------------- footprint fit
+def shift_trajectory(trajectory: Trajectory, shift_m) -> Trajectory:
+    """The trajectory with every nozzle position moved by ``shift_m`` ((3,) m, camera frame)."""
+    return replace(trajectory,
+                   position_m=trajectory.position_m + np.asarray(shift_m, dtype=np.float64))
+
+
+def _iou(a: np.ndarray, b: np.ndarray) -> float:
+    union = np.count_nonzero(a | b)
+    return np.count_nonzero(a & b) / union if union else 0.0
+
+
+def _best(values: np.ndarray, scores: np.ndarray) -> float:
+    # IoU is piecewise constant over a cloud; take the middle of the best plateau.
+    top = np.flatnonzero(scores >= scores.max() - 1e-12)
+    return float(values[top[len(top) // 2]])
+
+
+def _plane_basis(samples: Samples) -> np.ndarray:
+    """(2, 3) orthonormal vectors perpendicular to the dt-weighted mean spray axis."""
+    axis = (samples.direction * samples.dt_s[:, None]).sum(axis=0)
+    axis /= np.linalg.norm(axis)
+    helper = np.eye(3)[int(np.argmin(np.abs(axis)))]   # the camera axis least along the spray
+    e1 = helper - (helper @ axis) * axis
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(axis, e1)])
+
+
+def _thin(samples: Samples, step_m: float) -> Samples:
+    """One sample per ``step_m`` of arc length, plus the ends of every gun-on run.
+
+    The footprint is the union of the samples' cones; keeping one 1 mm sample in three moves
+    its side edges by (1.5 mm)^2 / 2R, a few um. Dwells are single samples and stay.
+    """
+    pos = samples.position_m
+    if len(pos) < 3:
+        return samples
+    step = np.linalg.norm(np.diff(pos, axis=0), axis=1)
+    arc = np.concatenate([[0.0], np.cumsum(step)])
+    keep = np.ones(len(pos), dtype=bool)
+    keep[1:] = np.floor(arc[1:] / step_m) != np.floor(arc[:-1] / step_m)
+    jump = (step > 2 * STEP_M) | (step < 0.5 * STEP_M)   # gun-off gap, dwell or turn
+    keep[:-1] |= jump
+    keep[1:] |= jump
+    keep[-1] = True
+    return Samples(pos[keep], samples.direction[keep], samples.dt_s[keep])
+
+
+class _Reach:
+    """q of :func:`footprint_radius_m` for many shifts of one path (setup done once)."""
+
+    def __init__(self, points_m, normals, samples: Samples, height_m: float,
+                 candidates: int | None = REACH_CANDIDATES):
+        live = samples.dt_s > 0
+        origin = points_m.mean(axis=0)   # centred: the dot-product expansions stay accurate
+        p, self.normals = points_m - origin, normals
+        c = samples.position_m[live] - origin
+        a = samples.direction[live] / np.linalg.norm(samples.direction[live], axis=1)[:, None]
+        k = c.shape[0] if candidates is None else min(candidates, c.shape[0])
+        if k < c.shape[0]:   # each point's k best samples, by the unshifted tan^2(theta)
+            best = np.empty((len(p), k), dtype=np.int64)
+            step = max(1, (1 << 18) // c.shape[0])
+            for i in range(0, len(p), step):
+                d = p[None, i:i + step] - c[:, None]                       # (K, n, 3)
+                along = np.einsum("knj,kj->kn", d, a)
+                ok = (along > 1e-12) & (np.einsum("knj,nj->kn", d, normals[i:i + step]) < 0)
+                t2 = np.where(ok, np.einsum("knj,knj->kn", d, d) / np.where(ok, along, 1) ** 2,
+                              np.inf)
+                best[i:i + step] = np.argpartition(t2, k - 1, axis=0)[:k].T
+        else:
+            best = np.broadcast_to(np.arange(k), (len(p), k))
+        best = np.ascontiguousarray(best.T)                                 # (k, N)
+        d = p[None] - c[best]                                               # (k, N, 3)
+        ax = a[best]
+
+        def f32(x):  # q only ranks points against R: float32 is far finer than that
+            return np.ascontiguousarray(x, dtype=np.float32)
+
+        self.da = f32(np.einsum("knj,knj->kn", d, ax))
+        self.dd = f32(np.einsum("knj,knj->kn", d, d))
+        self.dn = f32(np.einsum("knj,nj->kn", d, normals))
+        self.d, self.ax = f32(np.moveaxis(d, 2, 0)), f32(np.moveaxis(ax, 2, 0))  # (3, k, N)
+        self.height_m = height_m
+
+    def __call__(self, shifts_m: np.ndarray) -> np.ndarray:
+        sh = np.atleast_2d(np.asarray(shifts_m, dtype=np.float64))
+        out = np.empty((len(sh), self.da.shape[1]))
+        for i, s in enumerate(sh):      # over shifts; (k, N) arrays, all points at once
+            # ray = d - s: its part along the axis, its squared length, facing if -ray.n > 0.
+            # Written out per component: BLAS is slow for a (3,) x (3, N k) product.
+            s32 = s.astype(np.float32)
+            along = self.da - (s32[0] * self.ax[0] + s32[1] * self.ax[1] + s32[2] * self.ax[2])
+            l2 = self.dd - 2.0 * (s32[0] * self.d[0] + s32[1] * self.d[1] + s32[2] * self.d[2])
+            l2 += s32 @ s32
+            sn = s[0] * self.normals[:, 0] + s[1] * self.normals[:, 1] + s[2] * self.normals[:, 2]
+            bad = (along <= 1e-9) | (self.dn >= sn)
+            along *= along
+            l2 /= along                                                   # 1 + tan^2
+            np.copyto(l2, np.float32(np.inf), where=bad)
+            out[i] = self.height_m * np.sqrt(np.maximum(l2.min(axis=0) - 1.0, 0.0))
+        return out
+
+
+def footprint_radius_m(points_m: np.ndarray, normals: np.ndarray, samples: Samples,
+                       height_m: float, shifts_m: np.ndarray, *,
+                       candidates: int | None = REACH_CANDIDATES) -> np.ndarray:
+    """Per shifted path, the smallest cone radius R at which each point gets paint.
+
+    A sample paints a point (Eq. 5 > 0) when the point is in front of the nozzle, faces it,
+    and ``H tan(theta) < R`` (R = ``gun.radius_m``, the cut for a Gaussian gun). So the
+    footprint ``thickness > 0`` of any spread is ``{q < R}``, q the minimum of
+    ``H tan(theta)`` over the samples: one q per path answers every R.
+
+    Args:
+        points_m: (N, 3) points, m, camera frame.
+        normals: (N, 3) unit normals.
+        samples: unbatched path samples.
+        height_m: H of the gun, m.
+        shifts_m: (S, 3) translations of all nozzle positions, m.
+        candidates: per point, only the samples with the smallest ``tan(theta)`` on the
+            unshifted path count (a shift of a few mm moves the minimum to a neighbour);
+            None: every sample (exact for any shift, K / candidates times the work).
+    Returns:
+        (S, N) float64 q, m; inf where no candidate sample reaches the point.
+    """
+    return _Reach(points_m, normals, samples, height_m, candidates)(shifts_m)
+
+
+def _prefix_iou(q: np.ndarray, changed: np.ndarray, r_lo: float, r_hi: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Best IoU of ``{q < R}`` with ``changed`` over R in [r_lo, r_hi], per row of q (S, N).
+
+    Sorting q, the footprints are the prefixes; IoU of each prefix is a cumulative count. The
+    R returned is the middle of the winning prefix's interval (the middle of the plateau).
+    """
+    order = np.argsort(q, axis=1, kind="stable")
+    qs = np.take_along_axis(q, order, axis=1)
+    inter = np.cumsum(changed[order], axis=1)
+    size = np.arange(1, q.shape[1] + 1)
+    iou = inter / (size + np.count_nonzero(changed) - inter)
+    nxt = np.concatenate([qs[:, 1:], np.full((len(q), 1), np.inf)], axis=1)
+    iou[~(np.isfinite(qs) & (qs < r_hi) & (nxt > r_lo))] = -1.0
+    best = np.argmax(iou, axis=1)
+    rows = np.arange(len(q))
+    lo, hi = qs[rows, best], nxt[rows, best]
+    hi = np.where(np.isfinite(hi), hi, 1.1 * lo)
+    return iou[rows, best], np.clip(0.5 * (lo + hi), r_lo, r_hi)
+
+
+def _shift_search(q_of, changed: np.ndarray, r0: float, max_shift_m: float,
+                  spacing_m: float) -> list[tuple[np.ndarray, float]]:
+    """Grid over the in-plane shift with the exact best R at each node, then Nelder-Mead.
+
+    ``q_of(uv)`` maps (S, 2) in-plane shifts (m) to (S, N) footprint radii. The grid's score
+    is the IoU less a weak prior ``SHIFT_PRIOR (|uv| / max_shift_m)^2``, which
+    decides between near-ties (a shift along a straight pass that runs off the part changes
+    nothing); the local refinement, bounded to +- one coarse step, has none, so it does not
+    pull a real shift toward zero.
+
+    Returns:
+        Candidates (shift (2,) m, cut radius R m): the grid's best and Nelder-Mead's.
+    """
+    from scipy.optimize import minimize
+    from scipy.special import expit
+
+    r_lo, r_hi = r0 / 3.0, 3.0 * r0
+
+    def prior(uv):
+        return SHIFT_PRIOR * (np.linalg.norm(uv, axis=-1) / max_shift_m) ** 2
+
+    centre = np.zeros(2)
+    for half, step in ((max_shift_m, SHIFT_COARSE_M), (SHIFT_COARSE_M / 2, SHIFT_FINE_M)):
+        g = np.arange(-half, half + 1e-12, step)
+        uv = centre + np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)
+        iou, r = _prefix_iou(q_of(uv), changed, r_lo, r_hi)
+        i = int(np.argmax(iou - prior(uv)))
+        centre, radius = uv[i], float(r[i])
+
+    # A smooth IoU (membership a logistic of R - q over the point spacing) has an optimum
+    # between grid nodes; Nelder-Mead steps in units of 1 mm and 1 % of R.
+    c = changed.astype(np.float64)
+    n_changed = c.sum()
+
+    def unpack(x):
+        return centre + x[:2] / 1e3, radius * np.exp(x[2] / 100.0)
+
+    def loss(x):
+        uv, r = unpack(x)
+        if np.abs(x[:2]).max() > 1e3 * SHIFT_COARSE_M or abs(x[2]) > 10.0:
+            return 1.0                                     # stay near the grid's answer
+        m = expit((r - q_of(uv[None])[0]) / spacing_m)
+        inter = m @ c
+        return float(-inter / (m.sum() + n_changed - inter))
+
+    res = minimize(loss, np.zeros(3), method="Nelder-Mead",
+                   options={"initial_simplex": np.vstack([np.zeros(3), 0.5 * np.eye(3)]),
+                            "xatol": 1e-3, "fatol": 1e-7, "maxiter": 300})
+    return [(centre, radius), unpack(res.x)]
+
+
+def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
+                       fit_rate: bool = False, min_thickness_um: float = 0.0,
+                       fit_shift: bool = True, max_shift_m: float = MAX_SHIFT_M
+                       ) -> tuple[BetaGun | GaussianGun, Calibration]:
+    """Fit the spray's aim and spread so the simulated footprint matches the changed region.
+
+    Step b of Sec. 2.3: the paper adjusts the simulation by hand until the simulated coating
+    range coincides with the real one. Here the fit maximizes the IoU between the simulated
+    footprint (``thickness > min_thickness_um``) and the points whose color changed, over
+
+    - an in-plane shift of the whole trajectory (2 parameters, perpendicular to the mean
+      spray axis, within ``max_shift_m``): the camera-to-robot registration and aim errors
+      that on a real rig displace the painted spot by a few mm, and
+    - the spread: R, or sigma for a Gaussian gun.
+
+    The changed threshold comes from the change far from the spray (points the nominal cone
+    widened by half does not reach) or, where the spray covers nearly everything, from two
+    random halves of the pre cloud (:func:`pre_noise_change`). The footprint of every R is
+    read off one :func:`footprint_radius_m` per shift, so the search is a grid over the
+    shift (2 mm over +- ``max_shift_m``, then 0.5 mm) with the exact best R at each node,
+    refined by Nelder-Mead on a smooth IoU; deterministic, no random starts.
+
+    A only moves the footprint when ``min_thickness_um > 0``; then R is searched again on the
+    film thickness (log grid from R/3 to 3R, then finer) and, with ``fit_rate``, a scale factor
+    of A (0.01 to 100) is searched next and R refitted. A thin film at the footprint's edge
+    may not change color visibly, so R comes out at most a few % small for paints that
+    saturate slowly.
+
+    Args:
+        capture: a loaded capture.
+        normals: (N', 3) post-cloud normals if already estimated.
+        fit_rate: also fit A (only meaningful with ``min_thickness_um > 0``).
+        min_thickness_um: footprint threshold, um (Eq. 7 uses 0).
+        fit_shift: fit the in-plane shift (False: the trajectory as recorded).
+        max_shift_m: the largest shift searched per in-plane axis, m.
+    Returns:
+        The calibrated gun and a :class:`Calibration`; its :meth:`Calibration.apply` moves a
+        trajectory by the fitted shift.
+    Raises:
+        InputError: nothing changed color beyond sensor noise.
+    """
+    gun0 = capture.meta.gun
+    post = capture.post
+    if normals is None:
+        normals = estimate_normals(post.points_m)
+    samples = discretize(capture.trajectory, STEP_M)
+    param = "sigma_m" if isinstance(gun0, GaussianGun) else "radius_m"
+    v0 = float(getattr(gun0, param))
+    cut_per_value = gun0.radius_m / v0          # R / sigma = 3 for the Gaussian's cut
+    source = capture.path / "capture.json"
+
+    def thick(gun, shift=None):
+        moved = samples if shift is None else replace(
+            samples, position_m=samples.position_m + shift)
+        return thickness_um(gun, post.points_m, normals, moved)
+
+    change = color_change(capture.pre, post)
+    far = thick(replace(gun0, **{param: 1.5 * v0})) <= 0
+    if far.sum() < max(50, 0.05 * len(post)):
+        far = thick(gun0) <= 0
+    if far.sum() >= max(50, 0.05 * len(post)):
+        threshold = change_threshold(change, far)
+    else:  # the spray covers (nearly) everything: learn the noise from the pre cloud
+        noise = pre_noise_change(capture.pre)
+        threshold = change_threshold(noise, np.ones(len(noise), dtype=bool))
+    changed = change > threshold
+    if not changed.any():
+        raise InputError(source, "coverage calibration: no point of the post cloud changed "
+                                 "color beyond sensor noise")
+    iou_before = float(_iou(thick(gun0) > min_thickness_um, changed))
+
+    # 1. shift and spread from the footprint geometry (thickness > 0 for every R at once)
+    basis = _plane_basis(samples)
+    reach = _Reach(post.points_m, normals, _thin(samples, SEARCH_STEP_M), gun0.height_m)
+
+    def q_of(uv):
+        return reach(uv @ basis)
+
+    if fit_shift:
+        spacing = float(np.median(cKDTree(post.points_m).query(post.points_m, k=2)[0][:, 1]))
+        found = _shift_search(q_of, changed, gun0.radius_m, max_shift_m, spacing)
+    else:
+        found = [(np.zeros(2), float(_prefix_iou(q_of(np.zeros((1, 2))), changed,
+                                                 gun0.radius_m / 3, 3 * gun0.radius_m)[1][0]))]
+    # The refined fit, unless the real simulation says it matches worse than capture.json
+    # (then the grid's node, then capture.json itself): the sharp IoU is too coarse to rank
+    # fits a fraction of the point spacing apart, so it only guards.
+    gun, shift, iou = gun0, np.zeros(3), iou_before
+    for uv, r_cut in found[::-1]:
+        g = replace(gun0, **{param: r_cut / cut_per_value})
+        score = float(_iou(thick(g, uv @ basis) > min_thickness_um, changed))
+        if score >= iou_before:
+            gun, shift, iou = g, uv @ basis, score
+            break
+
+    if min_thickness_um > 0:
+        # 2. the footprint is now a film level: search the spread (and A) on the thickness
+        def search(values, make):
+            scores = np.array([_iou(thick(make(v), shift) > min_thickness_um, changed)
+                               for v in pbar(values, desc=f"calibrate {capture.meta.id}",
+                                             leave=False)])
+            return _best(values, scores), float(scores.max())
+
+        def fit_spread(g):
+            coarse_v = np.geomspace(v0 / 3, v0 * 3, 41)
+            v, _ = search(coarse_v, lambda x: replace(g, **{param: x}))
+            step = coarse_v[1] / coarse_v[0]
+            return search(np.geomspace(v / step, v * step, 21),
+                          lambda x: replace(g, **{param: x}))
+
+        v, iou = fit_spread(gun0)
+        gun = replace(gun0, **{param: v})
+        if fit_rate:
+            base = thick(gun, shift)  # thickness is linear in A: rescale one simulation
+            scales = np.geomspace(0.01, 100, 161)
+            scores = np.array([_iou(base * s > min_thickness_um, changed) for s in scales])
+            if scores.max() > iou:
+                gun = replace(gun, rate_um_s=gun.rate_um_s * _best(scales, scores))
+                v, iou = fit_spread(gun)
+                gun = replace(gun, **{param: v})
+    return gun, Calibration(capture=capture.meta.id, parameter=param, value_before=v0,
+                            value_after=float(getattr(gun, param)),
+                            rate_um_s_before=float(gun0.rate_um_s),
+                            rate_um_s_after=float(gun.rate_um_s), iou_before=iou_before,
+                            iou_after=iou, color_threshold=threshold,
+                            changed_points=int(changed.sum()),
+                            shift_m=tuple(float(x) for x in shift))
+
+
+# --------------------------------------------------------------------------- over a dataset
+def calibration_summary(dataset_attrs: dict | None) -> dict | None:
+    """Step b over a dataset's captures, for notes and captions.
+
+    Args:
+        dataset_attrs: ``df.attrs["spcp"]`` of a dataset frame, or None.
+    Returns:
+        ``{"captures", "calibrated", "iou_before", "iou_after", "shift_mm_mean",
+        "shift_mm_max"}`` (IoU means over the calibrated captures; |shift| in mm), or None
+        when no capture was calibrated.
+    """
+    infos = ((dataset_attrs or {}).get("captures") or {}).values()
+    cals = [i["calibration"] for i in infos if i.get("calibration")]
+    if not cals:
+        return None
+    shift_mm = [1e3 * float(np.linalg.norm(c.get("shift_m", (0.0, 0.0, 0.0)))) for c in cals]
+    return {"captures": len(infos), "calibrated": len(cals),
+            "iou_before": float(np.mean([c["iou_before"] for c in cals])),
+            "iou_after": float(np.mean([c["iou_after"] for c in cals])),
+            "shift_mm_mean": float(np.mean(shift_mm)), "shift_mm_max": float(max(shift_mm))}
