@@ -1,4 +1,5 @@
-"""The meshcat adapter (widgets/viewer.py) and the trajectory editor (widgets/editor.py).
+"""The meshcat adapter (widgets/viewer.py) and the trajectory editor (widgets/state.py,
+widgets/scene.py, widgets/editor.py).
 
 Scene functions and callbacks run against a RecordingWindow (what would be sent, in order) or
 against a real loopback meshcat server; the editor's widgets are driven by setting their values,
@@ -19,9 +20,10 @@ import pytest
 
 from spcp.errors import InputError
 from widgets import viewer as V
-from widgets.editor import (EditorCase, EditState, History, TrajectoryEditor, controls_path,
-                            draw_scene, export_trajectory, gun_pose, load_trajectory,
-                            set_control, view_colors)
+from widgets.editor import TrajectoryEditor
+from widgets.scene import draw_scene, gun_pose, view_colors
+from widgets.state import (EditorCase, EditState, History, controls_path, export_trajectory,
+                           load_trajectory, set_control)
 
 
 # --------------------------------------------------------------------------------------------

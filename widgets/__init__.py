@@ -9,7 +9,7 @@ import importlib
 
 _EXPORTS = {
     "TrajectoryEditor": "widgets.editor",
-    "EditorCase": "widgets.editor",
+    "EditorCase": "widgets.state",
     "get_viewer": "widgets.viewer",
     "stop_viewer": "widgets.viewer",
 }
