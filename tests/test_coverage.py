@@ -206,3 +206,30 @@ def test_ingest_prints_the_fitted_shift_in_mm(aimed, tmp_path, capsys):
     assert len(line) == 1 and f"shift ({sx:+.2f}, {sy:+.2f}, {sz:+.2f}) mm" in line[0]
     assert f"|{np.linalg.norm([sx, sy, sz]):.2f}| mm" in line[0] and "IoU" in line[0]
     assert abs(sx - 3.5) < 0.5 and abs(sy + 2.5) < 0.5   # the shift is the real one, in mm
+
+
+def test_calibration_figure_draws_the_aim_moved_by_the_fitted_shift(aimed):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from spcp.figures import ingestion
+
+    cap = aimed("aim-fig", (-0.004, 0.003), 0.045)
+    gun, cal = calibrate_coverage(cap)
+    before = capture_thickness_um(cap)
+    after = capture_thickness_um(cap, gun=gun, trajectory=cal.apply(cap.trajectory))
+    fig = ingestion.calibration(cap, cal, before, after)
+    try:
+        lines = {ln.get_label().split(" by ")[0]: np.column_stack(ln.get_data())
+                 for ln in fig.axes[2].get_lines()}
+        sx, sy, sz = (1e3 * v for v in cal.shift_m)
+        assert f"({sx:+.1f}, {sy:+.1f}, {sz:+.1f}) mm" in fig.axes[2].get_legend().texts[-1] \
+            .get_text()
+        # the camera's own view: image (u, v) = camera (x, y), so the aim moves by (sx, sy)
+        np.testing.assert_allclose(lines["aim shifted"] - lines["aim as recorded"],
+                                   np.broadcast_to([sx, sy], lines["aim shifted"].shape),
+                                   atol=1e-9)
+        assert f"shifted {np.linalg.norm([sx, sy, sz]):.1f} mm" in fig.axes[2].get_title()
+    finally:
+        plt.close(fig)

@@ -14,8 +14,9 @@ from matplotlib.patches import Patch
 from scipy.spatial import cKDTree
 
 from spcp.capture import Capture
-from spcp.dataset import Calibration, color_change, nearest_pre_index
+from spcp.coverage import Calibration, color_change, nearest_pre_index
 from spcp.figures import render as rd
+from spcp.trajectory import Trajectory, discretize
 
 _BOTH, _CHANGED, _SIMULATED, _NEITHER = (0.15, 0.6, 0.25), (0.85, 0.3, 0.2), \
     (0.2, 0.4, 0.85), (0.88, 0.88, 0.88)
@@ -68,34 +69,71 @@ def calibration(capture: Capture, calib: Calibration, thickness_before_um: np.nd
                 thickness_after_um: np.ndarray):
     """Coverage calibration (step b): color change, and footprints before / after the fit.
 
+    The footprint panels also draw the aim (nozzle + H along the spray axis, for the gun-on
+    part of the path) as recorded and, on the fitted panel, moved by the fitted shift.
+
     Args:
         capture: the capture.
-        calib: :func:`spcp.dataset.calibrate_coverage`'s result.
-        thickness_before_um, thickness_after_um: (N',) post-cloud thickness with the gun of
-            capture.json and with the fitted gun, um.
+        calib: :func:`spcp.coverage.calibrate_coverage`'s result.
+        thickness_before_um, thickness_after_um: (N',) post-cloud thickness with the gun and
+            trajectory of the capture as recorded, and with the fitted gun and the shifted
+            trajectory (``calib.apply(capture.trajectory)``), um.
     """
     post = capture.post
     view = _view(capture)
     change = color_change(capture.pre, post)
     changed = change > calib.color_threshold
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8), constrained_layout=True)
+    shift_mm = 1000.0 * np.asarray(calib.shift_m)
+    recorded = _aim_mm(view, capture.trajectory, capture.meta.gun.height_m)
+    shifted = _aim_mm(view, calib.apply(capture.trajectory), capture.meta.gun.height_m)
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.0), constrained_layout=True)
     im = rd.show(axes[0], view, rd.render(view, post.points_m, change),
                  title=f"color change, threshold {calib.color_threshold:.3f}",
                  cmap="magma", vmin=0.0)
     fig.colorbar(im, ax=axes[0], label="RGB distance to nearest pre point", shrink=0.85)
     for ax, t, value, iou, when in ((axes[1], thickness_before_um, calib.value_before,
-                                     calib.iou_before, "capture.json"),
+                                     calib.iou_before, "capture.json, path as recorded"),
                                     (axes[2], thickness_after_um, calib.value_after,
-                                     calib.iou_after, "fitted")):
+                                     calib.iou_after,
+                                     f"fitted, path shifted {np.linalg.norm(shift_mm):.1f} mm")):
         cat = _categories(t > 0, changed)
         rd.show(ax, view, rd.render(view, post.points_m, cat),
-                title=f"{when}: {calib.parameter} = {1000 * value:.1f} mm, IoU {iou:.3f}")
+                title=f"{when}\n{calib.parameter} = {1000 * value:.1f} mm, IoU {iou:.3f}")
+        as_recorded = _draw_aim(ax, recorded, "k", "--", "aim as recorded")
+    aims = [as_recorded, _draw_aim(axes[2], shifted, "m", "-",
+                                   "aim shifted by ({:+.1f}, {:+.1f}, {:+.1f}) mm"
+                                   .format(*shift_mm))]
     axes[2].legend(handles=[Patch(color=_BOTH, label="simulated and changed"),
                             Patch(color=_CHANGED, label="changed only"),
-                            Patch(color=_SIMULATED, label="simulated only")],
-                   loc="lower right", fontsize=8)
-    fig.suptitle(f"Capture {capture.meta.id}: simulated coverage fitted to the changed region")
+                            Patch(color=_SIMULATED, label="simulated only"),
+                            *aims],
+                   loc="lower right", fontsize=8, framealpha=0.85)
+    fig.suptitle(f"Capture {capture.meta.id}: simulated coverage fitted to the changed region "
+                 f"(aim shift {np.linalg.norm(shift_mm):.1f} mm, {calib.parameter} "
+                 f"{1000 * calib.value_before:.1f} -> {1000 * calib.value_after:.1f} mm)")
     return fig
+
+
+def _aim_mm(view: rd.View, trajectory: Trajectory, height_m: float) -> np.ndarray:
+    """(K', 2) image coordinates, mm, of the points H ahead of the nozzle while spraying.
+
+    A NaN row separates gun-on runs, so a gun-off move is not drawn.
+    """
+    step_m = 1e-3
+    samples = discretize(trajectory, step_m)
+    aim = 1000.0 * view.project(samples.position_m + height_m * samples.direction)[:, :2]
+    gap = np.linalg.norm(np.diff(samples.position_m, axis=0), axis=1) > 2 * step_m
+    return np.insert(aim, np.flatnonzero(gap) + 1, np.nan, axis=0)
+
+
+def _draw_aim(ax, aim_mm: np.ndarray, color, style: str, label: str):
+    # A dwell is one sample: the marker at the first sample keeps it visible.
+    left, right, bottom, top = ax.get_xlim() + ax.get_ylim()
+    (line,) = ax.plot(aim_mm[:, 0], aim_mm[:, 1], color=color, ls=style, lw=1.4, marker="+",
+                      ms=11, mew=1.8, markevery=[0], label=label)
+    ax.set_xlim(left, right)   # a path that runs off the part does not reframe the view
+    ax.set_ylim(bottom, top)
+    return line
 
 
 def _categories(sim: np.ndarray, changed: np.ndarray) -> np.ndarray:
