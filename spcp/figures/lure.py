@@ -149,7 +149,7 @@ def fig15(capture, model, *, dataset_attrs: dict | None = None):
     _orbit(cap, axes[3], cap.post.points_m, cap.post.colors, "(b') real, 3D view", view)
     vmax = max(MIN_ERROR_SCALE, float(np.percentile(err, 99)))
     im = render.show(axes[4], cam, render.render(cam, cap.post.points_m, err),
-                     title=f"CIEDE2000 difference, painted mean {m['de2000']:.2f}",
+                     title=f"(c) CIEDE2000 difference, painted mean {m['de2000']:.2f}",
                      cmap="magma", vmin=0.0, vmax=vmax)
     fig.colorbar(im, ax=axes[4], label="Delta E 2000 (CIEDE2000 units)", shrink=0.85)
     ax = axes[5]
@@ -163,7 +163,7 @@ def fig15(capture, model, *, dataset_attrs: dict | None = None):
     ax.set_aspect("equal")
     ax.set_xlabel("actual color (normalized RGB, 0-1)")
     ax.set_ylabel("predicted color (normalized RGB, 0-1)")
-    ax.set_title(f"painted points: RMSE {m['rmse']:.4f}, MRE {m['mre']:.2f} %")
+    ax.set_title(f"(d) painted points: RMSE {m['rmse']:.4f}, MRE {m['mre']:.2f} %")
     ax.legend(fontsize="small", markerscale=4)
     fig.suptitle(f"Fig. 15: predicted vs. real {cap.meta.paint} spray on the lure bait "
                  f"(capture {cap.meta.id}, {m['n']} painted points)")
