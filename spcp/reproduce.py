@@ -5,8 +5,9 @@ optimization), each writing its own sub-folder of ``out``. A stage is finished w
 outputs exist and its stamp file ``out/.stamps/<stage>.json`` records the same options (sizes,
 seed, version) and the same upstream runs; a rerun reuses finished stages and redoes the rest
 (``force=True`` redoes everything). Every file is written atomically and the stamp last, so
-an interrupted stage is never taken for a finished one: the next run redoes it. ``index.html`` and ``README.md`` list every table and figure in order, one
-sentence each.
+an interrupted stage is never taken for a finished one: the next run redoes it.
+``index.html`` and ``README.md`` list every table and figure in the paper's order, one
+sentence each. See docs/reproduce.md.
 """
 from __future__ import annotations
 
@@ -453,7 +454,8 @@ def _optimize(ctx: Context) -> dict:
                 "sentence": "Predicted-color error f1 against spraying time f2 of the final "
                             "NSGA-II populations of both lure cases."}]
     for k, name in enumerate(sorted(cases)):
-        entries.append({"label": f"Fig. {17 + k}", "image": f"optimize/fig{17 + k}_before_after.png",
+        entries.append({"label": f"Fig. {17 + k}",
+                        "image": f"optimize/fig{17 + k}_before_after.png",
                         "title": f"Optimization case {k + 1}: before and after",
                         "sentence": f"Lure {name} ({' then '.join(cases[name]['paints'])}): "
                                     f"{case_sentence(name)}."})

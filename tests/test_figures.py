@@ -156,7 +156,8 @@ def test_fig11_panels_and_errors(trained, tmp_path):
     assert {ln.get_linestyle() for ln in b.get_lines()} == {"-", "--"}
     assert 0 <= info["rmse_model"] < 0.5 and 0 <= info["rmse_linear"] < 0.5
     written = render.save(fig, tmp_path / "fig11")
-    assert [p.suffix for p in written] == [".png", ".svg"] and all(p.stat().st_size for p in written)
+    assert [p.suffix for p in written] == [".png", ".svg"]
+    assert all(p.stat().st_size for p in written)
     plt.close(fig)
     # same inputs, same numbers
     _, again = cross_section.fig11(a, model, (df,))

@@ -141,7 +141,8 @@ def pair_ids(captures_dir: str | os.PathLike, capture_id: str) -> list[str]:
     try:
         index = pd.read_csv(path, dtype=str)
     except FileNotFoundError:
-        raise InputError(path, "no such file (a folder written by spcp.booth.write_group)") from None
+        raise InputError(path, "no such file (not a folder written by "
+                               "spcp.booth.write_group)") from None
     row = index[index["id"] == capture_id]
     if row.empty:
         raise InputError(path, f"no capture '{capture_id}'")

@@ -7,8 +7,8 @@ orthographically from the camera on one pixel grid and one color scale, then the
 difference between prediction and actual per point (one colorbar shared by all rows).
 
 :func:`surface` also gives Fig. 11 and Fig. 15 their per-point inputs: the base color by
-nearest pre point (Eq. 10), the simulated thickness (Eq. 5-6) with the gun the dataset used for
-that capture and the model's prediction (Eq. 11, 14).
+nearest pre point (Eq. 10), the simulated thickness (Eq. 5-6) with the gun and path the dataset
+used for that capture and the model's prediction (Eq. 11, 14).
 """
 from __future__ import annotations
 
@@ -16,7 +16,6 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from spcp.capture import Capture, load_capture
 from spcp.errors import InputError
@@ -67,14 +66,13 @@ def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict 
     Returns:
         The :class:`Surface`.
     """
-    from spcp.dataset import capture_thickness_um, dataset_simulation
+    from spcp.dataset import capture_thickness_um, dataset_simulation, nearest_pre_index
 
     cap = capture if isinstance(capture, Capture) else load_capture(capture)
     model = load_model_arg(model)
     gun, traj = dataset_simulation(cap, dataset_attrs)
     t = capture_thickness_um(cap, gun=gun, trajectory=traj)
-    _, nearest = cKDTree(cap.pre.points_m).query(cap.post.points_m)      # Eq. 10
-    base = cap.pre.colors[nearest]
+    base = cap.pre.colors[nearest_pre_index(cap.pre, cap.post.points_m)]      # Eq. 10
     code = model.palette.code(cap.meta.paint, source=cap.path / "capture.json")
     pred = model.predict_painted(base, t, code)
     return Surface(cap, base, t, pred, true_thickness(cap))
