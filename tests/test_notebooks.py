@@ -8,7 +8,7 @@ from pathlib import Path
 import nbformat
 import pytest
 from nbclient import NotebookClient
-from nbclient.exceptions import CellExecutionError
+from nbclient.exceptions import CellExecutionError, CellTimeoutError
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-9][0-9]_*.ipynb"))
 
@@ -32,13 +32,23 @@ def test_runs_in_fresh_kernel(path: Path, tmp_path: Path, monkeypatch) -> None:
     for k, v in {"SPCP_FAST": "1", "MPLBACKEND": "Agg", "OMP_NUM_THREADS": "1",
                  "MKL_NUM_THREADS": "1", "SPCP_WORKDIR": str(tmp_path)}.items():
         monkeypatch.setenv(k, v)
-    nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=900, kernel_name="python3",
-                            resources={"metadata": {"path": str(path.parent)}})
-    try:
-        client.execute()
-    except CellExecutionError as e:
-        pytest.fail(f"{path.name} failed:\n{e}", pytrace=False)
+    # A cell that displays ipywidgets can, rarely, leave nbclient waiting for a message that
+    # the (idle) kernel already sent (jupyter/nbclient#312); seen here once in a full CI run
+    # and never when rerun. A cell timeout well above any fast-mode cell turns that hang
+    # into a timeout, and the notebook then gets one more run in a fresh kernel. An error in
+    # a cell is never retried.
+    for attempt in (1, 2):
+        nb = nbformat.read(path, as_version=4)
+        client = NotebookClient(nb, timeout=300, kernel_name="python3",
+                                resources={"metadata": {"path": str(path.parent)}})
+        try:
+            client.execute()
+            break
+        except CellTimeoutError as e:
+            if attempt == 2:
+                pytest.fail(f"{path.name} timed out twice:\n{e}", pytrace=False)
+        except CellExecutionError as e:
+            pytest.fail(f"{path.name} failed:\n{e}", pytrace=False)
     # Show the notebook's full output when something goes wrong later in the test run.
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
