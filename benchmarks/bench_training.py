@@ -41,12 +41,15 @@ def dataloader_epoch_samples_per_s(net, X, Y, batch_size: int, lr: float = 1e-3)
 
 
 def main(argv=None) -> int:
-    from spcp.figures.tables import ALL_KINDS, LABELS, comparison_settings
     from spcp.dataset import read_dataset
     from spcp.evaluation import evaluate_model, noise_floor
+    from spcp.experiments.comparison import comparison_settings
+    from spcp.figures.tables import LABELS
     from spcp.models.features import split_arrays
+    from spcp.models.fit import configure_threads, fit_network
     from spcp.models.networks import SPCPANN, SPCPANNNet
-    from spcp.train import configure_threads, fit_network, train_model
+    from spcp.schema import MODEL_KINDS as ALL_KINDS
+    from spcp.train import train_model
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", default=None)

@@ -16,65 +16,26 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from spcp.capture import Capture, estimate_normals
-# Step b lives in spcp.coverage; its names stay importable from here for existing callers.
-from spcp.coverage import (STEP_M, Calibration, calibrate_coverage,  # noqa: F401
-                           calibration_summary, change_threshold, color_change,
-                           footprint_radius_m, nearest_pre_index, pre_noise_change,
-                           shift_trajectory)
+from spcp.coverage import STEP_M, calibrate_coverage, nearest_pre_index, shift_trajectory
 from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict, thickness_um
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
 from spcp.palette import Palette, load_palette
 from spcp.progress import pbar
+from spcp.schema import SPLITS, Normalization
 from spcp.trajectory import Trajectory, discretize
 
 FORMAT = "spcp-dataset/1"
 COLUMNS = ["capture", "x", "y", "z", "base_r", "base_g", "base_b", "thickness_um",
            "thickness_norm", "paint", "paint_class", "painted_r", "painted_g", "painted_b",
            "split"]
-SPLITS = ("train", "val", "test")
 SPLIT_FRACTIONS = (0.9, 0.05, 0.05)  # Sec. 2.4
-
-
-@dataclass(frozen=True)
-class Normalization:
-    """Min-max scaling of the simulated thickness (Eq. 11), fixed by the training dataset.
-
-    Attributes:
-        thickness_min_um: smallest painted-point thickness over all captures, um.
-        thickness_max_um: largest, um.
-    """
-
-    thickness_min_um: float
-    thickness_max_um: float
-
-    def normalize(self, thickness_um: np.ndarray) -> np.ndarray:
-        """Eq. 11: (t - min) / (max - min); not clipped, so thicker films map above 1.
-
-        Args:
-            thickness_um: (...,) film thickness, um.
-        Returns:
-            (...,) float64 normalized thickness (0 everywhere if max == min).
-        """
-        t = np.asarray(thickness_um, dtype=np.float64)
-        span = self.thickness_max_um - self.thickness_min_um
-        if span <= 0:
-            return np.zeros_like(t)
-        return (t - self.thickness_min_um) / span
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "Normalization":
-        return cls(float(d["thickness_min_um"]), float(d["thickness_max_um"]))
 
 
 # --------------------------------------------------------------------------- thickness

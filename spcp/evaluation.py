@@ -138,7 +138,7 @@ def with_true_thickness(df: pd.DataFrame, capture_dirs: list[str | os.PathLike])
     Returns:
         (frame, Normalization) like ``spcp.dataset.build_dataset``.
     """
-    from spcp.dataset import Normalization
+    from spcp.schema import Normalization
 
     t = match_truth(df, capture_dirs, "thickness_um")
     norm = Normalization(float(t.min()), float(t.max()))

@@ -184,16 +184,6 @@ def test_calibration_summary_and_the_tables_note(aimed, halves):
     assert "Group B: dataset without coverage calibration" in note
 
 
-def test_step_b_names_stay_importable_from_the_dataset_module():
-    import spcp.coverage as coverage
-    import spcp.dataset as dataset
-
-    for name in ("Calibration", "calibrate_coverage", "calibration_summary", "color_change",
-                 "change_threshold", "pre_noise_change", "footprint_radius_m",
-                 "nearest_pre_index", "shift_trajectory", "STEP_M"):
-        assert getattr(dataset, name) is getattr(coverage, name), name
-
-
 def test_ingest_prints_the_fitted_shift_in_mm(aimed, tmp_path, capsys):
     from spcp import cli
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import json
 
 import numpy as np
-import pandas as pd
 import pytest
 import torch
 
@@ -12,11 +11,7 @@ from spcp.errors import InputError
 from spcp.models import MODEL_KINDS, features, load_model, make_model
 from spcp.models.features import split_arrays
 from spcp.models.networks import SPCPANNNet
-from spcp.palette import Palette
-
-#: masstone sRGB of the first paints of the default palette (white, red, yellow, blue, green)
-_MASS = np.array([[0.95, 0.95, 0.93], [0.80, 0.10, 0.10], [0.95, 0.85, 0.10],
-                  [0.10, 0.20, 0.70], [0.10, 0.60, 0.20]])
+from factories import synthetic_dataset
 
 #: tiny settings so every kind fits in well under a second
 FAST_HP = {
@@ -28,31 +23,6 @@ FAST_HP = {
     "rf": {"n_estimators": 4, "max_depth": 4},
     "svr": {"max_train": 300},
 }
-
-
-def synthetic_dataset(n: int = 3000, seed: int = 0) -> tuple[pd.DataFrame, object, Palette]:
-    """A K-M-like stand-in for a booth dataset: the paint hides the base as the film thickens.
-
-    painted = base * (1 - h) + masstone * h, h = 1 - exp(-t / 8 um), plus 1 % noise.
-    """
-    from spcp.dataset import Normalization
-
-    rng = np.random.default_rng(seed)
-    paint = rng.choice([0, 1, 3, 4], size=n)
-    base = np.clip(_MASS[rng.choice([0, 1, 3, 4], size=n)] + rng.normal(0, 0.03, (n, 3)), 0, 1)
-    t_um = rng.uniform(0.5, 40.0, n)
-    norm = Normalization(thickness_min_um=float(t_um.min()), thickness_max_um=float(t_um.max()))
-    hide = (1.0 - np.exp(-t_um / 8.0))[:, None]
-    painted = np.clip(base * (1 - hide) + _MASS[paint] * hide + rng.normal(0, 0.01, (n, 3)), 0, 1)
-    split = rng.choice(["train", "val", "test"], p=[0.8, 0.1, 0.1], size=n)
-    pal = Palette()
-    df = pd.DataFrame({
-        "capture": "synthetic", "x": rng.normal(size=n), "y": rng.normal(size=n), "z": 0.5,
-        "base_r": base[:, 0], "base_g": base[:, 1], "base_b": base[:, 2], "thickness_um": t_um,
-        "thickness_norm": norm.normalize(t_um), "paint": [pal.name(c) for c in paint],
-        "paint_class": paint, "painted_r": painted[:, 0], "painted_g": painted[:, 1],
-        "painted_b": painted[:, 2], "split": split})
-    return df, norm, pal
 
 
 @pytest.fixture(scope="module")
@@ -172,8 +142,14 @@ def test_refuses_unfitted_and_foreign_folders(tmp_path):
         make_model("gpt", 8)
 
 
-def test_cli_lists_every_kind():
+def test_one_list_of_kinds():
     from spcp.commands.train import KINDS
-    from spcp.figures.tables import ALL_KINDS
+    from spcp.models import REGISTRY
+    from spcp.models.base import ColorModel, register
 
-    assert KINDS == MODEL_KINDS == ALL_KINDS
+    assert KINDS is MODEL_KINDS and sorted(REGISTRY) == sorted(MODEL_KINDS)
+
+    class Stray(ColorModel):
+        name = "gpt"
+    with pytest.raises(ValueError):
+        register(Stray)

@@ -11,8 +11,9 @@ from spcp.cli import main
 from spcp.models import make_model
 from spcp.models.features import split_arrays
 from spcp.models.networks import SPCPANNNet
-from spcp.train import evaluate_rmse, fit_network, train_model
-from test_models import synthetic_dataset
+from spcp.models.fit import evaluate_rmse, fit_network
+from spcp.train import train_model
+from factories import synthetic_dataset
 
 
 @pytest.fixture(scope="module")

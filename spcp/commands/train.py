@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import argparse
 
-#: ``spcp.models.MODEL_KINDS``, repeated here so that building the parser does not import torch
-KINDS = ("spcp-ann", "mlp", "mlp-pso", "lr", "adaboost", "rf", "svr")
+from spcp.schema import MODEL_KINDS
+
+#: the model kinds, from the torch-free spcp.schema so that building the parser stays cheap
+KINDS = MODEL_KINDS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -66,7 +66,8 @@ def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict 
     Returns:
         The :class:`Surface`.
     """
-    from spcp.dataset import capture_thickness_um, dataset_simulation, nearest_pre_index
+    from spcp.coverage import nearest_pre_index
+    from spcp.dataset import capture_thickness_um, dataset_simulation
 
     cap = capture if isinstance(capture, Capture) else load_capture(capture)
     model = load_model_arg(model)

@@ -8,8 +8,6 @@ from spcp.models import classical as _classical  # noqa: F401  (registers lr, ad
 from spcp.models import networks as _networks  # noqa: F401  (registers spcp-ann, mlp, mlp-pso)
 from spcp.models.base import REGISTRY, ColorModel, load_model, make_model
 from spcp.models.features import features
-
-#: every model kind, in the order of the paper's tables
-MODEL_KINDS: tuple[str, ...] = ("spcp-ann", "mlp", "mlp-pso", "lr", "adaboost", "rf", "svr")
+from spcp.schema import MODEL_KINDS
 
 __all__ = ["MODEL_KINDS", "REGISTRY", "ColorModel", "features", "load_model", "make_model"]

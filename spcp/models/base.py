@@ -23,17 +23,23 @@ import numpy as np
 
 from spcp.errors import InputError
 from spcp.fileio import atomic_path, write_text
+from spcp.jsonable import jsonable
+from spcp.models.features import features
 from spcp.palette import Palette
+from spcp.schema import MODEL_KINDS, Normalization
 
 FORMAT = "spcp-model/1"
 WEIGHTS = "weights.safetensors"
 META = "model.json"
 
-#: kind -> class, filled by ``register``
+#: kind -> class, filled by ``register`` (the kinds are listed once, in spcp.schema.MODEL_KINDS)
 REGISTRY: dict[str, type["ColorModel"]] = {}
 
 
 def register(cls: type["ColorModel"]) -> type["ColorModel"]:
+    """Class decorator: make ``cls`` the model of kind ``cls.name`` (one of ``MODEL_KINDS``)."""
+    if cls.name not in MODEL_KINDS:
+        raise ValueError(f"model kind {cls.name!r} is not in spcp.schema.MODEL_KINDS")
     REGISTRY[cls.name] = cls
     return cls
 
@@ -43,7 +49,7 @@ class ColorModel:
 
     Args:
         n_classes: one-hot width of the paint class (the palette's ``n_classes``).
-        normalization: the dataset's ``spcp.dataset.Normalization`` (thickness min/max, um),
+        normalization: the dataset's :class:`spcp.schema.Normalization` (thickness min/max, um),
             stored with the model so prediction from raw thickness needs only the model folder.
         palette: the dataset's paint palette.
         **hyperparameters: kind-specific settings (see each class's ``DEFAULTS``).
@@ -52,8 +58,8 @@ class ColorModel:
     name: ClassVar[str] = ""
     DEFAULTS: ClassVar[dict[str, Any]] = {}
 
-    def __init__(self, n_classes: int, *, normalization=None, palette: Palette | None = None,
-                 **hyperparameters: Any):
+    def __init__(self, n_classes: int, *, normalization: Normalization | None = None,
+                 palette: Palette | None = None, **hyperparameters: Any):
         unknown = set(hyperparameters) - set(self.DEFAULTS)
         if unknown:
             raise ValueError(f"{self.name}: unknown hyperparameters {sorted(unknown)}")
@@ -107,12 +113,13 @@ class ColorModel:
             "n_features": self.n_features,
             "n_parameters": self.n_parameters(),
             "hyperparameters": self.hp,
-            "normalization": _norm_to_dict(self.normalization),
+            "normalization": (None if self.normalization is None
+                              else self.normalization.to_dict()),
             "palette": json.loads(self.palette.to_json()),
             "weights": {"file": WEIGHTS, "sha256": digest},
             "history": self.history,
         }
-        write_text(folder / META, json.dumps(meta, indent=1, default=_json_default) + "\n")
+        write_text(folder / META, json.dumps(meta, indent=1, default=jsonable) + "\n")
 
     # -- prediction from raw inputs -----------------------------------------------------
     def thickness_norm(self, thickness_um: np.ndarray) -> np.ndarray:
@@ -139,8 +146,6 @@ class ColorModel:
         Returns:
             (N, 3) float64 color in [0, 1].
         """
-        from spcp.models.features import features
-
         base = np.asarray(base_rgb, dtype=np.float64)
         t = np.asarray(thickness_um, dtype=np.float64).reshape(-1)
         cls = np.broadcast_to(np.asarray(paint_class, dtype=np.int64), t.shape)
@@ -172,12 +177,12 @@ class ColorModel:
         return X
 
 
-def make_model(kind: str, n_classes: int, *, normalization=None, palette: Palette | None = None,
-               **hyperparameters: Any) -> ColorModel:
+def make_model(kind: str, n_classes: int, *, normalization: Normalization | None = None,
+               palette: Palette | None = None, **hyperparameters: Any) -> ColorModel:
     """A new, unfitted model of ``kind`` (one of ``REGISTRY``: spcp-ann, mlp, mlp-pso, lr,
     adaboost, rf, svr)."""
     if kind not in REGISTRY:
-        raise InputError("--model", f"unknown model '{kind}' (known: {', '.join(REGISTRY)})")
+        raise InputError("--model", f"unknown model '{kind}' (known: {', '.join(MODEL_KINDS)})")
     return REGISTRY[kind](n_classes, normalization=normalization, palette=palette,
                           **hyperparameters)
 
@@ -233,27 +238,8 @@ def _sha256(path: Path) -> str:
     return h.hexdigest()
 
 
-def _norm_to_dict(norm) -> dict | None:
-    if norm is None:
-        return None
-    return {"thickness_min_um": float(norm.thickness_min_um),
-            "thickness_max_um": float(norm.thickness_max_um)}
-
-
-def _norm_from_dict(d: dict | None):
-    if d is None:
-        return None
-    from spcp.dataset import Normalization
-
-    return Normalization.from_dict(d)
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+def _norm_from_dict(d: dict | None) -> Normalization | None:
+    return None if d is None else Normalization.from_dict(d)
 
 
 def expect(arrays: dict[str, np.ndarray], name: str, shape: tuple | None = None,

@@ -9,8 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-#: dataset split labels (spcp.dataset writes these in the ``split`` column)
-SPLITS = ("train", "val", "test")
+from spcp.schema import SPLITS
+
 BASE_COLUMNS = ["base_r", "base_g", "base_b"]
 PAINTED_COLUMNS = ["painted_r", "painted_g", "painted_b"]
 

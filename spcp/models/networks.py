@@ -23,26 +23,9 @@ import torch
 from torch import nn
 
 from spcp.models.base import ColorModel, register
-from spcp.train import fit_network
-
-
-def mlp(sizes: list[int], activation: type[nn.Module]) -> nn.Sequential:
-    """Eq. 18: ``MLP(m, n, N, f)``, every layer ``f(W x + b)`` (Eq. 15)."""
-    layers: list[nn.Module] = []
-    for m, n in zip(sizes[:-1], sizes[1:]):
-        layers += [nn.Linear(m, n), activation()]
-    return nn.Sequential(*layers)
-
-
-class Residual(nn.Module):
-    """Eq. 21: ``x_i = MLP(x_{i-1}) + x_{i-1}``."""
-
-    def __init__(self, width: int, layers: int):
-        super().__init__()
-        self.body = mlp([width] * (layers + 1), nn.ReLU)
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.body(x) + x
+from spcp.models.fit import fit_network
+from spcp.models.layers import Residual, mlp, plain_mlp
+from spcp.models.pso import search
 
 
 class SPCPANNNet(nn.Module):
@@ -72,14 +55,8 @@ class SPCPANNNet(nn.Module):
         return self.out(self.trunk(z))                                   # Eq. 21
 
 
-def plain_mlp(n_features: int, hidden: list[int]) -> nn.Sequential:
-    """ReLU hidden layers and a linear 3-value output (the baselines of Table 3)."""
-    body = mlp([n_features] + list(hidden), nn.ReLU)
-    return nn.Sequential(*body, nn.Linear(hidden[-1] if hidden else n_features, 3))
-
-
 class TorchColorModel(ColorModel):
-    """A torch network trained by :func:`spcp.train.fit_network` (Adam, Eq. 22-23)."""
+    """A torch network trained by :func:`spcp.models.fit.fit_network` (Adam, Eq. 22-23)."""
 
     def __init__(self, n_classes: int, **kwargs: Any):
         super().__init__(n_classes, **kwargs)
@@ -170,9 +147,8 @@ class PSOMLP(TorchColorModel):
         return float(self.hp["lr"] if self.hp["lr"] is not None else 1e-3)
 
     def fit(self, X_train, Y_train, X_val, Y_val, *, epochs=None, seed=0) -> dict:
-        from spcp.models.pso import search
-
         if self.hp["hidden"] is None or self.hp["lr"] is None:
-            found = search(self, X_train, Y_train, X_val, Y_val, seed=seed)
+            found = search(lambda hidden: plain_mlp(self.n_features, [hidden]), self.hp,
+                           X_train, Y_train, X_val, Y_val, seed=seed)
             self.hp.update(hidden=found["hidden"], lr=found["lr"], pso_result=found)
         return super().fit(X_train, Y_train, X_val, Y_val, epochs=epochs, seed=seed)
