@@ -27,7 +27,7 @@ import numpy as np
 
 
 def _linear_model():
-    from spcp.dataset import Normalization
+    from spcp.schema import Normalization
     from spcp.models import features, make_model
     from spcp.palette import Palette
 
@@ -50,7 +50,7 @@ def _linear_model():
 def build_case(n_points: int, n_samples: int):
     from spcp.capture import estimate_normals
     from spcp.objective import prepare
-    from spcp.optimize import LURE_BOUNDS, lure_sample
+    from spcp.experiments.lure_cases import LURE_BOUNDS, lure_sample
     from spcp.raster import slice_cloud
     from widgets.editor import EditorCase
 

@@ -42,7 +42,7 @@ def timing_model():
     from spcp.booth import spectra
     from spcp.booth.paints import booth_paint
     from spcp.booth.render import render_srgb
-    from spcp.dataset import Normalization
+    from spcp.schema import Normalization
     from spcp.models import make_model
     from spcp.models.features import features
     from spcp.palette import Palette
@@ -78,7 +78,8 @@ def main() -> None:
     from spcp.capture import estimate_normals
     from spcp.models import load_model
     from spcp.objective import prepare
-    from spcp.optimize import LURE_BOUNDS, lure_sample, optimize
+    from spcp.experiments.lure_cases import LURE_BOUNDS, lure_sample
+    from spcp.optimize import optimize
 
     if args.model:
         model = load_model(args.model)

@@ -28,15 +28,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _available() -> dict[str, object]:
-    mods = {}
-    for name, (mod, _) in COMMANDS.items():
-        try:
-            mods[name] = importlib.import_module(f"spcp.commands.{mod}")
-        except ModuleNotFoundError as e:  # a subcommand not built yet
-            if e.name != f"spcp.commands.{mod}":
-                raise
-    return mods
+def _commands() -> dict[str, object]:
+    """Every subcommand's module; a missing or broken one is an error, not a skipped command."""
+    return {name: importlib.import_module(f"spcp.commands.{mod}")
+            for name, (mod, _) in COMMANDS.items()}
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
@@ -45,7 +40,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
         description="SPCP workbench: spray-painting color prediction and trajectory optimization.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    mods = _available()
+    mods = _commands()
     for name, mod in mods.items():
         p = sub.add_parser(name, help=COMMANDS[name][1], description=COMMANDS[name][1])
         mod.add_arguments(p)

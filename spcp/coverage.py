@@ -19,6 +19,7 @@ from scipy.spatial import cKDTree
 from spcp.capture import Capture, Cloud, estimate_normals
 from spcp.deposition import BetaGun, GaussianGun, thickness_um
 from spcp.errors import InputError
+from spcp.metrics import region_iou
 from spcp.progress import pbar
 from spcp.trajectory import Samples, Trajectory, discretize
 
@@ -134,11 +135,6 @@ def shift_trajectory(trajectory: Trajectory, shift_m) -> Trajectory:
     """The trajectory with every nozzle position moved by ``shift_m`` ((3,) m, camera frame)."""
     return replace(trajectory,
                    position_m=trajectory.position_m + np.asarray(shift_m, dtype=np.float64))
-
-
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    union = np.count_nonzero(a | b)
-    return np.count_nonzero(a & b) / union if union else 0.0
 
 
 def _best(values: np.ndarray, scores: np.ndarray) -> float:
@@ -398,7 +394,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     if not changed.any():
         raise InputError(source, "coverage calibration: no point of the post cloud changed "
                                  "color beyond sensor noise")
-    iou_before = float(_iou(thick(gun0) > min_thickness_um, changed))
+    iou_before = float(region_iou(thick(gun0) > min_thickness_um, changed))
 
     # 1. shift and spread from the footprint geometry (thickness > 0 for every R at once)
     basis = _plane_basis(samples)
@@ -419,7 +415,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     gun, shift, iou = gun0, np.zeros(3), iou_before
     for uv, r_cut in found[::-1]:
         g = replace(gun0, **{param: r_cut / cut_per_value})
-        score = float(_iou(thick(g, uv @ basis) > min_thickness_um, changed))
+        score = float(region_iou(thick(g, uv @ basis) > min_thickness_um, changed))
         if score >= iou_before:
             gun, shift, iou = g, uv @ basis, score
             break
@@ -427,7 +423,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     if min_thickness_um > 0:
         # 2. the footprint is now a film level: search the spread (and A) on the thickness
         def search(values, make):
-            scores = np.array([_iou(thick(make(v), shift) > min_thickness_um, changed)
+            scores = np.array([region_iou(thick(make(v), shift) > min_thickness_um, changed)
                                for v in pbar(values, desc=f"calibrate {capture.meta.id}",
                                              leave=False)])
             return _best(values, scores), float(scores.max())
@@ -444,7 +440,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
         if fit_rate:
             base = thick(gun, shift)  # thickness is linear in A: rescale one simulation
             scales = np.geomspace(0.01, 100, 161)
-            scores = np.array([_iou(base * s > min_thickness_um, changed) for s in scales])
+            scores = np.array([region_iou(base * s > min_thickness_um, changed) for s in scales])
             if scores.max() > iou:
                 gun = replace(gun, rate_um_s=gun.rate_um_s * _best(scales, scores))
                 v, iou = fit_spread(gun)

@@ -68,3 +68,14 @@ def color_metrics(pred: np.ndarray, true: np.ndarray) -> dict[str, float | int]:
     """``{"rmse", "mre" (percent), "de2000" (mean), "n"}``."""
     p, t = _pair(pred, true)
     return {"rmse": rmse(p, t), "mre": mre(p, t), "de2000": de2000(p, t), "n": int(len(p))}
+
+
+def region_iou(a: np.ndarray, b: np.ndarray) -> float:
+    """Intersection over union of two (N,) bool masks (regions of one cloud).
+
+    Two empty regions agree: their IoU is 1.0 (the one convention of the project; the coverage
+    calibration never meets it, it refuses a capture with no changed point).
+    """
+    a, b = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
+    union = np.count_nonzero(a | b)
+    return float(np.count_nonzero(a & b) / union) if union else 1.0

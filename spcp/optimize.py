@@ -10,15 +10,15 @@ The run is seeded (the initial population is the initial trajectory plus uniform
 from the seed; pymoo's operators draw from the same seed), so the same seed gives the same
 front, locally or on a cluster. Progress comes through a pymoo ``Callback`` (no history
 copies). :func:`choose` picks a solution from the front: the knee, or the lowest f1 within a
-spray-time budget. :func:`write_outputs` writes a run's files and :func:`run_lure_case` runs
-the booth's lure case (Figs. 16-18) end to end.
+spray-time budget. A run's files are written by
+:mod:`spcp.experiments.run_outputs`; the lure cases of Figs. 16-18 are
+:mod:`spcp.experiments.lure_cases`.
 """
 from __future__ import annotations
 
 import contextlib
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Iterator
 
 import numpy as np
@@ -26,8 +26,7 @@ from pymoo.core.callback import Callback
 from pymoo.core.problem import Problem
 
 from spcp.errors import InputError
-from spcp.fileio import atomic_path
-from spcp.objective import Bounds, ColorObjective
+from spcp.objective import ColorObjective
 from spcp.progress import pbar
 
 
@@ -315,240 +314,3 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
                       dashboard_address=None) as cluster, Client(cluster) as client:
         yield client
-
-
-def _pareto_frame(case, res: OptimizationResult):
-    import pandas as pd
-
-    cols = []
-    for j, p in enumerate(case.objective.passes):
-        pre = "" if len(case.objective.passes) == 1 else f"pass{j + 1}_{p.paint}_"
-        k = p.path.n_control
-        cols += [f"{pre}{name}_{i + 1}" for name in ("height_m", "speed_m_s", "conf")
-                 for i in range(k)]
-    df = pd.DataFrame(res.X, columns=cols)
-    df.insert(0, "f2", res.F[:, 1])
-    df.insert(0, "f1", res.F[:, 0])
-    return df
-
-
-def write_outputs(out_dir, case, res: OptimizationResult, *, title: str = "optimization",
-                  figure_stem: str = "fig17_before_after", extra: dict | None = None,
-                  figures: bool = True) -> dict:
-    """Write a run's files: pareto.csv, best_trajectory*.csv, figures and summary.json.
-
-    ``pareto.csv`` has columns f1, f2, then the decision vector (``height_m_k``,
-    ``speed_m_s_k``, ``conf_k``; prefixed ``passJ_<paint>_`` when there are several passes).
-    ``best_trajectory.csv`` is the chosen solution's first pass in trajectory.csv format;
-    further passes go to ``best_trajectory_pass2.csv``, ... (a pass whose gun never opens
-    has no file).
-
-    Returns:
-        The summary dict (also written to summary.json).
-    """
-    import json
-
-    from spcp.fileio import write_text
-    from spcp.figures import optimization as figs
-    from spcp.figures import render
-
-    out = Path(out_dir)
-    if (out / "capture.json").exists():
-        raise InputError(out, "is a capture folder; write the optimization elsewhere")
-    out.mkdir(parents=True, exist_ok=True)
-    obj = case.objective
-    with atomic_path(out / "pareto.csv") as tmp:
-        _pareto_frame(case, res).to_csv(tmp, index=False, float_format="%.9g")
-    names = {}
-    best = case.trajectories(res.x_chosen)
-    for j, (p, traj) in enumerate(zip(obj.passes, best)):
-        name = "best_trajectory.csv" if j == 0 else f"best_trajectory_pass{j + 1}.csv"
-        if traj is not None:
-            traj.to_csv(out / name)
-        names[f"{j + 1}:{p.paint}"] = name if traj is not None else None
-    written = []
-    if figures:
-        import matplotlib.pyplot as plt
-
-        _, c0, _ = obj.simulate(res.x_initial[None])
-        _, c1, _ = obj.simulate(res.x_chosen[None])
-        fig = figs.pareto_front([res], [title])
-        written += render.save(fig, out / "fig16_pareto.png", svg=False)
-        plt.close(fig)
-        fig = figs.before_after(obj.points_m, obj.base_rgb, obj.target_rgb, c0[0], c1[0],
-                                title=title, f_initial=res.F_initial, f_optimized=res.F_chosen,
-                                initial_paths=case.aim_paths(res.x_initial),
-                                optimized_paths=case.aim_paths(res.x_chosen))
-        written += render.save(fig, out / f"{figure_stem}.png", svg=False)
-        plt.close(fig)
-    summary = {
-        "initial": {"f1": float(res.F_initial[0]), "f2": float(res.F_initial[1])},
-        "chosen": {"f1": float(res.F_chosen[0]), "f2": float(res.F_chosen[1])},
-        "evaluations": int(res.n_evaluations),
-        "evaluations_per_s": float(res.evaluations_per_s),
-        "wall_s": float(res.wall_s),
-        "front_size": int(len(res.F)),
-        "best_f1": float(res.F[:, 0].min()),
-        "seed": int(res.seed),
-        "paints": [p.paint for p in obj.passes],
-        "n_points": int(len(obj.points_m)),
-        "n_samples": [int(p.path.n_samples) for p in obj.passes],
-        "n_control": [int(p.path.n_control) for p in obj.passes],
-        "trajectories": names,
-        "target_match_median_mm": float(1e3 * np.median(case.target_distance_m)),
-        "figures": [p.name for p in written],
-        **(extra or {}),
-    }
-    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    return summary
-
-
-#: a point counts as painted where its color is this far (RGB distance, 0-1) from the base
-PAINTED_DELTA = 0.1
-
-
-def painted_mask(colors: np.ndarray, base_rgb: np.ndarray,
-                 delta: float = PAINTED_DELTA) -> np.ndarray:
-    """(N,) bool: points whose color differs from the base by more than ``delta``."""
-    return np.linalg.norm(np.asarray(colors) - np.asarray(base_rgb), axis=-1) > delta
-
-
-def region_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """Intersection over union of two (N,) bool masks (1 when both are empty)."""
-    a, b = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
-    union = np.count_nonzero(a | b)
-    return float(np.count_nonzero(a & b) / union) if union else 1.0
-
-
-#: The lure cases of Figs. 17-18: each is the sample's paint passes, every pass a booth lure
-#: raster (keywords of ``spcp.booth.protocols.lure_raster``).
-LURE_CASES: dict[str, tuple[tuple[str, dict], ...]] = {
-    # case 1: the booth's own L-1 spraying, green over the back of the front part
-    "case1": (("green", {}),),
-    # case 2: green over the back, then blue along the top: a dark back over the white belly
-    # with a green gradient between
-    "case2": (("green", {"x_range_m": (-0.065, 0.045), "dorsal_m": (0.022, 0.010)}),
-              ("blue", {"x_range_m": (-0.065, 0.045), "dorsal_m": (0.030,)})),
-}
-LURE_BOUNDS = Bounds(height_m=(0.05, 0.14), speed_m_s=(0.03, 0.30))
-
-
-def lure_sample(case: str, *, n_points: int = 20000, seed: int = 0) -> dict:
-    """The booth's lure as the camera sees it, before and after a case's sample spraying.
-
-    Returns:
-        dict with ``points_m`` (N, 3) measured points, ``base_rgb`` and ``target_rgb`` (N, 3)
-        measured colors before and after (8-bit levels / 255), ``thickness_um`` (N, L) the
-        true film of each pass, ``paints`` and ``trajectories`` (the sample's passes) and
-        ``gun`` (the booth's nominal gun).
-    """
-    from spcp.booth import protocols
-    from spcp.booth.deposition import realize
-    from spcp.booth.generate import layer_thickness_um, surface_colors
-    from spcp.booth.sensor import D435I, grid_step_px, scan, sense
-    from spcp.booth.workpieces import lure
-
-    if case not in LURE_CASES:
-        raise InputError("case", f"unknown lure case {case!r} (use {', '.join(LURE_CASES)})")
-
-    def rng(what: str) -> np.random.Generator:
-        return np.random.default_rng(np.random.SeedSequence([int(seed), len(what),
-                                                             sum(map(ord, what)), 8]))
-
-    work = lure()
-    surf = scan(D435I, work, grid_step_px(D435I, work, int(n_points)), rng("scan"))
-    passes = LURE_CASES[case]
-    trajs = [protocols.lure_raster(work, **kw) for _, kw in passes]
-    sprayings = [realize(p, tr, rng(f"spray{j}{case}")) for j, ((p, _), tr) in
-                 enumerate(zip(passes, trajs))]
-    thick = layer_thickness_um(sprayings, surf.surface_m, surf.normals)
-    base = surface_colors(protocols.LURE_COAT, [], thick)
-    painted = surface_colors(protocols.LURE_COAT, sprayings, thick)
-    pts, base8 = sense(D435I, surf.surface_m, base, rng("pre" + case))
-    _, post8 = sense(D435I, surf.surface_m, painted, rng("post" + case))
-    return {"points_m": pts, "base_rgb": base8 / 255.0, "target_rgb": post8 / 255.0,
-            "thickness_um": thick, "paints": [p for p, _ in passes], "trajectories": trajs,
-            "gun": protocols.nominal_gun(protocols.LURE_HEIGHT_M)}
-
-
-def run_lure_case(out_dir, *, model_dir, quick: bool = False, seed: int = 0,
-                  cases: tuple[str, ...] = ("case1", "case2"), pop_size: int | None = None,
-                  n_gen: int | None = None, n_points: int | None = None,
-                  show_progress: bool = True) -> dict:
-    """The lure optimization cases end to end: Figs. 16-18 and one folder per case.
-
-    For each case the booth paints a sample on the lure (:func:`lure_sample`); the
-    optimizer starts from the slicing raster of the whole visible flank, gun on everywhere
-    (which does not match the sample's painted area), and NSGA-II searches Eq. 26. The chosen
-    solution is the lowest f1 that sprays no longer than the initial raster. The painted
-    region (color more than ``PAINTED_DELTA`` from the base) of the prediction is compared
-    with the sample's (IoU).
-
-    Args:
-        out_dir: output folder (``fig16_pareto.png``, ``fig17_before_after.png``,
-            ``fig18_before_after.png``, ``<case>/`` with each run's files, ``summary.json``).
-        model_dir: trained model folder (must know the cases' paints: green and blue).
-        quick: a small run (fewer points, population 32, 12 generations).
-        seed: the seed of the booth and of NSGA-II.
-        cases, pop_size, n_gen, n_points: override the defaults (100, 100, 20000).
-
-    Returns:
-        ``{"cases": {case: summary}, "figures": [paths]}``.
-    """
-    import json
-
-    import matplotlib.pyplot as plt
-
-    from spcp.capture import estimate_normals
-    from spcp.fileio import write_text
-    from spcp.figures import optimization as figs
-    from spcp.figures import render
-    from spcp.models import load_model
-    from spcp.objective import prepare
-
-    model = load_model(model_dir)
-    pop = pop_size or (32 if quick else 100)
-    gens = n_gen or (12 if quick else 100)
-    npts = n_points or (6000 if quick else 20000)
-    out = Path(out_dir)
-    summaries, results, written = {}, [], []
-    for i, name in enumerate(cases):
-        sample = lure_sample(name, n_points=npts, seed=seed)
-        pts = sample["points_m"]
-        nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
-        t0 = time.perf_counter()
-        case = prepare(model, pts, nrm, sample["base_rgb"], pts, sample["target_rgb"],
-                       sample["paints"], sample["gun"], bounds=LURE_BOUNDS, n_control=24,
-                       spacing_m=0.010, show_progress=show_progress)
-        setup_s = time.perf_counter() - t0
-        f0 = case.objective.evaluate(case.x_initial[None])[0]
-        res = optimize(case.objective, case.x_initial, pop_size=pop, n_gen=gens, seed=seed,
-                       time_budget_s=float(f0[1]), show_progress=show_progress)
-        obj = case.objective
-        _, c_opt, _ = obj.simulate(res.x_chosen[None])
-        _, c_init, _ = obj.simulate(res.x_initial[None])
-        # the painted region by color (the sample's true film is only known here, not to
-        # the optimizer: its >= 1 um region is the reference)
-        truth = sample["thickness_um"].sum(axis=1) >= 1.0
-        target = painted_mask(obj.target_rgb, obj.base_rgb)
-        extra = {"case": name, "setup_s": setup_s, "painted_delta": PAINTED_DELTA,
-                 "iou_initial": region_iou(target, painted_mask(c_init[0], obj.base_rgb)),
-                 "iou_chosen": region_iou(target, painted_mask(c_opt[0], obj.base_rgb)),
-                 "iou_target_vs_true_film": region_iou(target, truth)}
-        fig_no = 17 + i
-        summaries[name] = write_outputs(out / name, case, res, extra=extra,
-                                        title=f"Fig. {fig_no}: lure {name} "
-                                              f"({' then '.join(sample['paints'])})",
-                                        figure_stem=f"fig{fig_no}_before_after")
-        results.append(res)
-        src = out / name / f"fig{fig_no}_before_after.png"
-        dst = out / f"fig{fig_no}_before_after.png"
-        with atomic_path(dst) as tmp:
-            tmp.write_bytes(src.read_bytes())
-        written.append(dst)
-    fig = figs.pareto_front(results, [f"lure {c}" for c in cases])
-    written += render.save(fig, out / "fig16_pareto.png", svg=False)
-    plt.close(fig)
-    summary = {"cases": summaries, "figures": [str(p) for p in written]}
-    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    return summary

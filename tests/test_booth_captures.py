@@ -116,7 +116,6 @@ def test_noise_floor_matches_the_injected_color_noise(booth):
 
 
 def test_ingested_painted_region_agrees_with_the_true_one(booth):
-    pytest.importorskip("spcp.dataset")
     from scipy.spatial import cKDTree
 
     from spcp.dataset import build_dataset

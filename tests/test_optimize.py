@@ -10,10 +10,10 @@ import pytest
 from spcp.cli import main
 from spcp.errors import InputError
 from spcp.objective import Bounds, prepare
-from spcp.optimize import (choose, dask_client, non_dominated, optimize, painted_mask,
-                           region_iou)
-from test_prediction import km_model
-from test_raster import dome
+from spcp.experiments.lure_cases import painted_mask
+from spcp.metrics import region_iou
+from spcp.optimize import choose, dask_client, non_dominated, optimize
+from factories import dome, km_model
 
 K = 8  # control points per pass in these small cases
 BOUNDS = Bounds(height_m=(0.06, 0.16), speed_m_s=(0.04, 0.3))

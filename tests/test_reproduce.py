@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from spcp.errors import InputError
-from spcp.reproduce import SIZES, Sizes, Stage, reproduce, run_stages
+from spcp.reproduce import SIZES, reproduce
+from spcp.stages import Sizes, Stage, run_stages
 
 
 def _toy(calls: list[str], *, fail: str | None = None):
@@ -157,7 +158,8 @@ def _untimed(d):
 
 
 def test_select_pulls_in_dependencies():
-    from spcp.reproduce import select, stages
+    from spcp.reproduce import stages
+    from spcp.stages import select
 
     chain = stages()
     assert [s.name for s in select(chain, ["fig11"])] == ["booth", "datasets", "compare-A",

@@ -7,8 +7,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from spcp.experiments import comparison
 from spcp.figures import tables
-from test_models import synthetic_dataset
+from spcp.schema import MODEL_KINDS
+from factories import synthetic_dataset
 
 FAST = {"spcp-ann": {"width": 8, "hidden": 16, "blocks": 1}, "mlp": {"hidden": [16, 16]},
         "mlp-pso": {"hidden_range": [4, 16]}, "adaboost": {"n_estimators": 5},
@@ -18,16 +20,16 @@ FAST = {"spcp-ann": {"width": 8, "hidden": 16, "blocks": 1}, "mlp": {"hidden": [
 @pytest.fixture(scope="module")
 def small_settings():
     """Shrink the comparison's models so the whole run takes a few seconds."""
-    orig = tables.comparison_settings
+    orig = comparison.comparison_settings
 
     def settings(quick=False, epochs=None):
         s = orig(True, 2)
         for k, v in FAST.items():
             s[k] = {**s[k], **v}
         return s
-    tables.comparison_settings = settings
+    comparison.comparison_settings = settings
     yield
-    tables.comparison_settings = orig
+    comparison.comparison_settings = orig
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +41,7 @@ def runs(small_settings, tmp_path_factory):
         df, norm, pal = synthetic_dataset(1500, seed=seed)
         d = tmp_path_factory.mktemp(f"cmp{group}")
         write_dataset(d / "in.parquet", df, norm, pal)
-        out[group] = (d, tables.run_comparison(group, d / "out", dataset_path=d / "in.parquet",
+        out[group] = (d, comparison.run_comparison(group, d / "out", dataset_path=d / "in.parquet",
                                                quick=True, seed=0))
     return out
 
@@ -50,10 +52,10 @@ def test_run_comparison_writes_tables_and_figure(runs):
     for stem in ("table3", "table4", "table6"):
         assert (out / f"{stem}.csv").is_file() and (out / f"{stem}.md").is_file()
     assert (out / "fig13.png").stat().st_size > 10_000
-    assert set(res["metrics"]) == set(tables.ALL_KINDS)
+    assert set(res["metrics"]) == set(MODEL_KINDS)
     assert res["ranking"][0] == min(res["metrics"], key=lambda k: res["metrics"][k]["rmse"])
     assert json.loads((out / "comparison.json").read_text())["ranking"] == res["ranking"]
-    for kind in tables.ALL_KINDS:
+    for kind in MODEL_KINDS:
         assert (out / "models" / kind / "model.json").is_file()
 
 
@@ -77,8 +79,8 @@ def test_tables_hold_our_numbers_and_the_papers(runs):
 
 
 def test_combined_has_both_groups(runs, tmp_path):
-    both = {g: tables.load_comparison(runs[g][0] / "out") for g in ("A", "B")}
-    files = tables.write_combined(both, tmp_path)
+    both = {g: comparison.load_comparison(runs[g][0] / "out") for g in ("A", "B")}
+    files = comparison.write_combined(both, tmp_path)
     assert len(files) == 7
     t4 = pd.read_csv(tmp_path / "table4.csv")
     assert list(t4["Dataset"].unique()) == ["A", "B"]
@@ -98,16 +100,17 @@ def test_markdown_cells():
 @pytest.mark.slow
 def test_booth_run_with_noise_floor(tmp_path):
     """The real chain on a small booth group: captures -> dataset -> models -> noise floor."""
-    res = tables.run_comparison("A", tmp_path, quick=True, seed=0, epochs=1,
+    res = comparison.run_comparison("A", tmp_path, quick=True, seed=0, epochs=1,
                                 kinds=("lr", "rf"))
     nf = res["noise_floor"]
     assert nf is not None and 0 < nf["rmse"] < res["metrics"]["lr"]["rmse"]
     t6 = pd.read_csv(tmp_path / "table6.csv")
     assert tables.FLOOR_LABEL in set(t6["Model"])
-    # a rerun reuses the same captures; other booth options are refused
-    again = tables.run_comparison("A", tmp_path, quick=True, seed=0, epochs=1, kinds=("lr",))
-    assert again["metrics"]["lr"] == res["metrics"]["lr"]
-    from spcp.errors import InputError
-
-    with pytest.raises(InputError):
-        tables.run_comparison("A", tmp_path, quick=True, seed=1, kinds=("lr",))
+    # a rerun reuses the same captures (the stage stamp); another seed writes them again
+    stamp = tmp_path / ".stamps" / "booth.json"
+    before = stamp.read_bytes()
+    again = comparison.run_comparison("A", tmp_path, quick=True, seed=0, epochs=1, kinds=("lr",))
+    assert again["metrics"]["lr"] == res["metrics"]["lr"] and stamp.read_bytes() == before
+    other = comparison.run_comparison("A", tmp_path, quick=True, seed=1, kinds=("lr",))
+    assert json.loads(stamp.read_text())["options"]["seed"] == 1
+    assert other["metrics"]["lr"] != res["metrics"]["lr"]

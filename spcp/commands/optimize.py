@@ -8,7 +8,7 @@ paint passes in ``best_trajectory_pass2.csv``, ...), ``fig16_pareto.png``,
 The workpiece cloud's colors are the base colors; its normals are estimated toward the camera
 (the origin). The gun comes from ``--gun`` (a JSON file holding a capture.json ``"gun"``
 entry, or a whole capture.json, or a capture folder), else from ``gun.json`` in the model
-folder, else the booth's nominal gun at 16 cm (``DEFAULT_GUN``).
+folder, else the booth's nominal gun at 16 cm (:func:`default_gun`).
 """
 from __future__ import annotations
 
@@ -18,10 +18,16 @@ from pathlib import Path
 
 from spcp.errors import InputError
 
-#: The gun when neither --gun nor the model folder names one: the booth's nominal beta gun
-#: (spcp.booth.protocols.nominal_gun at 16 cm).
-DEFAULT_GUN = {"model": "beta", "rate_um_s": 45.0, "radius_m": 0.0448, "height_m": 0.16,
-               "beta": 2.0}
+#: nozzle height of the gun used when neither --gun nor the model folder names one, m
+DEFAULT_HEIGHT_M = 0.16
+
+
+def default_gun():
+    """The gun when neither --gun nor the model folder names one: the booth's nominal beta gun
+    at :data:`DEFAULT_HEIGHT_M` (:func:`spcp.booth.protocols.nominal_gun`)."""
+    from spcp.booth.protocols import nominal_gun
+
+    return nominal_gun(DEFAULT_HEIGHT_M)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,13 +65,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def load_gun(arg: str | None, model_dir: Path):
-    """The gun of ``--gun``, of ``MODEL_DIR/gun.json``, or :data:`DEFAULT_GUN`."""
+    """The gun of ``--gun``, of ``MODEL_DIR/gun.json``, or :func:`default_gun`."""
     from spcp.deposition import gun_from_dict
 
     if arg is None:
         path = model_dir / "gun.json"
         if not path.is_file():
-            return gun_from_dict(DEFAULT_GUN)
+            return default_gun()
     else:
         path = Path(arg)
         if path.is_dir():
@@ -85,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
     from spcp.capture import estimate_normals, load_cloud
     from spcp.models import load_model
     from spcp.objective import Bounds, prepare
-    from spcp.optimize import dask_client, optimize, write_outputs
+    from spcp.experiments.run_outputs import write_outputs
+    from spcp.optimize import dask_client, optimize
     from spcp.trajectory import Trajectory
 
     model_dir = Path(args.model_dir)

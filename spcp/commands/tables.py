@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from spcp.figures.tables import run_comparison, table4, table6, to_markdown
+    from spcp.experiments.comparison import run_comparison
+    from spcp.figures.tables import table4, table6, to_markdown
 
     res = run_comparison(args.group, args.out, dataset_path=args.dataset, quick=args.quick,
                          seed=args.seed, epochs=args.epochs)

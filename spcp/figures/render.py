@@ -247,17 +247,21 @@ def show(ax, view: View, image: np.ndarray, *, title: str, cmap: str | None = No
     return im
 
 
-def save(fig, path: str | os.PathLike, *, svg: bool = True, dpi: int = 150) -> list[Path]:
-    """Save a figure atomically as PNG and, with ``svg``, as SVG beside it.
+def save(fig, path: str | os.PathLike, *, svg: bool = True, dpi: int = 150,
+         close: bool = True) -> list[Path]:
+    """Save a figure atomically as PNG and, with ``svg``, as SVG beside it; then close it.
 
     Args:
         fig: matplotlib Figure.
         path: target name; its suffix is replaced by .png / .svg.
         svg: also write the SVG.
         dpi: PNG resolution.
+        close: close the figure afterwards (False where a notebook still shows it).
     Returns:
         The paths written.
     """
+    import matplotlib.pyplot as plt
+
     from spcp.fileio import atomic_path
 
     path = Path(path)
@@ -267,4 +271,6 @@ def save(fig, path: str | os.PathLike, *, svg: bool = True, dpi: int = 150) -> l
         with atomic_path(target) as tmp:
             fig.savefig(tmp, dpi=dpi, format=suffix[1:])
         written.append(target)
+    if close:
+        plt.close(fig)
     return written

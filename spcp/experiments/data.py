@@ -1,0 +1,84 @@
+"""The paper's data: booth captures of groups A, B and the lure, their datasets, and SPCP-ANN
+trained on them. Each is a stage body of the ``spcp reproduce`` chain (:mod:`spcp.stages`)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from spcp.stages import Context
+
+GROUPS = ("A", "B", "lure")
+
+#: training rows a `model*` stage's SPCP-ANN sees in all (epochs x rows), at most
+MODEL_ROWS = 2_000_000
+
+
+def capture_dirs(ctx: Context, group: str) -> list[Path]:
+    """The capture folders the ``booth`` stage wrote for ``group``."""
+    return [ctx.out / "captures" / group / c for c in ctx.infos["booth"]["captures"][group]]
+
+
+def booth_stage(ctx: Context) -> dict:
+    """The ``booth`` stage: every group's captures under ``captures/<group>/``."""
+    from spcp.booth import write_group
+
+    root = ctx.fresh("captures")
+    captures = {}
+    for g in GROUPS:
+        dirs = write_group(g, root / g, seed=ctx.seed, points=ctx.sizes.points.get(g),
+                           only=ctx.sizes.only.get(g))
+        captures[g] = [Path(d).name for d in dirs]
+    return {"captures": captures}
+
+
+def datasets_stage(ctx: Context) -> dict:
+    """The ``datasets`` stage: one dataset per group and one over every capture."""
+    from spcp.capture import load_capture
+    from spcp.dataset import build_dataset, write_dataset
+    from spcp.palette import load_palette
+
+    root = ctx.fresh("datasets")
+    palette = load_palette()
+    caps = {g: [load_capture(d, palette) for d in capture_dirs(ctx, g)] for g in GROUPS}
+    info = {}
+    # One dataset per group (Sec. 2.4; the lure's trains Figs. 14-15's model), and one over
+    # everything for the optimization's model (Figs. 16-18): its second case sprays blue, which
+    # the lure protocol never does, and the paper aims at one model for the whole line
+    # (Sec. 3.2).
+    for name, group_caps in [*caps.items(), ("all", [c for g in GROUPS for c in caps[g]])]:
+        # The group datasets calibrate (Sec. 2.3 step b: the simulated coverage fitted to the
+        # changed region). The optimization simulates with the nominal gun, so its model's
+        # dataset does not.
+        calibrate = name != "all"
+        df, norm = build_dataset(group_caps, seed=ctx.seed, calibrate=calibrate, palette=palette)
+        write_dataset(root / f"{name}.parquet", df, norm, palette)
+        info[name] = {"rows": int(len(df)), "captures": len(group_caps),
+                      "thickness_max_um": norm.thickness_max_um}
+        if calibrate:
+            info[name]["calibration_iou_min"] = float(min(
+                c["calibration"]["iou_after"] for c in df.attrs["spcp"]["captures"].values()))
+    return info
+
+
+def spcp_ann_stage(dataset: str, rel: str) -> Callable[[Context], dict]:
+    """A stage training SPCP-ANN on ``datasets/<dataset>.parquet`` into ``out/<rel>``."""
+    def run(ctx: Context) -> dict:
+        from spcp.dataset import read_dataset
+        from spcp.evaluation import evaluate_model
+        from spcp.experiments.comparison import network_epochs
+        from spcp.train import train_model
+
+        folder = ctx.fresh(rel)
+        df, norm, palette = read_dataset(ctx.out / "datasets" / f"{dataset}.parquet")
+        # All captures together are ~3x group A's rows: cap the rows seen rather than the
+        # epochs, so that such a stage costs about what one group's SPCP-ANN does.
+        n_train = max(1, int((df["split"] == "train").sum()))
+        epochs = int(np.clip(round(MODEL_ROWS / n_train), 1, network_epochs(ctx.sizes)))
+        model, history = train_model("spcp-ann", df, norm, palette, epochs=epochs,
+                                     seed=ctx.seed)
+        model.save(folder)
+        return {"test": evaluate_model(model, df, "test"), "epochs": len(history["val_rmse"]),
+                "seconds": history.get("seconds")}
+    return run

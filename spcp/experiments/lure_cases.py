@@ -1,0 +1,212 @@
+"""The lure optimization cases of Figs. 16-18: the booth paints a sample on the lure, NSGA-II
+(:mod:`spcp.optimize`) searches Eq. 26 for trajectories that reproduce it.
+
+:func:`lure_sample` is the booth's lure as the camera sees it before and after a case's sample
+spraying; :func:`run_lure_case` runs the cases end to end and writes Figs. 16-18;
+:func:`optimize_stage` is its stage of ``spcp reproduce``.
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from spcp.errors import InputError
+from spcp.experiments.run_outputs import write_outputs
+from spcp.fileio import atomic_path, write_text
+from spcp.figures import optimization as figs
+from spcp.figures import render
+from spcp.metrics import region_iou
+from spcp.models import ColorModel
+from spcp.objective import Bounds, OptimizationCase, prepare
+from spcp.optimize import OptimizationResult, optimize
+from spcp.stages import Context
+
+#: a point counts as painted where its color is this far (RGB distance, 0-1) from the base
+PAINTED_DELTA = 0.1
+
+
+def painted_mask(colors: np.ndarray, base_rgb: np.ndarray,
+                 delta: float = PAINTED_DELTA) -> np.ndarray:
+    """(N,) bool: points whose color differs from the base by more than ``delta``."""
+    return np.linalg.norm(np.asarray(colors) - np.asarray(base_rgb), axis=-1) > delta
+
+
+#: The lure cases of Figs. 17-18: each is the sample's paint passes, every pass a booth lure
+#: raster (keywords of ``spcp.booth.protocols.lure_raster``).
+LURE_CASES: dict[str, tuple[tuple[str, dict], ...]] = {
+    # case 1: the booth's own L-1 spraying, green over the back of the front part
+    "case1": (("green", {}),),
+    # case 2: green over the back, then blue along the top: a dark back over the white belly
+    # with a green gradient between
+    "case2": (("green", {"x_range_m": (-0.065, 0.045), "dorsal_m": (0.022, 0.010)}),
+              ("blue", {"x_range_m": (-0.065, 0.045), "dorsal_m": (0.030,)})),
+}
+LURE_BOUNDS = Bounds(height_m=(0.05, 0.14), speed_m_s=(0.03, 0.30))
+
+
+def lure_sample(case: str, *, n_points: int = 20000, seed: int = 0) -> dict:
+    """The booth's lure as the camera sees it, before and after a case's sample spraying.
+
+    Returns:
+        dict with ``points_m`` (N, 3) measured points, ``base_rgb`` and ``target_rgb`` (N, 3)
+        measured colors before and after (8-bit levels / 255), ``thickness_um`` (N, L) the
+        true film of each pass, ``paints`` and ``trajectories`` (the sample's passes) and
+        ``gun`` (the booth's nominal gun).
+    """
+    from spcp.booth import protocols
+    from spcp.booth.deposition import realize
+    from spcp.booth.generate import layer_thickness_um, surface_colors
+    from spcp.booth.sensor import D435I, grid_step_px, scan, sense
+    from spcp.booth.workpieces import lure
+
+    if case not in LURE_CASES:
+        raise InputError("case", f"unknown lure case {case!r} (use {', '.join(LURE_CASES)})")
+
+    def rng(what: str) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([int(seed), len(what),
+                                                             sum(map(ord, what)), 8]))
+
+    work = lure()
+    surf = scan(D435I, work, grid_step_px(D435I, work, int(n_points)), rng("scan"))
+    passes = LURE_CASES[case]
+    trajs = [protocols.lure_raster(work, **kw) for _, kw in passes]
+    sprayings = [realize(p, tr, rng(f"spray{j}{case}")) for j, ((p, _), tr) in
+                 enumerate(zip(passes, trajs))]
+    thick = layer_thickness_um(sprayings, surf.surface_m, surf.normals)
+    base = surface_colors(protocols.LURE_COAT, [], thick)
+    painted = surface_colors(protocols.LURE_COAT, sprayings, thick)
+    pts, base8 = sense(D435I, surf.surface_m, base, rng("pre" + case))
+    _, post8 = sense(D435I, surf.surface_m, painted, rng("post" + case))
+    return {"points_m": pts, "base_rgb": base8 / 255.0, "target_rgb": post8 / 255.0,
+            "thickness_um": thick, "paints": [p for p, _ in passes], "trajectories": trajs,
+            "gun": protocols.nominal_gun(protocols.LURE_HEIGHT_M)}
+
+
+def prepare_case(model: ColorModel, sample: dict, *,
+                 show_progress: bool = True) -> tuple[OptimizationCase, float]:
+    """The optimization case of a lure sample, from the slicing raster of the whole visible
+    flank with the gun on everywhere; and the seconds the set-up took."""
+    from spcp.capture import estimate_normals
+
+    pts = sample["points_m"]
+    nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
+    t0 = time.perf_counter()
+    case = prepare(model, pts, nrm, sample["base_rgb"], pts, sample["target_rgb"],
+                   sample["paints"], sample["gun"], bounds=LURE_BOUNDS, n_control=24,
+                   spacing_m=0.010, show_progress=show_progress)
+    return case, time.perf_counter() - t0
+
+
+def region_scores(case: OptimizationCase, res: OptimizationResult,
+                  true_thickness_um: np.ndarray) -> dict:
+    """IoU of the sample's painted region (by color) with the initial and the chosen
+    prediction's, and with the sample's true film (>= 1 um)."""
+    obj = case.objective
+    _, c_opt, _ = obj.simulate(res.x_chosen[None])
+    _, c_init, _ = obj.simulate(res.x_initial[None])
+    # the painted region by color (the sample's true film is only known here, not to the
+    # optimizer: its >= 1 um region is the reference)
+    truth = true_thickness_um.sum(axis=1) >= 1.0
+    target = painted_mask(obj.target_rgb, obj.base_rgb)
+    return {"painted_delta": PAINTED_DELTA,
+            "iou_initial": region_iou(target, painted_mask(c_init[0], obj.base_rgb)),
+            "iou_chosen": region_iou(target, painted_mask(c_opt[0], obj.base_rgb)),
+            "iou_target_vs_true_film": region_iou(target, truth)}
+
+
+def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
+                  quick: bool = False, seed: int = 0,
+                  cases: tuple[str, ...] = ("case1", "case2"), pop_size: int | None = None,
+                  n_gen: int | None = None, n_points: int | None = None,
+                  show_progress: bool = True) -> dict:
+    """The lure optimization cases end to end: Figs. 16-18 and one folder per case.
+
+    For each case the booth paints a sample on the lure (:func:`lure_sample`); the
+    optimizer starts from the slicing raster of the whole visible flank, gun on everywhere
+    (which does not match the sample's painted area), and NSGA-II searches Eq. 26. The chosen
+    solution is the lowest f1 that sprays no longer than the initial raster. The painted
+    region (color more than ``PAINTED_DELTA`` from the base) of the prediction is compared
+    with the sample's (IoU, :func:`region_scores`).
+
+    Args:
+        out_dir: output folder (``fig16_pareto.png``, ``fig17_before_after.png``,
+            ``fig18_before_after.png``, ``<case>/`` with each run's files, ``summary.json``).
+        model_dir: trained model folder (must know the cases' paints: green and blue).
+        quick: a small run (fewer points, population 32, 12 generations).
+        seed: the seed of the booth and of NSGA-II.
+        cases, pop_size, n_gen, n_points: override the defaults (100, 100, 20000).
+
+    Returns:
+        ``{"cases": {case: summary}, "figures": [paths]}``.
+    """
+    from spcp.models import load_model
+
+    model = load_model(model_dir)
+    pop = pop_size or (32 if quick else 100)
+    gens = n_gen or (12 if quick else 100)
+    npts = n_points or (6000 if quick else 20000)
+    out = Path(out_dir)
+    summaries, results, written = {}, [], []
+    for i, name in enumerate(cases):
+        sample = lure_sample(name, n_points=npts, seed=seed)
+        case, setup_s = prepare_case(model, sample, show_progress=show_progress)
+        f0 = case.objective.evaluate(case.x_initial[None])[0]
+        res = optimize(case.objective, case.x_initial, pop_size=pop, n_gen=gens, seed=seed,
+                       time_budget_s=float(f0[1]), show_progress=show_progress)
+        extra = {"case": name, "setup_s": setup_s,
+                 **region_scores(case, res, sample["thickness_um"])}
+        fig_no = 17 + i
+        summaries[name] = write_outputs(out / name, case, res, extra=extra,
+                                        title=f"Fig. {fig_no}: lure {name} "
+                                              f"({' then '.join(sample['paints'])})",
+                                        figure_stem=f"fig{fig_no}_before_after")
+        results.append(res)
+        written.append(_copy(out / name / f"fig{fig_no}_before_after.png",
+                             out / f"fig{fig_no}_before_after.png"))
+    fig = figs.pareto_front(results, [f"lure {c}" for c in cases])
+    written += render.save(fig, out / "fig16_pareto.png", svg=False)
+    summary = {"cases": summaries, "figures": [str(p) for p in written]}
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    with atomic_path(dst) as tmp:
+        tmp.write_bytes(src.read_bytes())
+    return dst
+
+
+def optimize_stage(ctx: Context) -> dict:
+    """The ``optimize`` stage of ``spcp reproduce``: :func:`run_lure_case` and its entries."""
+    from spcp import progress
+
+    folder = ctx.fresh("optimize")
+    res = run_lure_case(folder, model_dir=ctx.out / "models" / "spcp-ann",
+                        quick=ctx.sizes.quick, seed=ctx.seed, show_progress=progress.enabled(),
+                        **ctx.sizes.optimize)
+    cases = res["cases"]
+
+    def case_sentence(name: str) -> str:
+        c = cases[name]
+        return (f"f1 (RMSE to the sample) {c['initial']['f1']:.4f} -> {c['chosen']['f1']:.4f}, "
+                f"spraying time {c['initial']['f2']:.1f} -> {c['chosen']['f2']:.1f} s, painted "
+                f"region IoU with the sample {c.get('iou_initial', float('nan')):.2f} -> "
+                f"{c.get('iou_chosen', float('nan')):.2f}")
+
+    entries = [{"label": "Fig. 16", "image": "optimize/fig16_pareto.png",
+                "title": "Pareto fronts found by NSGA-II (Eq. 26)",
+                "sentence": "Predicted-color error f1 against spraying time f2 of the final "
+                            "NSGA-II populations of both lure cases."}]
+    for k, name in enumerate(sorted(cases)):
+        entries.append({"label": f"Fig. {17 + k}",
+                        "image": f"optimize/fig{17 + k}_before_after.png",
+                        "title": f"Optimization case {k + 1}: before and after",
+                        "sentence": f"Lure {name} ({' then '.join(cases[name]['paints'])}): "
+                                    f"{case_sentence(name)}."})
+    return {"cases": {n: {k: cases[n].get(k) for k in ("initial", "chosen", "iou_initial",
+                                                       "iou_chosen", "wall_s")}
+                      for n in cases}, "entries": entries}

@@ -1,0 +1,91 @@
+"""The files of one optimization run: the front, the chosen trajectories, Figs. 16-17 style
+figures and a summary (``spcp optimize``, the lure cases, the editor's export)."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from spcp.errors import InputError
+from spcp.fileio import atomic_path, write_text
+from spcp.figures import optimization as figs
+from spcp.figures import render
+from spcp.objective import OptimizationCase
+from spcp.optimize import OptimizationResult
+
+
+def _pareto_frame(case: OptimizationCase, res: OptimizationResult) -> pd.DataFrame:
+    cols = []
+    for j, p in enumerate(case.objective.passes):
+        pre = "" if len(case.objective.passes) == 1 else f"pass{j + 1}_{p.paint}_"
+        k = p.path.n_control
+        cols += [f"{pre}{name}_{i + 1}" for name in ("height_m", "speed_m_s", "conf")
+                 for i in range(k)]
+    df = pd.DataFrame(res.X, columns=cols)
+    df.insert(0, "f2", res.F[:, 1])
+    df.insert(0, "f1", res.F[:, 0])
+    return df
+
+
+def write_outputs(out_dir: str | os.PathLike, case: OptimizationCase, res: OptimizationResult, *, title: str = "optimization",
+                  figure_stem: str = "fig17_before_after", extra: dict | None = None,
+                  figures: bool = True) -> dict:
+    """Write a run's files: pareto.csv, best_trajectory*.csv, figures and summary.json.
+
+    ``pareto.csv`` has columns f1, f2, then the decision vector (``height_m_k``,
+    ``speed_m_s_k``, ``conf_k``; prefixed ``passJ_<paint>_`` when there are several passes).
+    ``best_trajectory.csv`` is the chosen solution's first pass in trajectory.csv format;
+    further passes go to ``best_trajectory_pass2.csv``, ... (a pass whose gun never opens
+    has no file).
+
+    Returns:
+        The summary dict (also written to summary.json).
+    """
+    out = Path(out_dir)
+    if (out / "capture.json").exists():
+        raise InputError(out, "is a capture folder; write the optimization elsewhere")
+    out.mkdir(parents=True, exist_ok=True)
+    obj = case.objective
+    with atomic_path(out / "pareto.csv") as tmp:
+        _pareto_frame(case, res).to_csv(tmp, index=False, float_format="%.9g")
+    names = {}
+    best = case.trajectories(res.x_chosen)
+    for j, (p, traj) in enumerate(zip(obj.passes, best)):
+        name = "best_trajectory.csv" if j == 0 else f"best_trajectory_pass{j + 1}.csv"
+        if traj is not None:
+            traj.to_csv(out / name)
+        names[f"{j + 1}:{p.paint}"] = name if traj is not None else None
+    written = []
+    if figures:
+        _, c0, _ = obj.simulate(res.x_initial[None])
+        _, c1, _ = obj.simulate(res.x_chosen[None])
+        fig = figs.pareto_front([res], [title])
+        written += render.save(fig, out / "fig16_pareto.png", svg=False)
+        fig = figs.before_after(obj.points_m, obj.base_rgb, obj.target_rgb, c0[0], c1[0],
+                                title=title, f_initial=res.F_initial, f_optimized=res.F_chosen,
+                                initial_paths=case.aim_paths(res.x_initial),
+                                optimized_paths=case.aim_paths(res.x_chosen))
+        written += render.save(fig, out / f"{figure_stem}.png", svg=False)
+    summary = {
+        "initial": {"f1": float(res.F_initial[0]), "f2": float(res.F_initial[1])},
+        "chosen": {"f1": float(res.F_chosen[0]), "f2": float(res.F_chosen[1])},
+        "evaluations": int(res.n_evaluations),
+        "evaluations_per_s": float(res.evaluations_per_s),
+        "wall_s": float(res.wall_s),
+        "front_size": int(len(res.F)),
+        "best_f1": float(res.F[:, 0].min()),
+        "seed": int(res.seed),
+        "paints": [p.paint for p in obj.passes],
+        "n_points": int(len(obj.points_m)),
+        "n_samples": [int(p.path.n_samples) for p in obj.passes],
+        "n_control": [int(p.path.n_control) for p in obj.passes],
+        "trajectories": names,
+        "target_match_median_mm": float(1e3 * np.median(case.target_distance_m)),
+        "figures": [p.name for p in written],
+        **(extra or {}),
+    }
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    return summary
