@@ -1,76 +1,12 @@
 """The color table (spcp.prediction.Predictor) against the model's direct prediction."""
 from __future__ import annotations
 
-import functools
-
 import numpy as np
 import pytest
 
 from spcp.errors import InputError
 from spcp.prediction import Predictor, adaptive_nodes, predict_colors, tabulate
-
-#: Kubelka-Munk masstone reflectances (per RGB channel) of the synthetic paints
-MASSTONE = {"green": (0.10, 0.45, 0.12), "blue": (0.08, 0.12, 0.55)}
-T_MAX_UM = 40.0
-
-
-def km_rows(n: int, seed: int):
-    """A K-M-like dataset: random bases, one layer of green or blue, and some blue over green.
-
-    Returns (base (M, 3), thickness_um (M,), paint code (M,), painted (M, 3)).
-    """
-    from spcp.kubelka_munk import ks_from_r_inf, layer_reflectance
-    from spcp.palette import Palette
-
-    pal = Palette()
-    rng = np.random.default_rng(seed)
-    s = 0.12  # scattering, 1/um: hiding within about 20 um
-
-    def paint(name, base, t):
-        r_inf = np.asarray(MASSTONE[name])
-        return layer_reflectance(ks_from_r_inf(r_inf) * s, s, t[:, None], base)
-
-    base = rng.uniform(0.35, 0.98, (n, 3))
-    t = T_MAX_UM * rng.random(n) ** 1.5
-    t[: n // 6] = 0.5 * rng.random(n // 6)  # thin films: the model must start at the base
-    names = rng.choice(["green", "blue"], n)
-    out = np.where((names == "green")[:, None], paint("green", base, t), paint("blue", base, t))
-    # blue over green-over-base, the second pass of a two-paint case
-    m = n // 3
-    t1 = T_MAX_UM * rng.random(m) ** 1.5
-    b2 = paint("green", base[:m], t1)
-    t2 = T_MAX_UM * rng.random(m) ** 1.5
-    base = np.vstack([base, b2])
-    t = np.concatenate([t, t2])
-    codes = np.concatenate([[pal.code(x) for x in names], np.full(m, pal.code("blue"))])
-    out = np.vstack([out, paint("blue", b2, t2)])
-    return base, t, codes, out
-
-
-@functools.lru_cache(maxsize=None)
-def km_model():
-    """A small MLP trained (through the models API) on :func:`km_rows`; cached per process."""
-    from spcp.dataset import Normalization
-    from spcp.models import make_model
-    from spcp.models.features import features
-    from spcp.palette import Palette
-
-    base, t, codes, y = km_rows(4000, seed=0)
-    norm = Normalization(0.0, T_MAX_UM)
-    pal = Palette()
-    X = features(base, norm.normalize(t), codes, pal.n_classes)
-    model = make_model("mlp", pal.n_classes, normalization=norm, palette=pal,
-                       hidden=[64, 64], lr=3e-3, batch_size=128)
-    n_val = len(X) // 8
-    from spcp import progress
-    progress.set_enabled(False)  # no training bar in the test log
-    try:
-        model.fit(X[n_val:], y[n_val:].astype(np.float32), X[:n_val],
-                  y[:n_val].astype(np.float32), epochs=40, seed=0)
-    finally:
-        progress.set_enabled(None)
-    return model
-
+from factories import T_MAX_UM, km_model
 
 @pytest.fixture(scope="module")
 def model():

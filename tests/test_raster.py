@@ -7,19 +7,7 @@ from scipy.spatial import cKDTree
 
 from spcp.errors import InputError
 from spcp.raster import ControlPath, hat_weights, path_from_trajectory, slice_cloud
-
-
-def dome(n: int = 3000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The camera-facing half of an elongated ellipsoid (12 x 4 x 3 cm) at 0.3 m, with its
-    outward normals: a lure-like curved surface."""
-    rng = np.random.default_rng(seed)
-    axes = np.array([0.06, 0.02, 0.015])
-    v = rng.normal(size=(4 * n, 3))
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    v = v[v[:, 2] < -0.05][:n]
-    p = np.array([0.0, 0.0, 0.3]) + v * axes
-    nrm = v / axes ** 2
-    return p, nrm / np.linalg.norm(nrm, axis=1, keepdims=True)
+from factories import dome
 
 
 @pytest.fixture(scope="module")

@@ -24,31 +24,12 @@ from widgets.editor import TrajectoryEditor
 from widgets.scene import draw_scene, gun_pose, view_colors
 from widgets.state import (EditorCase, EditState, History, controls_path, export_trajectory,
                            load_trajectory, set_control)
+from factories import linear_model
 
 
 # --------------------------------------------------------------------------------------------
 # A small case: a tilted plate, a linear color model, a raster with 6 control points
 # --------------------------------------------------------------------------------------------
-def _model():
-    from spcp.dataset import Normalization
-    from spcp.models import features, make_model
-    from spcp.palette import Palette
-
-    rng = np.random.default_rng(0)
-    pal = Palette()
-    n = 3000
-    base = rng.uniform(0.2, 0.9, (n, 3))
-    t = rng.uniform(0.0, 1.0, n)
-    cls = rng.choice([1, 3], n)  # red, blue
-    paint = np.array([[0.9, 0.9, 0.9], [0.8, 0.1, 0.1], [0.9, 0.8, 0.1], [0.1, 0.2, 0.8]])
-    a = (1.0 - np.exp(-3.0 * t))[:, None]
-    y = base * (1.0 - a) + paint[cls] * a
-    X = features(base, t, cls, pal.n_classes)
-    m = make_model("lr", pal.n_classes, normalization=Normalization(0.0, 40.0), palette=pal)
-    m.fit(X[:2400], y[:2400], X[2400:], y[2400:])
-    return m
-
-
 @pytest.fixture(scope="module")
 def plate_case():
     from spcp.booth.workpieces import plate
@@ -64,7 +45,7 @@ def plate_case():
     gun = BetaGun(rate_um_s=30.0, radius_m=0.04, height_m=0.15)
     path = ControlPath(slice_cloud(pts, nrm, spacing_m=0.04, step_m=0.006), 6)
     bounds = Bounds(height_m=(0.08, 0.25), speed_m_s=(0.05, 0.5))
-    obj = ColorObjective(_model(), pts, nrm, base, target, [PaintPass("red", path, gun)], bounds,
+    obj = ColorObjective(linear_model(), pts, nrm, base, target, [PaintPass("red", path, gun)], bounds,
                          show_progress=False)
     case = EditorCase(obj, path.pack(0.15, 0.2, 1.0), paints=["red", "blue"],
                       faces=wp.triangles, name="plate")
