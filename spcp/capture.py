@@ -300,7 +300,8 @@ def estimate_normals(points_m: np.ndarray, *, toward: tuple[float, float, float]
         (N, 3) float64 unit normals with ``dot(n, toward - p) >= 0``.
     """
     import open3d as o3d
-    from scipy.spatial import cKDTree
+
+    from spcp.spacing import point_spacing_m
 
     pts = np.array(points_m, dtype=np.float64, order="C")  # a writeable copy for open3d
     if pts.ndim != 2 or pts.shape[1] != 3:
@@ -309,9 +310,7 @@ def estimate_normals(points_m: np.ndarray, *, toward: tuple[float, float, float]
     if len(pts) == 0:
         return np.zeros((0, 3))
     if radius_m is None:
-        sub = pts[:: max(1, len(pts) // 20000)]  # spacing from a strided subsample
-        d, _ = cKDTree(pts).query(sub, k=2)
-        spacing = float(np.median(d[:, 1])) if len(pts) > 1 else 1.0
+        spacing = point_spacing_m(pts, max_queries=20000) if len(pts) > 1 else 1.0
         radius_m = 4.0 * spacing if spacing > 0 else 1e-3
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius_m, max_nn=k))

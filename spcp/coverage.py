@@ -21,6 +21,7 @@ from spcp.deposition import BetaGun, GaussianGun, thickness_um
 from spcp.errors import InputError
 from spcp.metrics import region_iou
 from spcp.progress import pbar
+from spcp.spacing import point_spacing_m
 from spcp.trajectory import Samples, Trajectory, discretize
 
 STEP_M = 1e-3                        # Eq. 4 arc-length step d (the dataset's simulation too)
@@ -404,7 +405,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
         return reach(uv @ basis)
 
     if fit_shift:
-        spacing = float(np.median(cKDTree(post.points_m).query(post.points_m, k=2)[0][:, 1]))
+        spacing = point_spacing_m(post.points_m, max_queries=None)
         found = _shift_search(q_of, changed, gun0.radius_m, max_shift_m, spacing)
     else:
         found = [(np.zeros(2), float(_prefix_iou(q_of(np.zeros((1, 2))), changed,

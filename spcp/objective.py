@@ -20,6 +20,7 @@ model) that the fast path is tested and benchmarked against.
 """
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -264,6 +265,26 @@ class ColorObjective:
     @property
     def n_var(self) -> int:
         return int(self._offsets[-1])
+
+    def with_paint(self, paint: str) -> "ColorObjective":
+        """The same single-pass problem sprayed with another paint.
+
+        The points, colors, path, gun, bounds and deposition table (the expensive part) are
+        shared; only the pass and the color table (:class:`Predictor`, same thickness range
+        and levels, built now) are the new paint's.
+
+        Raises:
+            InputError: the objective has several passes, or the model does not know the paint.
+        """
+        if len(self.passes) != 1:
+            raise InputError("passes", f"with_paint needs one paint pass, got {len(self.passes)}")
+        p = self.passes[0]
+        other = copy.copy(self)
+        other.passes = [PaintPass(paint, p.path, p.gun)]
+        other.predictor = Predictor(self.model, self.base_rgb, paint,
+                                    thickness_max_um=self.predictor.nodes_um[0][-1],
+                                    levels=self.predictor.levels)
+        return other
 
     @property
     def confidence_index(self) -> np.ndarray:

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spcp.errors import InputError
+from spcp.spacing import point_spacing_m
 
 #: The gun is on where the interpolated confidence reaches this (Sec. 4.5).
 ON_THRESHOLD = 0.5
@@ -86,14 +87,6 @@ class Raster:
         t = np.concatenate([[0.0], np.cumsum(dt)])
         on_arr = np.broadcast_to(np.asarray(on, dtype=bool), self.s_m.shape).copy()
         return Trajectory.from_axis(t, pos, direction, on_arr)
-
-
-def _median_spacing(points: np.ndarray) -> float:
-    from scipy.spatial import cKDTree
-
-    sub = points[:: max(1, len(points) // 5000)]
-    d, _ = cKDTree(points).query(sub, k=2)
-    return float(np.median(d[:, 1]))
 
 
 def _smooth(normals: np.ndarray, half: int) -> np.ndarray:
@@ -197,7 +190,7 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     elif u[np.argmax(np.abs(u))] < 0:  # a fixed sign: the same cloud gives the same raster
         u = -u
     if bin_m is None:
-        bin_m = max(step_m, 3.0 * _median_spacing(pts))
+        bin_m = max(step_m, 3.0 * point_spacing_m(pts))
 
     pu, pw = (pts - centre) @ u, (pts - centre) @ w
     w_lo, w_hi = pw.min(), pw.max()
@@ -371,6 +364,23 @@ class ControlPath:
         return self.raster.trajectory(H[0], v[0], on[0])
 
 
+def pose_speeds_m_s(position_m: np.ndarray, t_s: np.ndarray, *,
+                    min_dt_s: float = 1e-12) -> np.ndarray:
+    """Nozzle speed at each of M timed poses from the timing: the mean of the speeds of the
+    two segments beside a pose (the one segment's at the ends).
+
+    Args:
+        position_m: (M, 3) poses, m, M >= 2.
+        t_s: (M,) their times, s, non-decreasing; a segment's duration is floored at
+            ``min_dt_s``.
+    Returns:
+        (M,) speeds, m/s.
+    """
+    dt = np.maximum(np.diff(np.asarray(t_s, dtype=np.float64)), min_dt_s)
+    v_seg = np.linalg.norm(np.diff(np.asarray(position_m, dtype=np.float64), axis=0), axis=1) / dt
+    return np.concatenate([[v_seg[0]], 0.5 * (v_seg[1:] + v_seg[:-1]), [v_seg[-1]]])
+
+
 def path_from_trajectory(traj, points_m: np.ndarray, *, step_m: float = 2e-3,
                          tolerance_m: float | None = None
                          ) -> tuple[Raster, np.ndarray, np.ndarray, np.ndarray]:
@@ -409,7 +419,7 @@ def path_from_trajectory(traj, points_m: np.ndarray, *, step_m: float = 2e-3,
     t_new = np.interp(s_new, s, t)
     row = np.clip(np.searchsorted(s, s_new, side="right") - 1, 0, len(s) - 2)
     on = traj.on[row]
-    tol = 3.0 * _median_spacing(pts) if tolerance_m is None else float(tolerance_m)
+    tol = 3.0 * point_spacing_m(pts) if tolerance_m is None else float(tolerance_m)
     height = np.full(len(p), np.nan)
     for lo in range(0, len(p), 64):  # blocks of poses x all points bound the memory
         d = pts[None, :, :] - p[lo:lo + 64, None, :]
@@ -423,9 +433,7 @@ def path_from_trajectory(traj, points_m: np.ndarray, *, step_m: float = 2e-3,
         raise InputError("trajectory", "the spray axis never meets the workpiece")
     height = np.interp(s_new, s_new[ok], height[ok])
     anchor = p + height[:, None] * a
-    dt = np.maximum(np.diff(t_new), 1e-12)
-    v_seg = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
-    speed = np.concatenate([[v_seg[0]], 0.5 * (v_seg[1:] + v_seg[:-1]), [v_seg[-1]]])
+    speed = pose_speeds_m_s(p, t_new)
     s_anchor = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(anchor, axis=0),
                                                                axis=1))])
     keep = np.concatenate([[True], np.diff(s_anchor) > 1e-9])

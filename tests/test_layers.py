@@ -17,7 +17,8 @@ CORE = ("spcp.capture", "spcp.trajectory", "spcp.deposition", "spcp.coverage", "
         "spcp.schema", "spcp.models", "spcp.models.base", "spcp.models.features",
         "spcp.models.fit", "spcp.models.layers", "spcp.models.pso", "spcp.models.networks",
         "spcp.models.classical", "spcp.train", "spcp.metrics", "spcp.evaluation",
-        "spcp.prediction", "spcp.raster", "spcp.objective", "spcp.optimize", "spcp.stages")
+        "spcp.prediction", "spcp.raster", "spcp.objective", "spcp.optimize", "spcp.stages",
+        "spcp.spacing", "spcp.jsonable")
 UPPER = ("spcp.booth", "spcp.figures", "spcp.experiments", "spcp.reproduce", "spcp.commands",
          "widgets")
 

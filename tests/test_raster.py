@@ -137,3 +137,17 @@ def test_path_from_trajectory_recovers_heights(cloud):
     away = Trajectory(traj.t_s, far, traj.quat_wxyz, traj.on)
     with pytest.raises(InputError, match="never meets"):
         path_from_trajectory(away, p)
+
+
+def test_point_spacing_and_pose_speeds_on_known_geometry():
+    from spcp.raster import pose_speeds_m_s
+    from spcp.spacing import point_spacing_m
+
+    g = np.stack(np.meshgrid(np.arange(40), np.arange(30)), -1).reshape(-1, 2) * 0.002
+    grid = np.column_stack([g, np.full(len(g), 0.3)])
+    assert point_spacing_m(grid) == pytest.approx(0.002)
+    assert point_spacing_m(grid, max_queries=None) == pytest.approx(0.002)
+    assert point_spacing_m(grid[:1]) == 0.0
+    # 0.1 m/s, then 0.3 m/s: the middle pose gets the mean of its two segments
+    pos = np.array([[0.0, 0, 0], [0.1, 0, 0], [0.4, 0, 0]])
+    assert np.allclose(pose_speeds_m_s(pos, [0.0, 1.0, 2.0]), [0.1, 0.2, 0.3])

@@ -63,14 +63,7 @@ def draw_workpiece(viewer, case: EditorCase, ev: Evaluation, view: str) -> None:
     if case.faces is not None:
         viewer.mesh("workpiece", pts, case.faces, colors)
     else:
-        viewer.points("workpiece", pts, colors, size_m=_point_size_m(case))
-
-
-def _point_size_m(case: EditorCase) -> float:
-    if not hasattr(case, "_point_size"):
-        from spcp.raster import _median_spacing
-        case._point_size = 1.5 * _median_spacing(case.objective.points_m)
-    return case._point_size
+        viewer.points("workpiece", pts, colors, size_m=case.point_size_m)
 
 
 def draw_path(viewer, case: EditorCase, ev: Evaluation, selected: int | None = None) -> None:

@@ -14,7 +14,6 @@ No ipywidgets or meshcat here: :mod:`widgets.scene` draws an evaluation and
 """
 from __future__ import annotations
 
-import copy
 import json
 import os
 from dataclasses import dataclass, field
@@ -23,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from spcp.errors import InputError
-from spcp.objective import PaintPass, rms_color_error
+from spcp.objective import rms_color_error
+from spcp.spacing import point_spacing_m
 
 FIELDS = ("height", "speed", "confidence")
 CONTROLS_FORMAT = "spcp-controls/1"
@@ -168,6 +168,8 @@ class EditorCase:
         paints: paints offered by the selector (default: the objective's paint only).
         faces: optional (F, 3) triangles over the points: the workpiece is drawn as a mesh.
         name: shown in the panel's title.
+        point_size_m: size of the drawn points when there are no faces, m (None: 1.5 times
+            the cloud's point spacing, :func:`spcp.spacing.point_spacing_m`).
     """
 
     objective: object
@@ -175,6 +177,7 @@ class EditorCase:
     paints: list[str] | None = None
     faces: np.ndarray | None = None
     name: str = "workpiece"
+    point_size_m: float | None = None
     _by_paint: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -191,6 +194,8 @@ class EditorCase:
         for p in self.paints:
             obj.model.palette.code(p, source="paint")  # unknown paint: InputError up front
         self._by_paint = {self.paint0: obj}
+        if self.point_size_m is None:
+            self.point_size_m = 1.5 * point_spacing_m(obj.points_m)
         ev = self.evaluate(EditState(self.x0, self.paint0))
         # Fixed heat-map scales (from the starting trajectory) so edits compare by eye.
         err = np.linalg.norm(ev.colors - obj.target_rgb, axis=1)
@@ -217,16 +222,7 @@ class EditorCase:
         """The objective for another paint: same points, path and deposition table, its own
         color table (built on first use, with a progress bar)."""
         if paint not in self._by_paint:
-            from spcp.prediction import Predictor
-            base = self.objective
-            # ColorObjective has no "same problem, other paint" constructor; a shallow copy
-            # shares the deposition table (the expensive part) and swaps pass and predictor.
-            obj = copy.copy(base)
-            obj.passes = [PaintPass(paint, self.path, self.gun)]
-            obj.predictor = Predictor(base.model, base.base_rgb, paint,
-                                      thickness_max_um=base.predictor.nodes_um[0][-1],
-                                      levels=base.predictor.levels)
-            self._by_paint[paint] = obj
+            self._by_paint[paint] = self.objective.with_paint(paint)
         return self._by_paint[paint]
 
     def evaluate(self, state: EditState) -> Evaluation:

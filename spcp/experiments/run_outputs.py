@@ -30,9 +30,9 @@ def _pareto_frame(case: OptimizationCase, res: OptimizationResult) -> pd.DataFra
     return df
 
 
-def write_outputs(out_dir: str | os.PathLike, case: OptimizationCase, res: OptimizationResult, *, title: str = "optimization",
-                  figure_stem: str = "fig17_before_after", extra: dict | None = None,
-                  figures: bool = True) -> dict:
+def write_outputs(out_dir: str | os.PathLike, case: OptimizationCase, res: OptimizationResult,
+                  *, title: str = "optimization", figure_stem: str = "fig17_before_after",
+                  extra: dict | None = None, figures: bool = True) -> dict:
     """Write a run's files: pareto.csv, best_trajectory*.csv, figures and summary.json.
 
     ``pareto.csv`` has columns f1, f2, then the decision vector (``height_m_k``,
