@@ -9,7 +9,7 @@ export OMP_NUM_THREADS ?= 2
 export MKL_NUM_THREADS ?= 2
 export MPLBACKEND ?= Agg
 
-.PHONY: test reproduce reproduce-quick lab venv clean
+.PHONY: test typecheck reproduce reproduce-quick lab venv clean
 
 venv: $(STAMP)
 
@@ -22,6 +22,10 @@ $(STAMP): environment.txt pyproject.toml
 # Two pytest workers on two cores: one BLAS/OpenMP thread each, or they oversubscribe.
 test: $(STAMP)
 	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 $(BIN)/python -m pytest -n 2 --durations=15 -ra
+
+# mypy on the library and the widgets (non-strict; config in pyproject.toml [tool.mypy]).
+typecheck: $(STAMP)
+	$(BIN)/mypy spcp widgets
 
 reproduce: $(STAMP)
 	$(BIN)/spcp reproduce --out results

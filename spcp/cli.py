@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from types import ModuleType
 
 from spcp import progress
 from spcp.errors import InputError
@@ -28,13 +29,13 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _commands() -> dict[str, object]:
+def _commands() -> dict[str, ModuleType]:
     """Every subcommand's module; a missing or broken one is an error, not a skipped command."""
     return {name: importlib.import_module(f"spcp.commands.{mod}")
             for name, (mod, _) in COMMANDS.items()}
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
     parser = argparse.ArgumentParser(
         prog="spcp",
         description="SPCP workbench: spray-painting color prediction and trajectory optimization.",

@@ -12,6 +12,7 @@ shifted trajectory.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
+from typing import Any, cast
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -326,6 +327,12 @@ def _shift_search(q_of, changed: np.ndarray, r0: float, max_shift_m: float,
     return [(centre, radius), unpack(res.x)]
 
 
+def _with_spread(gun: BetaGun | GaussianGun, param: str, value: float
+                 ) -> BetaGun | GaussianGun:
+    """The gun with its spread parameter (``radius_m`` or ``sigma_m``) set to ``value``."""
+    return replace(cast(Any, gun), **{param: value})
+
+
 def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
                        fit_rate: bool = False, min_thickness_um: float = 0.0,
                        fit_shift: bool = True, max_shift_m: float = MAX_SHIFT_M
@@ -383,7 +390,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
         return thickness_um(gun, post.points_m, normals, moved)
 
     change = color_change(capture.pre, post)
-    far = thick(replace(gun0, **{param: 1.5 * v0})) <= 0
+    far = thick(_with_spread(gun0, param, 1.5 * v0)) <= 0
     if far.sum() < max(50, 0.05 * len(post)):
         far = thick(gun0) <= 0
     if far.sum() >= max(50, 0.05 * len(post)):
@@ -415,7 +422,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
     # fits a fraction of the point spacing apart, so it only guards.
     gun, shift, iou = gun0, np.zeros(3), iou_before
     for uv, r_cut in found[::-1]:
-        g = replace(gun0, **{param: r_cut / cut_per_value})
+        g = _with_spread(gun0, param, r_cut / cut_per_value)
         score = float(region_iou(thick(g, uv @ basis) > min_thickness_um, changed))
         if score >= iou_before:
             gun, shift, iou = g, uv @ basis, score
@@ -452,7 +459,7 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
                             rate_um_s_after=float(gun.rate_um_s), iou_before=iou_before,
                             iou_after=iou, color_threshold=threshold,
                             changed_points=int(changed.sum()),
-                            shift_m=tuple(float(x) for x in shift))
+                            shift_m=(float(shift[0]), float(shift[1]), float(shift[2])))
 
 
 # --------------------------------------------------------------------------- over a dataset

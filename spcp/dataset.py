@@ -236,6 +236,8 @@ def read_dataset(path: str | os.PathLike) -> tuple[pd.DataFrame, Normalization, 
         raise InputError(p, f"not a Parquet file ({str(e).splitlines()[0][:80]})") from None
     raw = (table.schema.metadata or {}).get(b"spcp")
     try:
+        if raw is None:
+            raise ValueError("no metadata")
         meta = json.loads(raw)
         if meta.get("format") != FORMAT:
             raise ValueError(meta.get("format"))

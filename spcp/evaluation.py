@@ -88,7 +88,7 @@ def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
         by_id[cap.meta.id] = cap
     if len(df) == 0:
         raise InputError(None, "no dataset rows to match")
-    truth = None
+    truth: np.ndarray | None = None
     pos = np.arange(len(df))
     for cid, idx in df.groupby("capture", sort=False).indices.items():
         if cid not in by_id:
@@ -113,6 +113,7 @@ def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
             raise InputError(tpath, f"{int((dist > MATCH_TOL_M).sum())} dataset rows have no "
                                     f"post point at their coordinates")
         truth[pos[idx]] = values[nearest]
+    assert truth is not None  # df has rows, so some capture matched
     return truth
 
 

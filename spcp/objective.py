@@ -26,6 +26,7 @@ from typing import Sequence
 
 import numpy as np
 
+from spcp.deposition import Gun
 from spcp.errors import InputError
 from spcp.prediction import Predictor, predict_colors
 from spcp.raster import ControlPath, PathSamples
@@ -76,7 +77,7 @@ class PaintPass:
 
     paint: str
     path: ControlPath
-    gun: object  # spcp.deposition.BetaGun | GaussianGun
+    gun: Gun
 
 
 class DepositionTable:
@@ -449,6 +450,10 @@ def prepare(model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarr
     for p in paints:
         model.palette.code(p, source="--paint")
     target_rgb, dist = match_target(points_m, target_points_m, target_rgb)
+    # per anchor, or one value for all: heights (m), speeds (m/s), gun-on confidences
+    h_anchor: float | np.ndarray
+    v_anchor: float | np.ndarray
+    c_anchor: float | np.ndarray
     if trajectory is None:
         raster = slice_cloud(points_m, normals, spacing_m=spacing_m or gun.radius_m,
                              step_m=step_m, lever_m=h_min)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import time
 from dataclasses import dataclass, field
-from typing import Iterator
+from typing import Any, Iterator
 
 import numpy as np
 from pymoo.core.callback import Callback
@@ -280,7 +280,7 @@ def run_from(objective: ColorObjective, x: np.ndarray, *, generations: int = 10,
 
 @contextlib.contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None,
-                *, processes: bool = True) -> Iterator[object]:
+                *, processes: bool = True) -> Iterator[Any]:
     """A Dask client for the run: a scheduler's address, a LocalCluster, or None.
 
     Args:
@@ -309,6 +309,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
         finally:
             client.close()
         return
+    assert workers is not None
     if int(workers) < 1:
         raise InputError("--workers", f"need at least 1 worker, got {workers}")
     with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,

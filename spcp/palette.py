@@ -48,7 +48,7 @@ class Palette:
         """Class code of ``name`` (case-insensitive); InputError naming ``source`` if unknown."""
         key = str(name).strip().lower()
         if key not in self.paints:
-            known = ", ".join(sorted(self.paints, key=self.paints.get))
+            known = ", ".join(sorted(self.paints, key=lambda n: self.paints[n]))
             raise InputError(source, f"unknown paint '{name}' (known: {known})")
         return self.paints[key]
 

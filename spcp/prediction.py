@@ -217,7 +217,7 @@ class Predictor:
                  rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS,
                  show_progress: bool = True):
         self.single = isinstance(paints, (str, int, np.integer))
-        self.paints = [paints] if self.single else list(paints)
+        self.paints: list = [paints] if self.single else list(paints)
         if not self.paints:
             raise InputError("paints", "no paint given")
         n_pass = len(self.paints)
@@ -296,7 +296,7 @@ class Predictor:
                 c00, c10 = t[:, :-1, :-1], t[:, 1:, :-1]
                 c01, c11 = t[:, :-1, 1:], t[:, 1:, 1:]
                 coef = [c00, c10 - c00, c01 - c00, c11 - c10 - c01 + c00]
-            self._coef = np.ascontiguousarray(np.stack(coef, axis=-2)).reshape(
+            self._coef: np.ndarray | None = np.ascontiguousarray(np.stack(coef, axis=-2)).reshape(
                 len(t) * cells, -1)
         else:
             self._coef = None

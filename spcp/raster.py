@@ -197,7 +197,9 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     n_slices = max(1, int(np.ceil((w_hi - w_lo) / spacing_m)))
     w_planes = 0.5 * (w_lo + w_hi) + (np.arange(n_slices) - 0.5 * (n_slices - 1)) * spacing_m
 
-    polys, nrms, rows = [], [], []
+    polys: list[np.ndarray] = []
+    nrms: list[np.ndarray] = []
+    rows: list[np.ndarray] = []
     for i, wp in enumerate(w_planes):  # a loop over slices (a handful), not points
         band = np.abs(pw - wp) <= 0.5 * spacing_m + 1e-12
         if band.sum() < 2:
@@ -207,8 +209,8 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
         nb = int(b.max()) + 1
         cnt = np.bincount(b, minlength=nb).astype(np.float64)
         ok = cnt > 0
-        mean_p = np.stack([np.bincount(b, pts[band, j], nb) for j in range(3)], 1)[ok]
-        mean_n = np.stack([np.bincount(b, nrm[band, j], nb) for j in range(3)], 1)[ok]
+        mean_p: np.ndarray = np.stack([np.bincount(b, pts[band, j], nb) for j in range(3)], 1)[ok]
+        mean_n: np.ndarray = np.stack([np.bincount(b, nrm[band, j], nb) for j in range(3)], 1)[ok]
         mean_p /= cnt[ok, None]
         mean_p += ((wp - (mean_p - centre) @ w))[:, None] * w  # onto the slice plane
         mean_n /= np.maximum(np.linalg.norm(mean_n, axis=1, keepdims=True), 1e-12)

@@ -155,6 +155,7 @@ def run_stages(out: str | os.PathLike, stages: list[Stage], *, sizes: Sizes, see
                  and stamp.get("deps") == deps
                  and all((out / o).exists() for o in stage.outputs))
         if fresh:
+            assert stamp is not None
             status, seconds, info = "reused", 0.0, stamp.get("info", {})
         else:
             stamp_path.unlink(missing_ok=True)

@@ -20,6 +20,7 @@ import os
 import threading
 import traceback
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -161,7 +162,7 @@ class TrajectoryEditor:
         self.widget = W.HBox([W.Box([self.view_html], layout=W.Layout(
             flex="1 1 auto", min_width="520px")), controls], layout=W.Layout(width="100%"))
         self._figure = None
-        self._plot_call = None
+        self._plot_call: Any = None  # an asyncio.TimerHandle while a redraw is pending
         self._plot_time = 0.0
         self._closed = False
         self.evaluation: Evaluation | None = None
@@ -214,6 +215,7 @@ class TrajectoryEditor:
 
     @_callback
     def _on_view(self, change) -> None:
+        assert self.evaluation is not None  # evaluated on creation
         draw_workpiece(self.viewer, self.case, self.evaluation, change["new"])
         self._show_legend()
 
@@ -284,10 +286,12 @@ class TrajectoryEditor:
             self._plot_time = time.monotonic()
 
     def _draw_gun_only(self) -> None:
+        assert self.evaluation is not None  # evaluated on creation
         move_gun(self.viewer, self.case, self.evaluation, self.time.value / self.time.max)
         self._show_time()
 
     def _show_time(self) -> None:
+        assert self.evaluation is not None  # evaluated on creation
         traj = self.evaluation.motion
         total = traj.t_s[-1] - traj.t_s[0]
         self.time_label.value = f"t = {self.time.value / self.time.max * total:.2f} / " \

@@ -69,10 +69,11 @@ def draw_workpiece(viewer, case: EditorCase, ev: Evaluation, view: str) -> None:
 def draw_path(viewer, case: EditorCase, ev: Evaluation, selected: int | None = None) -> None:
     """The nozzle path (gun-on spans highlighted) and its control points."""
     seg_on = ev.on[:-1]
-    colors = np.where(seg_on[:, None], np.float32(ON_RGB), np.float32(OFF_RGB))
+    colors = np.where(seg_on[:, None], np.asarray(ON_RGB, np.float32),
+                      np.asarray(OFF_RGB, np.float32))
     viewer.polyline("path", ev.motion.position_m, colors)
     knots = case.knot_positions(ev.state.x)
-    kc = np.tile(np.float32(KNOT_RGB), (len(knots), 1))
+    kc = np.tile(np.asarray(KNOT_RGB, np.float32), (len(knots), 1))
     if selected is not None:
         kc[int(selected)] = SELECTED_RGB
     viewer.points("control_points", knots, kc, size_m=0.08 * float(case.gun.radius_m) + 0.003)

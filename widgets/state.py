@@ -22,8 +22,11 @@ from pathlib import Path
 import numpy as np
 
 from spcp.errors import InputError
-from spcp.objective import rms_color_error
+from spcp.deposition import Gun
+from spcp.objective import ColorObjective, rms_color_error
+from spcp.raster import ControlPath
 from spcp.spacing import point_spacing_m
+from spcp.trajectory import Trajectory
 
 FIELDS = ("height", "speed", "confidence")
 CONTROLS_FORMAT = "spcp-controls/1"
@@ -149,7 +152,7 @@ class Evaluation:
     colors: np.ndarray
     f1: float
     f2_s: float
-    motion: object
+    motion: Trajectory
     on: np.ndarray
 
     @property
@@ -165,19 +168,19 @@ class EditorCase:
         objective: the optimizer's single-pass :class:`spcp.objective.ColorObjective` (it holds
             the points, normals, base and target colors, the path, the gun and the bounds).
         x0: (3K,) the initial decision vector (e.g. the slicing raster's).
-        paints: paints offered by the selector (default: the objective's paint only).
+        paints: paints offered by the selector (empty or None: the objective's paint only).
         faces: optional (F, 3) triangles over the points: the workpiece is drawn as a mesh.
         name: shown in the panel's title.
-        point_size_m: size of the drawn points when there are no faces, m (None: 1.5 times
+        point_size_m: size of the drawn points when there are no faces, m (0: 1.5 times
             the cloud's point spacing, :func:`spcp.spacing.point_spacing_m`).
     """
 
-    objective: object
+    objective: ColorObjective
     x0: np.ndarray
-    paints: list[str] | None = None
+    paints: list[str] = field(default_factory=list)
     faces: np.ndarray | None = None
     name: str = "workpiece"
-    point_size_m: float | None = None
+    point_size_m: float = 0.0
     _by_paint: dict = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -194,7 +197,7 @@ class EditorCase:
         for p in self.paints:
             obj.model.palette.code(p, source="paint")  # unknown paint: InputError up front
         self._by_paint = {self.paint0: obj}
-        if self.point_size_m is None:
+        if not self.point_size_m:
             self.point_size_m = 1.5 * point_spacing_m(obj.points_m)
         ev = self.evaluate(EditState(self.x0, self.paint0))
         # Fixed heat-map scales (from the starting trajectory) so edits compare by eye.
@@ -203,12 +206,12 @@ class EditorCase:
         self.thickness_scale_um = max(1.0, 1.5 * float(np.percentile(ev.thickness_um, 99)))
 
     @property
-    def path(self):
+    def path(self) -> ControlPath:
         """The :class:`spcp.raster.ControlPath`."""
         return self.objective.passes[0].path
 
     @property
-    def gun(self):
+    def gun(self) -> Gun:
         return self.objective.passes[0].gun
 
     @property
@@ -218,7 +221,7 @@ class EditorCase:
     def initial_state(self) -> EditState:
         return EditState(self.x0, self.paint0)
 
-    def for_paint(self, paint: str):
+    def for_paint(self, paint: str) -> ColorObjective:
         """The objective for another paint: same points, path and deposition table, its own
         color table (built on first use, with a progress bar)."""
         if paint not in self._by_paint:
@@ -287,7 +290,6 @@ def load_trajectory(case: EditorCase, source: str | os.PathLike, paint: str) -> 
     Raises:
         InputError: unreadable file, or a trajectory that does not follow this raster.
     """
-    from spcp.trajectory import Trajectory
     source = Path(source)
     traj = Trajectory.from_csv(source)
     side = controls_path(source)

@@ -33,7 +33,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -98,7 +98,11 @@ class _Server:
         except BaseException:
             self.stop()
             raise
-        self.proc.stdout.close()
+        self._stdout().close()
+
+    def _stdout(self) -> IO[bytes]:
+        assert self.proc.stdout is not None  # started with stdout=PIPE
+        return self.proc.stdout
 
     def _read_line(self, prefix: str, timeout_s: float) -> str:
         deadline = time.monotonic() + timeout_s
@@ -107,9 +111,9 @@ class _Server:
             left = deadline - time.monotonic()
             if self.proc.poll() is not None or left <= 0:
                 raise RuntimeError(f"meshcat server did not start: {self._log_tail()}")
-            ready, _, _ = select.select([self.proc.stdout], [], [], min(left, 0.2))
+            ready, _, _ = select.select([self._stdout()], [], [], min(left, 0.2))
             if ready:
-                chunk = os.read(self.proc.stdout.fileno(), 1)
+                chunk = os.read(self._stdout().fileno(), 1)
                 if not chunk:
                     continue
                 line += chunk
@@ -150,7 +154,7 @@ class _Window:
         self._lock = threading.Lock()
         self.zmq_url = zmq_url
         self.web_url = web_url
-        self._socket = zmq.Context.instance().socket(zmq.REQ)
+        self._socket: Any = zmq.Context.instance().socket(zmq.REQ)
         self._socket.setsockopt(zmq.LINGER, 0)
         self._socket.setsockopt(zmq.RCVTIMEO, int(timeout_s * 1000))
         self._socket.setsockopt(zmq.SNDTIMEO, int(timeout_s * 1000))

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from spcp.booth.workpieces import Workpiece, lure, plate
+from spcp.deposition import BetaGun
 from spcp.trajectory import Trajectory
 
 GROUPS = ("A", "B", "lure")
@@ -136,8 +137,6 @@ def workpiece(group: str) -> Workpiece:
 
 def nominal_gun(height_m: float):
     """The calibrated beta gun written to ``capture.json`` for a spraying at ``height_m``."""
-    from spcp.deposition import BetaGun
-
     return BetaGun(rate_um_s=round(NOMINAL_RATE_UM_S * (0.16 / height_m) ** 2, 3),
                    radius_m=round(NOMINAL_TAN * height_m, 6), height_m=height_m,
                    beta=NOMINAL_BETA)
@@ -237,7 +236,7 @@ class LureCase:
     trajectory: Trajectory
     coat: str
     paint: str
-    gun: object
+    gun: BetaGun
 
 
 def lure_workpiece(**raster) -> LureCase:

@@ -39,8 +39,11 @@ K2 = 0.60
 
 
 class _HasKS(Protocol):
-    k_per_um: np.ndarray
-    s_per_um: np.ndarray
+    @property
+    def k_per_um(self) -> np.ndarray: ...
+
+    @property
+    def s_per_um(self) -> np.ndarray: ...
 
 
 def to_internal(r_measured: np.ndarray) -> np.ndarray:

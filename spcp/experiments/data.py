@@ -20,6 +20,10 @@ def capture_dirs(ctx: Context, group: str) -> list[Path]:
     return [ctx.out / "captures" / group / c for c in ctx.infos["booth"]["captures"][group]]
 
 
+def _ids(only: tuple[str, ...] | None) -> list[str] | None:
+    return None if only is None else list(only)
+
+
 def booth_stage(ctx: Context) -> dict:
     """The ``booth`` stage: every group's captures under ``captures/<group>/``."""
     from spcp.booth import write_group
@@ -28,7 +32,7 @@ def booth_stage(ctx: Context) -> dict:
     captures = {}
     for g in GROUPS:
         dirs = write_group(g, root / g, seed=ctx.seed, points=ctx.sizes.points.get(g),
-                           only=ctx.sizes.only.get(g))
+                           only=_ids(ctx.sizes.only.get(g)))
         captures[g] = [Path(d).name for d in dirs]
     return {"captures": captures}
 

@@ -187,7 +187,9 @@ def optimize_stage(ctx: Context) -> dict:
     folder = ctx.fresh("optimize")
     res = run_lure_case(folder, model_dir=ctx.out / "models" / "spcp-ann",
                         quick=ctx.sizes.quick, seed=ctx.seed, show_progress=progress.enabled(),
-                        **ctx.sizes.optimize)
+                        pop_size=ctx.sizes.optimize.get("pop_size"),
+                        n_gen=ctx.sizes.optimize.get("n_gen"),
+                        n_points=ctx.sizes.optimize.get("n_points"))
     cases = res["cases"]
 
     def case_sentence(name: str) -> str:

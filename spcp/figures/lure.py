@@ -20,7 +20,7 @@ from spcp.figures.predicted_vs_actual import (MIN_ERROR_SCALE, load_captures, lo
                                               row_metrics, surface)
 
 #: the 3D views' viewpoint: from above the lure's back and a little from its head
-ORBIT = {"azimuth_deg": 25.0, "elevation_deg": 35.0}
+ORBIT: dict[str, float] = {"azimuth_deg": 25.0, "elevation_deg": 35.0}
 #: behind the lure: darker than the default so that its white base coat stands out
 BEHIND = "0.55"
 
@@ -30,7 +30,9 @@ def _one(capture) -> Capture:
 
 
 def _orbit(cap: Capture, ax, cloud_points, colors, title: str, view=None):
-    view = view or render.fit_view(cap.pre.points_m, cap.post.points_m, **ORBIT)
+    view = view or render.fit_view(cap.pre.points_m, cap.post.points_m,
+                                   azimuth_deg=ORBIT["azimuth_deg"],
+                                   elevation_deg=ORBIT["elevation_deg"])
     rgb = render.shade(colors, estimate_normals(cloud_points), view)
     render.show(ax, view, render.render(view, cloud_points, rgb), title=title)
     ax.set_facecolor(BEHIND)

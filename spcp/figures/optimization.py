@@ -72,7 +72,8 @@ def _draw_path(ax, view: render.View, path) -> None:
 
 def before_after(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray,
                  initial_rgb: np.ndarray, optimized_rgb: np.ndarray, *, title: str,
-                 f_initial: Sequence[float], f_optimized: Sequence[float],
+                 f_initial: Sequence[float] | np.ndarray,
+                 f_optimized: Sequence[float] | np.ndarray,
                  initial_paths: Sequence = (), optimized_paths: Sequence = ()):
     """Figs. 17-18: sample, predictions before and after, error maps, trajectories.
 

@@ -179,7 +179,7 @@ def render(view: View, points_m: np.ndarray, values: np.ndarray, *,
     h, w = view.shape
     if len(vals) != len(np.asarray(points_m).reshape(-1, 3)):
         raise ValueError("points_m and values differ in length")
-    img = np.full((h * w, vals.shape[1]), np.nan)
+    img: np.ndarray = np.full((h * w, vals.shape[1]), np.nan)
     uvd = view.project(points_m)
     col = np.floor((uvd[:, 0] - view.origin_m[0]) / view.pixel_m).astype(np.int64)
     row = np.floor((uvd[:, 1] - view.origin_m[1]) / view.pixel_m).astype(np.int64)

@@ -71,7 +71,7 @@ class LinearModel(SklearnColorModel):
     """Linear regression (Table 6, LR)."""
 
     name = "lr"
-    DEFAULTS: dict = {}
+    DEFAULTS = {}
 
     def _fit(self, X, Y, seed):
         from sklearn.linear_model import LinearRegression
