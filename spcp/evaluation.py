@@ -17,6 +17,7 @@ import pandas as pd
 from spcp.errors import InputError
 from spcp.metrics import color_metrics
 from spcp.models.features import PAINTED_COLUMNS, dataset_features
+from spcp.schema import ColorModel
 
 #: a dataset row farther than this from every post point of its capture is not that capture's
 MATCH_TOL_M = 1e-6
@@ -33,7 +34,7 @@ def split_rows(df: pd.DataFrame, split: str | None, source=None) -> pd.DataFrame
     return rows
 
 
-def check_palette(model, df: pd.DataFrame, source=None) -> None:
+def check_palette(model: ColorModel, df: pd.DataFrame, source=None) -> None:
     """The dataset's paints must have the same class codes in the model's palette."""
     for name, code in df.groupby("paint")["paint_class"].first().items():
         if model.palette.paints.get(str(name).lower()) != int(code):
@@ -42,7 +43,7 @@ def check_palette(model, df: pd.DataFrame, source=None) -> None:
                                      f"palette?")
 
 
-def evaluate_model(model, df: pd.DataFrame, split: str | None = "test", *,
+def evaluate_model(model: ColorModel, df: pd.DataFrame, split: str | None = "test", *,
                    source=None) -> dict[str, float | int]:
     """RMSE (Eq. 24), MRE (Eq. 25, %) and mean CIEDE2000 of ``model`` on one split.
 

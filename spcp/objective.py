@@ -30,6 +30,8 @@ from spcp.deposition import Gun
 from spcp.errors import InputError
 from spcp.prediction import Predictor, predict_colors
 from spcp.raster import ControlPath, PathSamples
+from spcp.schema import ColorModel
+from spcp.trajectory import Trajectory
 
 #: default number of nozzle heights tabulated between the height bounds
 HEIGHT_LEVELS = 9
@@ -94,7 +96,7 @@ class DepositionTable:
     ``rates_t`` is (N, levels * S) float32, um/s, level-major columns (S = path samples).
     """
 
-    def __init__(self, gun, points_m: np.ndarray, normals: np.ndarray, path: ControlPath,
+    def __init__(self, gun: Gun, points_m: np.ndarray, normals: np.ndarray, path: ControlPath,
                  height_bounds_m: tuple[float, float], levels: int = HEIGHT_LEVELS):
         from spcp.deposition import thickness_um
         from spcp.trajectory import Samples
@@ -206,7 +208,7 @@ class ColorObjective:
         show_progress: progress bars while tabulating.
     """
 
-    def __init__(self, model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
+    def __init__(self, model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
                  target_rgb: np.ndarray, passes: Sequence[PaintPass], bounds: Bounds, *,
                  height_levels: int = HEIGHT_LEVELS, color_levels: int | None = None,
                  thickness_cap_um: float | None = None, chunk: int = 100,
@@ -402,9 +404,10 @@ def initial_decision(path: ControlPath, height_m, speed_m_s, confidence) -> np.n
     return np.concatenate(vals)
 
 
-def prepare(model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
-            target_points_m: np.ndarray, target_rgb: np.ndarray, paints: Sequence[str], gun,
-            *, bounds: Bounds | None = None, n_control: int = 24, trajectory=None,
+def prepare(model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
+            target_points_m: np.ndarray, target_rgb: np.ndarray, paints: Sequence[str], gun: Gun,
+            *, bounds: Bounds | None = None, n_control: int = 24,
+            trajectory: Trajectory | None = None,
             spacing_m: float | None = None, step_m: float | None = None,
             initial_height_m: float | None = None, initial_speed_m_s: float | None = None,
             **objective_kwargs) -> OptimizationCase:

@@ -28,6 +28,7 @@ import numpy as np
 
 from spcp.errors import InputError
 from spcp.progress import pbar
+from spcp.schema import ColorModel
 
 #: rows per model call while tabulating (bounds the feature matrix to a few tens of MB)
 _CHUNK_ROWS = 262_144
@@ -47,7 +48,7 @@ _REPRESENTATIVES = 16
 _FIRST_FILM = 1e-9
 
 
-def _paint_class(model, paint: str | int) -> int:
+def _paint_class(model: ColorModel, paint: str | int) -> int:
     if isinstance(paint, (int, np.integer)):
         if not 0 <= int(paint) < model.n_classes:
             raise InputError("paint", f"paint class {paint} outside [0, {model.n_classes})")
@@ -55,7 +56,7 @@ def _paint_class(model, paint: str | int) -> int:
     return model.palette.code(paint, source="paint")
 
 
-def predict_colors(model, base_rgb: np.ndarray, thickness_um: np.ndarray,
+def predict_colors(model: ColorModel, base_rgb: np.ndarray, thickness_um: np.ndarray,
                    paint: str | int) -> np.ndarray:
     """The model's painted color, directly (no table).
 
@@ -81,7 +82,7 @@ def predict_colors(model, base_rgb: np.ndarray, thickness_um: np.ndarray,
     return np.asarray(model.predict_painted(base, t, code), dtype=np.float64)
 
 
-def _predict_rows(model, base: np.ndarray, nodes_um: np.ndarray, paint, bar) -> np.ndarray:
+def _predict_rows(model: ColorModel, base: np.ndarray, nodes_um: np.ndarray, paint, bar) -> np.ndarray:
     """(B, G, 3): the model at every (base, node) pair, in bounded chunks."""
     g = len(nodes_um)
     n_rows = len(base) * g
@@ -95,7 +96,7 @@ def _predict_rows(model, base: np.ndarray, nodes_um: np.ndarray, paint, bar) -> 
     return out.reshape(len(base), g, 3)
 
 
-def tabulate(model, base_rgb: np.ndarray, nodes_um: np.ndarray, paint: str | int, *,
+def tabulate(model: ColorModel, base_rgb: np.ndarray, nodes_um: np.ndarray, paint: str | int, *,
              rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS, bar=None) -> np.ndarray:
     """The model's color for each base color at each tabulated thickness.
 
@@ -143,7 +144,7 @@ def tabulate(model, base_rgb: np.ndarray, nodes_um: np.ndarray, paint: str | int
     return np.asarray(W @ lattice.reshape(-1, g * 3)).reshape(len(base), g, 3)
 
 
-def adaptive_nodes(model, base_rgb: np.ndarray, paint: str | int, thickness_max_um: float,
+def adaptive_nodes(model: ColorModel, base_rgb: np.ndarray, paint: str | int, thickness_max_um: float,
                    levels: int) -> np.ndarray:
     """A ladder of ``levels`` thicknesses 0..max where linear interpolation errs least.
 
@@ -212,7 +213,7 @@ class Predictor:
     returns (..., N, 3) float32 colors.
     """
 
-    def __init__(self, model, base_rgb: np.ndarray, paints: str | Sequence[str],
+    def __init__(self, model: ColorModel, base_rgb: np.ndarray, paints: str | Sequence[str],
                  *, thickness_max_um: float | Sequence[float], levels: int | None = None,
                  rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS,
                  show_progress: bool = True):
@@ -248,7 +249,7 @@ class Predictor:
         self.table = self._tabulate(model, t_max, show_progress)  # (U, G, .., G, 3) float32
         self._prepare_lookup()
 
-    def _tabulate(self, model, t_max: np.ndarray, show_progress: bool) -> np.ndarray:
+    def _tabulate(self, model: ColorModel, t_max: np.ndarray, show_progress: bool) -> np.ndarray:
         u, g = len(self.base_unique), self.levels
         colors = self.base_unique.astype(np.float64)  # (U * G^j, 3): bases of the next pass
         reps = _representatives(colors, _REPRESENTATIVES)

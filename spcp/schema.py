@@ -1,5 +1,6 @@
-"""Names the layers agree on, importable without numpy-heavy dependencies beyond numpy: the
-dataset's splits and thickness :class:`Normalization` (Eq. 11) and the model kinds.
+"""Names the layers agree on, importable with numpy alone: the dataset's splits and thickness
+:class:`Normalization` (Eq. 11), the model kinds, and :class:`ColorModel`, what prediction,
+the objective and the evaluation need of a fitted model.
 
 The dataset (:mod:`spcp.dataset`) writes them, the models (:mod:`spcp.models`) read them; both
 import this small module, so a model never pulls in the dataset's point-cloud stack (open3d).
@@ -7,8 +8,12 @@ import this small module, so a model never pulls in the dataset's point-cloud st
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from spcp.palette import Palette
 
 #: the dataset's splits (Sec. 2.4), in this order
 SPLITS = ("train", "val", "test")
@@ -50,3 +55,31 @@ class Normalization:
     @classmethod
     def from_dict(cls, d: dict) -> "Normalization":
         return cls(float(d["thickness_min_um"]), float(d["thickness_max_um"]))
+
+
+class ColorModel(Protocol):
+    """A fitted painted-color model, as the core uses it (every :mod:`spcp.models` kind, whose
+    base class :class:`spcp.models.base.ColorModel` implements this).
+
+    Attributes:
+        name: the model kind.
+        n_classes: one-hot width of the paint class.
+        palette: the dataset's paints (class codes).
+        normalization: the dataset's thickness scaling, None before fitting.
+    """
+
+    @property
+    def name(self) -> str: ...
+
+    n_classes: int
+    palette: "Palette"
+    normalization: Normalization | None
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        """(N, 4 + C) features (Eq. 14) -> (N, 3) painted color in [0, 1]."""
+        ...
+
+    def predict_painted(self, base_rgb: np.ndarray, thickness_um: np.ndarray,
+                        paint_class: int | np.ndarray) -> np.ndarray:
+        """(N, 3) base colors, (N,) film thickness (um), paint -> (N, 3) painted color."""
+        ...

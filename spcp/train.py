@@ -2,6 +2,8 @@
 models). The networks' Adam loop is :mod:`spcp.models.fit`."""
 from __future__ import annotations
 
+from typing import Any
+
 import pandas as pd
 
 from spcp.errors import InputError
@@ -13,7 +15,7 @@ from spcp.schema import Normalization
 
 def train_model(kind: str, df: pd.DataFrame, normalization: Normalization, palette: Palette, *,
                 epochs: int | None = None, seed: int = 0,
-                **hyperparameters: object) -> tuple[ColorModel, dict]:
+                **hyperparameters: Any) -> tuple[ColorModel, dict]:
     """Fit a model of ``kind`` on a dataset's ``train`` split, validating on ``val``.
 
     Args:
