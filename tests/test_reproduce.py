@@ -10,6 +10,7 @@ import pytest
 from spcp.errors import InputError
 from spcp.reproduce import SIZES, reproduce
 from spcp.stages import Sizes, Stage, run_stages
+from fingerprint import fingerprint
 
 
 def _toy(calls: list[str], *, fail: str | None = None):
@@ -106,6 +107,13 @@ def test_reproduce_tiny_end_to_end_reuse_and_force(tmp_path):
     first = reproduce(out, sizes="tiny")
     t_first = time.perf_counter() - t0
     assert all(r.status == "ran" for r in first)
+    # same seed, same datasets, weights, fronts, tables and figure pixels as recorded before the
+    # issue-10 refactor (tests/fingerprint.py says how to rerecord after a deliberate change)
+    recorded = json.loads((Path(__file__).parent / "data" / "reproduce_tiny_seed0.json"
+                           ).read_text(encoding="utf-8"))
+    now = fingerprint(out)
+    assert sorted(now) == sorted(recorded)
+    assert [k for k in recorded if now[k] != recorded[k]] == []
     names = [r.name for r in first]
     assert names[:10] == ["booth", "datasets", "compare-A", "compare-B", "tables",
                           "model-lure", "model", "fig11", "fig12", "fig14-15"]
