@@ -375,91 +375,132 @@ def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
         InputError: nothing changed color beyond sensor noise.
     """
     gun0 = capture.meta.gun
-    post = capture.post
-    if normals is None:
-        normals = estimate_normals(post.points_m)
-    samples = discretize(capture.trajectory, STEP_M)
-    param = "sigma_m" if isinstance(gun0, GaussianGun) else "radius_m"
-    v0 = float(getattr(gun0, param))
-    cut_per_value = gun0.radius_m / v0          # R / sigma = 3 for the Gaussian's cut
-    source = capture.path / "capture.json"
-
-    def thick(gun, shift=None):
-        moved = samples if shift is None else replace(
-            samples, position_m=samples.position_m + shift)
-        return thickness_um(gun, post.points_m, normals, moved)
-
-    change = color_change(capture.pre, post)
-    far = thick(_with_spread(gun0, param, 1.5 * v0)) <= 0
-    if far.sum() < max(50, 0.05 * len(post)):
-        far = thick(gun0) <= 0
-    if far.sum() >= max(50, 0.05 * len(post)):
-        threshold = change_threshold(change, far)
-    else:  # the spray covers (nearly) everything: learn the noise from the pre cloud
-        noise = pre_noise_change(capture.pre)
-        threshold = change_threshold(noise, np.ones(len(noise), dtype=bool))
-    changed = change > threshold
+    fit = _CoverageFit(capture, normals, min_thickness_um)
+    threshold = _changed_threshold(capture, fit)
+    changed = fit.change > threshold
     if not changed.any():
-        raise InputError(source, "coverage calibration: no point of the post cloud changed "
-                                 "color beyond sensor noise")
-    iou_before = float(region_iou(thick(gun0) > min_thickness_um, changed))
+        raise InputError(capture.path / "capture.json", "coverage calibration: no point of the "
+                                                        "post cloud changed color beyond sensor "
+                                                        "noise")
+    fit.changed = changed
+    iou_before = fit.iou(gun0)
+    gun, shift, iou = _fit_footprint(fit, fit_shift, max_shift_m, iou_before)
+    if min_thickness_um > 0:
+        gun, iou = _fit_film(fit, shift, fit_rate)
+    return gun, Calibration(capture=capture.meta.id, parameter=fit.param, value_before=fit.v0,
+                            value_after=float(getattr(gun, fit.param)),
+                            rate_um_s_before=float(gun0.rate_um_s),
+                            rate_um_s_after=float(gun.rate_um_s), iou_before=iou_before,
+                            iou_after=iou, color_threshold=threshold,
+                            changed_points=int(changed.sum()),
+                            shift_m=(float(shift[0]), float(shift[1]), float(shift[2])))
 
-    # 1. shift and spread from the footprint geometry (thickness > 0 for every R at once)
-    basis = _plane_basis(samples)
-    reach = _Reach(post.points_m, normals, _thin(samples, SEARCH_STEP_M), gun0.height_m)
 
-    def q_of(uv):
+class _CoverageFit:
+    """One capture's simulation for step b: the post cloud, its normals, the recorded path, the
+    nominal gun's spread parameter, the color change and (once thresholded) the changed
+    region; the footprint of a gun (with an in-plane shift of the path) scored by its IoU."""
+
+    def __init__(self, capture: Capture, normals: np.ndarray | None, min_thickness_um: float):
+        self.capture = capture
+        self.gun0 = capture.meta.gun
+        self.post = capture.post
+        self.normals = estimate_normals(self.post.points_m) if normals is None else normals
+        self.samples = discretize(capture.trajectory, STEP_M)
+        self.param = "sigma_m" if isinstance(self.gun0, GaussianGun) else "radius_m"
+        self.v0 = float(getattr(self.gun0, self.param))
+        self.cut_per_value = self.gun0.radius_m / self.v0   # R / sigma = 3 for the Gaussian's cut
+        self.min_thickness_um = float(min_thickness_um)
+        self.change = color_change(capture.pre, self.post)
+        self.changed = np.zeros(len(self.post.points_m), dtype=bool)
+
+    def thick(self, gun: BetaGun | GaussianGun, shift: np.ndarray | None = None) -> np.ndarray:
+        """(N',) simulated film on the post cloud, um, with the path moved by ``shift``."""
+        moved = self.samples if shift is None else replace(
+            self.samples, position_m=self.samples.position_m + shift)
+        return thickness_um(gun, self.post.points_m, self.normals, moved)
+
+    def iou(self, gun: BetaGun | GaussianGun, shift: np.ndarray | None = None) -> float:
+        """IoU of the simulated footprint (film > ``min_thickness_um``) and the changed region."""
+        return float(region_iou(self.thick(gun, shift) > self.min_thickness_um, self.changed))
+
+    def with_spread(self, gun: BetaGun | GaussianGun, value: float) -> BetaGun | GaussianGun:
+        return _with_spread(gun, self.param, value)
+
+
+def _changed_threshold(capture: Capture, fit: _CoverageFit) -> float:
+    """The color change above which a post point counts as changed: from the change far from
+    the spray (where the nominal cone widened by half does not reach), or, where the spray
+    covers nearly everything, from two random halves of the pre cloud."""
+    n_post = len(fit.post)
+    far = fit.thick(fit.with_spread(fit.gun0, 1.5 * fit.v0)) <= 0
+    if far.sum() < max(50, 0.05 * n_post):
+        far = fit.thick(fit.gun0) <= 0
+    if far.sum() >= max(50, 0.05 * n_post):
+        return change_threshold(fit.change, far)
+    noise = pre_noise_change(capture.pre)
+    return change_threshold(noise, np.ones(len(noise), dtype=bool))
+
+
+def _fit_footprint(fit: _CoverageFit, fit_shift: bool, max_shift_m: float, iou_before: float
+                   ) -> tuple[BetaGun | GaussianGun, np.ndarray, float]:
+    """Step 1: the shift and the spread from the footprint geometry (thickness > 0 for every R
+    at once); returns the gun, the shift (3,) m and its IoU."""
+    gun0 = fit.gun0
+    basis = _plane_basis(fit.samples)
+    reach = _Reach(fit.post.points_m, fit.normals, _thin(fit.samples, SEARCH_STEP_M),
+                   gun0.height_m)
+
+    def q_of(uv: np.ndarray) -> np.ndarray:
         return reach(uv @ basis)
 
     if fit_shift:
-        spacing = point_spacing_m(post.points_m, max_queries=None)
-        found = _shift_search(q_of, changed, gun0.radius_m, max_shift_m, spacing)
+        spacing = point_spacing_m(fit.post.points_m, max_queries=None)
+        found = _shift_search(q_of, fit.changed, gun0.radius_m, max_shift_m, spacing)
     else:
-        found = [(np.zeros(2), float(_prefix_iou(q_of(np.zeros((1, 2))), changed,
+        found = [(np.zeros(2), float(_prefix_iou(q_of(np.zeros((1, 2))), fit.changed,
                                                  gun0.radius_m / 3, 3 * gun0.radius_m)[1][0]))]
     # The refined fit, unless the real simulation says it matches worse than capture.json
     # (then the grid's node, then capture.json itself): the sharp IoU is too coarse to rank
     # fits a fraction of the point spacing apart, so it only guards.
     gun, shift, iou = gun0, np.zeros(3), iou_before
     for uv, r_cut in found[::-1]:
-        g = _with_spread(gun0, param, r_cut / cut_per_value)
-        score = float(region_iou(thick(g, uv @ basis) > min_thickness_um, changed))
+        g = fit.with_spread(gun0, r_cut / fit.cut_per_value)
+        score = fit.iou(g, uv @ basis)
         if score >= iou_before:
             gun, shift, iou = g, uv @ basis, score
             break
+    return gun, shift, iou
 
-    if min_thickness_um > 0:
-        # 2. the footprint is now a film level: search the spread (and A) on the thickness
-        def search(values, make):
-            scores = np.array([region_iou(thick(make(v), shift) > min_thickness_um, changed)
-                               for v in pbar(values, desc=f"calibrate {capture.meta.id}",
-                                             leave=False)])
-            return _best(values, scores), float(scores.max())
 
-        def fit_spread(g):
-            coarse_v = np.geomspace(v0 / 3, v0 * 3, 41)
-            v, _ = search(coarse_v, lambda x: replace(g, **{param: x}))
-            step = coarse_v[1] / coarse_v[0]
-            return search(np.geomspace(v / step, v * step, 21),
-                          lambda x: replace(g, **{param: x}))
+def _fit_film(fit: _CoverageFit, shift: np.ndarray, fit_rate: bool
+              ) -> tuple[BetaGun | GaussianGun, float]:
+    """Step 2, when the footprint is a film level: the spread (and, with ``fit_rate``, A)
+    searched on the thickness; returns the gun and its IoU."""
+    def search(values: np.ndarray, make) -> tuple[float, float]:
+        scores = np.array([fit.iou(make(v), shift)
+                           for v in pbar(values, desc=f"calibrate {fit.capture.meta.id}",
+                                         leave=False)])
+        return _best(values, scores), float(scores.max())
 
-        v, iou = fit_spread(gun0)
-        gun = replace(gun0, **{param: v})
-        if fit_rate:
-            base = thick(gun, shift)  # thickness is linear in A: rescale one simulation
-            scales = np.geomspace(0.01, 100, 161)
-            scores = np.array([region_iou(base * s > min_thickness_um, changed) for s in scales])
-            if scores.max() > iou:
-                gun = replace(gun, rate_um_s=gun.rate_um_s * _best(scales, scores))
-                v, iou = fit_spread(gun)
-                gun = replace(gun, **{param: v})
-    return gun, Calibration(capture=capture.meta.id, parameter=param, value_before=v0,
-                            value_after=float(getattr(gun, param)),
-                            rate_um_s_before=float(gun0.rate_um_s),
-                            rate_um_s_after=float(gun.rate_um_s), iou_before=iou_before,
-                            iou_after=iou, color_threshold=threshold,
-                            changed_points=int(changed.sum()),
-                            shift_m=(float(shift[0]), float(shift[1]), float(shift[2])))
+    def fit_spread(g: BetaGun | GaussianGun) -> tuple[float, float]:
+        coarse_v = np.geomspace(fit.v0 / 3, fit.v0 * 3, 41)
+        v, _ = search(coarse_v, lambda x: fit.with_spread(g, x))
+        step = coarse_v[1] / coarse_v[0]
+        return search(np.geomspace(v / step, v * step, 21), lambda x: fit.with_spread(g, x))
+
+    v, iou = fit_spread(fit.gun0)
+    gun = fit.with_spread(fit.gun0, v)
+    if fit_rate:
+        base = fit.thick(gun, shift)  # thickness is linear in A: rescale one simulation
+        scales = np.geomspace(0.01, 100, 161)
+        scores = np.array([region_iou(base * s > fit.min_thickness_um, fit.changed)
+                           for s in scales])
+        if scores.max() > iou:
+            gun = replace(gun, rate_um_s=gun.rate_um_s * _best(scales, scores))
+            v, iou = fit_spread(gun)
+            gun = fit.with_spread(gun, v)
+    return gun, iou
 
 
 # --------------------------------------------------------------------------- over a dataset

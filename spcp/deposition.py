@@ -21,6 +21,7 @@ import math
 import numbers
 import os
 from dataclasses import MISSING, dataclass, fields
+from typing import Iterable
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -319,6 +320,56 @@ def _tile_rate(gun, cell_p, cell_n, samp_sl, samp_w):
     return rate
 
 
+def _live_samples(samples: Samples, n_pop: int
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Nozzle positions (K', 3), unit axes (K', 3), residence times (K',) s and population
+    index (K',) of the samples that spray (dt > 0), flattened over the population."""
+    dt = samples.dt_s.reshape(-1)
+    pop = np.repeat(np.arange(n_pop), samples.dt_s.shape[-1])
+    keep = dt > 0.0
+    nozzle = samples.position_m.reshape(-1, 3)[keep]
+    axis = samples.direction.reshape(-1, 3)[keep]
+    axis = axis / np.linalg.norm(axis, axis=1, keepdims=True)
+    return nozzle, axis, dt[keep], pop[keep]
+
+
+def _group_samples(p: np.ndarray, g_starts: np.ndarray, nozzle: np.ndarray, axis: np.ndarray,
+                   na: np.ndarray, nn: np.ndarray, tan_half: float) -> list[np.ndarray]:
+    """Per group of cells (points ``g_starts[g]:g_starts[g + 1]``), the samples whose cone
+    meets the group's bounding sphere."""
+    g_centre, g_radius = _spheres(p, g_starts)
+    n_groups = g_starts.size - 1
+    chunk = max(1, _TILE_ELEMENTS // nozzle.shape[0])
+    group_samples = []
+    for g0 in range(0, n_groups, chunk):
+        hit = _cone_hits(g_centre[g0:g0 + chunk], g_radius[g0:g0 + chunk], nozzle, axis, na,
+                         nn, tan_half)
+        group_samples += [np.flatnonzero(h) for h in hit.T]
+    return group_samples
+
+
+def _cell_thickness(gun: Gun, cell_p: np.ndarray, cell_n: np.ndarray, ks_all: np.ndarray,
+                    s_aug: np.ndarray, l2_aug: np.ndarray, w_aug: np.ndarray, dt: np.ndarray,
+                    pop: np.ndarray, n_pop: int) -> np.ndarray:
+    """(P, n) Eq. 6 sums over the samples ``ks_all`` (ascending) of one cell's n points, in
+    tiles, without Eq. 5's constant factor."""
+    out = np.zeros((n_pop, cell_p.shape[1]))
+    step = max(1, _TILE_ELEMENTS // cell_p.shape[1])
+    for j0 in range(0, ks_all.size, step):
+        ks = ks_all[j0:j0 + step]
+        rate = _tile_rate(gun, cell_p, cell_n, np.vstack([s_aug[ks], l2_aug[ks]]), w_aug[ks])
+        # Eq. 6: weight by dt and sum within each trajectory of the population.
+        pk = pop[ks]
+        if pk[0] == pk[-1]:
+            out[pk[0]] += dt[ks] @ rate
+        else:
+            rate *= dt[ks][:, None]
+            first = np.flatnonzero(pk[1:] != pk[:-1]) + 1
+            first = np.concatenate([[0], first])
+            out[pk[first]] += np.add.reduceat(rate, first, axis=0)
+    return out
+
+
 def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
                  samples: Samples) -> np.ndarray:
     """Film thickness sum_k q_k dt_k on each point (Eq. 6), for one or a population of paths.
@@ -338,14 +389,8 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     """
     p, nrm = _as_cloud(points_m, normals)
     n_points = p.shape[0]
-    dt = samples.dt_s.reshape(-1)
     n_pop = samples.dt_s.shape[0] if samples.batched else 1
-    pop = np.repeat(np.arange(n_pop), samples.dt_s.shape[-1])
-    keep = dt > 0.0
-    nozzle = samples.position_m.reshape(-1, 3)[keep]
-    axis = samples.direction.reshape(-1, 3)[keep]
-    axis = axis / np.linalg.norm(axis, axis=1, keepdims=True)
-    dt, pop = dt[keep], pop[keep]
+    nozzle, axis, dt, pop = _live_samples(samples, n_pop)
     out = np.zeros((n_pop, n_points))
     if n_points == 0 or dt.size == 0:
         return out if samples.batched else out[0]
@@ -363,14 +408,8 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     # Two-level culling: groups of neighbouring cells (consecutive kd-tree leaves) first, then
     # the cells of each group against the samples that reached the group.
     g_starts = np.append(starts[:-1:_GROUP_CELLS], n_points)
-    g_centre, g_radius = _spheres(p, g_starts)
+    group_samples = _group_samples(p, g_starts, nozzle, axis, na, nn, gun.tan_half_angle)
     n_groups = g_starts.size - 1
-    chunk = max(1, _TILE_ELEMENTS // dt.size)
-    group_samples = []
-    for g0 in range(0, n_groups, chunk):
-        hit = _cone_hits(g_centre[g0:g0 + chunk], g_radius[g0:g0 + chunk], nozzle, axis, na,
-                         nn, gun.tan_half_angle)
-        group_samples += [np.flatnonzero(h) for h in hit.T]
 
     ones = np.ones(n_points)
     pts_aug = np.vstack([p.T, ones, np.einsum("ij,ij->i", p, p)])         # (5, N)
@@ -382,7 +421,7 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
 
     work = sum(float(ks.size) * (g_starts[g + 1] - g_starts[g])
                for g, ks in enumerate(group_samples))                     # an upper bound
-    loop = range(n_groups)
+    loop: Iterable[int] = range(n_groups)
     if work > _PBAR_ELEMENTS:
         loop = pbar(loop, total=n_groups, desc="thickness", unit="cell group")
     for g in loop:
@@ -397,21 +436,8 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
             if ks_all.size == 0:
                 continue
             a, b = starts[c], starts[c + 1]
-            cell_p, cell_n = pts_aug[:, a:b], nrm_aug[:, a:b]
-            step = max(1, _TILE_ELEMENTS // (b - a))
-            for j0 in range(0, ks_all.size, step):
-                ks = ks_all[j0:j0 + step]
-                rate = _tile_rate(gun, cell_p, cell_n, np.vstack([s_aug[ks], l2_aug[ks]]),
-                                  w_aug[ks])
-                # Eq. 6: weight by dt and sum within each trajectory of the population.
-                pk = pop[ks]
-                if pk[0] == pk[-1]:
-                    out[pk[0], a:b] += dt[ks] @ rate
-                else:
-                    rate *= dt[ks][:, None]
-                    first = np.flatnonzero(pk[1:] != pk[:-1]) + 1
-                    first = np.concatenate([[0], first])
-                    out[pk[first], a:b] += np.add.reduceat(rate, first, axis=0)
+            out[:, a:b] += _cell_thickness(gun, pts_aug[:, a:b], nrm_aug[:, a:b], ks_all,
+                                           s_aug, l2_aug, w_aug, dt, pop, n_pop)
     out *= gun.rate_um_s * gun.height_m ** 2                # the constants of Eq. 5
     result = np.empty_like(out)
     result[:, perm] = out

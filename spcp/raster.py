@@ -162,6 +162,40 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     Raises:
         InputError: an empty or non-finite cloud, mismatched normals or bad spacing.
     """
+    pts, nrm = _slicing_inputs(points_m, normals, spacing_m, step_m, overrun_m, lever_m)
+    centre, u, w = _slicing_axes(pts, sweep)
+    if bin_m is None:
+        bin_m = max(step_m, 3.0 * point_spacing_m(pts))
+
+    pu, pw = (pts - centre) @ u, (pts - centre) @ w
+    w_lo, w_hi = pw.min(), pw.max()
+    n_slices = max(1, int(np.ceil((w_hi - w_lo) / spacing_m)))
+    w_planes = 0.5 * (w_lo + w_hi) + (np.arange(n_slices) - 0.5 * (n_slices - 1)) * spacing_m
+
+    polys: list[np.ndarray] = []
+    nrms: list[np.ndarray] = []
+    rows: list[np.ndarray] = []
+    for wp in w_planes:  # a loop over slices (a handful), not points
+        band = np.abs(pw - wp) <= 0.5 * spacing_m + 1e-12
+        if band.sum() < 2:
+            continue
+        mean_p, mean_n = _slice_polyline(pts[band], nrm[band], pu[band], wp, centre, w,
+                                         spacing_m, bin_m, overrun_m)
+        if len(polys) % 2 == 1:  # boustrophedon
+            mean_p, mean_n = mean_p[::-1], mean_n[::-1]
+        polys.append(mean_p)
+        nrms.append(mean_n)
+        rows.append(np.full(len(mean_p), len(polys) - 1))
+    if not polys:
+        raise InputError("points_m", "no slice of the cloud has enough points")
+    anchor, normal, s, row = _resample(np.vstack(polys), np.vstack(nrms), np.concatenate(rows),
+                                       step_m, lever_m)
+    return Raster(anchor, normal, s, row.astype(np.int64))
+
+
+def _slicing_inputs(points_m: np.ndarray, normals: np.ndarray, spacing_m: float, step_m: float,
+                    overrun_m: float, lever_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """The cloud and its normals as float64 arrays; InputError for what slicing cannot use."""
     pts = np.asarray(points_m, dtype=np.float64)
     nrm = np.asarray(normals, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 3:
@@ -176,7 +210,12 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
     for name, val in (("overrun_m", overrun_m), ("lever_m", lever_m)):
         if not (np.isfinite(val) and val >= 0):
             raise InputError(name, f"must be >= 0, got {val}")
+    return pts, nrm
 
+
+def _slicing_axes(pts: np.ndarray, sweep: np.ndarray | None
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The cloud's centre, the sweep direction u and the slicing-plane normal w (unit)."""
     centre = pts.mean(axis=0)
     _, _, vt = np.linalg.svd(pts - centre, full_matrices=False)
     u, w = vt[0], vt[1]
@@ -189,48 +228,32 @@ def slice_cloud(points_m: np.ndarray, normals: np.ndarray, *, spacing_m: float,
         w = np.cross(vt[2], u)
     elif u[np.argmax(np.abs(u))] < 0:  # a fixed sign: the same cloud gives the same raster
         u = -u
-    if bin_m is None:
-        bin_m = max(step_m, 3.0 * point_spacing_m(pts))
+    return centre, u, w
 
-    pu, pw = (pts - centre) @ u, (pts - centre) @ w
-    w_lo, w_hi = pw.min(), pw.max()
-    n_slices = max(1, int(np.ceil((w_hi - w_lo) / spacing_m)))
-    w_planes = 0.5 * (w_lo + w_hi) + (np.arange(n_slices) - 0.5 * (n_slices - 1)) * spacing_m
 
-    polys: list[np.ndarray] = []
-    nrms: list[np.ndarray] = []
-    rows: list[np.ndarray] = []
-    for i, wp in enumerate(w_planes):  # a loop over slices (a handful), not points
-        band = np.abs(pw - wp) <= 0.5 * spacing_m + 1e-12
-        if band.sum() < 2:
-            continue
-        bu = pu[band]
-        b = np.floor((bu - bu.min()) / bin_m).astype(np.int64)
-        nb = int(b.max()) + 1
-        cnt = np.bincount(b, minlength=nb).astype(np.float64)
-        ok = cnt > 0
-        mean_p: np.ndarray = np.stack([np.bincount(b, pts[band, j], nb) for j in range(3)], 1)[ok]
-        mean_n: np.ndarray = np.stack([np.bincount(b, nrm[band, j], nb) for j in range(3)], 1)[ok]
-        mean_p /= cnt[ok, None]
-        mean_p += ((wp - (mean_p - centre) @ w))[:, None] * w  # onto the slice plane
-        mean_n /= np.maximum(np.linalg.norm(mean_n, axis=1, keepdims=True), 1e-12)
-        mean_n = _smooth(mean_n, max(1, int(round(0.5 * spacing_m / bin_m))))
-        if overrun_m > 0 and len(mean_p) >= 2:
-            t0 = mean_p[0] - mean_p[1]
-            t1 = mean_p[-1] - mean_p[-2]
-            mean_p = np.vstack([mean_p[0] + overrun_m * t0 / np.linalg.norm(t0), mean_p,
-                                mean_p[-1] + overrun_m * t1 / np.linalg.norm(t1)])
-            mean_n = np.vstack([mean_n[:1], mean_n, mean_n[-1:]])
-        if len(polys) % 2 == 1:  # boustrophedon
-            mean_p, mean_n = mean_p[::-1], mean_n[::-1]
-        polys.append(mean_p)
-        nrms.append(mean_n)
-        rows.append(np.full(len(mean_p), len(polys) - 1))
-    if not polys:
-        raise InputError("points_m", "no slice of the cloud has enough points")
-    anchor, normal, s, row = _resample(np.vstack(polys), np.vstack(nrms), np.concatenate(rows),
-                                       step_m, lever_m)
-    return Raster(anchor, normal, s, row.astype(np.int64))
+def _slice_polyline(pts: np.ndarray, nrm: np.ndarray, pu: np.ndarray, wp: float,
+                    centre: np.ndarray, w: np.ndarray, spacing_m: float, bin_m: float,
+                    overrun_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """One slice's anchors and normals: its band of points binned along the sweep (bin means
+    projected onto the plane at ``wp``, mean normals smoothed over half a pitch), extended by
+    ``overrun_m`` at both ends."""
+    b = np.floor((pu - pu.min()) / bin_m).astype(np.int64)
+    nb = int(b.max()) + 1
+    cnt = np.bincount(b, minlength=nb).astype(np.float64)
+    ok = cnt > 0
+    mean_p: np.ndarray = np.stack([np.bincount(b, pts[:, j], nb) for j in range(3)], 1)[ok]
+    mean_n: np.ndarray = np.stack([np.bincount(b, nrm[:, j], nb) for j in range(3)], 1)[ok]
+    mean_p /= cnt[ok, None]
+    mean_p += ((wp - (mean_p - centre) @ w))[:, None] * w  # onto the slice plane
+    mean_n /= np.maximum(np.linalg.norm(mean_n, axis=1, keepdims=True), 1e-12)
+    mean_n = _smooth(mean_n, max(1, int(round(0.5 * spacing_m / bin_m))))
+    if overrun_m > 0 and len(mean_p) >= 2:
+        t0 = mean_p[0] - mean_p[1]
+        t1 = mean_p[-1] - mean_p[-2]
+        mean_p = np.vstack([mean_p[0] + overrun_m * t0 / np.linalg.norm(t0), mean_p,
+                            mean_p[-1] + overrun_m * t1 / np.linalg.norm(t1)])
+        mean_n = np.vstack([mean_n[:1], mean_n, mean_n[-1:]])
+    return mean_p, mean_n
 
 
 def hat_weights(s_m: np.ndarray, knots_m: np.ndarray) -> np.ndarray:
