@@ -17,7 +17,7 @@ import pandas as pd
 from spcp.errors import InputError
 from spcp.metrics import color_metrics
 from spcp.models.features import PAINTED_COLUMNS, dataset_features
-from spcp.schema import ColorModel
+from spcp.schema import ColorModel, Normalization
 
 #: a dataset row farther than this from every post point of its capture is not that capture's
 MATCH_TOL_M = 1e-6
@@ -140,7 +140,6 @@ def with_true_thickness(df: pd.DataFrame, capture_dirs: list[str | os.PathLike])
     Returns:
         (frame, Normalization) like ``spcp.dataset.build_dataset``.
     """
-    from spcp.schema import Normalization
 
     t = match_truth(df, capture_dirs, "thickness_um")
     norm = Normalization(float(t.min()), float(t.max()))

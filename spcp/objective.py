@@ -26,12 +26,12 @@ from typing import Sequence
 
 import numpy as np
 
-from spcp.deposition import Gun
+from spcp.deposition import Gun, thickness_um
 from spcp.errors import InputError
 from spcp.prediction import Predictor, predict_colors
-from spcp.raster import ControlPath, PathSamples
+from spcp.raster import ControlPath, PathSamples, path_from_trajectory, slice_cloud
 from spcp.schema import ColorModel
-from spcp.trajectory import Trajectory
+from spcp.trajectory import Samples, Trajectory, discretize
 
 #: default number of nozzle heights tabulated between the height bounds
 HEIGHT_LEVELS = 9
@@ -98,9 +98,6 @@ class DepositionTable:
 
     def __init__(self, gun: Gun, points_m: np.ndarray, normals: np.ndarray, path: ControlPath,
                  height_bounds_m: tuple[float, float], levels: int = HEIGHT_LEVELS):
-        from spcp.deposition import thickness_um
-        from spcp.trajectory import Samples
-
         if levels < 2:
             raise InputError("levels", f"need at least 2 height levels, got {levels}")
         # Levels uniform in 1/H, interpolated linearly in 1/H: the on-axis rate goes as
@@ -208,8 +205,9 @@ class ColorObjective:
         show_progress: progress bars while tabulating.
     """
 
-    def __init__(self, model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
-                 target_rgb: np.ndarray, passes: Sequence[PaintPass], bounds: Bounds, *,
+    def __init__(self, model: ColorModel, points_m: np.ndarray, normals: np.ndarray,
+                 base_rgb: np.ndarray, target_rgb: np.ndarray, passes: Sequence[PaintPass],
+                 bounds: Bounds, *,
                  height_levels: int = HEIGHT_LEVELS, color_levels: int | None = None,
                  thickness_cap_um: float | None = None, chunk: int = 100,
                  show_progress: bool = True):
@@ -342,8 +340,6 @@ class ColorObjective:
     def evaluate_reference(self, x: np.ndarray, *, step_m: float = 1e-3) -> np.ndarray:
         """[f1, f2] of one individual the straightforward way: its trajectories, Eq. 4
         samples, :func:`spcp.deposition.thickness_um` and the model itself (no tables)."""
-        from spcp.deposition import thickness_um
-        from spcp.trajectory import discretize
 
         colors = self.base_rgb
         time_s = 0.0
@@ -439,7 +435,6 @@ def prepare(model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_r
         InputError: empty clouds, unknown paints, bad bounds or a trajectory that misses the
             workpiece.
     """
-    from spcp.raster import path_from_trajectory, slice_cloud
 
     bounds = bounds or Bounds()
     # Samples every SAMPLE_STEP of the cone's radius: the footprint radius is

@@ -82,7 +82,8 @@ def predict_colors(model: ColorModel, base_rgb: np.ndarray, thickness_um: np.nda
     return np.asarray(model.predict_painted(base, t, code), dtype=np.float64)
 
 
-def _predict_rows(model: ColorModel, base: np.ndarray, nodes_um: np.ndarray, paint, bar) -> np.ndarray:
+def _predict_rows(model: ColorModel, base: np.ndarray, nodes_um: np.ndarray, paint,
+                  bar) -> np.ndarray:
     """(B, G, 3): the model at every (base, node) pair, in bounded chunks."""
     g = len(nodes_um)
     n_rows = len(base) * g
@@ -144,8 +145,8 @@ def tabulate(model: ColorModel, base_rgb: np.ndarray, nodes_um: np.ndarray, pain
     return np.asarray(W @ lattice.reshape(-1, g * 3)).reshape(len(base), g, 3)
 
 
-def adaptive_nodes(model: ColorModel, base_rgb: np.ndarray, paint: str | int, thickness_max_um: float,
-                   levels: int) -> np.ndarray:
+def adaptive_nodes(model: ColorModel, base_rgb: np.ndarray, paint: str | int,
+                   thickness_max_um: float, levels: int) -> np.ndarray:
     """A ladder of ``levels`` thicknesses 0..max where linear interpolation errs least.
 
     Greedy refinement on a fine grid (quadratically spaced, denser toward thin films): start

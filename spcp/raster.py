@@ -21,6 +21,7 @@ import numpy as np
 
 from spcp.errors import InputError
 from spcp.spacing import point_spacing_m
+from spcp.trajectory import Samples, Trajectory
 
 #: The gun is on where the interpolated confidence reaches this (Sec. 4.5).
 ON_THRESHOLD = 0.5
@@ -74,7 +75,6 @@ class Raster:
                 the mean of its two ends.
             on: scalar or (M,) gun state from row i to row i + 1.
         """
-        from spcp.trajectory import Trajectory
 
         pos, direction = self.poses(height_m)
         v = np.broadcast_to(np.asarray(speed_m_s, dtype=np.float64), self.s_m.shape)
@@ -377,7 +377,6 @@ class ControlPath:
     def to_samples(self, X: np.ndarray):
         """The batched :class:`spcp.trajectory.Samples` (P, M-1) of a population, for
         :func:`spcp.deposition.thickness_um` (gun-off samples carry dt = 0)."""
-        from spcp.trajectory import Samples
 
         ps = self.samples(X)
         pos, axis = self.sample_poses(ps.height_m)

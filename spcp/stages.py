@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from spcp import __version__
 from spcp.errors import InputError
 from spcp.fileio import write_text
 from spcp.jsonable import jsonable
@@ -187,8 +188,6 @@ def run_stages(out: str | os.PathLike, stages: list[Stage], *, sizes: Sizes, see
 
 def version() -> str:
     """The spcp version recorded in every stamp."""
-    from spcp import __version__
-
     return __version__
 
 
