@@ -30,6 +30,7 @@ from spcp.errors import InputError
 from spcp.fileio import atomic_path, write_bytes, write_text
 from spcp.palette import Palette, load_palette
 from spcp.trajectory import Trajectory
+from spcp.validate import check_ply, clean, describe_os_error, finite_array, read_json
 
 FORMAT = "spcp-capture/1"
 #: cloud file suffixes accepted under the stems ``pre`` and ``post`` (lower case)
@@ -135,7 +136,9 @@ def _native_output() -> Iterator[list[str]]:
 
 
 def _quote(lines: list[str]) -> str:
-    return f" ({'; '.join(lines[-2:])})" if lines else ""
+    said = [clean(line) for line in lines[-2:]]
+    said = [line for line in said if line]
+    return f" ({'; '.join(said)})" if said else ""
 
 
 # --------------------------------------------------------------------------- clouds
@@ -165,6 +168,8 @@ def _colors_unit(raw: np.ndarray) -> np.ndarray:
 
 
 def _read_open3d(path: Path) -> Cloud:
+    if path.suffix.lower() == ".ply":
+        check_ply(path)  # header against body and file size, before open3d allocates
     import open3d as o3d
 
     with _native_output() as said:
@@ -248,15 +253,24 @@ def load_cloud(path: str | os.PathLike) -> Cloud:
         InputError: missing file, unreadable or empty cloud, no colors, NaN/inf coordinates.
     """
     p = Path(path)
-    if not p.exists():
-        raise InputError(p, "no such file")
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise InputError(p, "no such file") from None
+    except OSError as e:
+        raise InputError(p, f"cannot read ({describe_os_error(e)})") from None
     if not p.is_file():
         raise InputError(p, "not a file")
     if p.suffix.lower() not in CLOUD_SUFFIXES:
         raise InputError(p, f"unsupported cloud format '{p.suffix}' "
                             f"(use {', '.join(CLOUD_SUFFIXES)})")
-    if p.stat().st_size == 0:
+    if st.st_size == 0:
         raise InputError(p, "empty file")
+    try:
+        with open(p, "rb") as f:
+            f.read(1)
+    except OSError as e:
+        raise InputError(p, f"cannot read ({describe_os_error(e)})") from None
     return _read_bag(p) if p.suffix.lower() == ".bag" else _read_open3d(p)
 
 
@@ -271,6 +285,8 @@ def save_cloud(path: str | os.PathLike, cloud: Cloud) -> None:
     colors = np.asarray(cloud.colors, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3 or colors.shape != points.shape:
         raise ValueError(f"cloud arrays must both be (N, 3); got {points.shape}, {colors.shape}")
+    finite_array(points, "cloud points", path)
+    finite_array(colors, "cloud colors", path)
     pc = o3d.t.geometry.PointCloud()
     pc.point.positions = o3d.core.Tensor(np.ascontiguousarray(points))
     rgb8 = np.clip(np.rint(colors * 255.0), 0, 255).astype(np.uint8)
@@ -331,12 +347,7 @@ def estimate_normals(points_m: np.ndarray, *, toward: tuple[float, float, float]
 
 # --------------------------------------------------------------------------- capture.json
 def _parse_meta(path: Path, palette: Palette) -> CaptureMeta:
-    if not path.is_file():
-        raise InputError(path, "no such file")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, ValueError) as e:
-        raise InputError(path, f"not valid JSON ({e.__class__.__name__})") from None
+    doc = read_json(path, what="a capture.json file")
     if not isinstance(doc, dict):
         raise InputError(path, "expected a JSON object")
     if doc.get("format") != FORMAT:
@@ -367,8 +378,12 @@ def meta_to_json(meta: CaptureMeta) -> str:
 def find_cloud(folder: str | os.PathLike, stem: str) -> Path:
     """The one file ``<stem>.<suffix>`` of a capture folder (suffix in CLOUD_SUFFIXES)."""
     folder = Path(folder)
-    found = sorted(p for p in folder.iterdir() if p.stem == stem
-                   and p.suffix.lower() in CLOUD_SUFFIXES and p.is_file())
+    try:
+        found = sorted(p for p in folder.iterdir() if p.stem == stem
+                       and p.suffix.lower() in CLOUD_SUFFIXES and p.is_file())
+    except OSError as e:
+        raise InputError(folder, f"cannot list the capture folder ({describe_os_error(e)})") \
+            from None
     if not found:
         raise InputError(folder / f"{stem}.ply", f"no such file (capture needs {stem}.ply, "
                                                  f"{stem}.pcd or {stem}.bag)")

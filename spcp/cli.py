@@ -7,12 +7,38 @@ Each subcommand lives in ``spcp/commands/<name>.py`` with two functions:
 """
 from __future__ import annotations
 
-import argparse
-import importlib
+# Ctrl-C must give one line and exit 130 from the first instant, imports included: the handler
+# goes in before anything heavy is imported. While modules load nothing has been written, so
+# it exits at once; once main() runs it raises KeyboardInterrupt, so that atomic writes
+# remove their temporary files on the way out.
+import os
+import signal
 import sys
 
-from spcp import progress
-from spcp.errors import InputError
+_INTERRUPTED = False
+_IN_MAIN = False
+
+
+def _on_sigint(signum, frame):  # noqa: ARG001
+    global _INTERRUPTED
+    _INTERRUPTED = True
+    if not _IN_MAIN:
+        os.write(2, b"spcp: interrupted\n")
+        os._exit(130)
+    raise KeyboardInterrupt
+
+
+if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "spcp":  # run as a program
+    try:
+        signal.signal(signal.SIGINT, _on_sigint)
+    except ValueError:  # not the main thread (imported by a test runner's worker)
+        pass
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+
+from spcp import progress  # noqa: E402
+from spcp.errors import InputError  # noqa: E402
 
 #: subcommand name -> (module under spcp.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -52,23 +78,62 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
     return parser, mods
 
 
+def _one_line(text: str) -> str:
+    from spcp.validate import clean
+
+    return clean(text)
+
+
+def _os_problem(e: OSError) -> str:
+    """``<file>: <problem>`` of an OSError the library did not turn into an InputError
+    (a full disk, a read-only or unreadable folder)."""
+    where = e.filename if e.filename is not None else None
+    what = e.strerror or str(e) or type(e).__name__
+    return f"{where}: {what.lower()}" if where else what.lower()
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser, mods = build_parser()
-    args = parser.parse_args(argv)
-    if not args.command:
-        parser.print_help()
-        return 2
-    progress.set_enabled(sys.stderr.isatty())
+    global _IN_MAIN
+    _IN_MAIN = True
+    name = "spcp"
     try:
+        parser, mods = build_parser()
+        args = parser.parse_args(argv)
+        if not args.command:
+            parser.print_help()
+            return 2
+        name = f"spcp {args.command}"
+        progress.set_enabled(sys.stderr.isatty())
         rc = mods[args.command].run(args)
     except InputError as e:
-        print(f"spcp {args.command}: {e}", file=sys.stderr)
+        print(f"{name}: {_one_line(str(e))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"spcp {args.command}: interrupted", file=sys.stderr)
+        print(f"{name}: interrupted", file=sys.stderr)
         return 130
+    except SystemExit:
+        raise
+    except BaseException as e:
+        if _INTERRUPTED:  # an import cut short by Ctrl-C fails with ImportError and the like
+            print(f"{name}: interrupted", file=sys.stderr)
+            return 130
+        if isinstance(e, OSError):
+            print(f"{name}: {_one_line(_os_problem(e))}", file=sys.stderr)
+            return 2
+        if isinstance(e, (MemoryError, RecursionError)):
+            print(f"{name}: out of memory or recursion ({type(e).__name__}); the input asks "
+                  f"for more than this machine can give", file=sys.stderr)
+            return 2
+        raise
+    finally:
+        _IN_MAIN = False
     return int(rc or 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    code = main()
+    if _INTERRUPTED:  # skip exit handlers of half-imported extensions (open3d's dump)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)

@@ -243,6 +243,11 @@ def write_dataset(path: str | os.PathLike, df: pd.DataFrame, norm: Normalization
     missing = [c for c in COLUMNS if c not in df.columns]
     if missing:
         raise ValueError(f"dataset frame lacks columns {missing}")
+    from spcp.validate import finite_array
+
+    for col in COLUMNS:
+        if df[col].dtype.kind in "fc":
+            finite_array(df[col].to_numpy(), f"dataset column {col}", path)
     frame = df[COLUMNS].copy()
     frame.attrs = {}
     table = pa.Table.from_pandas(frame, preserve_index=False)
@@ -253,6 +258,43 @@ def write_dataset(path: str | os.PathLike, df: pd.DataFrame, norm: Normalization
     table = table.replace_schema_metadata(schema_meta)
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
+
+
+def _check_rows(p: Path, df: pd.DataFrame, palette: Palette) -> None:
+    """Refuse NaN, colors outside [0, 1] and paint classes the palette does not know."""
+    numeric = ["x", "y", "z", "base_r", "base_g", "base_b", "thickness_um", "thickness_norm",
+               "painted_r", "painted_g", "painted_b", "paint_class"]
+    for col in numeric:
+        try:
+            v = df[col].to_numpy(dtype=np.float64)
+        except (TypeError, ValueError):
+            raise InputError(p, f"column {col} is not numeric") from None
+        bad = ~np.isfinite(v)
+        if bad.any():
+            raise InputError(p, f"column {col}: {int(bad.sum())} NaN or infinite value(s) "
+                                f"(row {int(np.argmax(bad))})")
+        if col.startswith(("base_", "painted_")):
+            out = (v < 0) | (v > 1)
+            if out.any():
+                i = int(np.argmax(out))
+                raise InputError(p, f"column {col}: {int(out.sum())} color(s) outside [0, 1] "
+                                    f"(row {i}: {v[i]:g})")
+        if col == "thickness_um" and (v < 0).any():
+            raise InputError(p, f"column thickness_um: negative thickness (row "
+                                f"{int(np.argmax(v < 0))})")
+        if col == "paint_class":
+            codes = set(palette.paints.values())
+            bad = ~np.isin(v, list(codes))
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise InputError(p, f"column paint_class: {v[i]:g} (row {i}) is not a class of "
+                                    f"the dataset's palette")
+    split = df["split"].astype(str)
+    bad = ~split.isin(SPLITS)
+    if bad.any():
+        i = int(np.argmax(bad.to_numpy()))
+        raise InputError(p, f"column split: {split.iloc[i]!r} (row {i}) is not one of "
+                            f"{', '.join(SPLITS)}")
 
 
 def read_dataset(path: str | os.PathLike) -> tuple[pd.DataFrame, Normalization, Palette]:
@@ -266,26 +308,43 @@ def read_dataset(path: str | os.PathLike) -> tuple[pd.DataFrame, Normalization, 
     import pyarrow as pa
     import pyarrow.parquet as pq
 
+    from spcp.validate import clean, describe_os_error
+
     p = Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise InputError(p, "no such file")
+    if not p.is_file():
+        raise InputError(p, "not a file, expected a dataset (.parquet)")
     try:
+        with open(p, "rb"):
+            pass
         table = pq.read_table(p)
-    except (pa.ArrowException, OSError) as e:
-        raise InputError(p, f"not a Parquet file ({str(e).splitlines()[0][:80]})") from None
+    except pa.ArrowException as e:
+        raise InputError(p, f"not a Parquet file ({clean(str(e))[:80]})") from None
+    except OSError as e:
+        raise InputError(p, f"cannot read ({describe_os_error(e)})") from None
     raw = (table.schema.metadata or {}).get(b"spcp")
     try:
+        if raw is None or len(raw) > (16 << 20):
+            raise ValueError("no metadata")
         meta = json.loads(raw)
         if meta.get("format") != FORMAT:
             raise ValueError(meta.get("format"))
         norm = Normalization.from_dict(meta["normalization"])
-        palette = Palette.from_json(json.dumps(meta["palette"]))
-    except (TypeError, ValueError, KeyError, AttributeError):
+        from spcp.palette import checked_paints
+
+        palette = Palette(checked_paints(meta["palette"]["paints"], p))
+    except (TypeError, ValueError, KeyError, AttributeError, RecursionError):
         raise InputError(p, f"not an spcp dataset (no valid '{FORMAT}' metadata)") from None
+    if not (np.isfinite(norm.thickness_min_um) and np.isfinite(norm.thickness_max_um)
+            and norm.thickness_min_um <= norm.thickness_max_um):
+        raise InputError(p, f"normalization is not finite and ordered (min "
+                            f"{norm.thickness_min_um!r}, max {norm.thickness_max_um!r} um)")
     missing = [c for c in COLUMNS if c not in table.column_names]
     if missing:
         raise InputError(p, f"dataset lacks columns {', '.join(missing)}")
     df = table.select(COLUMNS).to_pandas()
+    _check_rows(p, df, palette)
     df.attrs["spcp"] = {k: v for k, v in meta.items()
                         if k not in ("format", "normalization", "palette")}
     return df, norm, palette

@@ -36,11 +36,22 @@ _TILE_ELEMENTS = 1 << 15    # (points x samples) per tile: small enough to stay 
 _PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few seconds)
 
 
+#: Sane physical ranges of gun parameters (name -> (min, max, unit)); values outside them
+#: (1e300, 1e-300) would overflow or underflow Eq. 5 rather than describe a spray gun.
+GUN_LIMITS = {"rate_um_s": (1e-6, 1e6, "um/s"), "radius_m": (1e-5, 10.0, "m"),
+              "sigma_m": (1e-5, 10.0, "m"), "height_m": (1e-4, 100.0, "m"),
+              "beta": (1.0, 1000.0, "")}
+
+
 def _check_positive(label, **values) -> None:
     for name, v in values.items():
         if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) \
                 or v <= 0:
             raise InputError(label, f"{name} must be a positive number, got {v!r}")
+        lo, hi, unit = GUN_LIMITS[name]
+        if not lo <= v <= hi:
+            raise InputError(label, f"{name} must lie in [{lo:g}, {hi:g}] {unit}".rstrip()
+                                    + f", got {v!r}")
 
 
 @dataclass(frozen=True)

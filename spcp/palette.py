@@ -67,26 +67,48 @@ class Palette:
         return cls(dict(json.loads(text)["paints"]))
 
 
+#: the largest class code a palette may give (the one-hot width follows it)
+MAX_CODE = 255
+
+
+def checked_paints(paints: object, source: str | os.PathLike | None) -> dict[str, int]:
+    """``{name: code}`` with non-empty names and integer codes in [0, MAX_CODE], else
+    InputError naming ``source``."""
+    if not isinstance(paints, dict) or not paints:
+        raise InputError(source, "palette 'paints' must be a non-empty object {name: code}")
+    out: dict[str, int] = {}
+    for name, code in paints.items():
+        key = str(name).strip().lower()
+        if not key or len(key) > 64:
+            raise InputError(source, f"palette paint name {name!r} must be 1-64 characters")
+        if isinstance(code, bool) or not isinstance(code, int) or not 0 <= code <= MAX_CODE:
+            raise InputError(source, f"palette code of '{key}' must be an integer in "
+                                     f"[0, {MAX_CODE}], got {code!r}")
+        if key in out:
+            raise InputError(source, f"palette names '{key}' twice")
+        out[key] = code
+    return out
+
+
 def load_palette(path: str | os.PathLike | None = None) -> Palette:
     """The default palette, extended by a palette file when given.
 
     Entries in the file may add new paints; they may not move an existing paint to another code.
     """
+    from spcp.validate import read_json
+
     paints = dict(DEFAULT_PAINTS)
     if path is None:
         return Palette(paints)
     p = Path(path)
-    try:
-        extra = json.loads(p.read_text(encoding="utf-8"))["paints"]
-    except FileNotFoundError:
-        raise InputError(p, "no such file") from None
-    except (ValueError, KeyError, TypeError):
-        raise InputError(p, "not a palette file (expected JSON {\"paints\": {name: code}})") from None
-    for name, code in extra.items():
-        key = str(name).strip().lower()
-        if key in paints and paints[key] != code:
-            raise InputError(p, f"paint '{key}' already has class code {paints[key]}")
-        paints[key] = int(code)
+    doc = read_json(p, what="a palette file", max_depth=4)
+    extra = doc.get("paints") if isinstance(doc, dict) else None
+    if not isinstance(extra, dict):
+        raise InputError(p, "not a palette file (expected JSON {\"paints\": {name: code}})")
+    for name, code in checked_paints(extra, p).items():
+        if name in paints and paints[name] != code:
+            raise InputError(p, f"paint '{name}' already has class code {paints[name]}")
+        paints[name] = code
     try:
         return Palette(paints)
     except ValueError as e:

@@ -27,6 +27,11 @@ DWELL_EPS_M = 1e-9
 # A segment that turns the gun is cut into steps of at most this angle (about 1.5 mm of
 # footprint at a 0.15 m stand-off), so that a pure rotation at a fixed point is resolved too.
 ANGLE_STEP_RAD = 0.01
+# Sane limits checked before anything is allocated: a booth is not 100 m across, a spraying
+# does not last 11 days, and Eq. 4 never needs more samples than this.
+MAX_ABS_POSITION_M = 100.0
+MAX_ABS_TIME_S = 1e6
+MAX_SAMPLES = 20_000_000
 
 
 def quat_to_axis(quat_wxyz: np.ndarray) -> np.ndarray:
@@ -97,6 +102,15 @@ def _validate(t, pos, quat, on, source, where):
         bad = ~np.isfinite(arr.reshape(m, -1)).all(axis=1)
         if bad.any():
             raise InputError(source, f"{where(int(np.argmax(bad)))}: {name} is not finite")
+    bad = np.abs(t) > MAX_ABS_TIME_S
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(source, f"{where(i)}: time {t[i]:g} s is beyond +-{MAX_ABS_TIME_S:g} s")
+    bad = (np.abs(pos) > MAX_ABS_POSITION_M).any(axis=1)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputError(source, f"{where(i)}: position is more than {MAX_ABS_POSITION_M:g} m "
+                                 f"from the camera")
     step = np.diff(t)
     if (step <= 0).any():
         i = int(np.argmax(step <= 0)) + 1
@@ -199,15 +213,10 @@ class Trajectory:
                 non-unit quaternions, ``on`` not 0/1, or a gun that is never on. Problems in a
                 row name its line number in the file.
         """
+        from spcp.validate import read_text
+
         path = Path(path)
-        try:
-            text = path.read_text(encoding="utf-8-sig")
-        except FileNotFoundError:
-            raise InputError(path, "file not found") from None
-        except IsADirectoryError:
-            raise InputError(path, "is a directory, expected a CSV file") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(path, f"cannot read ({e.__class__.__name__})") from None
+        text = read_text(path, what="a trajectory CSV file")
         rows = [(n, r) for n, r in enumerate(csv.reader(text.splitlines()), start=1)
                 if any(c.strip() for c in r)]
         if not rows:
@@ -236,6 +245,7 @@ class Trajectory:
 
     def to_csv(self, path: str | os.PathLike) -> None:
         """Write ``trajectory.csv`` atomically, with full float precision."""
+        self._check(path, lambda i: f"row {i}")
         with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f, lineterminator="\n")
             w.writerow(HEADER)
@@ -312,7 +322,12 @@ def discretize(traj: Trajectory, step_m: float = 1e-3) -> Samples:
         f_rot = np.where(angle > 0.0, ANGLE_STEP_RAD / angle, np.inf)
     frac = np.minimum(1.0, np.minimum(f_arc, f_rot))
     # Guard against a near-integer count making a spurious sliver step.
-    counts = np.maximum(np.ceil(1.0 / frac - 1e-9), 1).astype(np.int64)
+    with np.errstate(over="ignore"):
+        need = np.maximum(np.ceil(1.0 / frac - 1e-9), 1)
+    if not np.isfinite(need).all() or need.sum() > MAX_SAMPLES:
+        raise InputError("trajectory", f"needs {need.sum():.3g} samples at a {step_m:g} m step "
+                                       f"(limit {MAX_SAMPLES}); a segment is far too long")
+    counts = need.astype(np.int64)
     seg_of = np.repeat(np.arange(seg.size), counts)
     j = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
     start = j * frac[seg_of]

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import REALSENSE
+from hostile_files import write_binary_ply
 
 from spcp.capture import (Cloud, estimate_normals, load_capture, load_cloud, save_cloud,
                           write_capture)
@@ -155,13 +156,13 @@ def test_pcd_loads(tmp_path):
 def _nan_cloud(path):
     pts = np.full((10, 3), 0.4)
     pts[3, 1] = np.nan
-    save_cloud(path, Cloud(pts, np.full((10, 3), 0.5)))
+    write_binary_ply(path, pts, np.full((10, 3), 128))  # save_cloud refuses NaN
 
 
 def _inf_cloud(path):
     pts = np.full((10, 3), 0.4)
     pts[7, 2] = np.inf
-    save_cloud(path, Cloud(pts, np.full((10, 3), 0.5)))
+    write_binary_ply(path, pts, np.full((10, 3), 128))  # save_cloud refuses NaN
 
 
 BAD_CLOUDS = {

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from spcp import cli
-from spcp.capture import Cloud, save_cloud
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from hostile_files import write_binary_ply  # noqa: E402
 
 HEADER = "t,x,y,z,qw,qx,qy,qz,on\n"
 
@@ -40,9 +42,10 @@ def _nan(folder):
     pts = np.full((50, 3), 0.35)
     pts[:, 0] = np.linspace(-0.1, 0.1, 50)
     pts[10, 2] = np.nan
-    (folder / "post.ply").unlink()
-    save_cloud(folder / "post.ply", Cloud(pts, np.full((50, 3), 0.5)))
+    # written by hand: save_cloud refuses to write non-finite points
+    write_binary_ply(folder / "post.ply", pts, np.full((50, 3), 128, np.uint8))
     return folder / "post.ply"
+
 
 
 def _missing(folder):

@@ -27,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp.validate import outside_captures
+
+    outside_captures(args.out)
     only = None if args.only is None else [s for s in args.only.split(",") if s.strip()]
     folders = write_group(args.group, args.out, seed=args.seed, points=args.points, only=only)
     print(f"wrote {len(folders)} capture(s) of group {args.group} to {args.out} "

@@ -13,7 +13,6 @@ folder, else the booth's nominal gun at 16 cm (``DEFAULT_GUN``).
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from spcp.errors import InputError
@@ -70,15 +69,28 @@ def load_gun(arg: str | None, model_dir: Path):
         path = Path(arg)
         if path.is_dir():
             path = path / "capture.json"
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except (OSError, ValueError) as e:
-        raise InputError(path, f"not a JSON gun description ({e.__class__.__name__})") from None
+    from spcp.validate import read_json
+
+    data = read_json(path, what="a JSON gun description")
     if isinstance(data, dict) and "gun" in data:
         data = data["gun"]
     return gun_from_dict(data, source=path)
+
+
+def check_target_near(work_m, target_m, source: str) -> None:
+    """Refuse a target cloud that does not lie on the workpiece (most points farther than a
+    quarter of the workpiece's size, at least 2 cm, from every workpiece point)."""
+    import numpy as np
+    from scipy.spatial import cKDTree
+
+    extent = float(np.linalg.norm(np.ptp(work_m, axis=0)))
+    tol = max(0.02, 0.25 * extent)
+    sub = target_m[:: max(1, len(target_m) // 5000)]
+    d, _ = cKDTree(work_m).query(sub, k=1)
+    med = float(np.median(d))
+    if med > tol:
+        raise InputError(source, f"the target lies {med:.3g} m from the workpiece (median), "
+                                 f"beyond {tol:.3g} m: not a sample of this workpiece")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -88,16 +100,32 @@ def run(args: argparse.Namespace) -> int:
     from spcp.optimize import dask_client, optimize, write_outputs
     from spcp.trajectory import Trajectory
 
+    from spcp.fileio import replace_folder
+    from spcp.validate import number, output_folder
+
     model_dir = Path(args.model_dir)
-    if (Path(args.out) / "capture.json").exists():
-        raise InputError(args.out, "is a capture folder; write the optimization elsewhere")
+    output_folder(args.out, "optimize", recognise=("summary.json", "pareto.csv"))
+    for name, (lo, hi), (vmin, vmax) in (("--height-bounds", args.height_bounds, (1e-3, 10.0)),
+                                         ("--speed-bounds", args.speed_bounds, (1e-4, 10.0))):
+        number(lo, f"{name} MIN", name, lo=vmin, hi=vmax)
+        number(hi, f"{name} MAX", name, lo=vmin, hi=vmax)
+        if not lo < hi:
+            raise InputError(name, f"MIN must be below MAX, got {lo:g} {hi:g}")
     bounds = Bounds(tuple(args.height_bounds), tuple(args.speed_bounds))
-    if args.control_points < 2:
-        raise InputError("--control-points", f"need at least 2, got {args.control_points}")
-    if args.chunk < 1:
-        raise InputError("--chunk", f"need at least 1, got {args.chunk}")
-    if args.raster_spacing is not None and not args.raster_spacing > 0:
-        raise InputError("--raster-spacing", f"must be > 0, got {args.raster_spacing}")
+    if not 2 <= args.control_points <= 1000:
+        raise InputError("--control-points", f"need 2 to 1000, got {args.control_points}")
+    if not 1 <= args.chunk <= 100_000:
+        raise InputError("--chunk", f"need 1 to 100000, got {args.chunk}")
+    if not 2 <= args.pop <= 100_000:
+        raise InputError("--pop", f"need 2 to 100000, got {args.pop}")
+    if not 1 <= args.gens <= 1_000_000:
+        raise InputError("--gens", f"need 1 to 1000000, got {args.gens}")
+    if args.raster_spacing is not None:
+        # A raster line costs work per point: below 1 mm the path has no more detail to give.
+        number(args.raster_spacing, "spacing", "--raster-spacing", lo=1e-3, hi=10.0, unit="m")
+    if args.time_budget is not None:
+        number(args.time_budget, "time budget", "--time-budget", positive=True, hi=1e6,
+               unit="s")
     model = load_model(model_dir)
     for paint in args.paint:
         model.palette.code(paint, source="--paint")
@@ -108,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(args.workpiece, "the workpiece cloud has fewer than 3 points")
     if len(target.points_m) == 0:
         raise InputError(args.target, "the target cloud is empty")
+    check_target_near(work.points_m, target.points_m, args.target)
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
     normals = estimate_normals(work.points_m, toward=(0.0, 0.0, 0.0))
     case = prepare(model, work.points_m, normals, work.colors, target.points_m, target.colors,
@@ -116,8 +145,11 @@ def run(args: argparse.Namespace) -> int:
     with dask_client(args.scheduler, args.workers) as client:
         res = optimize(case.objective, case.x_initial, pop_size=args.pop, n_gen=args.gens,
                        seed=args.seed, client=client, time_budget_s=args.time_budget)
-    summary = write_outputs(args.out, case, res,
-                            title=f"{Path(args.target).name} ({' then '.join(args.paint)})")
+    # The run goes into a new folder that replaces --out whole: no stale file of an earlier
+    # run (best_trajectory_pass2.csv of a two-paint run) survives beside the new results.
+    with replace_folder(args.out, marker="optimize") as staging:
+        summary = write_outputs(staging, case, res,
+                                title=f"{Path(args.target).name} ({' then '.join(args.paint)})")
     print(f"f1 {summary['initial']['f1']:.4f} -> {summary['chosen']['f1']:.4f}, "
           f"f2 {summary['initial']['f2']:.2f} s -> {summary['chosen']['f2']:.2f} s; "
           f"{summary['evaluations']} evaluations at {summary['evaluations_per_s']:.0f}/s; "

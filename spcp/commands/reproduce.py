@@ -19,6 +19,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from spcp.reproduce import reproduce
 
+    from spcp.validate import outside_captures
+
+    outside_captures(args.out)
     t0 = time.perf_counter()
     reports = reproduce(args.out, quick=args.quick, force=args.force, seed=args.seed,
                         log=lambda line: print(line, file=sys.stderr, flush=True))

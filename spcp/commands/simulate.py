@@ -13,6 +13,7 @@ import numpy as np
 
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
+from spcp.validate import finite_array
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,16 +29,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def check_output(out: Path, captures: list[Path]) -> None:
-    """Refuse an output that is a folder or would replace a file inside a capture folder."""
-    if out.is_dir():
-        raise InputError(out, "is a folder; give a file name")
+    """Refuse an output inside any capture folder, a folder, a device or another non-file.
+
+    ``captures`` (the command's input captures) are refused as destinations even before
+    they hold capture.json; every other capture folder is found by its capture.json
+    (:func:`spcp.validate.output_file`).
+    """
+    from spcp.validate import output_file
+
     for cap in captures:
         try:
             inside = out.resolve().is_relative_to(Path(cap).resolve())
-        except OSError:
+        except (OSError, RuntimeError):
             inside = False
-        if inside and out.exists():
-            raise InputError(out, "refusing to overwrite a file inside a capture folder")
+        if inside:
+            raise InputError(out, "refusing to write inside a capture folder")
+    output_file(out)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
     t = capture_thickness_um(capture, cloud=args.cloud, trajectory=traj,
                              trajectory_source=args.trajectory)
+    finite_array(t, "simulated thickness", out)
     with atomic_path(out) as tmp, open(tmp, "wb") as f:
         np.save(f, t)
     print(f"wrote {out}: thickness of {len(t)} {args.cloud} points, "

@@ -23,6 +23,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from spcp.figures.tables import run_comparison, table4, table6, to_markdown
 
+    from spcp.validate import outside_captures
+
+    outside_captures(args.out)
     res = run_comparison(args.group, args.out, dataset_path=args.dataset, quick=args.quick,
                          seed=args.seed, epochs=args.epochs)
     print(to_markdown(table4({args.group: res})))

@@ -29,10 +29,19 @@ def run(args: argparse.Namespace) -> int:
     from spcp.errors import InputError
     from spcp.train import train_model
 
-    if args.epochs is not None and args.epochs < 1:
-        raise InputError("--epochs", f"must be >= 1, got {args.epochs}")
+    from spcp.validate import output_folder
+
+    if args.epochs is not None and not 1 <= args.epochs <= 100_000:
+        raise InputError("--epochs", f"must be in [1, 100000], got {args.epochs}")
+    output_folder(args.out, "train", recognise=("model.json",))
     df, norm, palette = read_dataset(args.dataset)
-    model, h = train_model(args.model, df, norm, palette, epochs=args.epochs, seed=args.seed)
+    try:
+        model, h = train_model(args.model, df, norm, palette, epochs=args.epochs,
+                               seed=args.seed)
+    except InputError as e:
+        if e.path is None:  # the dataset's rows: name the dataset
+            raise InputError(args.dataset, e.problem) from None
+        raise
     model.save(args.out)
     line = (f"wrote {args.out}: {args.model}, {model.n_parameters()} parameters, "
             f"{h['n_train']} training rows, validation RMSE {h['best_val_rmse']:.4f}")

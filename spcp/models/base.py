@@ -22,8 +22,21 @@ from typing import Any, ClassVar
 import numpy as np
 
 from spcp.errors import InputError
-from spcp.fileio import atomic_path, write_text
-from spcp.palette import Palette
+from spcp.fileio import atomic_path, replace_folder, write_text
+from spcp.palette import Palette, checked_paints
+from spcp.validate import clean, read_json
+
+#: Sane upper limits of size hyperparameters, checked in model.json before anything is built
+#: (a model.json asking for a million residual blocks would allocate gigabytes first).
+HP_LIMITS: dict[str, float] = {
+    "width": 4096, "hidden": 4096, "blocks": 64, "block_layers": 16, "branch_layers": 16,
+    "epochs": 100_000, "batch_size": 1 << 20, "n_estimators": 10_000, "max_depth": 64,
+    "max_train": 100_000_000, "pso_pop": 1000, "pso_generations": 1000, "pso_epochs": 10_000,
+    "pso_max_train": 100_000_000,
+}
+#: most weights a network built from model.json may have
+MAX_NETWORK_PARAMETERS = 50_000_000
+MAX_CLASSES = 256
 
 FORMAT = "spcp-model/1"
 WEIGHTS = "weights.safetensors"
@@ -82,21 +95,35 @@ class ColorModel:
         return int(sum(a.size for a in self._to_arrays().values()))
 
     def save(self, folder: str | os.PathLike) -> None:
-        """Write ``weights.safetensors`` then ``model.json`` into ``folder`` (each atomic).
+        """Write the model folder (``weights.safetensors`` and ``model.json``) as one unit.
 
-        Refuses (InputError) a non-empty folder that is not a model folder, so a capture or
-        other data is never overwritten.
+        Both files are written into a new folder beside ``folder`` that replaces it at the
+        end (:func:`spcp.fileio.replace_folder`), so a failure midway keeps the previous model
+        whole. Refuses (InputError) a non-empty folder that is not a model folder, or one
+        inside a capture, so a capture or other data is never overwritten; non-finite weights
+        or normalization are refused before anything is written.
         """
         from safetensors.numpy import save_file
+
+        from spcp.validate import output_folder
 
         if not self.fitted:
             raise ValueError(f"{self.name}: fit the model before saving it")
         folder = Path(folder)
-        if folder.exists() and (not folder.is_dir() or (any(folder.iterdir())
-                                                        and not (folder / META).exists())):
+        if folder.exists() and not folder.is_dir():
             raise InputError(folder, "exists and is not a model folder; choose another --out")
-        folder.mkdir(parents=True, exist_ok=True)
+        output_folder(folder, "train", recognise=(META,))
         arrays = {k: np.ascontiguousarray(v) for k, v in self._to_arrays().items()}
+        for k, v in arrays.items():
+            if v.dtype.kind in "fc" and not np.isfinite(v).all():
+                raise InputError(folder, f"weights {k} are not finite (training diverged); "
+                                         f"nothing written")
+        if self.normalization is not None:
+            _check_norm(_norm_to_dict(self.normalization), folder)
+        with replace_folder(folder) as staging:
+            self._save_into(staging, arrays, save_file)
+
+    def _save_into(self, folder: Path, arrays: dict[str, np.ndarray], save_file) -> None:
         with atomic_path(folder / WEIGHTS) as tmp:
             save_file(arrays, str(tmp))
             digest = _sha256(tmp)
@@ -192,37 +219,124 @@ def load_model(folder: str | os.PathLike) -> ColorModel:
 
     folder = Path(folder)
     meta_path = folder / META
-    if not meta_path.is_file():
+    if not folder.is_dir():
+        raise InputError(folder, "no such model folder" if not folder.exists() else
+                         "not a model folder (a file)")
+    if not meta_path.exists():
         raise InputError(folder, f"not a model folder (no {META})")
-    try:
-        meta = json.loads(meta_path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError):
-        raise InputError(meta_path, "not valid JSON") from None
+    meta = read_json(meta_path, what=f"a {FORMAT} model file", allow_nan=True)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(meta_path, f"not a {FORMAT} model file")
     kind = meta.get("kind")
     if kind not in REGISTRY:
         raise InputError(meta_path, f"unknown model kind {kind!r}")
+    n_classes = meta.get("n_classes")
+    if isinstance(n_classes, bool) or not isinstance(n_classes, int) \
+            or not 1 <= n_classes <= MAX_CLASSES:
+        raise InputError(meta_path, f"n_classes must be an integer in [1, {MAX_CLASSES}], "
+                                    f"got {n_classes!r}")
+    hp = meta.get("hyperparameters")
+    if not isinstance(hp, dict):
+        raise InputError(meta_path, "hyperparameters must be an object")
+    _check_hyperparameters(kind, hp, n_classes, meta_path)
+    norm = meta.get("normalization")
+    if norm is not None:
+        _check_norm(norm, meta_path)
+    paints = meta.get("palette", {}).get("paints") if isinstance(meta.get("palette"), dict) \
+        else None
+    paints = checked_paints(paints, meta_path)
+    if max(paints.values()) + 1 > n_classes:
+        raise InputError(meta_path, f"palette codes reach {max(paints.values())}, beyond "
+                                    f"n_classes {n_classes}")
     weights = folder / WEIGHTS
     if not weights.is_file():
         raise InputError(weights, "missing")
+    expected = meta.get("weights", {}).get("sha256") if isinstance(meta.get("weights"), dict) \
+        else None
+    if not isinstance(expected, str):
+        raise InputError(meta_path, "no weights checksum")
     try:
-        expected = meta["weights"]["sha256"]
-    except (KeyError, TypeError):
-        raise InputError(meta_path, "no weights checksum") from None
-    if _sha256(weights) != expected:
+        digest = _sha256(weights)
+    except OSError as e:
+        raise InputError(weights, f"cannot read ({e.strerror or type(e).__name__})") from None
+    if digest != expected:
         raise InputError(weights, "checksum mismatch (truncated, corrupt or from another model)")
     try:
         arrays = load_file(str(weights))
-        palette = Palette.from_json(json.dumps(meta["palette"]))
-        model = REGISTRY[kind](int(meta["n_classes"]), normalization=_norm_from_dict(
-            meta.get("normalization")), palette=palette, **dict(meta["hyperparameters"]))
+    except Exception as e:
+        raise InputError(weights, f"not a safetensors file ({clean(str(e))[:80]})") from None
+    for name, a in arrays.items():
+        if a.dtype.kind in "fc" and not np.isfinite(a).all():
+            raise InputError(weights, f"array {name} holds NaN or infinite values")
+    try:
+        model = REGISTRY[kind](n_classes, normalization=_norm_from_dict(norm),
+                               palette=Palette(paints), **hp)
         model._from_arrays(arrays)
     except Exception as e:  # any inconsistency in a foreign file is bad input, not a crash
-        raise InputError(folder, f"corrupt model ({type(e).__name__}: {e})") from None
+        first = clean(str(e).strip().splitlines()[0] if str(e).strip() else "")[:160]
+        raise InputError(folder, f"corrupt model ({type(e).__name__}: {first})") from None
     model.history = meta.get("history") or {}
     model.fitted = True
     return model
+
+
+def _check_norm(d: object, source: Path) -> None:
+    """A finite, ordered thickness normalization, else InputError naming ``source``."""
+    if not isinstance(d, dict):
+        raise InputError(source, "normalization must be an object")
+    vals = []
+    for key in ("thickness_min_um", "thickness_max_um"):
+        v = d.get(key)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) \
+                or not -1e9 <= v <= 1e9:
+            raise InputError(source, f"normalization {key} must be a finite number, got {v!r}")
+        vals.append(float(v))
+    if vals[1] < vals[0]:
+        raise InputError(source, f"normalization thickness_max_um {vals[1]:g} is below "
+                                 f"thickness_min_um {vals[0]:g}")
+
+
+def _check_hyperparameters(kind: str, hp: dict, n_classes: int, source: Path) -> None:
+    """Refuse unknown keys, non-finite numbers and sizes beyond :data:`HP_LIMITS`."""
+    cls = REGISTRY[kind]
+    unknown = sorted(set(hp) - set(cls.DEFAULTS))
+    if unknown:
+        raise InputError(source, f"unknown hyperparameters for {kind}: {', '.join(unknown)}")
+
+    def check(key: str, v: object) -> None:
+        if isinstance(v, bool) or v is None or isinstance(v, str):
+            return
+        if isinstance(v, (int, float)):
+            if not np.isfinite(v):
+                raise InputError(source, f"hyperparameter {key} is not finite")
+            lim = HP_LIMITS.get(key)
+            if lim is not None and not 0 <= v <= lim:
+                raise InputError(source, f"hyperparameter {key} = {v!r} is outside [0, {lim:g}]")
+        elif isinstance(v, list):
+            if len(v) > 64:
+                raise InputError(source, f"hyperparameter {key} has {len(v)} entries (limit 64)")
+            for x in v:
+                check(key, x)
+        elif isinstance(v, dict):
+            for k2, x in v.items():
+                check(f"{key}.{k2}", x)
+        else:
+            raise InputError(source, f"hyperparameter {key} has type {type(v).__name__}")
+
+    for key, v in hp.items():
+        check(key, v)
+    merged = {**cls.DEFAULTS, **hp}
+    est = 0.0
+    if kind == "spcp-ann":  # Eq. 15-21 layer sizes
+        w, h = float(merged["width"]), float(merged["hidden"])
+        est = 3 * merged["branch_layers"] * w * w + (2 * w + n_classes) * h \
+            + merged["blocks"] * merged["block_layers"] * h * h
+    elif isinstance(merged.get("hidden"), list):
+        sizes = [4.0 + n_classes] + [float(x) for x in merged["hidden"]] + [3.0]
+        est = sum(a * b for a, b in zip(sizes, sizes[1:]))
+    if est > MAX_NETWORK_PARAMETERS:
+        raise InputError(source, f"hyperparameters ask for about {est:.3g} network weights "
+                                 f"(limit {MAX_NETWORK_PARAMETERS:g})")
 
 
 def _sha256(path: Path) -> str:
