@@ -163,8 +163,13 @@ def replace_folder(target: str | os.PathLike, *, marker: str | None = None
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     except BaseException as e:
+        from spcp.errors import InputError
+
         shutil.rmtree(staging, ignore_errors=True)
         _remove_empty(created)
         if isinstance(e, OSError):
             raise _write_error(e, target) from None
+        if isinstance(e, InputError) and e.path and e.path.startswith(str(staging)):
+            # name the folder the user asked for, not our staging folder
+            raise InputError(str(target) + e.path[len(str(staging)):], e.problem) from None
         raise

@@ -135,7 +135,7 @@ def read_json(path: str | os.PathLike, *, what: str = "a JSON file",
     except RecursionError:  # pragma: no cover - the depth scan comes first
         raise InputError(p, f"JSON nested too deeply, expected {what}") from None
     except ValueError as e:
-        raise InputError(p, f"not {what}: not valid JSON ({clean(str(e))[:80]})") from None
+        raise InputError(p, f"not {what} (not valid JSON: {clean(str(e))[:80]})") from None
 
 
 # --------------------------------------------------------------------------- numbers

@@ -16,6 +16,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -125,7 +126,14 @@ class ColorModel:
 
     def _save_into(self, folder: Path, arrays: dict[str, np.ndarray], save_file) -> None:
         with atomic_path(folder / WEIGHTS) as tmp:
-            save_file(arrays, str(tmp))
+            try:
+                save_file(arrays, str(tmp))
+            except Exception as e:  # safetensors reports a full disk as its own error type
+                m = re.search(r"os error (\d+)", str(e))
+                if m is None:
+                    raise
+                code = int(m.group(1))
+                raise OSError(code, os.strerror(code), str(tmp)) from None
             digest = _sha256(tmp)
         meta = {
             "format": FORMAT,
