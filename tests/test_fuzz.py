@@ -465,6 +465,19 @@ def _run_case(case: Case, base: Path, world: Path) -> dict:
             "seconds": time.perf_counter() - t0}
 
 
+class LazyResults(dict):
+    """A case's outcome computed when first asked for."""
+
+    def __init__(self, base: Path, world: Path):
+        super().__init__()
+        self.base, self.world = base, world
+
+    def __missing__(self, name: str) -> dict:
+        case = next(c for c in CASES if c.name == name)
+        self[name] = _run_case(case, self.base, self.world)
+        return self[name]
+
+
 @pytest.fixture(scope="module")
 def results(world, tmp_path_factory, request) -> dict:
     """The outcome of every selected case; cases run two at a time."""
@@ -472,6 +485,10 @@ def results(world, tmp_path_factory, request) -> dict:
                 if getattr(item, "callspec", None) and "case" in item.callspec.params
                 and item.module is request.module}
     base = tmp_path_factory.mktemp("fuzz-cases")
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        # pytest-xdist already runs two workers, each on its own share of the rows: run each
+        # case when its row comes (LazyResults), not every case on every worker.
+        return LazyResults(base, world)
     t0 = time.perf_counter()
     with ThreadPoolExecutor(max_workers=2) as pool:
         futures = {c.name: pool.submit(_run_case, c, base, world) for c in CASES
@@ -642,3 +659,52 @@ def test_ctrl_c_at_any_moment(world, tmp_path, moment):
     assert len(stderr.splitlines()) == 1 and "interrupted" in stderr, stderr
     assert "Traceback" not in stderr
     assert list(tmp_path.iterdir()) == [] and snapshot(world) == before
+
+
+# --------------------------------------------------------------------------- whole folders
+def test_a_run_folder_holds_one_run(tmp_path):
+    """replace_folder: stale files of an earlier run do not survive; a failure keeps it."""
+    from spcp.fileio import replace_folder
+    from spcp.validate import output_folder, run_kind
+
+    out = tmp_path / "run"
+    with replace_folder(out, marker="optimize") as d:
+        (d / "best_trajectory.csv").write_text("one")
+        (d / "best_trajectory_pass2.csv").write_text("two")
+    assert run_kind(out) == "optimize" and output_folder(out, "optimize") == out
+    with pytest.raises(RuntimeError):
+        with replace_folder(out, marker="optimize") as d:
+            (d / "best_trajectory.csv").write_text("half")
+            raise RuntimeError("midway")
+    assert sorted(p.name for p in out.iterdir()) == [".spcp-run", "best_trajectory.csv",
+                                                     "best_trajectory_pass2.csv"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no staging left
+    with replace_folder(out, marker="optimize") as d:
+        (d / "best_trajectory.csv").write_text("new")
+    assert sorted(p.name for p in out.iterdir()) == [".spcp-run", "best_trajectory.csv"]
+    with pytest.raises(Exception, match="not written by spcp train"):
+        output_folder(out, "train")
+
+
+def test_replacing_a_model_folder_is_atomic(world, tmp_path, monkeypatch):
+    """A failure between writing the weights and model.json keeps the previous model whole."""
+    import spcp.models.base as base
+    from spcp.models import load_model
+
+    folder = tmp_path / "model"
+    shutil.copytree(world / "model", folder)
+    before = snapshot(folder)
+    model = load_model(folder)
+    model.normalization = type(model.normalization)(0.0, 123.0)  # a different model
+
+    def fail(*a, **k):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(base, "write_text", fail)
+    with pytest.raises(Exception, match="no space left"):
+        model.save(folder)
+    assert snapshot(folder) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model"]
+    load_model(folder)
+    monkeypatch.undo()
+    model.save(folder)
+    assert load_model(folder).normalization.thickness_max_um == 123.0
