@@ -24,6 +24,9 @@ def run(args: argparse.Namespace) -> int:
     from spcp.experiments.comparison import run_comparison
     from spcp.figures.tables import table4, table6, to_markdown
 
+    from spcp.validate import outside_captures
+
+    outside_captures(args.out)
     res = run_comparison(args.group, args.out, dataset_path=args.dataset, quick=args.quick,
                          seed=args.seed, epochs=args.epochs)
     print(to_markdown(table4({args.group: res})))
