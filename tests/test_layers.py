@@ -47,3 +47,12 @@ def test_models_do_not_import_the_dataset_stack():
 def test_the_check_sees_an_upward_import():
     # a figures module is above the core: the check must notice it
     assert "spcp.figures" in _upward(_loaded_after_import("spcp.figures.tables"), UPPER)
+
+
+def test_figures_only_draw():
+    figures = ("spcp.figures.booth", "spcp.figures.cross_section", "spcp.figures.ingestion",
+               "spcp.figures.lure", "spcp.figures.optimization",
+               "spcp.figures.predicted_vs_actual", "spcp.figures.render", "spcp.figures.tables")
+    loaded = _loaded_after_import(*figures)
+    assert _upward(loaded, ("spcp.experiments", "spcp.reproduce", "spcp.commands",
+                            "widgets")) == []

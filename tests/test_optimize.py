@@ -239,3 +239,17 @@ def test_outputs_never_go_into_a_capture(cli_files, capsys):
     assert _cli(d, out="cap") == 2
     assert "capture folder" in capsys.readouterr().err
     assert sorted(p.name for p in (d / "cap").iterdir()) == ["capture.json"]
+
+
+def test_with_paint_is_the_same_problem_in_another_paint():
+    green, _, _ = world(("green",), n=600)
+    blue_case, _, _ = world(("blue",), n=600)
+    obj = green.objective.with_paint("blue")
+    assert obj.passes[0].paint == "blue" and obj.tables[0] is green.objective.tables[0]
+    X = _population(obj, 3, seed=2)
+    fresh = blue_case.objective
+    # the fresh problem's target is painted blue; compare the colors, not f1
+    assert np.allclose(obj.simulate(X)[1], fresh.simulate(X)[1], atol=2e-3)
+    two, _, _ = world(("green", "blue"), n=600)
+    with pytest.raises(InputError):
+        two.objective.with_paint("blue")
