@@ -247,7 +247,7 @@ def _check_ascii_rows(p: Path, start: int, n: int, props: list[list[str]]) -> No
     width = len(props)
     with open(p, "rb") as f:
         f.seek(start)
-        rows = []
+        rows: list[bytes] = []
         for _ in range(n):
             line = f.readline()
             if not line:
@@ -265,7 +265,7 @@ def _check_ascii_rows(p: Path, start: int, n: int, props: list[list[str]]) -> No
     except ValueError:
         for i, line in enumerate(rows):
             try:
-                [float(t) for t in line.split()[:width]]
+                _ = [float(t) for t in line.split()[:width]]
             except ValueError:
                 raise InputError(p, f"damaged PLY: vertex row {i + 1} is not numeric "
                                     f"({clean(line.decode('ascii', 'replace'))[:40]!r})") \
