@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
 
-from spcp import progress
 from spcp.errors import InputError
 
 #: subcommand name -> (module under spcp.commands, one-line help)
@@ -28,39 +28,55 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _available() -> dict[str, object]:
-    mods = {}
-    for name, (mod, _) in COMMANDS.items():
-        try:
-            mods[name] = importlib.import_module(f"spcp.commands.{mod}")
-        except ModuleNotFoundError as e:  # a subcommand not built yet
-            if e.name != f"spcp.commands.{mod}":
-                raise
-    return mods
+def _available() -> list[str]:
+    """The subcommands whose module exists, found without importing any of them."""
+    return [name for name, (mod, _) in COMMANDS.items()
+            if importlib.util.find_spec(f"spcp.commands.{mod}") is not None]
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, object]]:
+def _command_in(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv``: its first argument that is not an option."""
+    for arg in argv:
+        if not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
+
+
+def build_parser(argv: list[str] | None = None
+                 ) -> tuple[argparse.ArgumentParser, dict[str, object]]:
+    """The parser, with the arguments of the subcommand named in ``argv`` only.
+
+    Only that subcommand's module is imported (each imports torch, open3d, matplotlib, pandas
+    or dask where it needs them), so ``spcp --help`` and every command start fast. With
+    ``argv=None`` every subcommand gets its arguments (all modules imported).
+    """
     parser = argparse.ArgumentParser(
         prog="spcp",
         description="SPCP workbench: spray-painting color prediction and trajectory optimization.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    mods = _available()
-    for name, mod in mods.items():
+    chosen = None if argv is None else _command_in(argv)
+    mods: dict[str, object] = {}
+    for name in _available():
         p = sub.add_parser(name, help=COMMANDS[name][1], description=COMMANDS[name][1])
-        mod.add_arguments(p)
+        if argv is None or name == chosen:
+            mods[name] = importlib.import_module(f"spcp.commands.{COMMANDS[name][0]}")
+            mods[name].add_arguments(p)  # type: ignore[attr-defined]
     return parser, mods
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser, mods = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser, mods = build_parser(argv)
     args = parser.parse_args(argv)
     if not args.command:
         parser.print_help()
         return 2
+    from spcp import progress  # tqdm: not needed for --help
+
     progress.set_enabled(sys.stderr.isatty())
     try:
-        rc = mods[args.command].run(args)
+        rc = mods[args.command].run(args)  # type: ignore[attr-defined]
     except InputError as e:
         print(f"spcp {args.command}: {e}", file=sys.stderr)
         return 2

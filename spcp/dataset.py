@@ -18,9 +18,9 @@ import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from spcp.capture import Capture, estimate_normals
 # Step b lives in spcp.coverage; its names stay importable from here for existing callers.
@@ -34,6 +34,9 @@ from spcp.fileio import atomic_path
 from spcp.palette import Palette, load_palette
 from spcp.progress import pbar
 from spcp.trajectory import Trajectory, discretize
+
+if TYPE_CHECKING:  # pandas is imported where a DataFrame is made or read: `spcp simulate`
+    import pandas as pd  # and the other commands that need no table start faster
 
 FORMAT = "spcp-dataset/1"
 COLUMNS = ["capture", "x", "y", "z", "base_r", "base_g", "base_b", "thickness_um",
@@ -208,6 +211,8 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
     Raises:
         InputError: duplicate capture ids, a spray that misses its cloud, calibration failure.
     """
+    import pandas as pd
+
     palette = palette or load_palette()
     if not captures:
         raise InputError(None, "no captures given")

@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import argparse
 
-from spcp.booth.generate import DEFAULT_POINTS, write_group
-from spcp.booth.protocols import GROUPS
+#: ``spcp.booth.protocols.GROUPS`` and ``spcp.booth.generate.DEFAULT_POINTS``, repeated here so
+#: that building the parser does not import the booth (colour-science, scipy, pandas);
+#: tests/test_cli_imports.py checks that they agree.
+GROUPS = ("A", "B", "lure")
+DEFAULT_POINTS = {"A": 6000, "B": 6000, "lure": 8000}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,6 +30,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp.booth.generate import write_group
+
     only = None if args.only is None else [s for s in args.only.split(",") if s.strip()]
     folders = write_group(args.group, args.out, seed=args.seed, points=args.points, only=only)
     print(f"wrote {len(folders)} capture(s) of group {args.group} to {args.out} "

@@ -9,8 +9,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
 
@@ -41,6 +39,8 @@ def check_output(out: Path, captures: list[Path]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from spcp.capture import load_capture
     from spcp.dataset import capture_thickness_um
     from spcp.palette import load_palette
