@@ -33,4 +33,4 @@ lab: $(STAMP)
 	$(BIN)/jupyter lab --ServerApp.ip=127.0.0.1 --notebook-dir=notebooks
 
 clean:
-	rm -rf $(VENV) results results-quick
+	rm -rf $(VENV) results results-quick results-notebooks
