@@ -2,6 +2,9 @@
 
 Library code wraps long loops in :func:`pbar`. In notebooks bars show; the ``spcp`` command
 calls :func:`set_enabled` with ``sys.stderr.isatty()`` so piped logs and error output stay clean.
+One bar per long step: a bar opened while another is still open (a stage's booth, dataset and
+training loops inside ``spcp reproduce``'s bar over its stages) stays silent, so a notebook cell
+shows the outermost step's bar only, not one per inner loop.
 """
 from __future__ import annotations
 
@@ -20,6 +23,12 @@ def enabled() -> bool:
     return True if _enabled is None else _enabled
 
 
+def _open_bars() -> int:
+    """Bars shown and not yet closed (tqdm drops a disabled or closed bar from this set)."""
+    return sum(1 for b in list(tqdm._instances) if not getattr(b, "disable", True))
+
+
 def pbar(iterable=None, *, total=None, desc=None, **kwargs):
-    """A tqdm.auto bar, disabled when progress is switched off."""
-    return tqdm(iterable, total=total, desc=desc, disable=not enabled(), **kwargs)
+    """A tqdm.auto bar, disabled when progress is switched off or another bar is open."""
+    nested = _open_bars() > 0
+    return tqdm(iterable, total=total, desc=desc, disable=nested or not enabled(), **kwargs)

@@ -1,15 +1,21 @@
 """The trajectory editor in a real browser: JupyterLab + headless Chromium, driven by Playwright.
 
-JupyterLab serves a temporary copy of notebooks/09_trajectory_editor.ipynb (fast mode, its
-"teardown" cell left out so the editor stays open) on 127.0.0.1 with a token and throwaway
-config, runtime and settings folders. Chromium opens it, runs all cells, drags the height
-slider and checks that the f1 label and the meshcat canvas both changed. Every wait is bounded;
-the server, its kernel and the kernel's meshcat server are stopped at the end.
+JupyterLab serves a temporary copy of notebooks/09_trajectory_editor.ipynb (fast mode) on
+127.0.0.1 with a token and throwaway config, runtime and settings folders. Chromium opens it
+in a 1500 px window and runs all cells (the notebook leaves its editor open). The test then
+checks that the panel fits without scrolling sideways, that the meshcat view is framed on the
+part (its projected points cover a sizeable share of the canvas), drags the height slider of a
+control point on the gun-on part of the path, and checks that the f1 label changed and that
+the part's predicted colors changed: the color buffer of the workpiece's point cloud in the
+meshcat page, not only the path. Every wait is bounded; the server, its kernel and the
+kernel's meshcat server are stopped at the end (closing the editor with them).
 
-Skips (not fails) only when /usr/bin/chromium is absent (``.ci/run`` installs it).
+``SPCP_SCREENSHOTS=DIR`` also saves the screenshots there. Skips (not fails) only when
+/usr/bin/chromium is absent (``.ci/run`` installs it).
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import secrets
@@ -41,12 +47,8 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _copy_notebook(target: Path) -> None:
-    """The notebook without its teardown cell (which would close the editor)."""
-    nb = json.loads(NOTEBOOK.read_text(encoding="utf-8"))
-    nb["cells"] = [c for c in nb["cells"] if "teardown" not in c.get("metadata", {})
-                   .get("tags", [])]
-    target.write_text(json.dumps(nb, indent=1), encoding="utf-8")
+def _copy_notebook(source: Path, target: Path) -> None:
+    target.write_text(source.read_text(encoding="utf-8"), encoding="utf-8")
 
 
 def _descendants(pid: int) -> list:
@@ -83,9 +85,16 @@ def lab(tmp_path: Path):
     """(url of the notebook in JupyterLab, server log path) for a server running on loopback."""
     if not CHROMIUM.exists():
         pytest.skip("no /usr/bin/chromium (apt-get install chromium)")
+    with serve_lab(tmp_path, NOTEBOOK) as served:
+        yield served
+
+
+@contextlib.contextmanager
+def serve_lab(tmp_path: Path, notebook: Path):
+    """JupyterLab on loopback serving a copy of ``notebook``; yields (url, server log)."""
     root = tmp_path / "notebooks"
     root.mkdir()
-    _copy_notebook(root / NOTEBOOK.name)
+    _copy_notebook(notebook, root / notebook.name)
     settings = tmp_path / "lab-settings"
     news = settings / "@jupyterlab" / "apputils-extension" / "notification.jupyterlab-settings"
     news.parent.mkdir(parents=True)
@@ -113,13 +122,13 @@ def lab(tmp_path: Path):
         deadline = time.monotonic() + SERVER_START_S
         while True:
             if proc.poll() is not None or time.monotonic() > deadline:
-                pytest.fail(f"JupyterLab did not start:\n{log.read_text()[-3000:]}")
+                raise RuntimeError(f"JupyterLab did not start:\n{log.read_text()[-3000:]}")
             try:
                 urllib.request.urlopen(f"{base}/api/status?token={token}", timeout=2)
                 break
             except OSError:
                 time.sleep(0.5)
-        yield f"{base}/lab/tree/{NOTEBOOK.name}?token={token}", log
+        yield f"{base}/lab/tree/{notebook.name}?token={token}", log
     finally:
         _stop(proc, base, token)
 
@@ -170,7 +179,63 @@ def _drag(page, label: str, target) -> None:
     page.mouse.up()
 
 
-def test_slider_changes_f1_and_the_meshcat_canvas(lab) -> None:
+#: In the meshcat page: the workpiece cloud's color buffer, and where its points land on the
+#: canvas (projected by the live camera; a 32 x 32 grid of cells over the canvas).
+WORKPIECE_JS = """() => {
+  const node = viewer.scene_tree.find(["meshcat", "spcp", "workpiece"]);
+  let geom = null, obj = null;
+  node.object.traverse(o => { if (!geom && o.geometry && o.geometry.attributes &&
+                                  o.geometry.attributes.color) { geom = o.geometry; obj = o; } });
+  if (!geom) return null;
+  viewer.camera.updateMatrixWorld();
+  obj.updateMatrixWorld();
+  const M = obj.matrixWorld.elements, V = viewer.camera.matrixWorldInverse.elements,
+        P = viewer.camera.projectionMatrix.elements;
+  const mul = (A, v) => [0, 1, 2, 3].map(r => A[r] * v[0] + A[4 + r] * v[1] + A[8 + r] * v[2]
+                                              + A[12 + r] * v[3]);
+  const pos = geom.attributes.position.array, n = pos.length / 3, cells = new Set();
+  let inside = 0, xmin = 9, xmax = -9, ymin = 9, ymax = -9;
+  for (let i = 0; i < n; i += 1) {
+    const c = mul(P, mul(V, mul(M, [pos[3 * i], pos[3 * i + 1], pos[3 * i + 2], 1])));
+    const x = c[0] / c[3], y = c[1] / c[3];
+    if (c[3] <= 0 || Math.abs(x) > 1 || Math.abs(y) > 1) continue;
+    inside += 1;
+    xmin = Math.min(xmin, x); xmax = Math.max(xmax, x);
+    ymin = Math.min(ymin, y); ymax = Math.max(ymax, y);
+    cells.add(Math.floor((x + 1) * 16) * 32 + Math.floor((y + 1) * 16));
+  }
+  return {colors: Array.from(geom.attributes.color.array), n: n, inside: inside,
+          cells: cells.size / 1024, width: (xmax - xmin) / 2, height: (ymax - ymin) / 2};
+}"""
+
+
+def _meshcat_frame(page):
+    return page.locator(".spcp-meshcat iframe").element_handle().content_frame()
+
+
+def _save_screens(log: Path, shots: dict[str, bytes]) -> None:
+    """Beside the server log, and under $SPCP_SCREENSHOTS when set."""
+    dirs = [log.parent] + ([Path(os.environ["SPCP_SCREENSHOTS"])]
+                           if os.environ.get("SPCP_SCREENSHOTS") else [])
+    for d in dirs:
+        d.mkdir(parents=True, exist_ok=True)
+        for name, png in shots.items():
+            (d / name).write_bytes(png)
+
+
+def run_all(page, url: str) -> None:
+    """Open the notebook, Run All, wait until every cell ran and the kernel is idle."""
+    page.goto(url)
+    page.wait_for_selector(".jp-Notebook")
+    _wait_for(lambda: _kernel_idle(page), 90, "the kernel to start")
+    page.locator("li.lm-MenuBar-item", has_text="Run").click()
+    page.locator("li.lm-Menu-item[data-command='runmenu:run-all']").click()
+    _wait_for(lambda: _notebook_done(page) and _kernel_idle(page), NOTEBOOK_RUN_S,
+              "all cells to finish",
+              detail=lambda: page.locator(".jp-CodeCell .jp-InputPrompt").all_inner_texts())
+
+
+def test_slider_changes_f1_and_the_part_colors(lab) -> None:
     from playwright.sync_api import sync_playwright
 
     url, log = lab
@@ -181,22 +246,20 @@ def test_slider_changes_f1_and_the_meshcat_canvas(lab) -> None:
         try:
             page = browser.new_page(viewport={"width": 1500, "height": 1100})
             page.set_default_timeout(60_000)
-            page.goto(url)
-            page.wait_for_selector(".jp-Notebook")
-            _wait_for(lambda: _kernel_idle(page), 90, "the kernel to start")
-            page.locator("li.lm-MenuBar-item", has_text="Run").click()
-            page.locator("li.lm-Menu-item[data-command='runmenu:run-all']").click()
+            run_all(page, url)
             f1 = page.locator(".widget-html", has_text="f1 color RMSE")
-            f1.wait_for(timeout=NOTEBOOK_RUN_S * 1000)
-            _wait_for(lambda: _notebook_done(page) and _kernel_idle(page), NOTEBOOK_RUN_S,
-                      "all cells to finish",
-                      detail=lambda: page.locator(".jp-CodeCell .jp-InputPrompt")
-                      .all_inner_texts())
+            f1.wait_for(timeout=30_000)
 
-            # Back to the initial raster (gun on everywhere), whatever the notebook adopted;
-            # a control point in the middle of the path (its ends run off the part).
+            # The panel fits the window: nothing in the notebook scrolls sideways.
+            panel = page.locator(".spcp-meshcat").locator("xpath=ancestor::div[contains("
+                                                          "@class,'jp-OutputArea-output')][1]")
+            over = panel.evaluate("e => e.scrollWidth - e.clientWidth")
+            assert over <= 1, f"the editor panel is {over} px wider than its output area"
+
+            # Back to the editor's starting state (gun on over the first half of the path);
+            # a control point inside that half, where a height change moves paint.
             page.locator(".widget-button", has_text="reset").click()
-            _drag(page, "control point", lambda frac: 0.5)
+            _drag(page, "control point", lambda frac: 0.35)
             frame = page.locator(".spcp-meshcat iframe")
             frame.scroll_into_view_if_needed()
             page.frame_locator(".spcp-meshcat iframe").locator("canvas").first.wait_for()
@@ -205,6 +268,16 @@ def test_slider_changes_f1_and_the_meshcat_canvas(lab) -> None:
             _wait_for(lambda: shots.append(frame.screenshot()) or shots[-1] == shots[-2],
                       CHANGE_S, "the meshcat view to settle", poll_s=1.0)
             before_shot, before_f1 = shots[-1], f1.inner_text()
+            mc = _meshcat_frame(page)
+            before = _wait_for(lambda: mc.evaluate(WORKPIECE_JS), CHANGE_S,
+                               "the workpiece in the meshcat scene")
+
+            # Framed: the part's points are in view and cover a sizeable share of the canvas
+            # (the stock view showed the lure edge-on in about 5 % of it).
+            print("framing:", {k: v for k, v in before.items() if k != "colors"})
+            assert before["inside"] == before["n"], before["inside"]
+            assert max(before["width"], before["height"]) > 0.4, before
+            assert before["cells"] > 0.05, before
 
             # the height: to whichever of 20 % / 80 % of the track is farther away
             _drag(page, "height (mm)", lambda frac: 0.2 if frac > 0.5 else 0.8)
@@ -212,13 +285,26 @@ def test_slider_changes_f1_and_the_meshcat_canvas(lab) -> None:
             after_f1 = _wait_for(lambda: (t := f1.inner_text()) != before_f1 and t, CHANGE_S,
                                  "the f1 label to change")
             assert after_f1 != before_f1
+
+            def colors_changed():
+                now = mc.evaluate(WORKPIECE_JS)
+                if now is None or len(now["colors"]) != len(before["colors"]):
+                    return None
+                d = [abs(a - b) for a, b in zip(now["colors"], before["colors"])]
+                moved = sum(max(d[i:i + 3]) > 0.03 for i in range(0, len(d), 3))
+                return moved if moved >= 0.01 * before["n"] else None
+
+            moved = _wait_for(colors_changed, CHANGE_S, "the part's predicted colors to change")
+            print(f"{moved} of {before['n']} workpiece points changed color; canvas share "
+                  f"{before['cells']:.2f}, extent {before['width']:.2f} x {before['height']:.2f}")
             after_shot = _wait_for(lambda: (b := frame.screenshot()) != before_shot and b,
                                    CHANGE_S, "the meshcat canvas to change")
-            assert after_shot != before_shot
-            # kept beside the server log for a look
-            log.with_name("meshcat_before.png").write_bytes(before_shot)
-            log.with_name("meshcat_after.png").write_bytes(after_shot)
-            page.screenshot(path=str(log.with_name("lab.png")))
+            page.locator(".spcp-meshcat").locator("xpath=ancestor::div[contains(@class,"
+                                                  "'jp-OutputArea-output')][1]"
+                                                  ).scroll_into_view_if_needed()
+            _save_screens(log, {"meshcat_before.png": before_shot,
+                                "meshcat_after.png": after_shot,
+                                "editor_lab.png": page.screenshot()})
         except BaseException:
             print(log.read_text()[-3000:])
             if page is not None:

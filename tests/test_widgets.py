@@ -345,7 +345,8 @@ def test_slider_edit_updates_labels_scene_and_history(editor, plate_case) -> Non
     editor.height.value = 90.0  # mm
     assert editor.state.value("height", 2) == pytest.approx(0.090)
     ev = plate_case.evaluate(editor.state)
-    assert editor.f1_label.value == f"f1 color RMSE: <b>{ev.f1:.4f}</b>" != f1_before
+    assert f"f1 color RMSE to the target: <b>{ev.f1:.4f}</b>" in editor.f1_label.value
+    assert editor.f1_label.value != f1_before and "RGB in 0..1" in editor.f1_label.value
     assert editor.evaluation.f1 == ev.f1 and len(editor.history) == 2
     assert ("set_object", "/meshcat/spcp/workpiece") in _commands(editor.viewer, n0)
     editor.height.value = 100.0  # the same drag: still one undo step

@@ -24,10 +24,14 @@ from pathlib import Path
 import numpy as np
 
 from spcp.errors import InputError
-from widgets.scene import HEAT_MAPS, VIEWS, draw_path, draw_scene, draw_workpiece, heat, move_gun
+from spcp.objective import rms_color_error
+from widgets.scene import (HEAT_MAPS, KNOT_RGB, OFF_RGB, ON_RGB, SCALE_BAR_M, SELECTED_RGB, VIEWS,
+                           draw_path, draw_scene, draw_workpiece, heat, move_gun)
 from widgets.state import (EditorCase, EditState, Evaluation, History, controls_path,
                            export_trajectory, load_trajectory, run_nsga2, set_control)
 
+VIEW_HEIGHT_PX = 520           # the meshcat view
+CONTROLS_WIDTH_PX = 440        # the column of controls beside it
 PLOT_DELAY_S = 0.3               # redraw the history plot once edits pause this long
 PLOT_MAX_WAIT_S = 1.5            # ... or at least this often while a slider is dragged
 
@@ -80,8 +84,6 @@ class TrajectoryEditor:
 
     def __init__(self, case: EditorCase, *, viewer=None, workdir: str | os.PathLike = ".",
                  optimizer=None, view: str = "predicted"):
-        import ipywidgets as W
-
         from widgets import viewer as viewer_mod
         self.case = case
         self._lock = threading.RLock()
@@ -93,46 +95,72 @@ class TrajectoryEditor:
         self.optimizer = optimizer or run_nsga2
         self.front: tuple[np.ndarray, np.ndarray] | None = None
         self._syncing = False
-        k = case.n_control
+        self._figure = None
+        self._plot_call = None
+        self._plot_time = 0.0
+        self._closed = False
+        self.evaluation: Evaluation | None = None
         obj = case.objective
+        # f1's scale: the color error of the unpainted part against the target
+        self.f1_unpainted = float(rms_color_error(obj.base_rgb, obj.target_rgb))
+        self._make_widgets(view, Path(workdir))
+        self._wire()
+        self.widget = self._layout()
+        # The update runs once now, then from the observe callbacks.
+        self._sync_sliders()
+        self.refresh(create=True)
+
+    def _make_widgets(self, view: str, workdir: Path) -> None:
+        """Every control of the panel, at the case's bounds."""
+        import ipywidgets as W
+
+        obj = self.case.objective
         (h_lo, h_hi), (v_lo, v_hi) = obj.bounds.height_m, obj.bounds.speed_m_s
-        slider = dict(continuous_update=True, style={"description_width": "110px"},
-                      layout=W.Layout(width="98%"))
-        self.point = W.IntSlider(1, 1, k, description="control point", **slider)
+        slider = dict(continuous_update=True, style={"description_width": "105px"},
+                      layout=W.Layout(width="100%"))
+        self.point = W.IntSlider(1, 1, self.case.n_control, description="control point",
+                                 **slider)
         self.height = W.FloatSlider(1e3 * h_lo, min=1e3 * h_lo, max=1e3 * h_hi, step=1.0,
                                     description="height (mm)", **slider)
         self.speed = W.FloatSlider(1e3 * v_lo, min=1e3 * v_lo, max=1e3 * v_hi, step=5.0,
                                    description="speed (mm/s)", **slider)
         self.confidence = W.FloatSlider(0.0, min=0.0, max=1.0, step=0.05,
                                         description="on confidence", **slider)
-        self.paint = W.Dropdown(options=case.paints, value=case.paint0, description="paint")
-        self.view = W.ToggleButtons(options=list(VIEWS), value=view, description="show")
-        self.view.style.button_width = "80px"
+        short = dict(style={"description_width": "105px"}, layout=W.Layout(width="100%"))
+        self.paint = W.Dropdown(options=self.case.paints, value=self.case.paint0,
+                                description="paint", **short)
+        self.view = W.Dropdown(options=list(VIEWS), value=view, description="show", **short)
         self.time = W.IntSlider(0, 0, 200, description="time", readout=False, **slider)
         self.play = W.Play(value=0, min=0, max=200, interval=60, description="play the pass")
         W.jslink((self.play, "value"), (self.time, "value"))
-        self.f1_label = W.HTML(layout=W.Layout(margin="0 24px 0 0"))
+        self.f1_label = W.HTML()
         self.f2_label = W.HTML()
         self.time_label = W.HTML()
         self.legend = W.HTML()
+        self.scene_legend = W.HTML(scene_legend_html(self.case))
         self.plot = W.Image(format="png", layout=W.Layout(width="100%"))
-        btn = dict(layout=W.Layout(width="auto"))
+        btn = dict(layout=W.Layout(width="auto", min_width="70px"))
         self.reset_button = W.Button(description="reset", icon="refresh", **btn)
         self.undo_button = W.Button(description="undo", icon="undo", **btn)
-        self.file = W.Text(str(Path(workdir) / "trajectory.csv"), description="file",
-                           layout=W.Layout(width="98%"))
+        self.file = W.Text(str(workdir / "trajectory.csv"), description="file",
+                           style={"description_width": "40px"}, layout=W.Layout(width="100%"))
         self.load_button = W.Button(description="load", icon="folder-open", **btn)
         self.export_button = W.Button(description="export", icon="save", **btn)
         self.generations = W.BoundedIntText(5, min=1, max=500, description="generations",
-                                            layout=W.Layout(width="180px"))
+                                            style={"description_width": "80px"},
+                                            layout=W.Layout(width="150px"))
         self.optimize_button = W.Button(description="run NSGA-II", icon="play", **btn)
-        self.progress = W.Output()
+        self.progress = W.Output(layout=W.Layout(width="100%", overflow="hidden"))
         self.solutions = W.Dropdown(options=[], description="solution",
-                                    layout=W.Layout(width="98%"))
+                                    style={"description_width": "60px"},
+                                    layout=W.Layout(flex="1 1 auto", width="auto"))
         self.adopt_button = W.Button(description="adopt", icon="check", disabled=True, **btn)
-        self.status = W.HTML()
-        self.view_html = W.HTML(self.viewer.iframe_html(520))
+        self.status = W.HTML(layout=W.Layout(width="100%", overflow_wrap="anywhere"))
+        self.view_html = W.HTML(self.viewer.iframe_html(VIEW_HEIGHT_PX),
+                                layout=W.Layout(width="100%"))
 
+    def _wire(self) -> None:
+        """Connect the widgets to the callbacks."""
         self.point.observe(self._on_point, "value")
         for name, w in (("height", self.height), ("speed", self.speed),
                         ("confidence", self.confidence)):
@@ -140,34 +168,31 @@ class TrajectoryEditor:
         self.paint.observe(self._on_paint, "value")
         self.view.observe(self._on_view, "value")
         self.time.observe(self._on_time, "value")
-        self.reset_button.on_click(self._on_button)
-        self.undo_button.on_click(self._on_button)
-        self.load_button.on_click(self._on_button)
-        self.export_button.on_click(self._on_button)
-        self.optimize_button.on_click(self._on_button)
-        self.adopt_button.on_click(self._on_button)
+        for b in (self.reset_button, self.undo_button, self.load_button, self.export_button,
+                  self.optimize_button, self.adopt_button):
+            b.on_click(self._on_button)
 
+    def _layout(self):
+        """The panel: the 3D view with its legend (left, flexible), the controls (right,
+        fixed width); about 1,000 px wide in all, so it fits a 1,500 px JupyterLab window
+        beside the file browser without scrolling sideways."""
+        import ipywidgets as W
+
+        row = dict(layout=W.Layout(width="100%", flex_flow="row wrap", align_items="center"))
         controls = W.VBox([
-            W.HTML(f"<b>{case.name}</b>: {k} control points"),
-            W.HBox([self.f1_label, self.f2_label]), self.plot,
+            W.HTML(f"<b>{self.case.name}</b>: {self.case.n_control} control points"),
+            self.f1_label, self.f2_label, self.plot,
             self.point, self.height, self.speed, self.confidence, self.paint,
-            self.view, self.legend, W.HBox([self.play, self.time_label]), self.time,
+            self.view, self.legend, W.HBox([self.play, self.time_label], **row), self.time,
             W.HBox([self.reset_button, self.undo_button, self.load_button,
-                    self.export_button]), self.file,
-            W.HBox([self.generations, self.optimize_button]), self.progress,
-            W.HBox([self.solutions, self.adopt_button]), self.status,
-        ], layout=W.Layout(width="430px"))
-        self.view_html.layout = W.Layout(width="100%")
-        self.widget = W.HBox([W.Box([self.view_html], layout=W.Layout(
-            flex="1 1 auto", min_width="520px")), controls], layout=W.Layout(width="100%"))
-        self._figure = None
-        self._plot_call = None
-        self._plot_time = 0.0
-        self._closed = False
-        self.evaluation: Evaluation | None = None
-        # The update runs once now, then from the observe callbacks.
-        self._sync_sliders()
-        self.refresh(create=True)
+                    self.export_button], **row), self.file,
+            W.HBox([self.generations, self.optimize_button], **row), self.progress,
+            W.HBox([self.solutions, self.adopt_button], **row), self.status,
+        ], layout=W.Layout(width=f"{CONTROLS_WIDTH_PX}px", min_width=f"{CONTROLS_WIDTH_PX}px",
+                           overflow="hidden"))
+        view = W.VBox([self.view_html, self.scene_legend], layout=W.Layout(
+            flex="1 1 auto", min_width="420px", width="auto"))
+        return W.HBox([view, controls], layout=W.Layout(width="100%", overflow="hidden"))
 
     # -- what the callbacks do -----------------------------------------------------------
     @property
@@ -210,7 +235,9 @@ class TrajectoryEditor:
         if self._syncing:
             return
         self.history.push(EditState(self.state.x, change["new"]))
-        self.refresh()
+        self.progress.clear_output()
+        with self.progress:  # a new paint tabulates its colors: the bar shows in the panel
+            self.refresh()
 
     @_callback
     def _on_view(self, change) -> None:
@@ -249,8 +276,10 @@ class TrajectoryEditor:
         draw_scene(self.viewer, self.case, ev, self.view.value, selected=self.point.value - 1,
                    fraction=self.time.value / self.time.max, create=create)
         self.f_history.append((ev.f1, ev.f2_s))
-        self.f1_label.value = f"f1 color RMSE: <b>{ev.f1:.4f}</b>"
-        self.f2_label.value = f"f2 spray time: <b>{ev.f2_s:.2f} s</b>"
+        self.f1_label.value = (
+            f"f1 color RMSE to the target: <b>{ev.f1:.4f}</b> <small>(RGB in 0..1, Eq. 26; "
+            f"0 = the target, unpainted part {self.f1_unpainted:.4f})</small>")
+        self.f2_label.value = (f"f2 spray time (gun on): <b>{ev.f2_s:.2f} s</b>")
         self.undo_button.disabled = not self.history.can_undo
         self._show_time()
         self._show_legend()
@@ -301,7 +330,7 @@ class TrajectoryEditor:
         lut = heat(np.linspace(0, 1, 8), 1.0, HEAT_MAPS[view])
         stops = ",".join(f"rgb({r * 255:.0f},{g * 255:.0f},{b * 255:.0f})" for r, g, b in lut)
         hi = (f"{self.case.error_scale:.2f} (RGB distance)" if view == "error"
-              else f"{self.case.thickness_scale_um:.0f} um")
+              else f"{self.case.thickness_scale_um:.0f} µm")
         self.legend.value = (f'<div style="display:flex;gap:6px;align-items:center">0'
                              f'<div style="width:160px;height:10px;background:linear-gradient('
                              f'90deg,{stops})"></div>{hi}</div>')
@@ -389,6 +418,22 @@ class TrajectoryEditor:
         display(self.widget)
 
 
+def scene_legend_html(case: EditorCase) -> str:
+    """What the 3D view's colors and the scale bar mean (HTML, under the view)."""
+    def swatch(rgb, label: str, round_: bool = False) -> str:
+        css = "rgb({:.0f},{:.0f},{:.0f})".format(*(255 * np.asarray(rgb)))
+        shape = "border-radius:50%;width:10px;height:10px" if round_ else "width:18px;height:4px"
+        return (f'<span style="display:inline-flex;align-items:center;gap:4px;'
+                f'margin-right:12px"><span style="display:inline-block;background:{css};'
+                f'{shape}"></span>{label}</span>')
+    return ('<div style="font-size:12px;line-height:1.8">'
+            + swatch(ON_RGB, "path, gun on") + swatch(OFF_RGB, "path, gun off")
+            + swatch(KNOT_RGB, "control point", True)
+            + swatch(SELECTED_RGB, "control point being edited", True)
+            + swatch((0.1, 0.1, 0.1), f"scale bar {SCALE_BAR_M * 1e3:.0f} mm")
+            + "<br>seen from the camera's side; drag to orbit, scroll to zoom</div>")
+
+
 def _close_tree(widget) -> None:
     """Close a widget and its descendants (``Widget.close_all`` would close every widget of
     the kernel)."""
@@ -399,8 +444,8 @@ def _close_tree(widget) -> None:
 
 def _history_figure():
     from matplotlib.figure import Figure
-    fig = Figure(figsize=(4.2, 1.9), dpi=90)
-    fig.subplots_adjust(left=0.17, right=0.83, bottom=0.24, top=0.87)  # fixed: layout is slow
+    fig = Figure(figsize=(4.6, 2.1), dpi=90)
+    fig.subplots_adjust(left=0.17, right=0.83, bottom=0.22, top=0.86)  # fixed: layout is slow
     ax = fig.add_subplot()
     ax2 = ax.twinx()
     (l1,) = ax.plot([], [], "o-", color="tab:red", ms=3, label="f1")
@@ -412,6 +457,7 @@ def _history_figure():
     ax2.set_ylabel("f2 spray time (s)", color="tab:blue")
     ax.set_title("objectives while editing", fontsize=9)
     for a in (ax, ax2):
+        a.ticklabel_format(axis="y", useOffset=False)  # plain values, no "1e-8+7.3788e-1"
         a.tick_params(labelsize=7)
         a.yaxis.label.set_size(8)
     ax.xaxis.label.set_size(8)

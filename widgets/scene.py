@@ -18,6 +18,14 @@ ON_RGB = (1.0, 0.45, 0.0)       # gun-on spans of the path
 OFF_RGB = (0.55, 0.55, 0.6)     # gun-off spans
 KNOT_RGB = (0.1, 0.3, 0.9)      # control points
 SELECTED_RGB = (0.0, 0.85, 0.3)  # the control point the sliders edit
+SCALE_RGB = (0.1, 0.1, 0.1)     # the scale bar
+POINT_SCALE = 2.0               # workpiece points drawn this many times _point_size_m: the
+                                # cloud then reads as a closed surface, its paint visible
+SCALE_BAR_M = 0.02              # its length
+#: Where the editor's camera looks from (meshcat world, z up; -y is the capturing camera's
+#: side): nearly square to the painted face, a little from the right and above, so the path
+#: between camera and part separates from it.
+VIEW_DIR = (0.15, -1.0, 0.35)
 
 
 def _lut(name: str) -> np.ndarray:
@@ -63,7 +71,7 @@ def draw_workpiece(viewer, case: EditorCase, ev: Evaluation, view: str) -> None:
     if case.faces is not None:
         viewer.mesh("workpiece", pts, case.faces, colors)
     else:
-        viewer.points("workpiece", pts, colors, size_m=_point_size_m(case))
+        viewer.points("workpiece", pts, colors, size_m=POINT_SCALE * _point_size_m(case))
 
 
 def _point_size_m(case: EditorCase) -> float:
@@ -117,7 +125,7 @@ def draw_gun(viewer, case: EditorCase, ev: Evaluation, fraction: float, *,
     gun = case.gun
     if create:
         # Unit length; the pose's scale stretches it to the current nozzle height.
-        viewer.cone("gun", length_m=1.0, radius_m=gun.tan_half_angle)
+        viewer.cone("gun", length_m=1.0, radius_m=gun.tan_half_angle, opacity=0.2)
     move_gun(viewer, case, ev, fraction)
     h = _height_at(case, traj)
     idx = np.unique(np.linspace(0, len(traj) - 1, min(len(traj), max_frames)).astype(int))
@@ -130,12 +138,36 @@ def _height_at(case: EditorCase, traj) -> np.ndarray:
     return np.einsum("ij,ij->i", traj.position_m - r.anchor_m, r.normal)
 
 
+def draw_scale_bar(viewer, case: EditorCase) -> None:
+    """A :data:`SCALE_BAR_M` bar along camera x just below the workpiece (camera y is down),
+    at its mean depth."""
+    pts = case.objective.points_m
+    y = pts[:, 1].max() + 0.1 * np.ptp(pts[:, 1]) + 0.003
+    x0 = pts[:, 0].min()
+    z = float(np.median(pts[:, 2]))
+    ends = np.array([[x0, y, z], [x0 + SCALE_BAR_M, y, z]])
+    ticks = np.array([[[x, y - 0.002, z], [x, y + 0.002, z]] for x in ends[:, 0]])
+    starts = np.vstack([ends[:1], ticks[:, 0]])
+    stops = np.vstack([ends[1:], ticks[:, 1]])
+    viewer.segments("scale_bar", starts, stops, np.tile(np.float32(SCALE_RGB), (3, 1)))
+
+
+def frame_on_workpiece(viewer, case: EditorCase) -> None:
+    """Aim the camera at the workpiece from the capturing camera's side (:data:`VIEW_DIR`)
+    with a 30 deg field of view, from where the part fills about two thirds of the view's
+    width; the path may run out of it."""
+    viewer.frame(case.objective.points_m, view_dir=VIEW_DIR, distance_factor=2.3, fov_deg=30.0)
+
+
 def draw_scene(viewer, case: EditorCase, ev: Evaluation, view: str, *,
                selected: int | None = None, fraction: float = 0.0,
                create: bool = False) -> None:
-    """Everything: workpiece, path, control points, gun. ``create`` also frames the camera."""
+    """Everything: workpiece, path, control points, gun. ``create`` also frames the camera,
+    sets a neutral background and draws the scale bar."""
     if create:
-        viewer.frame(np.vstack([case.objective.points_m, ev.motion.position_m]))
+        frame_on_workpiece(viewer, case)
+        viewer.background()
+        draw_scale_bar(viewer, case)
     draw_workpiece(viewer, case, ev, view)
     draw_path(viewer, case, ev, selected)
     draw_gun(viewer, case, ev, fraction, create=create)

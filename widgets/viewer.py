@@ -304,7 +304,7 @@ class Viewer:
 
     # -- framing -----------------------------------------------------------------------------
     def frame(self, points_m, *, view_dir=(0.8, -1.0, 0.6),
-              distance_factor: float = 1.2) -> None:
+              distance_factor: float = 1.2, fov_deg: float | None = None) -> None:
         """Centre the scene on ``points_m`` and aim the orbit camera at them.
 
         Args:
@@ -314,6 +314,9 @@ class Viewer:
                 (z up; -y is toward the capturing camera, so the default looks at the painted
                 face obliquely, from the right and above).
             distance_factor: camera distance as a multiple of the points' extent.
+            fov_deg: the camera's vertical field of view (meshcat's default 75 deg); a narrower
+                one from farther away frames the same with less perspective, so that what
+                lies between the camera and the points (a nozzle path) is not blown up.
         """
         p = np.asarray(points_m, dtype=float)
         centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
@@ -327,6 +330,15 @@ class Viewer:
         # (x, z, -y) there.
         cam = self._vis["/Cameras/default/rotated/<object>"]
         cam.set_property("position", [float(d[0]), float(d[2]), float(-d[1])])
+        if fov_deg is not None:  # the viewer updates the projection on every render
+            cam.set_property("fov", float(fov_deg))
+
+    def background(self, top_rgb=(0.74, 0.75, 0.76), bottom_rgb=(0.56, 0.57, 0.58)) -> None:
+        """A neutral grey background (meshcat's default is a sky-blue gradient), dark enough
+        that a white part stands out and light enough for dark paint."""
+        bg = self._vis["/Background"]
+        bg.set_property("top_color", [float(c) for c in top_rgb])
+        bg.set_property("bottom_color", [float(c) for c in bottom_rgb])
 
     # -- scene objects -----------------------------------------------------------------------
     def points(self, path: str, points_m, colors, *, size_m: float = 0.002) -> None:

@@ -19,7 +19,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -208,12 +207,12 @@ def profile(surf: Surface, section: Section, coef: np.ndarray, *, bin_m: float |
         surf: the capture's :class:`Surface`.
         section: the band.
         coef: the linear baseline (:func:`fit_linear`).
-        bin_m: bin length along the line, m; None: half the band width.
+        bin_m: bin length along the line, m; None: :func:`default_bin_m`.
     """
     from spcp.metrics import rmse
 
     pts = surf.capture.post.points_m
-    idx, centres = section_bins(pts, section, bin_m or section.width_m / 2)
+    idx, centres = section_bins(pts, section, bin_m or default_bin_m(pts, section.width_m))
     if not (idx >= 0).any():
         raise InputError("section", "no point of the capture lies in the band")
     n = len(centres)
@@ -229,9 +228,23 @@ def profile(surf: Surface, section: Section, coef: np.ndarray, *, bin_m: float |
                    true_t, rmse(pred[ok], actual[ok]), rmse(linb[ok], actual[ok]))
 
 
+def default_bin_m(points_m: np.ndarray, width_m: float) -> float:
+    """Bin length along a section: half the band width, but long enough that a bin of the
+    band holds about two points on average (a narrow band on a sparse cloud would otherwise
+    leave most bins empty and the curves as scattered dots)."""
+    spacing = render.point_spacing_m(points_m)
+    return float(max(width_m / 2, 2.0 * spacing ** 2 / width_m))
+
+
+def _curve(ax, s_mm: np.ndarray, y: np.ndarray, style: str = "-", **kw) -> None:
+    """A binned curve: lines between neighbouring bins, a gap where a bin is empty (NaN), and
+    a dot on each bin so that one standing alone still shows."""
+    ax.plot(s_mm, y, style, marker="o", ms=2.5, **kw)
+
+
 def _rgb_axes(ax, prof: Profile, rgb: np.ndarray, title: str, painted: np.ndarray) -> None:
     for c, ch in enumerate(CHANNELS):
-        ax.plot(prof.s_mm, rgb[:, c], color=_LINE[ch], label=ch.upper())
+        _curve(ax, prof.s_mm, rgb[:, c], color=_LINE[ch], label=ch.upper())
     _shade_painted(ax, prof.s_mm, painted)
     ax.set_ylim(-0.02, 1.02)
     ax.set_xlabel("distance along section (mm)")
@@ -256,11 +269,12 @@ def plot(surf: Surface, section: Section, prof: Profile):
     fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
     (a, b, c), (d, e, f) = axes
     _rgb_axes(a, prof, prof.actual_rgb, "(a) actual painted color", painted)
-    b.plot(prof.s_mm, prof.thickness_um, color="k", label="simulated (nominal gun, Eq. 5-6)")
+    _curve(b, prof.s_mm, prof.thickness_um, color="k", label="simulated (nominal gun, Eq. 5-6)")
     if prof.true_thickness_um is not None:
-        b.plot(prof.s_mm, prof.true_thickness_um, "k--", label="true (booth truth.npz)")
+        _curve(b, prof.s_mm, prof.true_thickness_um, "--", color="0.4",
+               label="true (booth truth.npz)")
     b.set_xlabel("distance along section (mm)")
-    b.set_ylabel("film thickness (um)")
+    b.set_ylabel("film thickness (µm)")
     b.set_title("(b) film thickness")
     b.legend(loc="best", fontsize="small")
     _rgb_axes(c, prof, prof.predicted_rgb,
@@ -283,7 +297,10 @@ def plot(surf: Surface, section: Section, prof: Profile):
     f.set_ylabel("color source (categorical)")
     f.set_title("(f) the three colors along the section")
     fig.suptitle(f"Fig. 11: cross-section of capture {cap.meta.id} ({cap.meta.paint} paint on "
-                 f"{cap.meta.base} base), band {section.width_m * 1e3:.1f} mm wide")
+                 f"{cap.meta.base} base), band {section.width_m * 1e3:.1f} mm wide, "
+                 f"{int((prof.count > 0).sum())} of {len(prof.count)} bins of "
+                 f"{np.diff(prof.s_mm).mean() if len(prof.s_mm) > 1 else 0:.1f} mm hold points "
+                 "(gaps: no point in the band)")
     return fig
 
 
@@ -311,7 +328,7 @@ def fig11(capture: Capture | str | os.PathLike, model, dataset, *,
         section: the band; None: :func:`default_section` through the spot.
         pair_ids: capture ids of the same base/paint pair to fit the linear baseline on
             (None: this capture only).
-        bin_m: bin length along the section, m (None: half the band width).
+        bin_m: bin length along the section, m (None: :func:`default_bin_m`).
     Returns:
         (figure, info): the Figure and a dict with the section and both RMSEs.
     """
