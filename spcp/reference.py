@@ -8,7 +8,7 @@ so that what they draw is qualitatively right.
 The model is an ordinary model folder (``model.json`` + ``weights.safetensors``; no pickle),
 trained on booth captures of groups A and B and the lure (:data:`CAPTURES`, :data:`POINTS`
 points each, coverage calibrated as the group datasets of ``spcp reproduce`` are), with the
-same seed every time. Regenerate it after a change to the booth, the models or their file
+same seed every time (:data:`SEED`, another than the notebooks'). Regenerate it after a change to the booth, the models or their file
 format with one command (a few minutes on two cores)::
 
     python -m spcp.reference            # rewrites spcp/reference_model/
@@ -35,7 +35,9 @@ CAPTURES: dict[str, tuple[str, ...] | None] = {"A": None, "B": ("2-1", "2-4"), "
 #: points per capture
 POINTS = {"A": 4000, "B": 4000, "lure": 8000}
 EPOCHS = 40
-SEED = 0
+#: the booth's seed: not the notebooks' and ``spcp reproduce``'s 0, so the sprays (flow and pose
+#: errors) and sensor noise the notebooks show in fast mode are ones this model never saw
+SEED = 1
 
 
 def reference_model():

@@ -21,8 +21,15 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("[0-
 #: What no output may contain: library banners, INFO logs, a traceback printed to a stream.
 NOISE = re.compile(r"Jupyter environment detected|WebVisualizer|\[Open3D (INFO|WARNING)\]|WebRTC"
                    r"|^\s*(\[\s*)?INFO\b|\bINFO:|Traceback \(most recent call last\)", re.M)
-#: A number printed with more than 4 decimals (e.g. pandas' default 0.123457).
-UNROUNDED = re.compile(r"(?<![\w.])-?\d+\.\d{5,}(?![\de])")
+#: A decimal number in a table (scientific notation is left alone).
+NUMBER = re.compile(r"(?<![\w.])-?(\d+)\.(\d+)(?![\de])")
+
+
+def unrounded(text: str) -> list[str]:
+    """Numbers with more than 4 decimals and more than 4 significant digits (pandas' default
+    0.123457 or 12.345678; a rounded 0.1235 or a learning rate 0.008329 pass)."""
+    return [m.group(0) for m in NUMBER.finditer(text)
+            if len(m.group(2)) > 4 and len((m.group(1) + m.group(2)).lstrip("0")) > 4]
 #: Code that a harness appends after Run All (the notebook itself leaves its widgets open).
 TEARDOWN = {"09_trajectory_editor": "editor.close()"}
 
@@ -97,7 +104,7 @@ def output_problems(nb) -> list[str]:
                     line = text[max(0, m.start() - 60):m.end() + 60].strip()
                     problems.append(f"code cell {i}: {kind} holds {m.group(0)!r}: {line!r}")
                 if kind == "text/html" and "<table" in text:
-                    bad = UNROUNDED.findall(re.sub(r"<[^>]+>", " ", text))
+                    bad = unrounded(re.sub(r"<[^>]+>", " ", text))
                     if bad:
                         problems.append(f"code cell {i}: table with unrounded numbers {bad[:3]}")
     return problems
@@ -116,7 +123,7 @@ def test_noise_pattern(text: str, bad: bool) -> None:
 
 
 def test_output_checks_catch_unrounded_tables_and_missing_fast_note() -> None:
-    table = "<table><tr><td>0.123457</td><td>1.5e-05</td></tr></table>"
+    table = "<table><tr><td>0.123457</td><td>1.5e-05</td><td>0.008329</td></tr></table>"
     nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("x")])
     nb.cells[0].outputs = [nbformat.v4.new_output("execute_result", {"text/html": table})]
     problems = output_problems(nb)

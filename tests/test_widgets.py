@@ -497,3 +497,47 @@ def test_close_stops_the_editors_own_server(plate_case) -> None:
     assert other.comm is not None  # and only its own
     other.close()
     ed.close()  # twice is fine
+
+
+# --------------------------------------------------------------------------------------------
+# What a person sees: framing, background, scale, legend, labels, plot
+# --------------------------------------------------------------------------------------------
+def test_first_draw_frames_the_workpiece_on_a_neutral_background_with_a_scale(plate_case):
+    from widgets.scene import SCALE_BAR_M, VIEW_DIR
+
+    v = V.Viewer(V.RecordingWindow())
+    ev = plate_case.evaluate(plate_case.initial_state())
+    n0 = len(v.window.commands)
+    draw_scene(v, plate_case, ev, "predicted", create=True)
+    cmds = v.window.commands[n0:]
+    props = {(c["path"], c["property"]): c["value"] for c in cmds
+             if c["type"] == "set_property"}
+    top = props[("/Background", "top_color")]
+    assert max(top) - min(top) < 0.05 and 0.3 < top[0] < 0.9     # grey, not the blue sky
+    assert props[("/Cameras/default/rotated/<object>", "fov")] == 30.0
+    cam = np.array(props[("/Cameras/default/rotated/<object>", "position")])
+    # meshcat's rotated frame (x, y, z) = world (x, z, -y): the camera sits on the -y side
+    # (toward the capturing camera), mostly square to the part
+    world = np.array([cam[0], -cam[2], cam[1]])
+    assert world[1] < 0 and abs(world[1]) > np.abs(world[[0, 2]]).max()
+    extent = np.ptp(plate_case.objective.points_m, axis=0).max()
+    assert 1.5 * extent < np.linalg.norm(cam) < 4 * extent
+    bar = next(c for c in cmds if c["type"] == "set_object"
+               and c["path"].startswith("/meshcat/spcp/scale_bar"))
+    pos = np.frombuffer(bar["object"]["geometries"][0]["data"]["attributes"]["position"]
+                        ["array"].data, dtype=np.float32).reshape(-1, 3)
+    assert np.linalg.norm(pos[1] - pos[0]) == pytest.approx(SCALE_BAR_M, rel=1e-5)
+    assert len(VIEW_DIR) == 3
+
+
+def test_panel_legend_labels_and_plot(editor) -> None:
+    legend = editor.scene_legend.value
+    for words in ("gun on", "gun off", "control point", "being edited", "20 mm"):
+        assert words in legend
+    assert "RGB in 0..1" in editor.f1_label.value and "unpainted part" in editor.f1_label.value
+    assert " s</b>" in editor.f2_label.value
+    fig, ax, ax2, *_ = editor._figure_cache()
+    for a in (ax, ax2):
+        assert a.yaxis.get_major_formatter().get_useOffset() is False
+    from widgets.scene import VIEWS
+    assert list(editor.view.options) == list(VIEWS)     # a dropdown: no cut button labels
