@@ -90,7 +90,7 @@ def lab(tmp_path: Path):
 
 
 @contextlib.contextmanager
-def serve_lab(tmp_path: Path, notebook: Path):
+def serve_lab(tmp_path: Path, notebook: Path, *, mpl_backend: str = "Agg"):
     """JupyterLab on loopback serving a copy of ``notebook``; yields (url, server log)."""
     root = tmp_path / "notebooks"
     root.mkdir()
@@ -104,7 +104,7 @@ def serve_lab(tmp_path: Path, notebook: Path):
                JUPYTER_RUNTIME_DIR=str(tmp_path / "jupyter-runtime"),
                JUPYTERLAB_SETTINGS_DIR=str(settings),
                JUPYTERLAB_WORKSPACES_DIR=str(tmp_path / "lab-workspaces"),
-               SPCP_FAST="1", SPCP_WORKDIR=str(tmp_path / "work"), MPLBACKEND="Agg",
+               SPCP_FAST="1", SPCP_WORKDIR=str(tmp_path / "work"), MPLBACKEND=mpl_backend,
                OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     log = tmp_path / "jupyterlab.log"
     args = [sys.executable, "-m", "jupyterlab", "--no-browser", "--ServerApp.ip=127.0.0.1",
