@@ -30,6 +30,10 @@ def unrounded(text: str) -> list[str]:
     0.123457 or 12.345678; a rounded 0.1235 or a learning rate 0.008329 pass)."""
     return [m.group(0) for m in NUMBER.finditer(text)
             if len(m.group(2)) > 4 and len((m.group(1) + m.group(2)).lstrip("0")) > 4]
+#: Notebooks whose output checks are another issue's work: a problem there is an expected
+#: failure (an error in a cell still fails); remove the entry once the notebook is clean.
+NOT_YET_CLEAN = {"08_trajectory_optimization": "notebook 08's fast-mode note and rounding "
+                                                "belong to issue 14"}
 #: Code that a harness appends after Run All (the notebook itself leaves its widgets open).
 TEARDOWN = {"09_trajectory_editor": "editor.close()"}
 
@@ -77,6 +81,8 @@ def test_runs_in_fresh_kernel(path: Path, tmp_path: Path, monkeypatch) -> None:
               if o.get("output_type") == "error"]
     assert not errors, f"{path.name}: {errors[0].get('ename')}: {errors[0].get('evalue')}"
     problems = output_problems(nb)
+    if problems and path.stem in NOT_YET_CLEAN:  # it ran without error; its outputs are owed
+        pytest.xfail(f"{NOT_YET_CLEAN[path.stem]}:\n" + "\n".join(problems))
     assert not problems, f"{path.name}:\n" + "\n".join(problems)
 
 

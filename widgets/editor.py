@@ -155,7 +155,7 @@ class TrajectoryEditor:
                                     style={"description_width": "60px"},
                                     layout=W.Layout(flex="1 1 auto", width="auto"))
         self.adopt_button = W.Button(description="adopt", icon="check", disabled=True, **btn)
-        self.status = W.HTML(layout=W.Layout(width="100%", overflow_wrap="anywhere"))
+        self.status = W.HTML(layout=W.Layout(width="100%"))
         self.view_html = W.HTML(self.viewer.iframe_html(VIEW_HEIGHT_PX),
                                 layout=W.Layout(width="100%"))
 
@@ -343,7 +343,8 @@ class TrajectoryEditor:
     # -- buttons -------------------------------------------------------------------------
     def _report(self, message: str, error: bool = False) -> None:
         color = "#b00020" if error else "#1b5e20"
-        self.status.value = f'<span style="color:{color}">{message}</span>'
+        self.status.value = (f'<div style="color:{color};overflow-wrap:anywhere;'
+                             f'line-height:1.3">{message}</div>')
 
     @_locked
     def export(self, target: str | os.PathLike) -> Path | None:
