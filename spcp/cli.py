@@ -38,7 +38,6 @@ if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "spcp":  # run as 
 import argparse  # noqa: E402
 import importlib  # noqa: E402
 
-from spcp import progress  # noqa: E402
 from spcp.errors import InputError  # noqa: E402
 
 #: subcommand name -> (module under spcp.commands, one-line help)
@@ -55,22 +54,35 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
-def _commands() -> dict[str, ModuleType]:
-    """Every subcommand's module; a missing or broken one is an error, not a skipped command."""
-    return {name: importlib.import_module(f"spcp.commands.{mod}")
-            for name, (mod, _) in COMMANDS.items()}
+def _command_in(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv``: its first argument that is not an option."""
+    for arg in argv:
+        if not arg.startswith("-"):
+            return arg if arg in COMMANDS else None
+    return None
 
 
-def build_parser() -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
+def build_parser(argv: list[str] | None = None
+                 ) -> tuple[argparse.ArgumentParser, dict[str, ModuleType]]:
+    """The parser, with the arguments of the subcommand named in ``argv`` only.
+
+    Only that subcommand's module is imported (each imports torch, open3d, matplotlib, pandas
+    or dask where it needs them), so ``spcp --help`` and every command start fast. With
+    ``argv=None`` every subcommand's module is imported and gets its arguments. A missing or
+    broken command module is an error, never a skipped command.
+    """
     parser = argparse.ArgumentParser(
         prog="spcp",
         description="SPCP workbench: spray-painting color prediction and trajectory optimization.",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    mods = _commands()
-    for name, mod in mods.items():
+    chosen = None if argv is None else _command_in(argv)
+    mods: dict[str, ModuleType] = {}
+    for name, (mod, _) in COMMANDS.items():
         p = sub.add_parser(name, help=COMMANDS[name][1], description=COMMANDS[name][1])
-        mod.add_arguments(p)
+        if argv is None or name == chosen:
+            mods[name] = importlib.import_module(f"spcp.commands.{mod}")
+            mods[name].add_arguments(p)
     return parser, mods
 
 
@@ -92,13 +104,16 @@ def main(argv: list[str] | None = None) -> int:
     global _IN_MAIN
     _IN_MAIN = True
     name = "spcp"
+    argv = sys.argv[1:] if argv is None else list(argv)
     try:
-        parser, mods = build_parser()
+        parser, mods = build_parser(argv)
         args = parser.parse_args(argv)
         if not args.command:
             parser.print_help()
             return 2
         name = f"spcp {args.command}"
+        from spcp import progress  # tqdm: not needed for --help
+
         progress.set_enabled(sys.stderr.isatty())
         rc = mods[args.command].run(args)
     except InputError as e:

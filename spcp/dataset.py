@@ -17,9 +17,9 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
 
 from spcp.capture import Capture, estimate_normals
 from spcp.coverage import STEP_M, calibrate_coverage, nearest_pre_index, shift_trajectory
@@ -30,6 +30,9 @@ from spcp.palette import Palette, load_palette
 from spcp.progress import pbar
 from spcp.schema import SPLITS, Normalization
 from spcp.trajectory import Trajectory, discretize
+
+if TYPE_CHECKING:  # pandas is imported where a DataFrame is made or read: `spcp simulate`
+    import pandas as pd  # and the other commands that need no table start faster
 
 FORMAT = "spcp-dataset/1"
 COLUMNS = ["capture", "x", "y", "z", "base_r", "base_g", "base_b", "thickness_um",
@@ -169,6 +172,8 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
     Raises:
         InputError: duplicate capture ids, a spray that misses its cloud, calibration failure.
     """
+    import pandas as pd
+
     palette = palette or load_palette()
     if not captures:
         raise InputError(None, "no captures given")

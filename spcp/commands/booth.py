@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import argparse
 
-from spcp.booth.generate import DEFAULT_POINTS, write_group
-from spcp.booth.protocols import GROUPS
+#: ``spcp.booth.protocols.GROUPS`` and ``spcp.booth.generate.DEFAULT_POINTS``, repeated here so
+#: that building the parser does not import the booth (colour-science, scipy, pandas);
+#: tests/test_cli_imports.py checks that they agree.
+GROUPS = ("A", "B", "lure")
+DEFAULT_POINTS = {"A": 6000, "B": 6000, "lure": 8000}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -27,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp.booth.generate import write_group
     from spcp.validate import outside_captures
 
     outside_captures(args.out)

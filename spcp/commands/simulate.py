@@ -9,8 +9,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
 from spcp.validate import finite_array
@@ -48,6 +46,8 @@ def check_output(out: Path, captures: list[Path]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from spcp.capture import load_capture
     from spcp.dataset import capture_thickness_um
     from spcp.palette import load_palette
