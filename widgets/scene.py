@@ -143,7 +143,7 @@ def draw_scale_bar(viewer, case: EditorCase) -> None:
     ticks = np.array([[[x, y - 0.002, z], [x, y + 0.002, z]] for x in ends[:, 0]])
     starts = np.vstack([ends[:1], ticks[:, 0]])
     stops = np.vstack([ends[1:], ticks[:, 1]])
-    viewer.segments("scale_bar", starts, stops, np.tile(np.float32(SCALE_RGB), (3, 1)))
+    viewer.segments("scale_bar", starts, stops, np.tile(np.asarray(SCALE_RGB, np.float32), (3, 1)))
 
 
 def frame_on_workpiece(viewer, case: EditorCase) -> None:
