@@ -42,8 +42,8 @@ _COEF_BYTES = 512 * 2 ** 20
 #: fine grid (points, quadratically spaced) and representative bases for node placement
 _FINE = 1001
 _REPRESENTATIVES = 16
-#: the second node, as a share of the table's span: 0 is the bare base, any film from here
-#: on is the model's (``predict_painted`` switches from base to model at 0)
+#: the second node, as a share of the table's span (``predict_painted`` is continuous from the
+#: bare base at 0, linear up to the model's thin-film scale, so this node costs nothing)
 _FIRST_FILM = 1e-9
 
 

@@ -29,6 +29,12 @@ FORMAT = "spcp-model/1"
 WEIGHTS = "weights.safetensors"
 META = "model.json"
 
+#: Thin-film scale, um: below it ``predict_painted`` blends linearly from the base (t = 0) to
+#: the model (t = s). 0.5 um keeps any color within 0.035 of the base at 10 nm and 0.0035 at
+#: 1 nm (RGB distances are at most sqrt(3)), while films of a micron and more, where the
+#: datasets' rows are, get the model's own color.
+THIN_FILM_UM = 0.5
+
 #: kind -> class, filled by ``register``
 REGISTRY: dict[str, type["ColorModel"]] = {}
 
@@ -130,6 +136,16 @@ class ColorModel:
                         paint_class: int | np.ndarray) -> np.ndarray:
         """Painted color of points from their base color, raw film thickness and paint.
 
+        Physically consistent in the film thickness for every model kind: continuous in t,
+        the base itself at t = 0 and a limit at large t. Below the thin-film scale
+        ``s = thin_film_um()`` the color is blended linearly from the base (t = 0) to the
+        model's own prediction (:func:`thin_film_weight`), as Kubelka-Munk's color moves
+        linearly away from the base for X -> 0; at and above ``s`` it is the model's (whose
+        thickness input is clipped to the training range, so it saturates there). A film of
+        nanometres therefore leaves the base visible whatever the regressor learned at its
+        thinnest training rows (issue 14: a 10 nm film predicted fully red let the optimizer
+        spray whiskers).
+
         Args:
             base_rgb: (N, 3) unpainted color in [0, 1].
             thickness_um: (N,) simulated film thickness, um. Points with thickness <= 0 are
@@ -148,8 +164,15 @@ class ColorModel:
         wet = t > 0
         if wet.any():
             X = features(base[wet], self.thickness_norm(t[wet]), cls[wet], self.n_classes)
-            out[wet] = self.predict(X)
+            w = thin_film_weight(t[wet], self.thin_film_um())[:, None]
+            out[wet] = base[wet] + w * (self.predict(X) - base[wet])
         return out
+
+    def thin_film_um(self) -> float:
+        """The thin-film scale s, um: :data:`THIN_FILM_UM`, or the dataset's thinnest film
+        when that is thicker (below it the model saw no data)."""
+        t_min = 0.0 if self.normalization is None else float(self.normalization.thickness_min_um)
+        return max(THIN_FILM_UM, t_min)
 
     # -- per-kind hooks -----------------------------------------------------------------
     def _predict(self, X: np.ndarray) -> np.ndarray:
@@ -170,6 +193,12 @@ class ColorModel:
             raise ValueError(f"{self.name}: expected features (N, {self.n_features}), "
                              f"got {X.shape}")
         return X
+
+
+def thin_film_weight(thickness_um: np.ndarray, scale_um: float) -> np.ndarray:
+    """w(t) = clip(t / scale, 0, 1): continuous, 0 at t = 0, 1 from ``scale_um`` on."""
+    t = np.asarray(thickness_um, dtype=np.float64)
+    return np.clip(t / float(scale_um), 0.0, 1.0)
 
 
 def make_model(kind: str, n_classes: int, *, normalization=None, palette: Palette | None = None,
