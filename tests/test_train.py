@@ -206,7 +206,7 @@ def test_predict_command(small_capture, dataset_file, tmp_path, capsys):
     assert main(["train", str(dataset_file), "--model", "rf", "--out", str(model)]) == 0
     cap = small_capture(id="predict-me", paint="red")
     out = tmp_path / "predicted.ply"
-    assert main(["predict", str(model), str(cap), "--out", str(out)]) == 0
+    assert main(["predict", str(model), str(cap), "--gun", str(cap), "--out", str(out)]) == 0
     assert "painted" in capsys.readouterr().out
     pre = load_capture(cap).pre
     got = load_cloud(out)
@@ -220,7 +220,7 @@ def test_predict_command(small_capture, dataset_file, tmp_path, capsys):
                                                            - pre.colors[~dry, 1])
     assert np.median(gain) > 0.1
     # never writes over a capture's own file
-    assert main(["predict", str(model), str(cap), "--out", str(cap / "pre.ply")]) == 2
+    assert main(["predict", str(model), str(cap), "--gun", str(cap), "--out", str(cap / "pre.ply")]) == 2
     assert "capture folder" in _one_error_line(capsys)
 
 
@@ -254,8 +254,8 @@ def test_predict_follows_the_given_trajectory(small_capture, dataset_file, tmp_p
     shifted = dataclasses.replace(traj, position_m=traj.position_m + [0.06, 0.0, 0.0])
     Trajectory.to_csv(shifted, tmp_path / "shifted.csv")
     own, moved = tmp_path / "own.ply", tmp_path / "moved.ply"
-    assert main(["predict", str(model), str(cap), "--out", str(own)]) == 0
-    assert main(["predict", str(model), str(cap), "--trajectory", str(tmp_path / "shifted.csv"),
+    assert main(["predict", str(model), str(cap), "--gun", str(cap), "--out", str(own)]) == 0
+    assert main(["predict", str(model), str(cap), "--gun", str(cap), "--trajectory", str(tmp_path / "shifted.csv"),
                  "--out", str(moved)]) == 0
     pre = load_capture(cap).pre
     x = pre.points_m[:, 0]
@@ -264,6 +264,6 @@ def test_predict_follows_the_given_trajectory(small_capture, dataset_file, tmp_p
     assert np.mean(x[changed[1]]) - np.mean(x[changed[0]]) == pytest.approx(0.06, abs=0.01)
     bad = tmp_path / "bad.csv"
     bad.write_text("t,x\n0,1\n")
-    assert main(["predict", str(model), str(cap), "--trajectory", str(bad),
+    assert main(["predict", str(model), str(cap), "--gun", str(cap), "--trajectory", str(bad),
                  "--out", str(tmp_path / "x.ply")]) == 2
     assert "bad.csv" in _one_error_line(capsys)

@@ -7,8 +7,10 @@ paint passes in ``best_trajectory_pass2.csv``, ...), ``fig16_pareto.png``,
 
 The workpiece cloud's colors are the base colors; its normals are estimated toward the camera
 (the origin). The gun comes from ``--gun`` (a JSON file holding a capture.json ``"gun"``
-entry, or a whole capture.json, or a capture folder), else from ``gun.json`` in the model
-folder, else the booth's nominal gun at 16 cm (``DEFAULT_GUN``).
+entry, or a whole capture.json, or a capture folder, or the id of one of the model's
+captures), else from ``gun.json`` in the model folder (written by ``spcp train``: the gun the
+model's dataset simulated its captures with). There is no default gun: a model without
+``gun.json``, or whose captures used different guns, needs ``--gun`` (exit 2 otherwise).
 """
 from __future__ import annotations
 
@@ -17,12 +19,6 @@ import json
 from pathlib import Path
 
 from spcp.errors import InputError
-
-#: The gun when neither --gun nor the model folder names one: the booth's nominal beta gun
-#: (spcp.booth.protocols.nominal_gun at 16 cm).
-DEFAULT_GUN = {"model": "beta", "rate_um_s": 45.0, "radius_m": 0.0448, "height_m": 0.16,
-               "beta": 2.0}
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model_dir", metavar="MODEL_DIR", help="trained model folder")
@@ -50,7 +46,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    metavar=("MIN", "MAX"), help="nozzle height bounds, m (0.05 0.25)")
     p.add_argument("--speed-bounds", type=float, nargs=2, default=(0.03, 0.5),
                    metavar=("MIN", "MAX"), help="nozzle speed bounds, m/s (0.03 0.5)")
-    p.add_argument("--gun", metavar="JSON", help="gun parameters (see the module help)")
+    p.add_argument("--gun", metavar="JSON", help="gun: a JSON file, a capture folder or one of the model's capture ids "
+                   "(default: MODEL_DIR/gun.json)")
     p.add_argument("--raster-spacing", type=float, metavar="M",
                    help="slicing raster pitch, m (default: the gun's cone radius)")
     p.add_argument("--time-budget", type=float, metavar="S",
@@ -59,26 +56,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def load_gun(arg: str | None, model_dir: Path):
-    """The gun of ``--gun``, of ``MODEL_DIR/gun.json``, or :data:`DEFAULT_GUN`."""
-    from spcp.deposition import gun_from_dict
+    """The gun of ``--gun``, else the model folder's ``gun.json``
+    (:func:`spcp.model_gun.resolve_gun`; no silent default)."""
+    from spcp.model_gun import resolve_gun
 
-    if arg is None:
-        path = model_dir / "gun.json"
-        if not path.is_file():
-            return gun_from_dict(DEFAULT_GUN)
-    else:
-        path = Path(arg)
-        if path.is_dir():
-            path = path / "capture.json"
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except (OSError, ValueError) as e:
-        raise InputError(path, f"not a JSON gun description ({e.__class__.__name__})") from None
-    if isinstance(data, dict) and "gun" in data:
-        data = data["gun"]
-    return gun_from_dict(data, source=path)
+    return resolve_gun(model_dir, arg)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -1,8 +1,9 @@
 """``spcp predict MODEL_DIR CAPTURE_DIR [--trajectory CSV] --out predicted.ply``.
 
 Simulates the film thickness that the trajectory (default: the capture's own) leaves on the
-capture's pre-spray cloud with the gun in capture.json (Eq. 3-6), then recolors every point
-with the model's predicted painted color for the capture's paint. Thickness is normalized with
+capture's pre-spray cloud (Eq. 3-6) with the model's gun (``gun.json`` in the model folder,
+the gun its dataset was simulated with; ``--gun`` overrides it; see :mod:`spcp.model_gun`),
+then recolors every point with the model's predicted painted color for the capture's paint. Thickness is normalized with
 the model's own dataset normalization (Eq. 11); thicker films than the model was trained on
 are clipped to 1, and points the spray does not reach keep their color.
 """
@@ -17,6 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("capture", metavar="CAPTURE_DIR", help="an spcp-capture/1 folder")
     parser.add_argument("--trajectory", metavar="CSV", default=None,
                         help="trajectory to predict for (default: the capture's own)")
+    parser.add_argument("--gun", metavar="JSON", default=None,
+                        help="gun: a JSON file, a capture folder or one of the model's capture "
+                             "ids (default: MODEL_DIR/gun.json)")
     parser.add_argument("--out", required=True, metavar="PLY",
                         help="output cloud (.ply): pre points, predicted colors")
 
@@ -28,6 +32,7 @@ def run(args: argparse.Namespace) -> int:
     from spcp.commands.simulate import check_output
     from spcp.dataset import capture_thickness_um
     from spcp.errors import InputError
+    from spcp.model_gun import resolve_gun
     from spcp.models import load_model
     from spcp.trajectory import Trajectory
 
@@ -37,11 +42,12 @@ def run(args: argparse.Namespace) -> int:
     if model.normalization is None:
         raise InputError(args.model, "model has no thickness normalization (train it on a "
                                      "dataset with spcp train)")
+    gun = resolve_gun(args.model, args.gun)
     capture = load_capture(args.capture, model.palette)
     paint = model.palette.code(capture.meta.paint, source=Path(args.capture) / "capture.json")
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
     t = capture_thickness_um(capture, cloud="pre", trajectory=traj,
-                             trajectory_source=args.trajectory)
+                             trajectory_source=args.trajectory, gun=gun)
     colors = model.predict_painted(capture.pre.colors, t, paint)
     save_cloud(out, Cloud(points_m=capture.pre.points_m, colors=colors))
     wet = t > 0

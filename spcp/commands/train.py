@@ -1,7 +1,8 @@
 """``spcp train DATASET --model KIND --out MODEL_DIR``: fit one color model on a dataset.
 
 Trains on the dataset's ``train`` split, keeps the epoch with the lowest validation RMSE
-(Eq. 24) and writes the model folder (``model.json`` + ``weights.safetensors``; no pickle).
+(Eq. 24) and writes the model folder (``model.json`` + ``weights.safetensors``; no pickle) with ``gun.json``, the gun the
+dataset simulated each capture with (:mod:`spcp.model_gun`).
 Ctrl-C during network training stops it and saves the best epoch so far (exit code 130).
 """
 from __future__ import annotations
@@ -27,6 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from spcp.dataset import read_dataset
     from spcp.errors import InputError
+    from spcp.model_gun import write_model_gun
     from spcp.train import train_model
 
     if args.epochs is not None and args.epochs < 1:
@@ -34,11 +36,17 @@ def run(args: argparse.Namespace) -> int:
     df, norm, palette = read_dataset(args.dataset)
     model, h = train_model(args.model, df, norm, palette, epochs=args.epochs, seed=args.seed)
     model.save(args.out)
+    gun_doc = write_model_gun(args.out, df.attrs.get("spcp"))
     line = (f"wrote {args.out}: {args.model}, {model.n_parameters()} parameters, "
             f"{h['n_train']} training rows, validation RMSE {h['best_val_rmse']:.4f}")
     if h.get("epochs_run", 1) > 1 or args.model in ("spcp-ann", "mlp", "mlp-pso"):
         line += f" (best epoch {h['best_epoch']} of {h['epochs_run']})"
     print(line)
+    if gun_doc["gun"] is None:
+        n_guns = len(gun_doc["captures"])
+        print("note: " + (f"the {n_guns} captures used different guns" if n_guns else
+                          "the dataset records no gun")
+              + "; spcp optimize / predict with this model need --gun")
     if h.get("note"):
         print(f"note: {h['note']}")
     if h.get("interrupted"):

@@ -1,0 +1,134 @@
+"""The gun a model's thickness was simulated with, travelling with the model folder.
+
+A model learned color against the thickness that one gun (after step b's coverage
+calibration, when the dataset was calibrated) leaves on its captures. Predicting or
+optimizing with another gun feeds it thicknesses it never learned, so the gun is part of the
+model: ``spcp train`` writes ``gun.json`` into the model folder (:func:`write_model_gun`)
+from the per-capture guns the dataset recorded, and ``spcp optimize`` / ``spcp predict`` (and
+the editor, through :func:`resolve_gun`) use it unless ``--gun`` overrides it. There is no
+silent default: a model without ``gun.json``, or whose captures were simulated with different
+guns, needs ``--gun``.
+
+``gun.json`` (format ``spcp-gun/1``)::
+
+    {"format": "spcp-gun/1", "gun": {capture.json gun entry} or null (mixed),
+     "captures": {capture id: gun entry, ...}}
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from spcp.deposition import BetaGun, GaussianGun, gun_from_dict
+from spcp.errors import InputError
+from spcp.fileio import write_text
+
+GUN_FILE = "gun.json"
+FORMAT = "spcp-gun/1"
+
+
+def _same(a: dict, b: dict) -> bool:
+    if set(a) != set(b):
+        return False
+    for k in a:
+        x, y = a[k], b[k]
+        if isinstance(x, (int, float)) and isinstance(y, (int, float)):
+            if abs(float(x) - float(y)) > 1e-9 * max(1.0, abs(float(x))):
+                return False
+        elif x != y:
+            return False
+    return True
+
+
+def dataset_guns(dataset_attrs: dict | None) -> dict[str, dict]:
+    """Capture id -> gun entry, as a dataset recorded them (``df.attrs["spcp"]``)."""
+    caps = (dataset_attrs or {}).get("captures") or {}
+    return {cid: dict(info["gun"]) for cid, info in caps.items() if info.get("gun")}
+
+
+def common_gun(guns: dict[str, dict]) -> dict | None:
+    """The one gun entry all captures share, or None when they differ (or there is none)."""
+    entries = list(guns.values())
+    if not entries or any(not _same(entries[0], g) for g in entries[1:]):
+        return None
+    return entries[0]
+
+
+def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> dict:
+    """Write ``gun.json`` into a model folder from the dataset's per-capture guns.
+
+    Returns:
+        The written document.
+    """
+    guns = dataset_guns(dataset_attrs)
+    doc = {"format": FORMAT, "gun": common_gun(guns), "captures": guns}
+    write_text(Path(folder) / GUN_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    return doc
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "no such file") from None
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError(path, f"not a JSON gun description ({e.__class__.__name__})") from None
+
+
+def load_gun_file(arg: str | os.PathLike) -> BetaGun | GaussianGun:
+    """A gun from a JSON file holding a capture.json ``"gun"`` entry, a whole capture.json, a
+    capture folder, or a model folder / its ``gun.json`` whose captures share one gun."""
+    path = Path(arg)
+    if path.is_dir():
+        path = path / ("capture.json" if (path / "capture.json").is_file() else GUN_FILE)
+    data = _read_json(path)
+    if isinstance(data, dict) and data.get("format") == FORMAT:
+        if data.get("gun") is None:
+            raise InputError(path, _mixed_problem(data))
+        return gun_from_dict(data["gun"], source=path)
+    if isinstance(data, dict) and "gun" in data:
+        data = data["gun"]
+    return gun_from_dict(data, source=path)
+
+
+def _mixed_problem(doc: dict) -> str:
+    caps = doc.get("captures") or {}
+    if not caps:
+        return "records no gun; pass --gun"
+    return (f"the model's {len(caps)} captures were simulated with different guns; pass "
+            f"--gun (a gun JSON, a capture folder, or one of the capture ids: "
+            f"{', '.join(sorted(caps)[:6])}{', ...' if len(caps) > 6 else ''})")
+
+
+def resolve_gun(model_dir: str | os.PathLike, override: str | None = None
+                ) -> BetaGun | GaussianGun:
+    """The gun to predict or optimize with for a model folder.
+
+    Args:
+        model_dir: the model folder.
+        override: ``--gun``: a gun JSON, capture.json, capture folder or model folder, or the
+            id of one of the model's captures (its recorded gun).
+
+    Raises:
+        InputError: no ``gun.json`` and no override; captures with different guns and no
+            override; a bad override.
+    """
+    model_dir = Path(model_dir)
+    path = model_dir / GUN_FILE
+    if override is not None:
+        if not Path(override).exists() and path.is_file():
+            doc = _read_json(path)
+            caps = doc.get("captures") or {} if isinstance(doc, dict) else {}
+            if override in caps:
+                return gun_from_dict(caps[override], source=f"{path} (capture {override})")
+        return load_gun_file(override)
+    if not path.is_file():
+        raise InputError(model_dir, f"has no {GUN_FILE} (the gun its dataset was simulated "
+                                    f"with; retrain with spcp train) - pass --gun")
+    doc = _read_json(path)
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise InputError(path, f"not a {FORMAT} file")
+    if doc.get("gun") is None:
+        raise InputError(path, _mixed_problem(doc))
+    return gun_from_dict(doc["gun"], source=path)

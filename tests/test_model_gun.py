@@ -1,0 +1,84 @@
+"""The gun travels with the model: ingest -> train -> optimize / predict use it; mixed guns
+need --gun (issue 14)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from spcp.cli import main
+from spcp.deposition import gun_to_dict
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    return err[0]
+
+
+def _optimize(model, cap, out, *extra):
+    return main(["optimize", str(model), "--workpiece", str(cap / "pre.ply"), "--target",
+                 str(cap / "post.ply"), "--paint", "red", "--control-points", "4", "--pop",
+                 "6", "--gens", "2", "--height-bounds", "0.12", "0.28", "--speed-bounds",
+                 "0.05", "0.3", "--out", str(out), *extra])
+
+
+def test_gun_round_trip(small_capture, tmp_path, capsys):
+    from spcp.capture import load_capture
+    from spcp.model_gun import resolve_gun
+
+    caps = [small_capture(id=f"g{i}", seed=i, n_points=900) for i in range(2)]
+    data, model = tmp_path / "d.parquet", tmp_path / "m"
+    assert main(["ingest", *map(str, caps), "--out", str(data)]) == 0
+    assert main(["train", str(data), "--model", "lr", "--out", str(model)]) == 0
+    doc = json.loads((model / "gun.json").read_text())
+    want = gun_to_dict(load_capture(caps[0]).meta.gun)
+    assert doc["gun"] == want and set(doc["captures"]) == {"g0", "g1"}
+    assert gun_to_dict(resolve_gun(model)) == want
+    capsys.readouterr()
+    assert _optimize(model, caps[0], tmp_path / "opt") == 0
+    assert (tmp_path / "opt" / "summary.json").is_file()
+    assert main(["predict", str(model), str(caps[0]), "--out", str(tmp_path / "p.ply")]) == 0
+    # --gun overrides the model's
+    other = dict(want, radius_m=0.05)
+    (tmp_path / "g.json").write_text(json.dumps({"gun": other}))
+    assert gun_to_dict(resolve_gun(model, str(tmp_path / "g.json"))) == other
+
+
+def test_mixed_guns_need_gun(small_capture, tmp_path, capsys):
+    a = small_capture(id="mix-a", n_points=900)
+    b = small_capture(id="mix-b", n_points=900, radius_true_m=0.05, seed=2)
+    data, model = tmp_path / "d.parquet", tmp_path / "m"
+    assert main(["ingest", str(a), str(b), "--out", str(data)]) == 0
+    assert main(["train", str(data), "--model", "lr", "--out", str(model)]) == 0
+    assert "different guns" in capsys.readouterr().out
+    assert _optimize(model, a, tmp_path / "opt") == 2
+    line = _one_line(capsys)
+    assert line.startswith("spcp optimize: ") and "different guns" in line and "--gun" in line
+    assert not (tmp_path / "opt").exists()
+    assert main(["predict", str(model), str(a), "--out", str(tmp_path / "p.ply")]) == 2
+    assert "different guns" in _one_line(capsys)
+    # a capture id of the model picks its recorded gun
+    assert _optimize(model, a, tmp_path / "opt2", "--gun", "mix-b") == 0
+
+
+def test_model_without_gun_file_needs_gun(small_capture, tmp_path, capsys):
+    a = small_capture(id="nogun", n_points=900)
+    data, model = tmp_path / "d.parquet", tmp_path / "m"
+    assert main(["ingest", str(a), "--out", str(data)]) == 0
+    assert main(["train", str(data), "--model", "lr", "--out", str(model)]) == 0
+    (model / "gun.json").unlink()
+    capsys.readouterr()
+    assert _optimize(model, a, tmp_path / "opt") == 2
+    assert "gun.json" in _one_line(capsys)
+    assert _optimize(model, a, tmp_path / "opt", "--gun", str(a)) == 0
+
+
+@pytest.mark.parametrize("text", ["{", '{"format": "spcp-gun/1", "gun": null, "captures": {}}'])
+def test_bad_gun_file(tmp_path, text):
+    from spcp.errors import InputError
+    from spcp.model_gun import resolve_gun
+
+    (tmp_path / "gun.json").write_text(text)
+    with pytest.raises(InputError, match="gun"):
+        resolve_gun(tmp_path)
