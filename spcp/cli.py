@@ -18,13 +18,15 @@ from spcp.errors import InputError
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("simulate", "simulated film thickness (um) at each point of a capture's cloud"),
     "ingest": ("ingest", "build the Eq. 7-13 dataset (Parquet) from capture folders"),
-    "booth": ("booth", "write virtual spray booth captures (groups A, B, lure)"),
+    "booth": ("booth", "write virtual spray booth captures (groups A, B, lure), or paint "
+                        "trajectories on one (booth paint)"),
     "train": ("train", "train a color prediction model on a dataset"),
     "evaluate": ("evaluate", "RMSE, MRE and Delta E 2000 of a model on a dataset split"),
     "predict": ("predict", "predicted painted colors of a capture for a trajectory"),
     "tables": ("tables", "the paper's model comparison (Tables 3, 4, 6, Fig. 13)"),
     "reproduce": ("reproduce", "regenerate every table and figure of the paper"),
     "optimize": ("optimize", "NSGA-II trajectory optimization on predicted color"),
+    "score": ("score", "f1 (Eq. 26) and painted-region IoU of a capture against a target"),
 }
 
 

@@ -403,21 +403,8 @@ def write_outputs(out_dir, case, res: OptimizationResult, *, title: str = "optim
     return summary
 
 
-#: a point counts as painted where its color is this far (RGB distance, 0-1) from the base
-PAINTED_DELTA = 0.1
-
-
-def painted_mask(colors: np.ndarray, base_rgb: np.ndarray,
-                 delta: float = PAINTED_DELTA) -> np.ndarray:
-    """(N,) bool: points whose color differs from the base by more than ``delta``."""
-    return np.linalg.norm(np.asarray(colors) - np.asarray(base_rgb), axis=-1) > delta
-
-
-def region_iou(a: np.ndarray, b: np.ndarray) -> float:
-    """Intersection over union of two (N,) bool masks (1 when both are empty)."""
-    a, b = np.asarray(a, dtype=bool), np.asarray(b, dtype=bool)
-    union = np.count_nonzero(a | b)
-    return float(np.count_nonzero(a & b) / union) if union else 1.0
+# issue 14: the painted-region helpers moved to spcp.score (used by spcp score too)
+from spcp.score import PAINTED_DELTA, painted_mask, region_iou  # noqa: E402,F401
 
 
 #: The lure cases of Figs. 17-18: each is the sample's paint passes, every pass a booth lure

@@ -1,7 +1,11 @@
-"""``spcp booth {A,B,lure} --out DIR [--seed N] [--points N] [--only IDS]``.
+"""``spcp booth {A,B,lure} --out DIR [--seed N] [--points N] [--only IDS]`` and
+``spcp booth paint WORKPIECE_CAPTURE --trajectory CSV [CSV ...] --paint NAME [NAME ...]
+--out DIR``.
 
-Runs a protocol in the virtual spray booth and writes one ``spcp-capture/1`` folder per
-spraying step (with the booth's ``truth.npz``) plus ``DIR/index.csv``. Existing capture
+The first runs a protocol in the virtual spray booth and writes one ``spcp-capture/1`` folder
+per spraying step (with the booth's ``truth.npz``) plus ``DIR/index.csv``. ``paint`` sprays
+trajectories (in order, one paint each) on a booth capture's workpiece with the booth's true
+physics and writes one new capture folder ``DIR`` (:mod:`spcp.booth.paint`). Existing capture
 folders are never overwritten.
 """
 from __future__ import annotations
@@ -13,20 +17,46 @@ from spcp.booth.protocols import GROUPS
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("group", choices=GROUPS,
+    parser.add_argument("group", choices=(*GROUPS, "paint"),
                         help="A: Table 1 fixed-point sprays; B: Table 2 gradient bases with "
-                             "crossed lines; lure: the lure bait raster (Fig. 14)")
+                             "crossed lines; lure: the lure bait raster (Fig. 14); paint: "
+                             "spray trajectories on a booth capture's workpiece")
+    parser.add_argument("workpiece", nargs="?", metavar="WORKPIECE_CAPTURE",
+                        help="(paint) the booth capture whose workpiece is painted")
     parser.add_argument("--out", required=True, metavar="DIR",
-                        help="folder for the capture folders and index.csv")
+                        help="folder for the capture folders and index.csv (paint: the new "
+                             "capture folder)")
     parser.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     parser.add_argument("--points", type=int, default=None, metavar="N",
                         help="points per capture (default: "
                              + ", ".join(f"{g} {n}" for g, n in DEFAULT_POINTS.items()) + ")")
     parser.add_argument("--only", default=None, metavar="IDS",
                         help="comma-separated capture or experiment ids (e.g. 1-7,2-3)")
+    parser.add_argument("--trajectory", nargs="+", metavar="CSV",
+                        help="(paint) trajectories, sprayed in order")
+    parser.add_argument("--paint", nargs="+", metavar="NAME",
+                        help="(paint) the paint of each trajectory")
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp.errors import InputError
+
+    if args.group == "paint":
+        from spcp.booth.paint import paint_capture
+        from spcp.trajectory import Trajectory
+
+        if not args.workpiece:
+            raise InputError("booth paint", "give the WORKPIECE_CAPTURE folder")
+        if not args.trajectory or not args.paint:
+            raise InputError("booth paint", "give --trajectory CSV ... and --paint NAME ...")
+        trajs = [Trajectory.from_csv(p) for p in args.trajectory]
+        folder = paint_capture(args.workpiece, trajs, list(args.paint), args.out)
+        print(f"wrote {folder}: {' then '.join(args.paint)} on the workpiece of "
+              f"{args.workpiece} (booth truth in truth.npz)")
+        return 0
+    if args.workpiece or args.trajectory or args.paint:
+        raise InputError(args.group, "WORKPIECE_CAPTURE, --trajectory and --paint are for "
+                                     "'spcp booth paint'")
     only = None if args.only is None else [s for s in args.only.split(",") if s.strip()]
     folders = write_group(args.group, args.out, seed=args.seed, points=args.points, only=only)
     print(f"wrote {len(folders)} capture(s) of group {args.group} to {args.out} "
