@@ -9,8 +9,8 @@ product, then one color-table look-up), locally or in fixed-size chunks on a Das
 The run is seeded (the initial population is the initial trajectory plus uniform samples drawn
 from the seed; pymoo's operators draw from the same seed), so the same seed gives the same
 front, locally or on a cluster. Progress comes through a pymoo ``Callback`` (no history
-copies). :func:`choose` picks a solution from the front: the knee, or the lowest f1 within a
-spray-time budget. :func:`write_outputs` writes a run's files and :func:`run_lure_case` runs
+copies). :func:`choose` picks a solution from the front, color first: the lowest f1 (or the
+least spray time within ``F1_TOLERANCE`` of it), or the lowest f1 within a spray-time budget. :func:`write_outputs` writes a run's files and :func:`run_lure_case` runs
 the booth's lure case (Figs. 16-18) end to end.
 """
 from __future__ import annotations
@@ -118,12 +118,30 @@ class ProgressCallback(Callback):
             self.bar.close()
 
 
-def choose(F: np.ndarray, *, time_budget_s: float | None = None) -> int:
-    """Index of the chosen solution of a front F (S, 2) = [f1, f2].
+#: The default choice is color first: the least spray time among the solutions whose f1 is
+#: within this of the front's lowest f1 (RMS color distance on the 0-1 scale; 0.005 is about
+#: 1.3 8-bit levels, below what a viewer tells apart and below the booth's sensor noise).
+F1_TOLERANCE = 0.005
+#: ... and that paint at least as much of the target's painted region as the lowest-f1
+#: solution, less this share (so a cheaper solution never leaves the region unpainted).
+COVERAGE_SLACK = 0.05
+
+
+def choose(F: np.ndarray, *, time_budget_s: float | None = None,
+           f1_tolerance: float = F1_TOLERANCE, coverage: np.ndarray | None = None) -> int:
+    """Index of the chosen solution of a front F (S, 2) = [f1, f2]: color first.
 
     With a budget: the lowest f1 among solutions with f2 <= budget (the fastest one if none
-    fits). Otherwise the knee: after scaling both objectives to [0, 1] over the front, the
-    solution farthest below the line through the two extremes.
+    fits). Otherwise the lowest f1, or the least spray time among solutions within
+    ``f1_tolerance`` of it that, when ``coverage`` is given, cover the target's painted
+    region at least as well as the lowest-f1 solution less :data:`COVERAGE_SLACK`.
+
+    Args:
+        F: (S, 2) objectives.
+        time_budget_s: spray-time budget, s.
+        f1_tolerance: f1 slack of the default choice.
+        coverage: (S,) optional share of the target's painted region each solution paints
+            (:func:`target_coverage`).
     """
     F = np.asarray(F, dtype=np.float64)
     if time_budget_s is not None:
@@ -131,6 +149,21 @@ def choose(F: np.ndarray, *, time_budget_s: float | None = None) -> int:
         if ok.size == 0:
             return int(np.argmin(F[:, 1]))
         return int(ok[np.argmin(F[ok, 0])])
+    best = int(np.lexsort((F[:, 1], F[:, 0]))[0])
+    ok = F[:, 0] <= F[best, 0] + float(f1_tolerance)
+    if coverage is not None:
+        cov = np.asarray(coverage, dtype=np.float64)
+        ok &= cov >= cov[best] - COVERAGE_SLACK
+    ok[best] = True
+    idx = np.flatnonzero(ok)
+    return int(idx[np.lexsort((F[idx, 0], F[idx, 1]))[0]])
+
+
+def knee(F: np.ndarray) -> int:
+    """The knee of a front F (S, 2): after scaling both objectives to [0, 1] over the front,
+    the solution farthest below the line through the two extremes (the former default
+    choice; on fronts that reach a near-zero spray it is often "paint almost nothing")."""
+    F = np.asarray(F, dtype=np.float64)
     if len(F) <= 2:
         return int(np.argmin(F[:, 0]))
     lo, hi = F.min(axis=0), F.max(axis=0)
@@ -145,6 +178,21 @@ def choose(F: np.ndarray, *, time_budget_s: float | None = None) -> int:
 
     toward_ideal = np.sign(side(np.zeros(2))) or 1.0
     return int(np.argmax(toward_ideal * side(G)))
+
+
+def target_coverage(objective: ColorObjective, X: np.ndarray) -> np.ndarray:
+    """(S,) share of the target's painted region (color more than ``PAINTED_DELTA`` from the
+    base) that each solution's predicted color paints; 1 where the target paints nothing."""
+    from spcp.score import painted_mask
+
+    want = painted_mask(objective.target_rgb, objective.base_rgb)
+    if not want.any():
+        return np.ones(len(X))
+    out = []
+    for c in objective.chunks(X):
+        _, colors, _ = objective.simulate(c)
+        out.append(painted_mask(colors[:, want], objective.base_rgb[want]).mean(axis=1))
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 @dataclass(frozen=True)
@@ -225,7 +273,8 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
         n_gen: generations (the initial population counts as the first).
         seed: the random seed; the same seed gives the same front.
         client: optional Dask client (see :class:`TrajectoryProblem`).
-        time_budget_s: pick the lowest f1 within this spray time instead of the knee.
+        time_budget_s: pick the lowest f1 within this spray time (default: color first,
+            :func:`choose`).
         show_progress: a progress bar over generations.
 
     Returns:
@@ -262,7 +311,9 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
     order = np.lexsort((F[:, 0], F[:, 1]))
     X, F = X[order], F[order]
     F0 = objective.evaluate(x0[None])[0]
-    return OptimizationResult(X, F, x0, F0, choose(F, time_budget_s=time_budget_s),
+    cov = None if time_budget_s is not None else target_coverage(objective, X)
+    return OptimizationResult(X, F, x0, F0, choose(F, time_budget_s=time_budget_s,
+                                                   coverage=cov),
                               problem.n_evaluations, wall, problem.evaluation_s,
                               callback.records, int(seed))
 

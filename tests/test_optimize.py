@@ -152,9 +152,13 @@ def test_optimization_recovers_the_painted_region():
 
 
 def test_choose_knee_and_budget():
+    from spcp.optimize import knee
+
     f2 = np.linspace(0.0, 10.0, 11)
     F = np.column_stack([np.where(f2 < 3, 1.0 - 0.3 * f2, 0.1 - 0.005 * (f2 - 3)), f2])
-    assert choose(F) == 3  # where the steep part meets the flat one
+    assert knee(F) == 3  # where the steep part meets the flat one
+    assert choose(F, f1_tolerance=0.0) == 10  # color first: the lowest f1
+    assert choose(F, f1_tolerance=0.012) == 8  # or the least time within the tolerance
     assert choose(F, time_budget_s=5.0) == 5
     assert choose(F, time_budget_s=-1.0) == 0
 
@@ -239,3 +243,23 @@ def test_outputs_never_go_into_a_capture(cli_files, capsys):
     assert _cli(d, out="cap") == 2
     assert "capture folder" in capsys.readouterr().err
     assert sorted(p.name for p in (d / "cap").iterdir()) == ["capture.json"]
+
+
+def test_choose_color_first():
+    from spcp.optimize import F1_TOLERANCE
+
+    # a front from a near-zero spray to the lowest f1
+    F = np.array([[0.60, 0.05], [0.30, 1.0], [0.102, 3.0], [0.1005, 4.0], [0.100, 6.0]])
+    assert choose(F) == 2  # the least time within the tolerance of the lowest f1
+    assert choose(F, f1_tolerance=0.0) == 4
+    assert F[choose(F), 0] <= F[:, 0].min() + F1_TOLERANCE
+    # a cheaper solution within the tolerance that leaves the target's region unpainted is
+    # never chosen over one that paints it with lower f1
+    cov = np.array([0.0, 0.4, 0.0, 0.9, 0.95])
+    assert choose(F, coverage=cov) == 3
+    cov = np.array([0.0, 0.4, 0.0, 0.0, 0.95])
+    assert choose(F, coverage=cov) == 4
+    # the budget rule stays
+    assert choose(F, time_budget_s=3.5) == 2 and choose(F, time_budget_s=0.01) == 0
+    # ties in f1 go to the shorter spray
+    assert choose(np.array([[0.2, 3.0], [0.2, 1.0]])) == 1

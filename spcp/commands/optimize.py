@@ -51,7 +51,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--raster-spacing", type=float, metavar="M",
                    help="slicing raster pitch, m (default: the gun's cone radius)")
     p.add_argument("--time-budget", type=float, metavar="S",
-                   help="choose the lowest f1 within this spray time (default: the knee)")
+                   help="choose the lowest f1 within this spray time (default: color first, the lowest f1 or the least time "
+                        "within 0.005 of it)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
