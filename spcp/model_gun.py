@@ -28,17 +28,26 @@ GUN_FILE = "gun.json"
 FORMAT = "spcp-gun/1"
 
 
+#: two guns are the same when their height-independent descriptions agree to this
+#: (the booth rounds its nominal guns to 3-6 digits)
+_RTOL = 1e-3
+
+
+def _canonical(g: dict) -> tuple:
+    """A gun entry made independent of its calibration height: Eq. 5 carries the profile
+    along the rays, so a gun calibrated at H with rate A and radius R is the same gun as one
+    at H' with A (H / H')^2 and R H' / H."""
+    gun = gun_from_dict(g, source="gun")
+    h = float(gun.height_m)
+    if isinstance(gun, BetaGun):
+        return ("beta", gun.rate_um_s * h * h, gun.radius_m / h, float(gun.beta))
+    return ("gaussian", gun.rate_um_s * h * h, gun.sigma_m / h)
+
+
 def _same(a: dict, b: dict) -> bool:
-    if set(a) != set(b):
-        return False
-    for k in a:
-        x, y = a[k], b[k]
-        if isinstance(x, (int, float)) and isinstance(y, (int, float)):
-            if abs(float(x) - float(y)) > 1e-9 * max(1.0, abs(float(x))):
-                return False
-        elif x != y:
-            return False
-    return True
+    ca, cb = _canonical(a), _canonical(b)
+    return ca[0] == cb[0] and all(abs(x - y) <= _RTOL * max(abs(x), abs(y))
+                                  for x, y in zip(ca[1:], cb[1:]))
 
 
 def dataset_guns(dataset_attrs: dict | None) -> dict[str, dict]:
@@ -48,7 +57,9 @@ def dataset_guns(dataset_attrs: dict | None) -> dict[str, dict]:
 
 
 def common_gun(guns: dict[str, dict]) -> dict | None:
-    """The one gun entry all captures share, or None when they differ (or there is none)."""
+    """The one gun all captures share (the first capture's entry; entries calibrated at
+    different heights count as one gun when they are the same cone, see :func:`_canonical`),
+    or None when they differ (or there is none)."""
     entries = list(guns.values())
     if not entries or any(not _same(entries[0], g) for g in entries[1:]):
         return None

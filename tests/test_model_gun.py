@@ -82,3 +82,14 @@ def test_bad_gun_file(tmp_path, text):
     (tmp_path / "gun.json").write_text(text)
     with pytest.raises(InputError, match="gun"):
         resolve_gun(tmp_path)
+
+
+def test_one_gun_at_two_heights_is_one_gun():
+    from spcp.booth.protocols import nominal_gun
+    from spcp.model_gun import common_gun
+
+    g12, g16 = gun_to_dict(nominal_gun(0.12)), gun_to_dict(nominal_gun(0.16))
+    assert g12 != g16
+    assert common_gun({"a": g12, "b": g16}) == g12
+    assert common_gun({"a": g12, "b": dict(g16, radius_m=0.05)}) is None
+    assert common_gun({}) is None
