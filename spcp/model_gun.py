@@ -12,7 +12,8 @@ guns, needs ``--gun``.
 ``gun.json`` (format ``spcp-gun/1``)::
 
     {"format": "spcp-gun/1", "gun": {capture.json gun entry} or null (mixed),
-     "captures": {capture id: gun entry, ...}}
+     "captures": {capture id: gun entry, ...},
+     "consensus": the median cone of the captures' guns (used with ``--gun consensus``)}
 """
 from __future__ import annotations
 
@@ -20,7 +21,9 @@ import json
 import os
 from pathlib import Path
 
-from spcp.deposition import BetaGun, GaussianGun, gun_from_dict
+import numpy as np
+
+from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict
 from spcp.errors import InputError
 from spcp.fileio import write_text
 
@@ -66,6 +69,25 @@ def common_gun(guns: dict[str, dict]) -> dict | None:
     return entries[0]
 
 
+def consensus_gun(guns: dict[str, dict]) -> dict | None:
+    """The median cone of several captures' guns (one model kind needed), calibrated at
+    their median height: a single gun for a model whose captures' calibrations differ a
+    little. Used only when asked for (``--gun consensus``)."""
+    if not guns:
+        return None
+    parsed = [gun_from_dict(g, source="gun") for g in guns.values()]
+    if len({type(g) for g in parsed}) != 1:
+        return None
+    h = float(np.median([g.height_m for g in parsed]))
+    rate = float(np.median([g.rate_um_s * (g.height_m / h) ** 2 for g in parsed]))
+    if isinstance(parsed[0], BetaGun):
+        return gun_to_dict(BetaGun(rate_um_s=rate, radius_m=float(np.median(
+            [g.radius_m * h / g.height_m for g in parsed])), height_m=h,
+            beta=float(np.median([g.beta for g in parsed]))))
+    return gun_to_dict(GaussianGun(rate_um_s=rate, sigma_m=float(np.median(
+        [g.sigma_m * h / g.height_m for g in parsed])), height_m=h))
+
+
 def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> dict:
     """Write ``gun.json`` into a model folder from the dataset's per-capture guns.
 
@@ -73,7 +95,8 @@ def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> di
         The written document.
     """
     guns = dataset_guns(dataset_attrs)
-    doc = {"format": FORMAT, "gun": common_gun(guns), "captures": guns}
+    doc = {"format": FORMAT, "gun": common_gun(guns), "captures": guns,
+           "consensus": consensus_gun(guns)}
     write_text(Path(folder) / GUN_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
     return doc
 
@@ -108,7 +131,8 @@ def _mixed_problem(doc: dict) -> str:
     if not caps:
         return "records no gun; pass --gun"
     return (f"the model's {len(caps)} captures were simulated with different guns; pass "
-            f"--gun (a gun JSON, a capture folder, or one of the capture ids: "
+            f"--gun (a gun JSON, a capture folder, 'consensus' for their median cone, or "
+            f"one of the capture ids: "
             f"{', '.join(sorted(caps)[:6])}{', ...' if len(caps) > 6 else ''})")
 
 
@@ -118,8 +142,9 @@ def resolve_gun(model_dir: str | os.PathLike, override: str | None = None
 
     Args:
         model_dir: the model folder.
-        override: ``--gun``: a gun JSON, capture.json, capture folder or model folder, or the
-            id of one of the model's captures (its recorded gun).
+        override: ``--gun``: a gun JSON, capture.json, capture folder or model folder, the
+            id of one of the model's captures (its recorded gun), or ``consensus`` (the
+            median cone of the model's captures' guns, :func:`consensus_gun`).
 
     Raises:
         InputError: no ``gun.json`` and no override; captures with different guns and no
@@ -133,6 +158,8 @@ def resolve_gun(model_dir: str | os.PathLike, override: str | None = None
             caps = doc.get("captures") or {} if isinstance(doc, dict) else {}
             if override in caps:
                 return gun_from_dict(caps[override], source=f"{path} (capture {override})")
+            if override == "consensus" and isinstance(doc, dict) and doc.get("consensus"):
+                return gun_from_dict(doc["consensus"], source=f"{path} (consensus)")
         return load_gun_file(override)
     if not path.is_file():
         raise InputError(model_dir, f"has no {GUN_FILE} (the gun its dataset was simulated "

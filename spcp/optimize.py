@@ -262,7 +262,8 @@ def initial_population(objective: ColorObjective, x0: np.ndarray, pop_size: int,
 
 def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int = 100,
              n_gen: int = 100, seed: int = 0, client=None, time_budget_s: float | None = None,
-             show_progress: bool = True) -> OptimizationResult:
+             show_progress: bool = True, extra_initial: np.ndarray | None = None
+             ) -> OptimizationResult:
     """Solve Eq. 26 with NSGA-II, starting from an initial trajectory.
 
     Args:
@@ -276,6 +277,9 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
         time_budget_s: pick the lowest f1 within this spray time (default: color first,
             :func:`choose`).
         show_progress: a progress bar over generations.
+        extra_initial: (E, n_var) optional individuals (e.g. seeded from the target,
+            :mod:`spcp.search`) that replace the first E random members of the initial
+            population (clipped to the bounds; at most pop_size - 1).
 
     Returns:
         The :class:`OptimizationResult`.
@@ -290,6 +294,10 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
         raise InputError("trajectory", f"initial decision vector has {x0.size} values, "
                                        f"expected {objective.n_var}")
     init = initial_population(objective, x0, int(pop_size), seed)
+    if extra_initial is not None and len(extra_initial):
+        extra = np.clip(np.atleast_2d(np.asarray(extra_initial, dtype=np.float64)),
+                        objective.xl, objective.xu)[:int(pop_size) - 1]
+        init[1:1 + len(extra)] = extra
     problem = TrajectoryProblem(objective, client)
     callback = ProgressCallback(int(n_gen), show_progress)
     t0 = time.perf_counter()

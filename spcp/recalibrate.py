@@ -1,0 +1,71 @@
+"""Rescale the gun from a test painting: the measured colors of a sprayed trajectory.
+
+A model learns color against the thickness its dataset's gun simulates. When the
+trajectories being optimized deposit differently from the dataset's sprayings (the paper's
+dwell spots and slow lines against a fast raster: a nominal cone more peaked than the real
+one puts a different share of the paint where the film is counted), the optimizer's
+predicted color is off by a nearly constant film factor. One test painting measures it: the
+film scale ``s`` whose predicted colors (thickness ``s * simulated``) best match the captured
+colors of the painted trajectory, a grid search in ``s`` (log-spaced). The gun's rate times
+``s`` is then the gun for the next optimization. Reads a capture (measured colors), never the
+booth's truth.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from spcp.errors import InputError
+
+#: searched film scales (log-spaced)
+SCALES = np.geomspace(0.2, 5.0, 57)
+
+
+def fit_film_scale(model, base_rgb: np.ndarray, thickness_um: np.ndarray, paints: list[str],
+                   painted_rgb: np.ndarray, scales: np.ndarray = SCALES) -> tuple[float, dict]:
+    """The film scale that makes the model's prediction match a measured painting.
+
+    Args:
+        model: fitted color model.
+        base_rgb: (N, 3) the bare workpiece's colors at the points.
+        thickness_um: (L, N) simulated film of each pass at the points, um.
+        paints: the L passes' paints, in order.
+        painted_rgb: (N, 3) measured colors after the painting.
+        scales: candidate scales.
+
+    Returns:
+        (scale, {"rms_before": f1 at scale 1, "rms_after": at the fitted scale}); only
+        points that some pass reaches count.
+    """
+    from spcp.objective import rms_color_error
+    from spcp.prediction import predict_colors
+
+    t = np.atleast_2d(np.asarray(thickness_um, dtype=np.float64))
+    if t.shape[0] != len(paints):
+        raise InputError("paints", f"{len(paints)} paints for {t.shape[0]} passes")
+    wet = t.sum(axis=0) > 0
+    if not wet.any():
+        raise InputError("trajectory", "the test painting reaches none of the points")
+    base = np.asarray(base_rgb, dtype=np.float64)[wet]
+    want = np.asarray(painted_rgb, dtype=np.float64)[wet]
+    errs = []
+    for s in np.asarray(scales, dtype=np.float64):
+        c = base
+        for j, p in enumerate(paints):
+            c = predict_colors(model, c, s * t[j, wet], p)
+        errs.append(float(rms_color_error(c, want)))
+    errs_a = np.array(errs)
+    k = int(np.argmin(errs_a))
+    c1 = base
+    for j, p in enumerate(paints):
+        c1 = predict_colors(model, c1, t[j, wet], p)
+    return float(scales[k]), {"rms_before": float(rms_color_error(c1, want)),
+                              "rms_after": float(errs_a[k]), "points": int(wet.sum())}
+
+
+def scaled_gun(gun, scale: float):
+    """The gun with its rate times ``scale``."""
+    if not scale > 0:
+        raise InputError("scale", f"must be > 0, got {scale}")
+    return replace(gun, rate_um_s=float(gun.rate_um_s) * float(scale))

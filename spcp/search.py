@@ -1,0 +1,320 @@
+"""A search that reaches the target: seeding from the target, knots at its edges, and a local
+refinement after NSGA-II (issue 14).
+
+NSGA-II from a uniform population spends most of its budget finding *where* to spray. The
+target already says so: where its color differs from the base, and how deep. Three pieces,
+each measured against NSGA-II alone at the same wall time (docs/optimization.md):
+
+- :func:`desired_films`: per point and pass, the film the model says reproduces the target
+  best (a grid search in thickness through the objective's own color table, then a median
+  over each point's neighbours against sensor noise).
+- :func:`place_knots`: the control points re-placed along the path so that every on/off
+  edge the desired films ask for gets a knot on each side, the rest spread evenly.
+- :func:`seed_population`: individuals with the gun on where the passes' desired films are,
+  speeds from the film depth they need (residence time ~ film), at a few heights and
+  thresholds.
+- :func:`refine`: a vectorized compass (pattern) search on f1 from the chosen solution: every
+  variable's +/- step evaluated in one population call, the best move (or the sum of all
+  improving moves, when better) taken, steps halved when nothing improves.
+
+:func:`solve` chains them: ``strategy="nsga"`` is NSGA-II alone, ``"seeded"`` adds the seeds
+and knots, ``"full"`` adds the refinement.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from spcp.objective import ColorObjective, OptimizationCase
+from spcp.raster import ON_THRESHOLD, hat_weights
+
+#: thickness grid of :func:`desired_films`, per pass (log-spaced up to the table's maximum)
+FILM_LEVELS = 14
+#: neighbours of the median that smooths the desired film against sensor noise
+SMOOTH_K = 12
+
+
+def _sample_s(path) -> np.ndarray:
+    s = path.raster.s_m
+    return 0.5 * (s[1:] + s[:-1])
+
+
+def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.ndarray:
+    """(L, N) film thickness per pass and point that best reproduces the target, um.
+
+    Every combination of per-pass films on a grid (0 and ``levels - 1`` log-spaced films up
+    to each pass's tabulated maximum) is looked up in the objective's color table; each
+    point takes the combination nearest its target color, then the median over its
+    :data:`SMOOTH_K` nearest neighbours.
+    """
+    from scipy.spatial import cKDTree
+
+    pred = objective.predictor
+    n_pass, n = len(objective.passes), len(objective.points_m)
+    grids = []
+    for nodes in pred.nodes_um:
+        top = float(nodes[-1])
+        grids.append(np.concatenate([[0.0], np.geomspace(top / 200.0, top, levels - 1)]))
+    mesh = np.stack(np.meshgrid(*grids, indexing="ij"), axis=0).reshape(n_pass, -1)  # (L, C)
+    best_err = np.full(n, np.inf)
+    best = np.zeros((n_pass, n))
+    for lo in range(0, mesh.shape[1], 32):
+        combo = mesh[:, lo:lo + 32]
+        t = np.broadcast_to(combo[:, :, None], (n_pass, combo.shape[1], n)).astype(np.float32)
+        colors = pred(t if n_pass > 1 else t[0])  # (C, N, 3)
+        err = np.linalg.norm(colors - objective.target_rgb[None].astype(np.float32), axis=2)
+        i = np.argmin(err, axis=0)
+        e = err[i, np.arange(n)]
+        better = e < best_err
+        best_err[better] = e[better]
+        best[:, better] = combo[:, i[better]]
+    nb = cKDTree(objective.points_m).query(objective.points_m, k=min(SMOOTH_K, n))[1]
+    return np.median(best[:, nb.reshape(n, -1)], axis=2)
+
+
+def _sample_rates(objective: ColorObjective, j: int, height_m: float) -> np.ndarray:
+    """(N, S) deposition rate of pass j's samples at the tabulated height nearest height_m."""
+    tab = objective.tables[j]
+    lev = int(np.argmin(np.abs(tab.heights_m - height_m)))
+    s = tab.n_samples
+    return tab.rates_t[:, lev * s:(lev + 1) * s]
+
+
+def sample_wishes(objective: ColorObjective, films: np.ndarray, x_ref: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Per pass and path sample: the share of its spray that lands where that pass's film is
+    wanted (L, S), and the speed factor that would deposit the wanted depth there (L, S):
+    >1 means faster than ``x_ref`` (thinner film), <1 slower.
+
+    Args:
+        films: (L, N) desired films (:func:`desired_films`), um.
+        x_ref: (n_var,) a reference decision vector (gun on everywhere) whose film the
+            factors are relative to.
+    """
+    t_ref, _, _ = objective.simulate(x_ref[None])  # (L, 1, N)
+    wish, factor = [], []
+    for j, (p, xb) in enumerate(zip(objective.passes, objective.split(x_ref))):
+        H, _, _ = p.path.split(xb)
+        R = _sample_rates(objective, j, float(np.median(H)))  # (N, S)
+        want = films[j] > 0
+        total = R.sum(axis=0) + 1e-12
+        wish.append((R[want].sum(axis=0)) / total)
+        # wanted over reference film, weighted by where each sample sprays (wanted points)
+        num = (R[want] * films[j][want, None]).sum(axis=0)
+        den = (R[want] * np.maximum(t_ref[j, 0][want, None], 1e-6)).sum(axis=0)
+        ratio = np.where(den > 0, num / np.maximum(den, 1e-12), 1.0)
+        factor.append(1.0 / np.clip(ratio, 1e-3, 1e3))
+    return np.array(wish), np.array(factor)
+
+
+def place_knots(path, on_samples: np.ndarray, n_control: int, *, guard_m: float) -> np.ndarray:
+    """(K,) knot arc lengths: two knots (``guard_m`` either side) at each on/off edge of the
+    wanted gun state (any pass), as many as K allows, the rest evenly in between.
+
+    Args:
+        path: the :class:`spcp.raster.ControlPath`.
+        on_samples: (L, S) bool wanted gun state per pass and sample.
+        n_control: K.
+        guard_m: distance of the two knots from an edge, metres.
+    """
+    s = _sample_s(path)
+    length = path.raster.length_m
+    edges = []
+    for on in np.atleast_2d(on_samples):
+        flips = np.flatnonzero(np.diff(on.astype(np.int8)) != 0)
+        edges += list(0.5 * (s[flips] + s[flips + 1]))
+    edges = np.unique(np.round(np.asarray(edges, dtype=np.float64), 6))
+    room = max(0, (n_control - 2) // 2 - 1)
+    if len(edges) > room:  # keep edges spread over the path
+        edges = edges[np.unique(np.linspace(0, len(edges) - 1, room).round().astype(int))]
+    pairs = np.concatenate([edges - guard_m, edges + guard_m]) if len(edges) else np.zeros(0)
+    pairs = np.clip(pairs, 0.0, length)
+    knots = np.unique(np.concatenate([[0.0, length], pairs]))
+    while len(knots) < n_control:  # fill the widest gaps
+        g = int(np.argmax(np.diff(knots)))
+        knots = np.insert(knots, g + 1, 0.5 * (knots[g] + knots[g + 1]))
+    if len(knots) > n_control:
+        keep = np.unique(np.linspace(0, len(knots) - 1, n_control).round().astype(int))
+        knots = knots[keep]
+    return knots
+
+
+def _set_knots(path, knots_m: np.ndarray) -> None:
+    """Move a ControlPath's knots in place (the deposition tables depend only on its samples,
+    not on its knots, so an objective built on it stays valid)."""
+    path.knots_m = np.asarray(knots_m, dtype=np.float64)
+    path.weights = hat_weights(path.raster.s_m, path.knots_m)
+
+
+def _at_knots(path, values_per_sample: np.ndarray) -> np.ndarray:
+    """(K,) hat-weighted means of per-sample values at the knots."""
+    W = hat_weights(_sample_s(path), path.knots_m)  # (S, K)
+    return (W.T @ values_per_sample) / np.maximum(W.sum(axis=0), 1e-12)
+
+
+def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict:
+    """Re-place the knots of the case's path at the target's edges; returns the wishes.
+
+    The initial decision vector is re-sampled at the new knots (its anchor values kept).
+
+    Returns:
+        ``{"films", "wish", "factor", "knots_m"}`` for :func:`seed_population`.
+    """
+    obj = case.objective
+    films = desired_films(obj)
+    wish, factor = sample_wishes(obj, films, case.x_initial)
+    path = obj.passes[0].path
+    same_path = all(p.path is path for p in obj.passes)
+    out = {"films": films, "wish": wish, "factor": factor, "knots_m": path.knots_m}
+    if not same_path:
+        return out
+    gun = obj.passes[0].gun
+    H0 = float(np.median(path.split(obj.split(case.x_initial)[0])[0]))
+    guard = guard_share * float(gun.tan_half_angle) * H0
+    old = [p.path.at_anchors(xb) for p, xb in zip(obj.passes, obj.split(case.x_initial))]
+    knots = place_knots(path, wish >= 0.5, path.n_control, guard_m=guard)
+    _set_knots(path, knots)
+    xs = []
+    for (H, v, on) in old:
+        s = path.raster.s_m
+        xs.append(np.concatenate([np.interp(knots, s, H[0]), np.interp(knots, s, v[0]),
+                                  np.interp(knots, s, on[0].astype(float))]))
+    case.x_initial = np.clip(np.concatenate(xs), obj.xl, obj.xu)
+    out["knots_m"] = knots
+    return out
+
+
+def seed_population(case: OptimizationCase, wishes: dict, n: int, seed: int = 0
+                    ) -> np.ndarray:
+    """(n, n_var) individuals built from the target: gun on where a pass's spray lands on
+    wanted film (share above a threshold), speed scaled by the wanted depth, at the initial
+    height and a few others; thresholds, speed scales and heights vary over the seeds."""
+    obj = case.objective
+    rng = np.random.default_rng(seed)
+    lo_h, hi_h = obj.bounds.height_m
+    lo_v, hi_v = obj.bounds.speed_m_s
+    blocks0 = obj.split(case.x_initial)
+    out = []
+    for i in range(n):
+        thr = (0.5, 0.35, 0.65)[i % 3] + (0.0 if i < 3 else rng.uniform(-0.1, 0.1))
+        vscale = 1.0 if i < 3 else float(np.exp(rng.normal(0.0, 0.3)))
+        xs = []
+        for j, (p, xb) in enumerate(zip(obj.passes, blocks0)):
+            H, v, _ = p.path.split(xb)
+            h = H[0] if i < 6 else np.full_like(H[0], rng.uniform(lo_h, hi_h))
+            conf = _at_knots(p.path, (wishes["wish"][j] >= thr).astype(float))
+            conf = np.where(conf >= 0.5, 0.5 + 0.5 * conf, 0.5 * conf)
+            logf = _at_knots(p.path, np.log(wishes["factor"][j]))
+            speed = np.clip(v[0] * np.exp(logf) * vscale, lo_v, hi_v)
+            xs.append(np.concatenate([np.clip(h, lo_h, hi_h), speed, conf]))
+        out.append(np.concatenate(xs))
+    return np.clip(np.array(out), obj.xl, obj.xu)
+
+
+def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
+           time_s: float | None = None, time_weight: float = 1e-4) -> tuple[np.ndarray, dict]:
+    """Vectorized compass search on ``f1 + time_weight * f2`` from ``x``.
+
+    Each iteration evaluates every variable's +/- step in one population call; it takes the
+    sum of all improving moves when that is better than the best single one, else the best
+    single one; with no improvement the steps halve. Confidences step across the on/off
+    threshold (their step starts at 0.3).
+
+    Returns:
+        (refined x, {"iterations", "evaluations", "wall_s", "f_start", "f_end"}).
+    """
+    t0 = time.perf_counter()
+    x = np.clip(np.asarray(x, dtype=np.float64), objective.xl, objective.xu)
+    span = objective.xu - objective.xl
+    step = 0.15 * span
+    conf = objective.confidence_index
+    step[conf] = 0.3
+
+    def score(X):
+        F = objective.evaluate(X)
+        return F[:, 0] + time_weight * F[:, 1]
+
+    f = float(score(x[None])[0])
+    f_start, n_eval, it = f, 1, 0
+    n = len(x)
+    for it in range(1, max_iter + 1):
+        if time_s is not None and time.perf_counter() - t0 > time_s:
+            break
+        cand = np.repeat(x[None], 2 * n, axis=0)
+        idx = np.arange(n)
+        cand[idx, idx] += step
+        cand[n + idx, idx] -= step
+        cand = np.clip(cand, objective.xl, objective.xu)
+        fc = score(cand)
+        n_eval += len(cand)
+        gain = f - fc
+        if gain.max() <= 1e-7:
+            step *= 0.5
+            if np.all(step[np.setdiff1d(idx, conf)] < 1e-3 * span[np.setdiff1d(idx, conf)]):
+                break
+            continue
+        best = int(np.argmax(gain))
+        # the sum of every variable's best improving move
+        d = np.zeros(n)
+        g_plus, g_minus = gain[:n], gain[n:]
+        up = (g_plus > 1e-7) & (g_plus >= g_minus)
+        down = (g_minus > 1e-7) & ~up
+        d[up], d[down] = step[up], -step[down]
+        combo = np.clip(x + d, objective.xl, objective.xu)
+        f_combo = float(score(combo[None])[0])
+        n_eval += 1
+        if f_combo < fc[best]:
+            x, f = combo, f_combo
+        else:
+            x, f = cand[best], float(fc[best])
+    return x, {"iterations": it, "evaluations": n_eval, "wall_s": time.perf_counter() - t0,
+               "f_start": f_start, "f_end": f}
+
+
+def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
+          strategy: str = "full", n_seeds: int | None = None, refine_iter: int = 40,
+          show_progress: bool = False):
+    """NSGA-II on the case, optionally seeded from the target and refined afterwards.
+
+    Args:
+        strategy: ``"nsga"`` (NSGA-II alone), ``"seeded"`` (knots at the target's edges and
+            a seeded population) or ``"full"`` (seeded, then :func:`refine` of the chosen
+            solution, which joins the front before the final choice).
+        n_seeds: seeded individuals (default a quarter of the population).
+
+    Returns:
+        (:class:`spcp.optimize.OptimizationResult`, info dict with the stages' wall times).
+    """
+    from dataclasses import replace
+
+    from spcp.optimize import choose, non_dominated, optimize, target_coverage
+
+    if strategy not in ("nsga", "seeded", "full"):
+        raise ValueError(f"unknown strategy {strategy!r}")
+    info: dict = {"strategy": strategy}
+    extra = None
+    t0 = time.perf_counter()
+    if strategy != "nsga":
+        wishes = retarget(case)
+        extra = seed_population(case, wishes, n_seeds or max(2, pop_size // 4), seed)
+    info["seed_s"] = time.perf_counter() - t0
+    obj = case.objective
+    res = optimize(obj, case.x_initial, pop_size=pop_size, n_gen=n_gen, seed=seed,
+                   show_progress=show_progress, extra_initial=extra)
+    info["nsga_s"] = res.wall_s
+    info["nsga_chosen_f1"] = float(res.F_chosen[0])
+    if strategy == "full":
+        x_ref, r = refine(obj, res.x_chosen, max_iter=refine_iter)
+        info["refine"] = r
+        X = np.vstack([res.X, x_ref[None]])
+        F = np.vstack([res.F, obj.evaluate(x_ref[None])])
+        keep = non_dominated(F)
+        X, F = X[keep], F[keep]
+        order = np.lexsort((F[:, 0], F[:, 1]))
+        X, F = X[order], F[order]
+        chosen = choose(F, coverage=target_coverage(obj, X))
+        res = replace(res, X=X, F=F, chosen=chosen,
+                      n_evaluations=res.n_evaluations + r["evaluations"])
+    info["total_s"] = time.perf_counter() - t0
+    return res, info
