@@ -216,10 +216,12 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
            time_s: float | None = None, time_weight: float = 1e-4) -> tuple[np.ndarray, dict]:
     """Vectorized compass search on ``f1 + time_weight * f2`` from ``x``.
 
-    Each iteration evaluates every variable's +/- step in one population call; it takes the
-    sum of all improving moves when that is better than the best single one, else the best
-    single one; with no improvement the steps halve. Confidences step across the on/off
-    threshold (their step starts at 0.3).
+    Each iteration evaluates, in one population call, every height and speed moved by
+    +/- its step and every control point's gun state flipped (its confidence mirrored to
+    0.25 or 0.75 on the other side of the threshold). It takes the sum of all improving
+    moves when that is better than the best single one, else the best single one; with no
+    improvement the height and speed steps halve (flips stay), and it stops when they are
+    below 0.1 % of their ranges.
 
     Returns:
         (refined x, {"iterations", "evaluations", "wall_s", "f_start", "f_end"}).
@@ -227,9 +229,9 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     t0 = time.perf_counter()
     x = np.clip(np.asarray(x, dtype=np.float64), objective.xl, objective.xu)
     span = objective.xu - objective.xl
-    step = 0.15 * span
     conf = objective.confidence_index
-    step[conf] = 0.3
+    cont = np.setdiff1d(np.arange(len(x)), conf)
+    step = 0.15 * span
 
     def score(X):
         F = objective.evaluate(X)
@@ -237,30 +239,31 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
 
     f = float(score(x[None])[0])
     f_start, n_eval, it = f, 1, 0
-    n = len(x)
+    nc = len(cont)
     for it in range(1, max_iter + 1):
         if time_s is not None and time.perf_counter() - t0 > time_s:
             break
-        cand = np.repeat(x[None], 2 * n, axis=0)
-        idx = np.arange(n)
-        cand[idx, idx] += step
-        cand[n + idx, idx] -= step
-        cand = np.clip(cand, objective.xl, objective.xu)
+        moves = np.zeros((2 * nc + len(conf), len(x)))
+        moves[np.arange(nc), cont] = step[cont]
+        moves[nc + np.arange(nc), cont] = -step[cont]
+        on = x[conf] >= ON_THRESHOLD
+        moves[2 * nc + np.arange(len(conf)), conf] = np.where(on, 0.25, 0.75) - x[conf]
+        cand = np.clip(x[None] + moves, objective.xl, objective.xu)
         fc = score(cand)
         n_eval += len(cand)
         gain = f - fc
         if gain.max() <= 1e-7:
-            step *= 0.5
-            if np.all(step[np.setdiff1d(idx, conf)] < 1e-3 * span[np.setdiff1d(idx, conf)]):
+            step[cont] *= 0.5
+            if np.all(step[cont] < 1e-3 * span[cont]):
                 break
             continue
         best = int(np.argmax(gain))
         # the sum of every variable's best improving move
-        d = np.zeros(n)
-        g_plus, g_minus = gain[:n], gain[n:]
-        up = (g_plus > 1e-7) & (g_plus >= g_minus)
-        down = (g_minus > 1e-7) & ~up
-        d[up], d[down] = step[up], -step[down]
+        d = np.zeros(len(x))
+        var = np.argmax(np.abs(moves), axis=1)
+        order = np.argsort(gain)
+        for r in order[gain[order] > 1e-7]:  # ascending: a variable keeps its best move
+            d[var[r]] = moves[r, var[r]]
         combo = np.clip(x + d, objective.xl, objective.xu)
         f_combo = float(score(combo[None])[0])
         n_eval += 1

@@ -1,0 +1,63 @@
+"""Closed loop on booth plate cases: NSGA-II alone vs seeded vs seeded + refinement at the
+same wall time, each choice painted in the booth and scored (issue 14).
+
+    python benchmarks/bench_closed_loop.py --root /tmp/closed-loop [--case one] [--pop 100]
+        [--gens 50] [--rounds 1] [--points 1500] [--model spcp-ann]
+
+The budget of ``full`` (seeding + NSGA-II + refinement) sets the others': ``nsga`` and
+``seeded`` get as many more generations as its refinement's evaluations are worth (equal
+evaluations, the machine-independent stand-in for equal wall time, since evaluating
+dominates every stage; the measured search seconds are printed beside).
+Prints predicted f1 beside painted f1 for each.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--root", required=True)
+    ap.add_argument("--case", default="one")
+    ap.add_argument("--pop", type=int, default=100)
+    ap.add_argument("--gens", type=int, default=50)
+    ap.add_argument("--rounds", type=int, default=1)
+    ap.add_argument("--points", type=int, default=1500)
+    ap.add_argument("--model", default="spcp-ann")
+    ap.add_argument("--strategies", default="full,seeded,nsga")
+    a = ap.parse_args()
+    from spcp.closed_loop import build_model, format_summary, run_case
+
+    root = Path(a.root)
+    t = time.perf_counter()
+    model = build_model(root, points=a.points, kind=a.model, calibrate=False)
+    print(f"model {model} ({time.perf_counter() - t:.0f} s)", flush=True)
+    budget = None
+    rows = []
+    for strat in a.strategies.split(","):
+        gens = a.gens
+        if strat != "full" and budget is not None:
+            gens = a.gens + int(round(budget / a.pop))
+        s = run_case(root / f"{a.case}-{strat}-{a.pop}x{gens}-r{a.rounds}", model, a.case,
+                     pop_size=a.pop, n_gen=gens, strategy=strat, rounds=a.rounds)
+        first = s["rounds"][0]["search"]
+        if strat == "full":
+            budget = first["refine"]["evaluations"]
+        rows.append((strat, gens, first["total_s"], s))
+        print(format_summary(s), flush=True)
+    print(f"\n{'strategy':8s} {'gens':>5s} {'search s':>9s} {'pred f1':>8s} {'painted f1':>10s} "
+          f"{'IoU':>5s} {'f2 s':>6s}  (case {a.case}, pop {a.pop}, {os.cpu_count()} cpus)")
+    for strat, gens, wall, s in rows:
+        c = s["chosen"]
+        print(f"{strat:8s} {gens:5d} {wall:9.1f} {c['predicted_f1']:8.3f} {c['painted_f1']:10.3f} "
+              f"{c['painted_iou']:5.2f} {c['f2_s']:6.1f}")
+    print(json.dumps({"nothing_f1": rows[0][3]["nothing"]["f1"],
+                      "initial_painted_f1": rows[0][3]["initial"]["painted_f1"]}))
+
+
+if __name__ == "__main__":
+    main()

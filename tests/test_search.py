@@ -1,0 +1,83 @@
+"""The search that reaches the target (issue 14): seeding from the target, knots at its
+edges, the local refinement, and every needed pass used."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from spcp.optimize import F1_TOLERANCE
+from spcp.search import desired_films, place_knots, refine, retarget, seed_population, solve
+from test_optimize import world
+
+
+def fresh(paints=("green",), n=900):
+    """A private copy of the small case (the search re-places a case's knots in place)."""
+    import copy
+
+    return copy.deepcopy(world(tuple(paints), n))
+
+
+def test_desired_films_follow_the_target():
+    case, _, t_true = fresh()
+    films = desired_films(case.objective)
+    assert films.shape == (1, len(t_true))
+    painted, bare = t_true > 1.0, t_true <= 0
+    assert (films[0][painted] > 0).mean() > 0.9
+    assert (films[0][bare] == 0).mean() > 0.9
+
+
+def test_knots_sit_at_the_edges():
+    case, _, _ = fresh()
+    path = case.objective.passes[0].path
+    s = path.raster.s_m
+    mid = 0.5 * (s[1:] + s[:-1])  # the samples' arc lengths
+    i = path.n_samples // 3
+    on = np.zeros(path.n_samples, dtype=bool)
+    on[:i] = True
+    edge = 0.5 * (mid[i - 1] + mid[i])
+    knots = place_knots(path, on[None], path.n_control, guard_m=0.002)
+    assert len(knots) == path.n_control and np.all(np.diff(knots) > 0)
+    assert knots[0] == 0 and knots[-1] == pytest.approx(path.raster.length_m)
+    assert np.isclose(knots, edge - 0.002, atol=1e-5).any()
+    assert np.isclose(knots, edge + 0.002, atol=1e-5).any()
+
+
+def test_seeds_are_in_bounds_and_paint_where_wanted():
+    case, x_true, _ = fresh()
+    obj = case.objective
+    wishes = retarget(case)
+    X = seed_population(case, wishes, 12, seed=0)
+    assert X.shape == (12, obj.n_var)
+    assert np.all(X >= obj.xl) and np.all(X <= obj.xu)
+    F = obj.evaluate(X)
+    F0 = obj.evaluate(case.x_initial[None])[0]
+    # the plain seed (threshold 0.5, initial height, depth-matched speeds) beats the raster
+    assert F[0, 0] < 0.6 * F0[0]
+
+
+def test_refine_never_worsens_and_improves():
+    case, _, _ = fresh()
+    obj = case.objective
+    x0 = case.x_initial
+    f0 = obj.evaluate(x0[None])[0, 0]
+    x, info = refine(obj, x0, max_iter=15)
+    f = obj.evaluate(x[None])[0, 0]
+    assert np.all(x >= obj.xl) and np.all(x <= obj.xu)
+    assert info["f_end"] <= info["f_start"] and f < 0.7 * f0
+    assert info["evaluations"] > 15
+
+
+@pytest.mark.parametrize("paints", [("green",), ("green", "blue")])
+def test_solve_full_beats_nsga_alone_and_uses_every_pass(paints):
+    case_n, _, _ = fresh(paints)
+    res_n, info_n = solve(case_n, pop_size=16, n_gen=6, seed=1, strategy="nsga")
+    case_f, _, _ = fresh(paints)
+    res_f, info_f = solve(case_f, pop_size=16, n_gen=6, seed=1, strategy="full",
+                          refine_iter=10)
+    print(f"{paints}: nsga f1 {res_n.F_chosen[0]:.4f} ({info_n['total_s']:.1f} s), full "
+          f"{res_f.F_chosen[0]:.4f} ({info_f['total_s']:.1f} s)")
+    assert res_f.F_chosen[0] < res_n.F_chosen[0]
+    # the refined solution joined the front and the color-first rule picked from it
+    assert res_f.F_chosen[0] <= res_f.F[:, 0].min() + F1_TOLERANCE
+    used = [t is not None for t in case_f.trajectories(res_f.x_chosen)]
+    assert all(used), used
