@@ -213,7 +213,8 @@ def seed_population(case: OptimizationCase, wishes: dict, n: int, seed: int = 0
 
 
 def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
-           time_s: float | None = None, time_weight: float = 1e-4) -> tuple[np.ndarray, dict]:
+           time_s: float | None = None, time_weight: float = 1e-4,
+           time_budget_s: float | None = None) -> tuple[np.ndarray, dict]:
     """Vectorized compass search on ``f1 + time_weight * f2`` from ``x``.
 
     Each iteration evaluates, in one population call, every height and speed moved by
@@ -221,7 +222,8 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     0.25 or 0.75 on the other side of the threshold). It takes the sum of all improving
     moves when that is better than the best single one, else the best single one; with no
     improvement the height and speed steps halve (flips stay), and it stops when they are
-    below 0.1 % of their ranges.
+    below 0.1 % of their ranges. ``time_s`` bounds its own wall time; with
+    ``time_budget_s`` moves that spray longer than the budget count as no improvement.
 
     Returns:
         (refined x, {"iterations", "evaluations", "wall_s", "f_start", "f_end"}).
@@ -235,7 +237,10 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
 
     def score(X):
         F = objective.evaluate(X)
-        return F[:, 0] + time_weight * F[:, 1]
+        f = F[:, 0] + time_weight * F[:, 1]
+        if time_budget_s is not None:
+            f = np.where(F[:, 1] <= time_budget_s, f, np.inf)
+        return f
 
     f = float(score(x[None])[0])
     f_start, n_eval, it = f, 1, 0
@@ -277,7 +282,7 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
 
 def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
           strategy: str = "full", n_seeds: int | None = None, refine_iter: int = 40,
-          show_progress: bool = False):
+          client=None, time_budget_s: float | None = None, show_progress: bool = False):
     """NSGA-II on the case, optionally seeded from the target and refined afterwards.
 
     Args:
@@ -285,6 +290,8 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
             a seeded population) or ``"full"`` (seeded, then :func:`refine` of the chosen
             solution, which joins the front before the final choice).
         n_seeds: seeded individuals (default a quarter of the population).
+        client, time_budget_s: as for :func:`spcp.optimize.optimize` (with a budget the
+            refinement keeps to it: solutions over the budget are not refined into).
 
     Returns:
         (:class:`spcp.optimize.OptimizationResult`, info dict with the stages' wall times).
@@ -304,11 +311,13 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
     info["seed_s"] = time.perf_counter() - t0
     obj = case.objective
     res = optimize(obj, case.x_initial, pop_size=pop_size, n_gen=n_gen, seed=seed,
-                   show_progress=show_progress, extra_initial=extra)
+                   show_progress=show_progress, extra_initial=extra, client=client,
+                   time_budget_s=time_budget_s)
     info["nsga_s"] = res.wall_s
     info["nsga_chosen_f1"] = float(res.F_chosen[0])
     if strategy == "full":
-        x_ref, r = refine(obj, res.x_chosen, max_iter=refine_iter)
+        x_ref, r = refine(obj, res.x_chosen, max_iter=refine_iter,
+                          time_budget_s=time_budget_s)
         info["refine"] = r
         X = np.vstack([res.X, x_ref[None]])
         F = np.vstack([res.F, obj.evaluate(x_ref[None])])
@@ -316,7 +325,8 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
         X, F = X[keep], F[keep]
         order = np.lexsort((F[:, 0], F[:, 1]))
         X, F = X[order], F[order]
-        chosen = choose(F, coverage=target_coverage(obj, X))
+        chosen = choose(F, time_budget_s=time_budget_s,
+                        coverage=None if time_budget_s is not None else target_coverage(obj, X))
         res = replace(res, X=X, F=F, chosen=chosen,
                       n_evaluations=res.n_evaluations + r["evaluations"])
     info["total_s"] = time.perf_counter() - t0

@@ -209,7 +209,10 @@ def test_cli_writes_the_run(cli_files):
     summary = json.loads((out / "summary.json").read_text())
     for key in ("initial", "chosen", "evaluations", "evaluations_per_s"):
         assert key in summary
-    assert summary["evaluations"] == 24
+    # NSGA-II's 8 x 3 plus the default search's refinement
+    assert summary["evaluations"] > 24 and summary["search"]["strategy"] == "full"
+    assert _cli(d, "--search", "nsga", out="out-nsga") == 0
+    assert json.loads((d / "out-nsga" / "summary.json").read_text())["evaluations"] == 24
     front = pd.read_csv(out / "pareto.csv")
     assert list(front.columns[:3]) == ["f1", "f2", "height_m_1"] and front.shape[1] == 2 + 18
     assert non_dominated(front[["f1", "f2"]].to_numpy()).all()

@@ -53,6 +53,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--time-budget", type=float, metavar="S",
                    help="choose the lowest f1 within this spray time (default: color first, the lowest f1 or the least time "
                         "within 0.005 of it)")
+    p.add_argument("--search", choices=("full", "seeded", "nsga"), default="full",
+                   help="full (default): a population seeded from the target, knots at its "
+                        "edges and a local refinement after NSGA-II; seeded: without the "
+                        "refinement; nsga: NSGA-II alone (spcp.search)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
@@ -68,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
     from spcp.capture import estimate_normals, load_cloud
     from spcp.models import load_model
     from spcp.objective import Bounds, prepare
-    from spcp.optimize import dask_client, optimize, write_outputs
+    from spcp.optimize import _check_run_args, dask_client, write_outputs
+    from spcp.search import solve
     from spcp.trajectory import Trajectory
 
     model_dir = Path(args.model_dir)
@@ -96,11 +101,14 @@ def run(args: argparse.Namespace) -> int:
     case = prepare(model, work.points_m, normals, work.colors, target.points_m, target.colors,
                    args.paint, gun, bounds=bounds, n_control=args.control_points,
                    trajectory=traj, spacing_m=args.raster_spacing, chunk=args.chunk)
+    _check_run_args(args.pop, args.gens)
     with dask_client(args.scheduler, args.workers) as client:
-        res = optimize(case.objective, case.x_initial, pop_size=args.pop, n_gen=args.gens,
-                       seed=args.seed, client=client, time_budget_s=args.time_budget)
+        res, info = solve(case, pop_size=args.pop, n_gen=args.gens, seed=args.seed,
+                          strategy=args.search, client=client, time_budget_s=args.time_budget,
+                          show_progress=True)
     summary = write_outputs(args.out, case, res,
-                            title=f"{Path(args.target).name} ({' then '.join(args.paint)})")
+                            title=f"{Path(args.target).name} ({' then '.join(args.paint)})",
+                            extra={"search": info})
     print(f"f1 {summary['initial']['f1']:.4f} -> {summary['chosen']['f1']:.4f}, "
           f"f2 {summary['initial']['f2']:.2f} s -> {summary['chosen']['f2']:.2f} s; "
           f"{summary['evaluations']} evaluations at {summary['evaluations_per_s']:.0f}/s; "
