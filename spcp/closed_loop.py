@@ -170,13 +170,14 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
                       capture_id=f"{case}-{name}")
         return score_capture(folder, target.post.points_m, target.post.colors), folder
 
-    rounds_out, init, scale = [], None, 1.0
+    rounds_out, init = [], None
+    scale = np.ones(len(paints))
     for r in range(int(rounds)):
-        g = scaled_gun(gun, scale) if scale != 1.0 else gun
         t0 = time.perf_counter()
         oc = prepare(model, pts, nrm, work.pre.colors, target.post.points_m,
-                     target.post.colors, paints, g, bounds=bounds, n_control=n_control,
-                     show_progress=show_progress)
+                     target.post.colors, paints, gun, bounds=bounds, n_control=n_control,
+                     show_progress=show_progress,
+                     pass_guns=[scaled_gun(gun, float(sc)) for sc in scale])
         setup_s = time.perf_counter() - t0
         res, info = solve(oc, pop_size=pop_size, n_gen=n_gen, seed=seed, strategy=strategy,
                           show_progress=show_progress)
@@ -192,7 +193,8 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
                     "f2_s": float(res.F_initial[1])}
         chosen, folder = painted(oc, res.x_chosen, f"painted-chosen-{r + 1}")
         pred = score_colors(c_pred[1], obj.base_rgb, obj.target_rgb)
-        rec = {"round": r + 1, "film_scale": scale, "setup_s": setup_s, "search": info,
+        rec = {"round": r + 1, "film_scale": scale.tolist(), "setup_s": setup_s,
+               "search": info,
                "predicted_f1": pred["f1"], "painted_f1": chosen["f1"],
                "predicted_iou": pred["iou"], "painted_iou": chosen["iou"],
                "f2_s": float(res.F_chosen[1]),
@@ -202,11 +204,12 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
             # colors (a test spray; the capture's colors, not the booth's truth)
             cap = load_capture(folder)
             trajs = [t for t in oc.trajectories(res.x_chosen)]
-            t_sim = np.array([simulate_thickness_um(cap.post.points_m, g, t) if t is not None
-                              else np.zeros(len(cap.post.points_m)) for t in trajs])
+            t_sim = np.array([simulate_thickness_um(cap.post.points_m, p.gun, t)
+                              if t is not None else np.zeros(len(cap.post.points_m))
+                              for p, t in zip(oc.objective.passes, trajs)])
             base = cap.pre.colors[nearest_pre_index(cap.pre, cap.post.points_m)]
             s_fit, fit = fit_film_scale(model, base, t_sim, paints, cap.post.colors)
-            rec["film_scale_fit"] = {"scale": s_fit, **fit}
+            rec["film_scale_fit"] = {"scale": s_fit.tolist(), **fit}
             scale *= s_fit
         rounds_out.append(rec)
     last = rounds_out[-1]
@@ -233,7 +236,8 @@ def format_summary(s: dict) -> str:
     """One line per result: f1 predicted beside painted, IoU, spray time."""
     c, i = s["chosen"], s["initial"]
     return (f"case {s['case']} ({' then '.join(s['paints'])}, {s['strategy']}, round "
-            f"{c['round']}, film scale {c['film_scale']:.2f}): nothing f1 "
+            f"{c['round']}, film scale {'/'.join(f'{x:.2f}' for x in c['film_scale'])}): "
+            f"nothing f1 "
             f"{s['nothing']['f1']:.3f}; initial raster f1 {i['painted_f1']:.3f} painted "
             f"(pred. {i['predicted_f1']:.3f}), IoU {i['painted_iou']:.2f}, {i['f2_s']:.1f} s; "
             f"chosen f1 {c['painted_f1']:.3f} painted (pred. {c['predicted_f1']:.3f}), IoU "

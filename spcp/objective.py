@@ -385,7 +385,7 @@ def prepare(model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarr
             *, bounds: Bounds | None = None, n_control: int = 24, trajectory=None,
             spacing_m: float | None = None, step_m: float | None = None,
             initial_height_m: float | None = None, initial_speed_m_s: float | None = None,
-            **objective_kwargs) -> OptimizationCase:
+            pass_guns: Sequence | None = None, **objective_kwargs) -> OptimizationCase:
     """Set up Eq. 26 for a workpiece cloud, a target sample and a list of paints.
 
     Without ``trajectory`` the initial path is the slicing raster of the cloud
@@ -408,6 +408,9 @@ def prepare(model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarr
             ``SAMPLE_STEP`` of the cone radius at the lowest height, so that the nozzle moves
             at most that share of the spray footprint from one sample to the next at any
             height (finer where the surface turns).
+        pass_guns: optional gun per pass (e.g. rescaled from a test painting,
+            :mod:`spcp.recalibrate`); default ``gun`` for every pass. Equal guns share one
+            deposition table.
         **objective_kwargs: passed to :class:`ColorObjective` (levels, chunk, progress).
 
     Raises:
@@ -441,7 +444,11 @@ def prepare(model, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarr
         c_anchor = on.astype(np.float64)
     path = ControlPath(raster, n_control)
     x_pass = initial_decision(path, h_anchor, v_anchor, c_anchor)
-    passes = [PaintPass(p, path, gun) for p in paints]
+    guns = list(pass_guns) if pass_guns is not None else [gun] * len(paints)
+    if len(guns) != len(paints):
+        raise InputError("pass_guns", f"{len(guns)} guns for {len(paints)} passes")
+    guns = [next(g0 for g0 in guns if g0 == g) for g in guns]  # equal guns: one object
+    passes = [PaintPass(p, path, g) for p, g in zip(paints, guns)]
     obj = ColorObjective(model, points_m, normals, base_rgb, target_rgb, passes, bounds,
                          **objective_kwargs)
     x0 = np.clip(np.tile(x_pass, len(passes)), obj.xl, obj.xu)

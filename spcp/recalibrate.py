@@ -6,8 +6,9 @@ dwell spots and slow lines against a fast raster: a nominal cone more peaked tha
 one puts a different share of the paint where the film is counted), the optimizer's
 predicted color is off by a nearly constant film factor. One test painting measures it: the
 film scale ``s`` whose predicted colors (thickness ``s * simulated``) best match the captured
-colors of the painted trajectory, a grid search in ``s`` (log-spaced). The gun's rate times
-``s`` is then the gun for the next optimization. Reads a capture (measured colors), never the
+colors of the painted trajectory, a grid search in ``s`` (log-spaced), one scale per paint
+pass (coordinate sweeps). Each pass's gun rate times its ``s`` is then the gun for that pass
+in the next optimization. Reads a capture (measured colors), never the
 booth's truth.
 """
 from __future__ import annotations
@@ -19,12 +20,13 @@ import numpy as np
 from spcp.errors import InputError
 
 #: searched film scales (log-spaced)
-SCALES = np.geomspace(0.2, 5.0, 57)
+SCALES = np.geomspace(0.2, 10.0, 61)
 
 
 def fit_film_scale(model, base_rgb: np.ndarray, thickness_um: np.ndarray, paints: list[str],
-                   painted_rgb: np.ndarray, scales: np.ndarray = SCALES) -> tuple[float, dict]:
-    """The film scale that makes the model's prediction match a measured painting.
+                   painted_rgb: np.ndarray, scales: np.ndarray = SCALES,
+                   sweeps: int = 2) -> tuple[np.ndarray, dict]:
+    """The per-pass film scales that make the model's prediction match a measured painting.
 
     Args:
         model: fitted color model.
@@ -32,11 +34,12 @@ def fit_film_scale(model, base_rgb: np.ndarray, thickness_um: np.ndarray, paints
         thickness_um: (L, N) simulated film of each pass at the points, um.
         paints: the L passes' paints, in order.
         painted_rgb: (N, 3) measured colors after the painting.
-        scales: candidate scales.
+        scales: candidate scales of each pass.
+        sweeps: coordinate sweeps over the passes (one pass: one grid search).
 
     Returns:
-        (scale, {"rms_before": f1 at scale 1, "rms_after": at the fitted scale}); only
-        points that some pass reaches count.
+        ((L,) scales, {"rms_before": f1 at scale 1, "rms_after": at the fitted scales,
+        "points"}); only points that some pass reaches count.
     """
     from spcp.objective import rms_color_error
     from spcp.prediction import predict_colors
@@ -49,19 +52,22 @@ def fit_film_scale(model, base_rgb: np.ndarray, thickness_um: np.ndarray, paints
         raise InputError("trajectory", "the test painting reaches none of the points")
     base = np.asarray(base_rgb, dtype=np.float64)[wet]
     want = np.asarray(painted_rgb, dtype=np.float64)[wet]
-    errs = []
-    for s in np.asarray(scales, dtype=np.float64):
+
+    def err(sc: np.ndarray) -> float:
         c = base
         for j, p in enumerate(paints):
-            c = predict_colors(model, c, s * t[j, wet], p)
-        errs.append(float(rms_color_error(c, want)))
-    errs_a = np.array(errs)
-    k = int(np.argmin(errs_a))
-    c1 = base
-    for j, p in enumerate(paints):
-        c1 = predict_colors(model, c1, t[j, wet], p)
-    return float(scales[k]), {"rms_before": float(rms_color_error(c1, want)),
-                              "rms_after": float(errs_a[k]), "points": int(wet.sum())}
+            c = predict_colors(model, c, sc[j] * t[j, wet], p)
+        return float(rms_color_error(c, want))
+
+    cur = np.ones(len(paints))
+    before = err(cur)
+    for _ in range(1 if len(paints) == 1 else int(sweeps)):
+        for j in range(len(paints)):
+            if not (t[j, wet] > 0).any():
+                continue
+            trial = [err(np.where(np.arange(len(paints)) == j, s, cur)) for s in scales]
+            cur[j] = float(np.asarray(scales)[int(np.argmin(trial))])
+    return cur, {"rms_before": before, "rms_after": err(cur), "points": int(wet.sum())}
 
 
 def scaled_gun(gun, scale: float):
