@@ -469,8 +469,9 @@ from spcp.score import PAINTED_DELTA, painted_mask, region_iou  # noqa: E402,F40
 #: The lure cases of Figs. 17-18: each is the sample's paint passes, every pass a booth lure
 #: raster (keywords of ``spcp.booth.protocols.lure_raster``).
 LURE_CASES: dict[str, tuple[tuple[str, dict], ...]] = {
-    # case 1: the booth's own L-1 spraying, green over the back of the front part
-    "case1": (("green", {}),),
+    # case 1: green over the back of the front part, on a raster of its own (issue 14: not
+    # L-1's own path, since L-1 is one of the optimizer's model's training captures)
+    "case1": (("green", {"x_range_m": (-0.06, 0.0), "dorsal_m": (0.021, 0.012)}),),
     # case 2: green over the back, then blue along the top: a dark back over the white belly
     # with a green gradient between
     "case2": (("green", {"x_range_m": (-0.065, 0.045), "dorsal_m": (0.022, 0.010)}),
@@ -568,8 +569,12 @@ def run_lure_case(out_dir, *, model_dir, quick: bool = False, seed: int = 0,
                        spacing_m=0.010, show_progress=show_progress)
         setup_s = time.perf_counter() - t0
         f0 = case.objective.evaluate(case.x_initial[None])[0]
-        res = optimize(case.objective, case.x_initial, pop_size=pop, n_gen=gens, seed=seed,
-                       time_budget_s=float(f0[1]), show_progress=show_progress)
+        # issue 14: the search of spcp.search (seeded from the sample, knots at its edges,
+        # refined), so that every pass the sample needs is used
+        from spcp.search import solve
+
+        res, search_info = solve(case, pop_size=pop, n_gen=gens, seed=seed,
+                                 time_budget_s=float(f0[1]), show_progress=show_progress)
         obj = case.objective
         _, c_opt, _ = obj.simulate(res.x_chosen[None])
         _, c_init, _ = obj.simulate(res.x_initial[None])
@@ -578,6 +583,8 @@ def run_lure_case(out_dir, *, model_dir, quick: bool = False, seed: int = 0,
         truth = sample["thickness_um"].sum(axis=1) >= 1.0
         target = painted_mask(obj.target_rgb, obj.base_rgb)
         extra = {"case": name, "setup_s": setup_s, "painted_delta": PAINTED_DELTA,
+                 "search": search_info,
+                 "passes_used": [t is not None for t in case.trajectories(res.x_chosen)],
                  "iou_initial": region_iou(target, painted_mask(c_init[0], obj.base_rgb)),
                  "iou_chosen": region_iou(target, painted_mask(c_opt[0], obj.base_rgb)),
                  "iou_target_vs_true_film": region_iou(target, truth)}
