@@ -7,8 +7,10 @@ paint passes in ``best_trajectory_pass2.csv``, ...), ``fig16_pareto.png``,
 
 The workpiece cloud's colors are the base colors; its normals are estimated toward the camera
 (the origin). The gun comes from ``--gun`` (a JSON file holding a capture.json ``"gun"``
-entry, or a whole capture.json, or a capture folder), else from ``gun.json`` in the model
-folder, else the booth's nominal gun at 16 cm (:func:`default_gun`).
+entry, or a whole capture.json, or a capture folder, or the id of one of the model's
+captures), else from ``gun.json`` in the model folder (written by ``spcp train``: the gun the
+model's dataset simulated its captures with). There is no default gun: a model without
+``gun.json``, or whose captures used different guns, needs ``--gun`` (exit 2 otherwise).
 """
 from __future__ import annotations
 
@@ -16,18 +18,6 @@ import argparse
 from pathlib import Path
 
 from spcp.errors import InputError
-
-#: nozzle height of the gun used when neither --gun nor the model folder names one, m
-DEFAULT_HEIGHT_M = 0.16
-
-
-def default_gun():
-    """The gun when neither --gun nor the model folder names one: the booth's nominal beta gun
-    at :data:`DEFAULT_HEIGHT_M` (:func:`spcp.booth.protocols.nominal_gun`)."""
-    from spcp.booth.protocols import nominal_gun
-
-    return nominal_gun(DEFAULT_HEIGHT_M)
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model_dir", metavar="MODEL_DIR", help="trained model folder")
@@ -55,32 +45,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    metavar=("MIN", "MAX"), help="nozzle height bounds, m (0.05 0.25)")
     p.add_argument("--speed-bounds", type=float, nargs=2, default=(0.03, 0.5),
                    metavar=("MIN", "MAX"), help="nozzle speed bounds, m/s (0.03 0.5)")
-    p.add_argument("--gun", metavar="JSON", help="gun parameters (see the module help)")
+    p.add_argument("--gun", metavar="JSON", help="gun: a JSON file, a capture folder or one of the model's capture ids "
+                   "(default: MODEL_DIR/gun.json)")
     p.add_argument("--raster-spacing", type=float, metavar="M",
                    help="slicing raster pitch, m (default: the gun's cone radius)")
     p.add_argument("--time-budget", type=float, metavar="S",
-                   help="choose the lowest f1 within this spray time (default: the knee)")
+                   help="choose the lowest f1 within this spray time (default: color first, the lowest f1 or the least time "
+                        "within 0.005 of it)")
+    p.add_argument("--search", choices=("full", "seeded", "nsga"), default="full",
+                   help="full (default): a population seeded from the target, knots at its "
+                        "edges and a local refinement after NSGA-II; seeded: without the "
+                        "refinement; nsga: NSGA-II alone (spcp.search)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
 def load_gun(arg: str | None, model_dir: Path):
-    """The gun of ``--gun``, of ``MODEL_DIR/gun.json``, or :func:`default_gun`."""
-    from spcp.deposition import gun_from_dict
+    """The gun of ``--gun``, else the model folder's ``gun.json``
+    (:func:`spcp.model_gun.resolve_gun`; no silent default)."""
+    from spcp.model_gun import resolve_gun
 
-    if arg is None:
-        path = model_dir / "gun.json"
-        if not path.is_file():
-            return default_gun()
-    else:
-        path = Path(arg)
-        if path.is_dir():
-            path = path / "capture.json"
-    from spcp.validate import read_json
-
-    data = read_json(path, what="a JSON gun description")
-    if isinstance(data, dict) and "gun" in data:
-        data = data["gun"]
-    return gun_from_dict(data, source=path)
+    return resolve_gun(model_dir, arg)
 
 
 def check_target_near(work_m, target_m, source: str) -> None:
@@ -104,7 +88,8 @@ def run(args: argparse.Namespace) -> int:
     from spcp.models import load_model
     from spcp.objective import Bounds, prepare
     from spcp.experiments.run_outputs import write_outputs
-    from spcp.optimize import dask_client, optimize
+    from spcp.optimize import dask_client
+    from spcp.search import solve
     from spcp.trajectory import Trajectory
 
     from spcp.fileio import replace_folder
@@ -150,13 +135,15 @@ def run(args: argparse.Namespace) -> int:
                    args.paint, gun, bounds=bounds, n_control=args.control_points,
                    trajectory=traj, spacing_m=args.raster_spacing, chunk=args.chunk)
     with dask_client(args.scheduler, args.workers) as client:
-        res = optimize(case.objective, case.x_initial, pop_size=args.pop, n_gen=args.gens,
-                       seed=args.seed, client=client, time_budget_s=args.time_budget)
+        res, info = solve(case, pop_size=args.pop, n_gen=args.gens, seed=args.seed,
+                          strategy=args.search, client=client, time_budget_s=args.time_budget,
+                          show_progress=True)
     # The run goes into a new folder that replaces --out whole: no stale file of an earlier
     # run (best_trajectory_pass2.csv of a two-paint run) survives beside the new results.
     with replace_folder(args.out, marker="optimize") as staging:
         summary = write_outputs(staging, case, res,
-                                title=f"{Path(args.target).name} ({' then '.join(args.paint)})")
+                                title=f"{Path(args.target).name} ({' then '.join(args.paint)})",
+                                extra={"search": info})
     print(f"f1 {summary['initial']['f1']:.4f} -> {summary['chosen']['f1']:.4f}, "
           f"f2 {summary['initial']['f2']:.2f} s -> {summary['chosen']['f2']:.2f} s; "
           f"{summary['evaluations']} evaluations at {summary['evaluations_per_s']:.0f}/s; "

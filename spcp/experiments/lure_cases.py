@@ -22,24 +22,17 @@ from spcp.figures import render
 from spcp.metrics import region_iou
 from spcp.models import ColorModel
 from spcp.objective import Bounds, OptimizationCase, prepare
-from spcp.optimize import OptimizationResult, optimize
+from spcp.optimize import OptimizationResult
+from spcp.score import PAINTED_DELTA, painted_mask
+from spcp.search import solve
 from spcp.stages import Context
-
-#: a point counts as painted where its color is this far (RGB distance, 0-1) from the base
-PAINTED_DELTA = 0.1
-
-
-def painted_mask(colors: np.ndarray, base_rgb: np.ndarray,
-                 delta: float = PAINTED_DELTA) -> np.ndarray:
-    """(N,) bool: points whose color differs from the base by more than ``delta``."""
-    return np.linalg.norm(np.asarray(colors) - np.asarray(base_rgb), axis=-1) > delta
-
 
 #: The lure cases of Figs. 17-18: each is the sample's paint passes, every pass a booth lure
 #: raster (keywords of ``spcp.booth.protocols.lure_raster``).
 LURE_CASES: dict[str, tuple[tuple[str, dict], ...]] = {
-    # case 1: the booth's own L-1 spraying, green over the back of the front part
-    "case1": (("green", {}),),
+    # case 1: green over the back of the front part, on a raster of its own (not L-1's own
+    # path: L-1 is one of the optimizer's model's training captures)
+    "case1": (("green", {"x_range_m": (-0.06, 0.0), "dorsal_m": (0.021, 0.012)}),),
     # case 2: green over the back, then blue along the top: a dark back over the white belly
     # with a green gradient between
     "case2": (("green", {"x_range_m": (-0.065, 0.045), "dorsal_m": (0.022, 0.010)}),
@@ -127,7 +120,8 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
 
     For each case the booth paints a sample on the lure (:func:`lure_sample`); the
     optimizer starts from the slicing raster of the whole visible flank, gun on everywhere
-    (which does not match the sample's painted area), and NSGA-II searches Eq. 26. The chosen
+    (which does not match the sample's painted area), and :func:`spcp.search.solve` (NSGA-II
+    seeded from the sample, then refined) searches Eq. 26. The chosen
     solution is the lowest f1 that sprays no longer than the initial raster. The painted
     region (color more than ``PAINTED_DELTA`` from the base) of the prediction is compared
     with the sample's (IoU, :func:`region_scores`).
@@ -155,9 +149,12 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
         sample = lure_sample(name, n_points=npts, seed=seed)
         case, setup_s = prepare_case(model, sample, show_progress=show_progress)
         f0 = case.objective.evaluate(case.x_initial[None])[0]
-        res = optimize(case.objective, case.x_initial, pop_size=pop, n_gen=gens, seed=seed,
-                       time_budget_s=float(f0[1]), show_progress=show_progress)
-        extra = {"case": name, "setup_s": setup_s,
+        # the search of spcp.search (seeded from the sample, knots at its edges, refined), so
+        # that every pass the sample needs is used
+        res, search_info = solve(case, pop_size=pop, n_gen=gens, seed=seed,
+                                 time_budget_s=float(f0[1]), show_progress=show_progress)
+        extra = {"case": name, "setup_s": setup_s, "search": search_info,
+                 "passes_used": [t is not None for t in case.trajectories(res.x_chosen)],
                  **region_scores(case, res, sample["thickness_um"])}
         fig_no = 17 + i
         summaries[name] = write_outputs(out / name, case, res, extra=extra,

@@ -1,0 +1,172 @@
+"""The gun a model's thickness was simulated with, travelling with the model folder.
+
+A model learned color against the thickness that one gun (after step b's coverage
+calibration, when the dataset was calibrated) leaves on its captures. Predicting or
+optimizing with another gun feeds it thicknesses it never learned, so the gun is part of the
+model: ``spcp train`` writes ``gun.json`` into the model folder (:func:`write_model_gun`)
+from the per-capture guns the dataset recorded, and ``spcp optimize`` / ``spcp predict`` (and
+the editor, through :func:`resolve_gun`) use it unless ``--gun`` overrides it. There is no
+silent default: a model without ``gun.json``, or whose captures were simulated with different
+guns, needs ``--gun``.
+
+``gun.json`` (format ``spcp-gun/1``)::
+
+    {"format": "spcp-gun/1", "gun": {capture.json gun entry} or null (mixed),
+     "captures": {capture id: gun entry, ...},
+     "consensus": the median cone of the captures' guns (used with ``--gun consensus``)}
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict
+from spcp.errors import InputError
+from spcp.fileio import write_text
+
+GUN_FILE = "gun.json"
+FORMAT = "spcp-gun/1"
+
+
+#: two guns are the same when their height-independent descriptions agree to this
+#: (the booth rounds its nominal guns to 3-6 digits)
+_RTOL = 1e-3
+
+
+def _canonical(g: dict) -> tuple:
+    """A gun entry made independent of its calibration height: Eq. 5 carries the profile
+    along the rays, so a gun calibrated at H with rate A and radius R is the same gun as one
+    at H' with A (H / H')^2 and R H' / H."""
+    gun = gun_from_dict(g, source="gun")
+    h = float(gun.height_m)
+    if isinstance(gun, BetaGun):
+        return ("beta", gun.rate_um_s * h * h, gun.radius_m / h, float(gun.beta))
+    return ("gaussian", gun.rate_um_s * h * h, gun.sigma_m / h)
+
+
+def _same(a: dict, b: dict) -> bool:
+    ca, cb = _canonical(a), _canonical(b)
+    return ca[0] == cb[0] and all(abs(x - y) <= _RTOL * max(abs(x), abs(y))
+                                  for x, y in zip(ca[1:], cb[1:]))
+
+
+def dataset_guns(dataset_attrs: dict | None) -> dict[str, dict]:
+    """Capture id -> gun entry, as a dataset recorded them (``df.attrs["spcp"]``)."""
+    caps = (dataset_attrs or {}).get("captures") or {}
+    return {cid: dict(info["gun"]) for cid, info in caps.items() if info.get("gun")}
+
+
+def common_gun(guns: dict[str, dict]) -> dict | None:
+    """The one gun all captures share (the first capture's entry; entries calibrated at
+    different heights count as one gun when they are the same cone, see :func:`_canonical`),
+    or None when they differ (or there is none)."""
+    entries = list(guns.values())
+    if not entries or any(not _same(entries[0], g) for g in entries[1:]):
+        return None
+    return entries[0]
+
+
+def consensus_gun(guns: dict[str, dict]) -> dict | None:
+    """The median cone of several captures' guns (one model kind needed), calibrated at
+    their median height: a single gun for a model whose captures' calibrations differ a
+    little. Used only when asked for (``--gun consensus``)."""
+    if not guns:
+        return None
+    parsed = [gun_from_dict(g, source="gun") for g in guns.values()]
+    if len({type(g) for g in parsed}) != 1:
+        return None
+    h = float(np.median([g.height_m for g in parsed]))
+    rate = float(np.median([g.rate_um_s * (g.height_m / h) ** 2 for g in parsed]))
+    if isinstance(parsed[0], BetaGun):
+        return gun_to_dict(BetaGun(rate_um_s=rate, radius_m=float(np.median(
+            [g.radius_m * h / g.height_m for g in parsed])), height_m=h,
+            beta=float(np.median([g.beta for g in parsed]))))
+    return gun_to_dict(GaussianGun(rate_um_s=rate, sigma_m=float(np.median(
+        [g.sigma_m * h / g.height_m for g in parsed])), height_m=h))
+
+
+def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> dict:
+    """Write ``gun.json`` into a model folder from the dataset's per-capture guns.
+
+    Returns:
+        The written document.
+    """
+    guns = dataset_guns(dataset_attrs)
+    doc = {"format": FORMAT, "gun": common_gun(guns), "captures": guns,
+           "consensus": consensus_gun(guns)}
+    write_text(Path(folder) / GUN_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    return doc
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError(path, "no such file") from None
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise InputError(path, f"not a JSON gun description ({e.__class__.__name__})") from None
+
+
+def load_gun_file(arg: str | os.PathLike) -> BetaGun | GaussianGun:
+    """A gun from a JSON file holding a capture.json ``"gun"`` entry, a whole capture.json, a
+    capture folder, or a model folder / its ``gun.json`` whose captures share one gun."""
+    path = Path(arg)
+    if path.is_dir():
+        path = path / ("capture.json" if (path / "capture.json").is_file() else GUN_FILE)
+    data = _read_json(path)
+    if isinstance(data, dict) and data.get("format") == FORMAT:
+        if data.get("gun") is None:
+            raise InputError(path, _mixed_problem(data))
+        return gun_from_dict(data["gun"], source=path)
+    if isinstance(data, dict) and "gun" in data:
+        data = data["gun"]
+    return gun_from_dict(data, source=path)
+
+
+def _mixed_problem(doc: dict) -> str:
+    caps = doc.get("captures") or {}
+    if not caps:
+        return "records no gun; pass --gun"
+    return (f"the model's {len(caps)} captures were simulated with different guns; pass "
+            f"--gun (a gun JSON, a capture folder, 'consensus' for their median cone, or "
+            f"one of the capture ids: "
+            f"{', '.join(sorted(caps)[:6])}{', ...' if len(caps) > 6 else ''})")
+
+
+def resolve_gun(model_dir: str | os.PathLike, override: str | None = None
+                ) -> BetaGun | GaussianGun:
+    """The gun to predict or optimize with for a model folder.
+
+    Args:
+        model_dir: the model folder.
+        override: ``--gun``: a gun JSON, capture.json, capture folder or model folder, the
+            id of one of the model's captures (its recorded gun), or ``consensus`` (the
+            median cone of the model's captures' guns, :func:`consensus_gun`).
+
+    Raises:
+        InputError: no ``gun.json`` and no override; captures with different guns and no
+            override; a bad override.
+    """
+    model_dir = Path(model_dir)
+    path = model_dir / GUN_FILE
+    if override is not None:
+        if not Path(override).exists() and path.is_file():
+            doc = _read_json(path)
+            caps = doc.get("captures") or {} if isinstance(doc, dict) else {}
+            if override in caps:
+                return gun_from_dict(caps[override], source=f"{path} (capture {override})")
+            if override == "consensus" and isinstance(doc, dict) and doc.get("consensus"):
+                return gun_from_dict(doc["consensus"], source=f"{path} (consensus)")
+        return load_gun_file(override)
+    if not path.is_file():
+        raise InputError(model_dir, f"has no {GUN_FILE} (the gun its dataset was simulated "
+                                    f"with; retrain with spcp train) - pass --gun")
+    doc = _read_json(path)
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise InputError(path, f"not a {FORMAT} file")
+    if doc.get("gun") is None:
+        raise InputError(path, _mixed_problem(doc))
+    return gun_from_dict(doc["gun"], source=path)
