@@ -80,12 +80,14 @@ def consensus_gun(guns: dict[str, dict]) -> dict | None:
         return None
     h = float(np.median([g.height_m for g in parsed]))
     rate = float(np.median([g.rate_um_s * (g.height_m / h) ** 2 for g in parsed]))
-    if isinstance(parsed[0], BetaGun):
+    betas = [g for g in parsed if isinstance(g, BetaGun)]
+    if len(betas) == len(parsed):
         return gun_to_dict(BetaGun(rate_um_s=rate, radius_m=float(np.median(
-            [g.radius_m * h / g.height_m for g in parsed])), height_m=h,
-            beta=float(np.median([g.beta for g in parsed]))))
+            [g.radius_m * h / g.height_m for g in betas])), height_m=h,
+            beta=float(np.median([g.beta for g in betas]))))
+    gaussians = [g for g in parsed if isinstance(g, GaussianGun)]
     return gun_to_dict(GaussianGun(rate_um_s=rate, sigma_m=float(np.median(
-        [g.sigma_m * h / g.height_m for g in parsed])), height_m=h))
+        [g.sigma_m * h / g.height_m for g in gaussians])), height_m=h))
 
 
 def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> dict:

@@ -120,11 +120,11 @@ def place_knots(path, on_samples: np.ndarray, n_control: int, *, guard_m: float)
     """
     s = _sample_s(path)
     length = path.raster.length_m
-    edges = []
+    found: list[float] = []
     for on in np.atleast_2d(on_samples):
         flips = np.flatnonzero(np.diff(on.astype(np.int8)) != 0)
-        edges += list(0.5 * (s[flips] + s[flips + 1]))
-    edges = np.unique(np.round(np.asarray(edges, dtype=np.float64), 6))
+        found += list(0.5 * (s[flips] + s[flips + 1]))
+    edges = np.unique(np.round(np.asarray(found, dtype=np.float64), 6))
     room = max(0, (n_control - 2) // 2 - 1)
     if len(edges) > room:  # keep edges spread over the path
         edges = edges[np.unique(np.linspace(0, len(edges) - 1, room).round().astype(int))]

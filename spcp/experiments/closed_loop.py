@@ -145,7 +145,7 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     target = load_capture(target_dir)
     work = load_capture(workpiece)
     model = load_model(model_dir)
-    gun = resolve_gun(model_dir, gun)
+    model_gun = resolve_gun(model_dir, gun)
     pts = work.pre.points_m
     nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
     from spcp.capture import Cloud, save_cloud
@@ -170,14 +170,15 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
                       capture_id=f"{case}-{name}")
         return score_capture(folder, target.post.points_m, target.post.colors), folder
 
-    rounds_out, init = [], None
+    rounds_out: list[dict] = []
+    init: dict | None = None
     scale = np.ones(len(paints))
     for r in range(int(rounds)):
         t0 = time.perf_counter()
         oc = prepare(model, pts, nrm, work.pre.colors, target.post.points_m,
-                     target.post.colors, paints, gun, bounds=bounds, n_control=n_control,
+                     target.post.colors, paints, model_gun, bounds=bounds, n_control=n_control,
                      show_progress=show_progress,
-                     pass_guns=[scaled_gun(gun, float(sc)) for sc in scale])
+                     pass_guns=[scaled_gun(model_gun, float(sc)) for sc in scale])
         setup_s = time.perf_counter() - t0
         res, info = solve(oc, pop_size=pop_size, n_gen=n_gen, seed=seed, strategy=strategy,
                           show_progress=show_progress)
@@ -213,6 +214,7 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
             scale *= s_fit
         rounds_out.append(rec)
     last = rounds_out[-1]
+    assert init is not None  # set in the first round
     ref = min(nothing["f1"], init["painted_f1"])
     summary = {
         "case": case, "paints": paints, "strategy": strategy, "pop_size": pop_size,
