@@ -52,7 +52,7 @@ def test_paint_own_trajectory_reproduces_the_capture(booth_capture, tmp_path, ca
     capsys.readouterr()
     assert main(["booth", "paint", str(booth_capture), "--trajectory", traj, "--paint",
                  "red", "--out", str(out)]) == 2
-    assert "never overwritten" in _one_line(capsys)
+    assert "capture folder" in _one_line(capsys)
     assert main(["booth", "paint", str(booth_capture), "--trajectory", traj, "--paint",
                  "chartreuse", "--out", str(tmp_path / "x")]) == 2
     assert "chartreuse" in _one_line(capsys)

@@ -49,6 +49,7 @@ def world(tmp_path_factory) -> Path:
     """Inputs every case copies: cap/, cap2/, ds.parquet, model/ (lr), work.ply, target.ply."""
     from spcp.capture import Cloud, load_capture, save_cloud
     from spcp.dataset import build_dataset, write_dataset
+    from spcp.model_gun import write_model_gun
     from spcp.palette import load_palette
     from spcp.train import train_model
 
@@ -61,6 +62,7 @@ def world(tmp_path_factory) -> Path:
     write_dataset(w / "ds.parquet", df, norm, palette)
     model, _ = train_model("lr", df, norm, palette)
     model.save(w / "model")
+    write_model_gun(w / "model", df.attrs["spcp"])  # as spcp train does: the gun travels along
     save_cloud(w / "work.ply", cap.pre)
     target = Cloud(cap.pre.points_m, np.tile([0.8, 0.1, 0.1], (len(cap.pre), 1)))
     save_cloud(w / "target.ply", target)

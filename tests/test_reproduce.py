@@ -84,7 +84,8 @@ def test_refuses_a_folder_that_is_not_a_reproduce_run(tmp_path, capsys):
         run_stages(mine, _toy([]), sizes=Sizes("toy"))
     assert main(["reproduce", "--out", str(mine), "--quick"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("spcp reproduce: ") and "not empty" in err[0]
+    # the command's capture guard speaks before the stage runner's own check
+    assert len(err) == 1 and err[0].startswith("spcp reproduce: ") and "capture folder" in err[0]
     assert sorted(p.name for p in mine.iterdir()) == ["capture.json"]  # nothing written there
 
 
