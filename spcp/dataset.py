@@ -22,7 +22,7 @@ import numpy as np
 import pandas as pd
 
 from spcp.capture import Capture, estimate_normals
-from spcp.coverage import STEP_M, calibrate_coverage, nearest_pre_index, shift_trajectory
+from spcp.coverage import STEP_M, Calibration, calibrate_coverage, nearest_pre_index, shift_trajectory
 from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict, thickness_um
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
@@ -91,16 +91,52 @@ def capture_thickness_um(capture: Capture, *, cloud: str = "post",
 
 
 # --------------------------------------------------------------------------- dataset
-def _capture_rows(capture: Capture, palette: Palette, calibrate: bool
-                  ) -> tuple[dict, dict]:
-    post = capture.post
-    normals = estimate_normals(post.points_m)
-    gun, calib, traj = capture.meta.gun, None, capture.trajectory
+#: capture.json key naming the captures sprayed before this one on the same part, bottom first
+LAYERS_KEY = "layers_below"
+
+
+def layers_below(capture: Capture) -> tuple[str, ...]:
+    """Ids of the captures sprayed before this one on the same part, bottom first.
+
+    Read from ``capture.json``'s optional ``layers_below`` (a list of capture ids); a rig
+    records the order it sprayed in, so this is what a real capture can say too.
+
+    Raises:
+        InputError: ``layers_below`` is not a list of non-empty strings.
+    """
+    raw = capture.meta.extra.get(LAYERS_KEY, [])
+    if not isinstance(raw, list) or not all(isinstance(i, str) and i for i in raw):
+        raise InputError(capture.path / "capture.json",
+                         f"'{LAYERS_KEY}' must be a list of capture ids, got {raw!r}")
+    return tuple(raw)
+
+
+def _simulation(capture: Capture, calibrate: bool, normals: np.ndarray
+                ) -> tuple[BetaGun | GaussianGun, Trajectory, Calibration | None]:
+    """The gun and trajectory the dataset simulates a capture with, and its calibration."""
+    gun: BetaGun | GaussianGun = capture.meta.gun
+    calib: Calibration | None = None
+    traj = capture.trajectory
     if calibrate:
         gun, calib = calibrate_coverage(capture, normals=normals)
         traj = calib.apply(traj)
+    return gun, traj, calib
+
+
+def _capture_rows(capture: Capture, palette: Palette, gun: BetaGun | GaussianGun,
+                  traj: Trajectory, normals: np.ndarray,
+                  overlap: list[tuple[str, BetaGun | GaussianGun, Trajectory]]
+                  ) -> tuple[dict, dict]:
+    post = capture.post
     t = capture_thickness_um(capture, gun=gun, trajectory=traj, normals=normals)
     keep = t > 0                                                        # Eq. 7-9
+    inside = {}
+    for below_id, below_gun, below_traj in overlap:
+        # Fig. 7 (g): only where the layer below (its own simulation, as the dataset fitted
+        # it) also put paint, i.e. where the base is the gradient and not the plain coat.
+        t_below = simulate_thickness_um(post.points_m, below_gun, below_traj, normals=normals)
+        inside[below_id] = int((keep & (t_below > 0)).sum())
+        keep &= t_below > 0
     pts = post.points_m[keep]
     base = capture.pre.colors[nearest_pre_index(capture.pre, pts)]      # Eq. 10
     painted = post.colors[keep]
@@ -115,7 +151,10 @@ def _capture_rows(capture: Capture, palette: Palette, calibrate: bool
                                    dtype=np.int64),
             "painted_r": painted[:, 0], "painted_g": painted[:, 1], "painted_b": painted[:, 2]}
     info = {"path": str(capture.path), "post_points": len(post), "painted_points": n,
-            "gun": gun_to_dict(gun), "calibration": calib.to_dict() if calib else None}
+            "gun": gun_to_dict(gun)}
+    if overlap:
+        info["overlap"] = {"layers_below": [o[0] for o in overlap],
+                           "sprayed_points": int((t > 0).sum()), "kept_points": n}
     return cols, info
 
 
@@ -151,7 +190,8 @@ def split_labels(n: int, seed: int) -> np.ndarray:
 
 
 def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = False,
-                  palette: Palette | None = None) -> tuple[pd.DataFrame, Normalization]:
+                  palette: Palette | None = None, overlap_only: bool = False
+                  ) -> tuple[pd.DataFrame, Normalization]:
     """The Eq. 7-13 dataset of one or more captures.
 
     Args:
@@ -161,6 +201,12 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
             shift and the spread); the thickness then comes from the fitted gun and the
             shifted trajectory (:func:`dataset_simulation` gives both back).
         palette: paint registry for ``paint_class`` (default palette if None).
+        overlap_only: build layered captures as the paper's group B (Fig. 4 d-g, Fig. 7 g):
+            a capture sprayed over earlier captures of the list (:func:`layers_below`) keeps
+            only the points inside every earlier layer's simulated film (the overlap), and a
+            capture that lies below another one gives no rows (it made the gradient base; its
+            points are single-base data). Captures without layers are unaffected. The
+            selection uses only what a rig records: the simulated thickness of each layer.
     Returns:
         The frame (columns :data:`COLUMNS`, a row per painted post point, captures in the
         order given, points in file order) and the thickness normalization over all of them.
@@ -172,14 +218,41 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
     palette = palette or load_palette()
     if not captures:
         raise InputError(None, "no captures given")
-    parts, infos = [], {}
-    for cap in pbar(captures, desc="captures", unit="capture"):
-        if cap.meta.id in infos:
+    by_id: dict[str, Capture] = {}
+    for cap in captures:
+        if cap.meta.id in by_id:
             raise InputError(cap.path / "capture.json",
                              f"capture id '{cap.meta.id}' appears twice in the dataset")
-        cols, infos[cap.meta.id] = _capture_rows(cap, palette, calibrate)
-        parts.append(cols)
+        by_id[cap.meta.id] = cap
+    below = {cid: layers_below(cap) if overlap_only else () for cid, cap in by_id.items()}
+    for cid, ids in below.items():
+        missing = [i for i in ids if i not in by_id]
+        if missing:
+            raise InputError(by_id[cid].path / "capture.json",
+                             f"layer(s) below {', '.join(missing)} not among the captures "
+                             f"given (needed to keep only the overlap)")
+    bases = {i for ids in below.values() for i in ids}
+    sims, normals = {}, {}
+    for cid, cap in pbar(by_id.items(), total=len(by_id), desc="captures", unit="capture"):
+        normals[cid] = estimate_normals(cap.post.points_m)
+        sims[cid] = _simulation(cap, calibrate, normals[cid])
+    parts, infos = [], {}
+    for cid, cap in by_id.items():
+        gun, traj, calib = sims[cid]
+        if cid in bases:
+            # a gradient base (2-Na): single-base data, not a row of a layered dataset
+            infos[cid] = {"path": str(cap.path), "post_points": len(cap.post),
+                          "painted_points": 0, "gun": gun_to_dict(gun),
+                          "base_of": sorted(c for c, ids in below.items() if cid in ids)}
+        else:
+            overlap = [(i, sims[i][0], sims[i][1]) for i in below[cid]]
+            cols, infos[cid] = _capture_rows(cap, palette, gun, traj, normals[cid], overlap)
+            parts.append(cols)
+        infos[cid]["calibration"] = calib.to_dict() if calib is not None else None
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+    if len(merged["thickness_um"]) == 0:
+        raise InputError(None, "no painted points to make rows of (every spray misses its "
+                               "layers below)")
     thick = merged["thickness_um"]
     norm = Normalization(float(thick.min()), float(thick.max()))
     merged["thickness_norm"] = norm.normalize(thick)                    # Eq. 11
@@ -188,6 +261,8 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
     for c in ("capture", "paint", "split"):
         df[c] = df[c].astype(str)
     df.attrs["spcp"] = {"seed": int(seed), "captures": infos}
+    if bases:
+        df.attrs["spcp"]["overlap_only"] = True
     return df, norm
 
 

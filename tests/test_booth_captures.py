@@ -99,6 +99,49 @@ def test_gradient_base_is_the_previous_step(booth):
     assert t_a["thickness_um"].max() > 0 and t_b["thickness_um"].max() > 0
 
 
+def test_group_b_rows_are_the_overlap_of_gradient_and_cross(booth):
+    """Fig. 7 (g): group B's rows are 2-Nb's points over the 2-Na gradient, none of 2-Na's."""
+    from scipy.spatial import cKDTree
+
+    from spcp.booth import protocols
+    from spcp.booth.deposition import true_thickness_um
+    from spcp.dataset import build_dataset
+
+    caps = [load_capture(booth / "B" / i) for i in ("2-1a", "2-1b")]
+    assert caps[1].meta.extra["layers_below"] == ["2-1a"]
+    df, _ = build_dataset(caps, calibrate=True, overlap_only=True)
+    assert set(df["capture"]) == {"2-1b"}                      # 2-Na gives no rows
+    info = df.attrs["spcp"]["captures"]
+    assert info["2-1a"]["painted_points"] == 0 and info["2-1a"]["base_of"] == ["2-1b"]
+    assert info["2-1a"]["calibration"] is not None             # its fit still shapes the base
+    # scored with the booth's truth (the selection itself never reads it)
+    t = _truth(booth / "B" / "2-1b")
+    step_a = next(s for s in protocols.steps("B") if s.id == "2-1a")
+    gradient = true_thickness_um(generate.spraying(step_a, protocols.workpiece("B"), 0),
+                                 t["surface_m"], t["normals"])
+    _, idx = cKDTree(caps[1].post.points_m).query(df[["x", "y", "z"]].to_numpy())
+    eps = generate.PAINTED_EPS_UM
+    overlap = (gradient > eps) & (t["thickness_um"] > eps)
+    print(f"B rows {len(df)}, inside the true overlap {overlap[idx].mean():.4f}, "
+          f"true overlap points {int(overlap.sum())}")
+    # the simulated films' edges are not the true ones (the booth's gun is not the nominal
+    # one): a few rows sit one point beside the true overlap, on its rim, none farther
+    assert overlap[idx].mean() > 0.97
+    from spcp.spacing import point_spacing_m
+
+    pts = caps[1].post.points_m
+    off, _ = cKDTree(pts[overlap]).query(pts[idx[~overlap[idx]]])
+    assert (off < 1.5 * point_spacing_m(pts)).all()
+    assert len(df) > 0.6 * overlap.sum()                      # most of the overlap is kept
+    # every base is the gradient, not the plain white coat
+    white = t["pre_rgb"].max(axis=0)
+    base = df[["base_r", "base_g", "base_b"]].to_numpy()
+    assert np.median(np.linalg.norm(base - white, axis=1)) > 0.05
+    # without the selection, most of 2-1b and all of 2-1a would be rows
+    plain, _ = build_dataset(caps, calibrate=True)
+    assert set(plain["capture"]) == {"2-1a", "2-1b"} and len(plain) > 1.5 * len(df)
+
+
 def test_noise_floor_matches_the_injected_color_noise(booth):
     # RMSE (Eq. 24 norm) of a perfect predictor against the captured colors: sigma levels per
     # channel plus 8-bit rounding, sqrt(3 (sigma^2 + 1/12)) / 255.
@@ -213,6 +256,9 @@ def test_noise_floor_function_and_figures(booth, tmp_path):
 
     nf = noise_floor(booth / "A" / "1-1")
     assert nf["points"] > 100 and 0.01 < nf["rmse"] < 0.02 and nf["mre"] > 0
+    # MRE in percent (Eq. 25), as spcp.metrics.mre gives it: a 0.014 RMSE on colors of norm
+    # about 0.3-1.7 is a few percent, not a few hundredths
+    assert 0.5 < nf["mre"] < 20
     with pytest.raises(InputError, match="truth"):
         noise_floor(tmp_path)
     table = fb.experiments_table("A", booth / "A")

@@ -29,6 +29,7 @@ from spcp.booth.sensor import D435I, Camera, raycasting_scene, grid_step_px, sca
 from spcp.booth.workpieces import Workpiece
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
+from spcp.metrics import mre
 from spcp.progress import pbar
 
 #: Default points per capture (about what the camera sees of the part at this pitch).
@@ -157,13 +158,17 @@ def write_shot(shot: Shot, folder: Path, *, seed: int, camera: Camera = D435I) -
     from spcp.capture import CaptureMeta, Cloud, write_capture
 
     st = shot.step
+    extra: dict = {"camera": _camera_json(camera),
+                   "booth": {"group": st.group, "experiment": st.experiment,
+                             "height_cm": st.height_cm, "coat": st.coat,
+                             "below": list(st.below), "seed": int(seed),
+                             "truth": "truth.npz"}}
+    if st.below:
+        # what any rig knows: which of its sprayings lie under this one (Fig. 7's gradient);
+        # the dataset keeps only the overlap from it (spcp.dataset.layers_below)
+        extra["layers_below"] = list(st.below)
     meta = CaptureMeta(id=st.id, paint=st.paint, base=st.base,
-                       gun=protocols.nominal_gun(st.height_cm / 100.0),
-                       extra={"camera": _camera_json(camera),
-                              "booth": {"group": st.group, "experiment": st.experiment,
-                                        "height_cm": st.height_cm, "coat": st.coat,
-                                        "below": list(st.below), "seed": int(seed),
-                                        "truth": "truth.npz"}})
+                       gun=protocols.nominal_gun(st.height_cm / 100.0), extra=extra)
     pre = Cloud(shot.pre_points_m, shot.pre_rgb8 / 255.0)
     post = Cloud(shot.post_points_m, shot.post_rgb8 / 255.0)
     return write_capture(folder, meta, pre, post, shot.spraying.trajectory,
@@ -178,7 +183,9 @@ def noise_floor(folder: str | os.PathLike) -> dict:
 
     Returns:
         ``{"rmse": ..., "mre": ..., "points": n}``: RMSE with the Eq. 24 norm (the mean over
-        points of the squared RGB distance, rooted) and MRE as Eq. 25, colors in [0, 1].
+        points of the squared RGB distance, rooted), colors in [0, 1], and MRE (Eq. 25) in
+        percent, the captured color in the denominator (:func:`spcp.metrics.mre` with the
+        truth as the prediction, as :func:`spcp.evaluation.noise_floor` scores it).
     Raises:
         InputError: the folder has no readable ``truth.npz`` (not a booth capture).
     """
@@ -197,7 +204,7 @@ def noise_floor(folder: str | os.PathLike) -> dict:
     painted = thick > PAINTED_EPS_UM
     err = np.linalg.norm(post.colors[painted] - truth[painted], axis=1)
     return {"rmse": float(np.sqrt(np.mean(err ** 2))),                       # Eq. 24
-            "mre": float(np.mean(err / np.linalg.norm(post.colors[painted], axis=1))),
+            "mre": mre(truth[painted], post.colors[painted]),                   # Eq. 25, %
             "points": int(painted.sum())}
 
 

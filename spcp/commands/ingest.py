@@ -25,6 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--calibrate", action="store_true",
                         help="fit each capture's aim shift and spray radius to its changed "
                              "region first")
+    parser.add_argument("--overlap-only", action="store_true",
+                        help="layered captures as the paper's group B: keep a capture's points "
+                             "only where its layers below (capture.json 'layers_below') were "
+                             "sprayed too, and no rows of those layers themselves")
     parser.add_argument("--palette", metavar="FILE", default=None,
                         help="palette JSON with extra paint names (default: built-in paints)")
 
@@ -39,7 +43,7 @@ def run(args: argparse.Namespace) -> int:
     palette = load_palette(args.palette)
     captures = [load_capture(c, palette) for c in args.captures]
     df, norm = build_dataset(captures, seed=args.seed, calibrate=args.calibrate,
-                             palette=palette)
+                             palette=palette, overlap_only=args.overlap_only)
     write_dataset(out, df, norm, palette)
     counts = df["split"].value_counts()
     print(f"wrote {out}: {len(df)} painted points from {len(captures)} capture(s)")
@@ -49,6 +53,8 @@ def run(args: argparse.Namespace) -> int:
     if args.calibrate:
         for cid, info in df.attrs["spcp"]["captures"].items():
             c = info["calibration"]
+            if c is None:
+                continue
             shift_mm = [1e3 * float(x) for x in c["shift_m"]]
             print(f"calibrated {cid}: {c['parameter']} {c['value_before']:.4g} -> "
                   f"{c['value_after']:.4g} m, shift ({shift_mm[0]:+.2f}, {shift_mm[1]:+.2f}, "

@@ -56,7 +56,10 @@ def datasets_stage(ctx: Context) -> dict:
         # changed region). The optimization simulates with the nominal gun, so its model's
         # dataset does not.
         calibrate = name != "all"
-        df, norm = build_dataset(group_caps, seed=ctx.seed, calibrate=calibrate, palette=palette)
+        # Group B as the paper built it (Fig. 7 g): the crossed sprays' points over the
+        # gradient only. The optimization's model keeps every painted point of every capture.
+        df, norm = build_dataset(group_caps, seed=ctx.seed, calibrate=calibrate, palette=palette,
+                                 overlap_only=calibrate)
         write_dataset(root / f"{name}.parquet", df, norm, palette)
         info[name] = {"rows": int(len(df)), "captures": len(group_caps),
                       "thickness_max_um": norm.thickness_max_um}

@@ -126,7 +126,7 @@ class ColorModel:
                 raise InputError(folder, f"weights {k} are not finite (training diverged); "
                                          f"nothing written")
         if self.normalization is not None:
-            _check_norm(_norm_to_dict(self.normalization), folder)
+            _check_norm(self.normalization.to_dict(), folder)
         with replace_folder(folder) as staging:
             self._save_into(staging, arrays, save_file)
 
