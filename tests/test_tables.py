@@ -91,6 +91,61 @@ def test_combined_has_both_groups(runs, tmp_path):
     assert fig.axes[0].get_xlabel() == "epoch"
 
 
+def test_spread_is_computed_from_the_per_seed_runs(runs):
+    folder, res = runs["A"]
+    assert res["seeds"] == [0, 1, 2] and len(res["runs"]) == 3
+    # each run has its own split and its own training: three different results
+    assert [r["split_seed"] for r in res["runs"]] == ["dataset", 1, 2]
+    for kind in ("spcp-ann", "rf", "lr"):
+        values = [r["metrics"][kind]["rmse"] for r in res["runs"]]
+        assert len(set(values)) == 3, (kind, values)
+        sp = res["spread"][kind]["rmse"]
+        assert sp["values"] == values
+        assert sp["mean"] == pytest.approx(np.mean(values))
+        assert sp["std"] == pytest.approx(np.std(values, ddof=1))
+        assert (sp["min"], sp["max"]) == (min(values), max(values))
+        assert res["metrics"][kind]["rmse"] == pytest.approx(np.mean(values))
+    # the tables show that spread
+    t4 = pd.read_csv(folder / "out" / "table4.csv").set_index("Model")
+    ann = [r["metrics"]["spcp-ann"]["rmse"] for r in res["runs"]]
+    row = t4.loc["Ours (SPCP-ANN)"]
+    assert row["RMSE std"] == pytest.approx(np.std(ann, ddof=1))
+    assert row["RMSE max"] == pytest.approx(max(ann)) and row["Seeds"] == 3
+    md = (folder / "out" / "table6.md").read_text()
+    assert "over 3 seeds" in md and "Group A:" in md
+    # the other seeds' models are saved beside the first seed's
+    assert (folder / "out" / "runs" / "seed2" / "models" / "rf" / "model.json").is_file()
+
+
+def test_rerun_reuses_the_seed_runs(runs, small_settings):
+    folder, res = runs["A"]
+    stamps = {p.name: p.read_bytes() for p in (folder / "out" / ".stamps").glob("seed-*.json")}
+    assert sorted(stamps) == ["seed-0.json", "seed-1.json", "seed-2.json"]
+    again = comparison.run_comparison("A", folder / "out", dataset_path=folder / "in.parquet",
+                                      quick=True, seed=0)
+    assert again["spread"] == res["spread"]
+    assert {p.name: p.read_bytes() for p in (folder / "out" / ".stamps").glob("seed-*.json")
+            } == stamps
+
+
+def test_ranking_is_stated_only_where_the_spread_separates():
+    from spcp.experiments.spread import ranking_sentence, ranks_above, summarize
+
+    a, b, c = summarize([0.10, 0.11, 0.12]), summarize([0.13, 0.14, 0.15]), \
+        summarize([0.115, 0.125, 0.135])
+    assert ranks_above(a, b) and not ranks_above(b, a)
+    assert not ranks_above(a, c) and not ranks_above(c, b)      # ranges overlap
+    assert not ranks_above(summarize([0.1]), summarize([0.2]))  # one seed: no spread
+    text = ranking_sentence({"x": b, "y": a, "z": c}, {"x": "X", "y": "Y", "z": "Z"})
+    assert text.index("Y 0.1100") < text.index("Z 0.1250") < text.index("X 0.1400")
+    assert "do not separate Y from Z" in text and "Y ranks above X" in text
+    assert "Z ranks above" not in text
+    clear = ranking_sentence({"x": b, "y": a})
+    assert "y ranks first" in clear
+    with pytest.raises(ValueError):
+        summarize([])
+
+
 def test_markdown_cells():
     df = pd.DataFrame({"a": [0.123456, np.nan], "b": ["x|y", "z"]})
     assert tables.to_markdown(df).splitlines() == ["| a | b |", "|---|---|",

@@ -61,25 +61,49 @@ def table3(results: dict[str, dict]) -> pd.DataFrame:
 
 def metrics_table(results: dict[str, dict], kinds: tuple[str, ...]) -> pd.DataFrame:
     """Test-set RMSE (Eq. 24), MRE (Eq. 25) and Delta E 2000 per group and model, the noise
-    floor, and the paper's RMSE / MRE (Tables 4 and 6)."""
+    floor, and the paper's RMSE / MRE (Tables 4 and 6).
+
+    With several seeds (``result["spread"]``), ``RMSE``, ``MRE (%)`` and ``ΔE2000`` are the
+    means over the seeds, beside the RMSE's sample standard deviation, min and max and the
+    MRE's standard deviation; one seed leaves those empty.
+    """
     rows = []
     for group, res in results.items():
+        spread = res.get("spread") or {}
         for kind in kinds:
             if kind not in res["metrics"]:
                 continue
             m = res["metrics"][kind]
             prmse, pmre = PAPER_METRICS.get((group, kind), (np.nan, np.nan))
             rows.append({"Dataset": group, "Model": LABELS[kind], "RMSE": m["rmse"],
-                         "MRE (%)": m["mre"], "ΔE2000": m["de2000"], "n": m["n"],
+                         **_spread_cells(spread.get(kind)),
+                         "MRE (%)": m["mre"], "MRE std": _std(spread.get(kind), "mre"),
+                         "ΔE2000": m["de2000"], "n": m["n"],
                          "RMSE (paper)": prmse, "MRE % (paper)": pmre,
                          "Note": res["models"][kind]["history"].get("note", "")})
         nf = res.get("noise_floor")
         if nf:
+            nfs = res.get("noise_floor_spread")
             rows.append({"Dataset": group, "Model": FLOOR_LABEL, "RMSE": nf["rmse"],
-                         "MRE (%)": nf["mre"], "ΔE2000": nf["de2000"], "n": nf["n"],
+                         **_spread_cells(nfs), "MRE (%)": nf["mre"], "MRE std": _std(nfs, "mre"),
+                         "ΔE2000": nf["de2000"], "n": nf["n"],
                          "RMSE (paper)": np.nan, "MRE % (paper)": np.nan,
                          "Note": "booth truth.npz vs captured color"})
     return pd.DataFrame(rows)
+
+
+def _spread_cells(spread: dict | None) -> dict[str, float | int]:
+    """RMSE std / min / max and the number of seeds, NaN without a spread."""
+    r = (spread or {}).get("rmse")
+    if not r:
+        return {"RMSE std": np.nan, "RMSE min": np.nan, "RMSE max": np.nan, "Seeds": 1}
+    std = r["std"] if r["n"] > 1 else np.nan
+    return {"RMSE std": std, "RMSE min": r["min"], "RMSE max": r["max"], "Seeds": r["n"]}
+
+
+def _std(spread: dict | None, metric: str) -> float:
+    r = (spread or {}).get(metric)
+    return float(r["std"]) if r and r["n"] > 1 else np.nan
 
 
 def table4(results: dict[str, dict]) -> pd.DataFrame:
@@ -137,7 +161,9 @@ def dataset_note(results: dict[str, dict]) -> str:
 def fig13(results: dict[str, dict]):
     """Fig. 13: validation RMSE per epoch of the three networks, one panel per group.
 
-    The dotted line is the noise floor on the validation split when known.
+    With several seeds (``result["runs"]``) each line is the mean over the seeds and the band
+    their min-max range; the dotted line is the noise floor on the validation split when
+    known (mean over the seeds' splits).
     """
     import matplotlib.pyplot as plt
     from matplotlib.ticker import MaxNLocator
@@ -146,11 +172,21 @@ def fig13(results: dict[str, dict]):
     fig, axes = plt.subplots(1, len(groups), figsize=(5.5 * len(groups), 4.2), squeeze=False)
     for ax, group in zip(axes[0], groups):
         res = results[group]
+        runs = res.get("runs") or [{"models": res["models"]}]
         for kind in NETWORKS:
-            if kind in res["models"]:
-                v = res["models"][kind]["history"]["val_rmse"]
-                ax.plot(np.arange(1, len(v) + 1), v, marker="." if len(v) < 20 else None,
-                        label=LABELS[kind])
+            curves = [r["models"][kind]["history"]["val_rmse"] for r in runs
+                      if kind in r.get("models", {})]
+            if not curves:
+                continue
+            n = min(len(c) for c in curves)
+            v = np.asarray([c[:n] for c in curves], dtype=np.float64)
+            x = np.arange(1, n + 1)
+            label = LABELS[kind] + (f" (mean of {len(v)} seeds, band: min-max)"
+                                    if len(v) > 1 else "")
+            line, = ax.plot(x, v.mean(axis=0), marker="." if n < 20 else None, label=label)
+            if len(v) > 1:
+                ax.fill_between(x, v.min(axis=0), v.max(axis=0), color=line.get_color(),
+                                alpha=0.2, lw=0)
         floor = (res.get("noise_floor_val") or {}).get("rmse")
         if floor:
             ax.axhline(floor, color="gray", ls=":", label="noise floor (val)")
