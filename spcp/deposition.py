@@ -50,7 +50,7 @@ def _check_positive(label, **values) -> None:
                 or v <= 0:
             raise InputError(label, f"{name} must be a positive number, got {v!r}")
         lo, hi, unit = GUN_LIMITS[name]
-        if not lo <= v <= hi:
+        if not lo <= float(v) <= hi:
             raise InputError(label, f"{name} must lie in [{lo:g}, {hi:g}] {unit}".rstrip()
                                     + f", got {v!r}")
 

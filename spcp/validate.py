@@ -247,7 +247,7 @@ def _check_ascii_rows(p: Path, start: int, n: int, props: list[list[str]]) -> No
     width = len(props)
     with open(p, "rb") as f:
         f.seek(start)
-        rows = []
+        rows: list[bytes] = []
         for _ in range(n):
             line = f.readline()
             if not line:

@@ -141,6 +141,34 @@ def test_linear_baseline_recovers_a_line():
     assert out.min() >= 0 and out.max() <= 1                 # clipped far out
 
 
+def test_paper_linear_baseline_runs_from_the_base_to_the_thickest_color():
+    import pandas as pd
+    from spcp.figures.cross_section import predict_linear
+    from spcp.figures.linear_baseline import interpolation_coef
+
+    rng = np.random.default_rng(0)
+    t = np.linspace(0.5, 40, 400)
+    sat = 1 - np.exp(-t / 8)                                # a saturating, non-linear color
+    base, mass = np.array([0.3, 0.6, 0.3]), np.array([0.7, 0.1, 0.1])
+    painted = base + (mass - base) * sat[:, None]
+    df = pd.DataFrame({"capture": "c", "split": np.where(np.arange(400) % 10 == 0, "test",
+                                                         "train"), "thickness_um": t,
+                       "base_r": base[0] + rng.normal(0, 0.004, 400), "base_g": base[1],
+                       "base_b": base[2], "painted_r": painted[:, 0],
+                       "painted_g": painted[:, 1], "painted_b": painted[:, 2]})
+    coef = interpolation_coef(df, "c")
+    np.testing.assert_allclose(coef[0], base, atol=2e-3)     # t = 0: the base color
+    train = df[df["split"] == "train"]
+    t_max = train["thickness_um"].max()
+    top = train.nlargest(8, "thickness_um")[["painted_r", "painted_g", "painted_b"]].mean()
+    out = predict_linear(coef, np.tile(base, (2, 1)), np.array([0.0, t_max]))
+    np.testing.assert_allclose(out[0], base)
+    np.testing.assert_allclose(out[1], top.to_numpy(), atol=2e-3)  # t_max: the thickest color
+    # a straight line between them: half way at half the thickness
+    mid = predict_linear(coef, base[None], np.array([t_max / 2]))[0]
+    np.testing.assert_allclose(mid, (coef[0] + out[1]) / 2, atol=1e-9)
+
+
 def test_fig11_panels_and_errors(trained, tmp_path):
     import matplotlib.pyplot as plt
     from spcp.figures import cross_section

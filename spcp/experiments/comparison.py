@@ -137,7 +137,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
     df, norm, palette = read_dataset(dataset_path)
     settings = comparison_settings(quick, epochs)
     seeds = [int(seed) + i for i in range(n_seeds)]
-    dirs = [str(d) for d in capture_dirs or []]
+    dirs: list[str | os.PathLike] = [str(d) for d in capture_dirs or []]
     # what a run depends on beyond its seed: the dataset's bytes, the settings, the kinds and
     # the captures of the noise floor
     key = hashlib.sha256(Path(dataset_path).read_bytes() + json.dumps(
@@ -171,7 +171,8 @@ def _run_outputs(i: int, seed: int) -> tuple[str, ...]:
 
 
 def _seed_run(group: str, df, norm, palette, settings: dict, kinds: tuple[str, ...],
-              capture_dirs: list[str], i: int, seed: int) -> Callable[[Context], dict]:
+              capture_dirs: list[str | os.PathLike], i: int, seed: int
+              ) -> Callable[[Context], dict]:
     """The stage body of run i: split with its seed, train and test every kind, save them."""
     def run(ctx: Context) -> dict:
         from spcp.dataset import split_labels
@@ -222,8 +223,8 @@ def aggregate(runs: list[dict], kinds: tuple[str, ...] | list[str]) -> dict:
         out["metrics"][kind] = {**{m: out["spread"][kind][m]["mean"] for m in METRICS},
                                 "n": int(per[0]["n"])}
     for key in ("noise_floor", "noise_floor_val"):
-        floors = [r.get(key) for r in runs]
-        if floors and all(floors):
+        floors: list[dict] = [r[key] for r in runs if r.get(key)]
+        if floors and len(floors) == len(runs):
             spread = {m: summarize([f[m] for f in floors]) for m in METRICS}
             out[key] = {**{m: spread[m]["mean"] for m in METRICS}, "n": int(floors[0]["n"])}
             if key == "noise_floor":

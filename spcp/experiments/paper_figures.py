@@ -26,7 +26,8 @@ def fig11_stage(ctx: Context) -> dict:
         "title": "Cross-section of a spray spot: actual, SPCP-ANN and linear-in-thickness RGB",
         "sentence": f"Across capture {FIG11_ID} ({info['paint']} on {info['base']}) the RMSE "
                     f"of SPCP-ANN's color against the actual one is {info['rmse_model']:.4f}, "
-                    f"that of a per-channel line in simulated thickness "
+                    f"that of the paper's linear baseline (the color linear in simulated "
+                    f"thickness from the base color to the capture's thickest point) "
                     f"{info['rmse_linear']:.4f}; the dashed true thickness shows where the "
                     f"simulated one puts the gradient off."}]
     return info

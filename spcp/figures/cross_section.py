@@ -27,6 +27,7 @@ import pandas as pd
 from spcp.capture import Capture, load_capture
 from spcp.errors import InputError
 from spcp.figures import render
+from spcp.figures.linear_baseline import interpolation_coef
 from spcp.figures.predicted_vs_actual import Surface, surface
 
 CHANNELS = ("r", "g", "b")
@@ -322,11 +323,11 @@ def fig11(capture: Capture | str | os.PathLike, model, dataset, *,
     surf = surface(cap, model, dataset_attrs=df.attrs.get("spcp"))
     if section is None:
         section = default_section(cap.post.points_m, surf.thickness_um)
-    coef = fit_linear(df, pair_ids or [cap.meta.id])
+    coef = interpolation_coef(df, cap.meta.id)   # the paper's (d): per capture, base -> t_max
     prof = profile(surf, section, coef, bin_m=bin_m)
     info = {"capture": cap.meta.id, "paint": cap.meta.paint, "base": cap.meta.base,
             "section": {"start_m": list(section.start_m), "end_m": list(section.end_m),
                         "width_m": section.width_m},
-            "linear_fit_ids": list(pair_ids or [cap.meta.id]),
+            "linear_fit_ids": [cap.meta.id],
             "rmse_model": prof.rmse_model, "rmse_linear": prof.rmse_linear}
     return plot(surf, section, prof), info
