@@ -87,7 +87,7 @@ def test_combined_has_both_groups(runs, tmp_path):
     b = t4[(t4["Dataset"] == "B") & (t4["Model"] == "Ours (SPCP-ANN)")].iloc[0]
     assert b["RMSE (paper)"] == 0.0177
     fig = tables.fig13(both)
-    assert len(fig.axes) == 2 and fig.axes[1].get_title() == "Group B"
+    assert len(fig.axes) == 2 and fig.axes[1].get_title().startswith("Group B (mean of 3 seeds")
     assert fig.axes[0].get_xlabel() == "epoch"
 
 
@@ -140,8 +140,9 @@ def test_ranking_is_stated_only_where_the_spread_separates():
     assert text.index("Y 0.1100") < text.index("Z 0.1250") < text.index("X 0.1400")
     assert "do not separate Y from Z" in text and "Y ranks above X" in text
     assert "Z ranks above" not in text
+    assert "Not separated (ranges overlap): Z and X" in text
     clear = ranking_sentence({"x": b, "y": a})
-    assert "y ranks first" in clear
+    assert "y ranks first" in clear and "Not separated" not in clear
     with pytest.raises(ValueError):
         summarize([])
 

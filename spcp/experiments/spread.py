@@ -55,8 +55,8 @@ def ranking_sentence(spreads: Mapping[str, Mapping], labels: Mapping[str, str] |
         digits: decimals of the numbers.
     Returns:
         One paragraph: every model's mean +- std (min-max) in order of the mean, the models
-        whose ranges overlap the best one's (not separated from it), and for each model the
-        ones it ranks above by :func:`ranks_above`.
+        whose ranges overlap the best one's (not separated from it), for each model the ones
+        it ranks above by :func:`ranks_above`, and the other pairs the spread leaves unordered.
     """
     labels = labels or {}
     name = {k: labels.get(k, k) for k in spreads}
@@ -89,7 +89,12 @@ def ranking_sentence(spreads: Mapping[str, Mapping], labels: Mapping[str, str] |
     if claims:
         out.append("Separated by the spread (worst seed better than the other's best): "
                    + "; ".join(claims) + ".")
-    if len(order) > 1 and not claims and tied:
+    # the pairs below the best that no claim orders: say so, rather than let the list imply it
+    loose = [f"{name[a]} and {name[b]}" for i, a in enumerate(order) for b in order[i + 1:]
+             if a != best and not ranks_above(spreads[a], spreads[b])]
+    if loose:
+        out.append("Not separated (ranges overlap): " + "; ".join(loose) + ".")
+    elif len(order) > 1 and not claims and tied:
         out.append("No pair of models is separated by the spread.")
     return " ".join(out)
 

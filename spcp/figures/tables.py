@@ -181,9 +181,8 @@ def fig13(results: dict[str, dict]):
             n = min(len(c) for c in curves)
             v = np.asarray([c[:n] for c in curves], dtype=np.float64)
             x = np.arange(1, n + 1)
-            label = LABELS[kind] + (f" (mean of {len(v)} seeds, band: min-max)"
-                                    if len(v) > 1 else "")
-            line, = ax.plot(x, v.mean(axis=0), marker="." if n < 20 else None, label=label)
+            line, = ax.plot(x, v.mean(axis=0), marker="." if n < 20 else None,
+                            label=LABELS[kind])
             if len(v) > 1:
                 ax.fill_between(x, v.min(axis=0), v.max(axis=0), color=line.get_color(),
                                 alpha=0.2, lw=0)
@@ -194,7 +193,8 @@ def fig13(results: dict[str, dict]):
         ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_xlabel("epoch")
         ax.set_ylabel("validation RMSE (Eq. 24, normalized RGB)")
-        ax.set_title(f"Group {group}")
+        ax.set_title(f"Group {group}" + (f" (mean of {len(runs)} seeds, band: min-max)"
+                                         if len(runs) > 1 else ""))
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Fig. 13: validation RMSE during training")
