@@ -153,6 +153,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
                     "seed": int(seed), "seeds": seeds,
                     "n_rows": {s: int((df["split"] == s).sum()) for s in SPLITS},
                     "captures": dirs, "calibration": calibration_summary(df.attrs.get("spcp")),
+                    "overlap_only": bool((df.attrs.get("spcp") or {}).get("overlap_only")),
                     "models": runs[0]["models"], "runs": runs}
     result.update(aggregate(runs, kinds))
     result["ranking_sentence"] = ranking_sentence(

@@ -154,6 +154,10 @@ def dataset_note(results: dict[str, dict]) -> str:
         elif "calibration" in res:
             lines.append(f"Group {group}: dataset without coverage calibration (step b): "
                          f"thickness from capture.json's gun on the recorded trajectory.")
+        if res.get("overlap_only"):
+            lines.append(f"Group {group}: rows only where a crossed spray lies over its "
+                         f"gradient base (Fig. 7 g, both layers' simulated films); the "
+                         f"gradient sprays themselves give no rows.")
     return "\n\n".join(lines)
 
 
