@@ -151,3 +151,27 @@ def test_thickness_on_pre_cloud_and_another_trajectory(halves, small_capture):
     t = capture_thickness_um(halves, trajectory=shifted.trajectory)
     y = halves.post.points_m[t > 0, 1]
     assert y.min() > 0.05 - 0.04 - 1e-9  # footprint moved with the path
+
+
+def test_overlap_only_checks_the_layers_below(two):
+    from dataclasses import replace
+
+    halves, point = two
+    # a capture without layers is unaffected
+    plain, _ = build_dataset([halves], overlap_only=True)
+    assert len(plain) == len(build_dataset([halves])[0])
+    bad = replace(point, meta=replace(point.meta, extra={"layers_below": "halves"}))
+    with pytest.raises(InputError, match="layers_below"):
+        build_dataset([halves, bad], overlap_only=True)
+    lonely = replace(point, meta=replace(point.meta, extra={"layers_below": ["nowhere"]}))
+    with pytest.raises(InputError, match="nowhere"):
+        build_dataset([halves, lonely], overlap_only=True)
+    # the dot over the line: rows only where the line's film lies too, none of the line's
+    over = replace(point, meta=replace(point.meta, extra={"layers_below": ["halves"]}))
+    df, _ = build_dataset([halves, over], overlap_only=True)
+    assert set(df["capture"]) <= {"dot"}
+    alone = build_dataset([point])[0]
+    assert len(df) <= len(alone)
+    info = df.attrs["spcp"]["captures"]
+    assert info["halves"]["painted_points"] == 0 and info["halves"]["base_of"] == ["dot"]
+    assert info["dot"]["overlap"]["kept_points"] == len(df)
