@@ -32,8 +32,7 @@ def unrounded(text: str) -> list[str]:
             if len(m.group(2)) > 4 and len((m.group(1) + m.group(2)).lstrip("0")) > 4]
 #: Notebooks whose output checks are another issue's work: a problem there is an expected
 #: failure (an error in a cell still fails); remove the entry once the notebook is clean.
-NOT_YET_CLEAN = {"08_trajectory_optimization": "notebook 08's fast-mode note and rounding "
-                                                "belong to issue 14"}
+NOT_YET_CLEAN: dict[str, str] = {}
 #: Code that a harness appends after Run All (the notebook itself leaves its widgets open).
 TEARDOWN = {"09_trajectory_editor": "editor.close()"}
 
@@ -150,13 +149,9 @@ def _workdir_default(path: Path) -> str:
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=_ids(NOTEBOOKS))
-def test_notebook_writes_then_reproduce_in_the_default_folder(path: Path, tmp_path: Path,
-                                                              request) -> None:
+def test_notebook_writes_then_reproduce_in_the_default_folder(path: Path, tmp_path: Path) -> None:
     """A notebook's writes, then `make reproduce` (``spcp reproduce --out results`` from the
     clone's root), then again: neither stops the other."""
-    if path.stem.startswith("08_") and "results/" in _workdir_default(path):
-        request.applymarker(pytest.mark.xfail(reason="notebook 08 (issue 14) still writes "
-                                                     "under results/", strict=False))
     from spcp.reproduce import reproduce
 
     clone = tmp_path / "clone"
