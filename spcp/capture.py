@@ -30,7 +30,8 @@ from spcp.errors import InputError
 from spcp.fileio import atomic_path, write_bytes, write_text
 from spcp.palette import Palette, load_palette
 from spcp.trajectory import Trajectory
-from spcp.validate import check_ply, clean, describe_os_error, finite_array, read_json
+from spcp.validate import (check_ply, clean, describe_os_error, finite_array, input_stat,
+                           read_json)
 
 FORMAT = "spcp-capture/1"
 #: cloud file suffixes accepted under the stems ``pre`` and ``post`` (lower case)
@@ -253,14 +254,7 @@ def load_cloud(path: str | os.PathLike) -> Cloud:
         InputError: missing file, unreadable or empty cloud, no colors, NaN/inf coordinates.
     """
     p = Path(path)
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise InputError(p, "no such file") from None
-    except OSError as e:
-        raise InputError(p, f"cannot read ({describe_os_error(e)})") from None
-    if not p.is_file():
-        raise InputError(p, "not a file")
+    st = input_stat(p, "a point cloud")
     if p.suffix.lower() not in CLOUD_SUFFIXES:
         raise InputError(p, f"unsupported cloud format '{p.suffix}' "
                             f"(use {', '.join(CLOUD_SUFFIXES)})")

@@ -14,7 +14,7 @@ import shutil
 import stat
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Callable, Iterator
 
 
 def _umask() -> int:
@@ -56,6 +56,22 @@ def _remove_empty(folders: list[Path]) -> None:
             break
 
 
+def _beside(target: Path, make: Callable[[], Path]) -> tuple[Path, list[Path]]:
+    """Create the target's missing parent folders, then a temporary file or folder beside it
+    (``make``); on failure remove the folders it created and raise the write error. Returns
+    the temporary path and the created folders (to remove if the write fails later)."""
+    created: list[Path] = []
+    try:
+        created = _make_parents(target.parent)
+        return make(), created
+    except OSError as e:
+        _remove_empty(created)
+        raise _write_error(e, target) from None
+    except BaseException:
+        _remove_empty(created)
+        raise
+
+
 @contextlib.contextmanager
 def atomic_path(target: str | os.PathLike, *, overwrite: bool = True) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; rename it onto ``target`` on success.
@@ -78,20 +94,14 @@ def atomic_path(target: str | os.PathLike, *, overwrite: bool = True) -> Iterato
             raise IsADirectoryError(21, "Is a directory", str(target))
         if not stat.S_ISREG(mode):
             raise FileExistsError(17, "Exists and is not a regular file", str(target))
-    created: list[Path] = []
-    try:
-        created = _make_parents(target.parent)
+    def make_temp() -> Path:
         fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=target.suffix + ".part"
                                    if target.suffix == "" else ".part" + target.suffix,
                                    dir=target.parent)
-    except OSError as e:
-        _remove_empty(created)
-        raise _write_error(e, target) from None
-    except BaseException:
-        _remove_empty(created)
-        raise
-    os.close(fd)
-    tmp_path = Path(tmp)
+        os.close(fd)
+        return Path(tmp)
+
+    tmp_path, created = _beside(target, make_temp)
     try:
         yield tmp_path
         with contextlib.suppress(FileNotFoundError):
@@ -132,17 +142,8 @@ def replace_folder(target: str | os.PathLike, *, marker: str | None = None
     from spcp.validate import RUN_MARKER
 
     target = Path(target)
-    created: list[Path] = []
-    try:
-        created = _make_parents(target.parent)
-        staging = Path(tempfile.mkdtemp(prefix=f".{target.name}.", suffix=".part",
-                                        dir=target.parent))
-    except OSError as e:
-        _remove_empty(created)
-        raise _write_error(e, target) from None
-    except BaseException:
-        _remove_empty(created)
-        raise
+    staging, created = _beside(target, lambda: Path(tempfile.mkdtemp(
+        prefix=f".{target.name}.", suffix=".part", dir=target.parent)))
     try:
         yield staging
         if marker is not None:

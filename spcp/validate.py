@@ -57,7 +57,9 @@ def describe_os_error(e: OSError) -> str:
 
 
 # --------------------------------------------------------------------------- reading
-def _read_bytes(path: Path, limit: int, what: str) -> bytes:
+def input_stat(path: Path, what: str) -> os.stat_result:
+    """``os.stat`` of an input file that must exist and be a regular file (not a folder,
+    device or pipe); InputError naming the file otherwise."""
     try:
         st = path.stat()
     except FileNotFoundError:
@@ -68,6 +70,11 @@ def _read_bytes(path: Path, limit: int, what: str) -> bytes:
         raise InputError(path, f"is a directory, expected {what}")
     if not stat.S_ISREG(st.st_mode):
         raise InputError(path, f"not a regular file, expected {what}")
+    return st
+
+
+def _read_bytes(path: Path, limit: int, what: str) -> bytes:
+    st = input_stat(path, what)
     if st.st_size > limit:
         raise InputError(path, f"too large for {what} ({st.st_size} bytes, limit {limit})")
     try:
@@ -305,6 +312,26 @@ def _resolved(path: str | os.PathLike) -> Path:
         raise InputError(p, "cannot resolve the output path (symlink loop?)") from None
 
 
+def _output_stat(p: Path, r: Path, what: str) -> os.stat_result | None:
+    """``os.stat`` of a resolved output path, None when it does not exist yet; refuses a path
+    through a file and one whose parent is a file."""
+    try:
+        st = os.stat(r)
+    except FileNotFoundError:
+        st = None
+    except NotADirectoryError:
+        raise InputError(p, f"a parent of the {what} is a file, not a folder") from None
+    except OSError as e:
+        raise InputError(p, f"cannot use as output ({describe_os_error(e)})") from None
+    if st is None:
+        for parent in r.parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise InputError(p, f"{parent} is a file, not a folder")
+                break
+    return st
+
+
 def output_file(path: str | os.PathLike) -> Path:
     """Refuse an output file that would touch a capture folder or replace a non-file.
 
@@ -318,25 +345,13 @@ def output_file(path: str | os.PathLike) -> Path:
     if cap is not None:
         raise InputError(p, f"inside the capture folder {cap}; refusing to write into a capture"
                             f" (write outside it)")
-    try:
-        st = os.stat(r)
-    except FileNotFoundError:
-        st = None
-    except NotADirectoryError:
-        raise InputError(p, "a parent of the output is a file, not a folder") from None
-    except OSError as e:
-        raise InputError(p, f"cannot use as output ({describe_os_error(e)})") from None
+    st = _output_stat(p, r, "output")
     if st is not None:
         if stat.S_ISDIR(st.st_mode):
             raise InputError(p, "is a folder; give a file name")
         if not stat.S_ISREG(st.st_mode):
             raise InputError(p, "exists and is not a regular file (a device, pipe or "
                                 "socket); refusing to replace it")
-    for parent in r.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise InputError(p, f"{parent} is a file, not a folder")
-            break
     return p
 
 
@@ -365,20 +380,8 @@ def output_folder(path: str | os.PathLike, kind: str, *, recognise: tuple[str, .
         raise InputError(p, f"is inside the capture folder {cap}" if cap != r else
                          "is a capture folder; write elsewhere (a capture is never "
                          "overwritten)")
-    try:
-        st = os.stat(r)
-    except FileNotFoundError:
-        st = None
-    except NotADirectoryError:
-        raise InputError(p, "a parent of the output folder is a file") from None
-    except OSError as e:
-        raise InputError(p, f"cannot use as output ({describe_os_error(e)})") from None
+    st = _output_stat(p, r, "output folder")
     if st is None:
-        for parent in r.parents:
-            if parent.exists():
-                if not parent.is_dir():
-                    raise InputError(p, f"{parent} is a file, not a folder")
-                break
         return p
     if not stat.S_ISDIR(st.st_mode):
         raise InputError(p, "exists and is not a folder")
