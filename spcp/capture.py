@@ -28,6 +28,7 @@ import numpy as np
 from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict
 from spcp.errors import InputError
 from spcp.fileio import atomic_path, write_bytes, write_text
+from spcp.lazy_open3d import import_open3d
 from spcp.palette import Palette, load_palette
 from spcp.trajectory import Trajectory
 from spcp.validate import (check_ply, clean, describe_os_error, finite_array, input_stat,
@@ -171,7 +172,7 @@ def _colors_unit(raw: np.ndarray) -> np.ndarray:
 def _read_open3d(path: Path) -> Cloud:
     if path.suffix.lower() == ".ply":
         check_ply(path)  # header against body and file size, before open3d allocates
-    import open3d as o3d
+    o3d = import_open3d()
 
     with _native_output() as said:
         try:
@@ -204,7 +205,7 @@ def _read_bag(path: Path) -> Cloud:
     open3d's RSBagReader aligns depth to the color stream (rs2::align to color), so the
     intrinsics it reports are the color camera's and both images share its pixel grid.
     """
-    import open3d as o3d
+    o3d = import_open3d()
 
     reader = o3d.t.io.RSBagReader()
     with _native_output() as said:
@@ -273,7 +274,7 @@ def save_cloud(path: str | os.PathLike, cloud: Cloud) -> None:
 
     Colors are rounded to 8 bits, as a camera delivers them; ``load_cloud`` divides by 255.
     """
-    import open3d as o3d
+    o3d = import_open3d()
 
     points = np.asarray(cloud.points_m, dtype=np.float64)
     colors = np.asarray(cloud.colors, dtype=np.float64)
@@ -309,7 +310,7 @@ def estimate_normals(points_m: np.ndarray, *, toward: tuple[float, float, float]
     Returns:
         (N, 3) float64 unit normals with ``dot(n, toward - p) >= 0``.
     """
-    import open3d as o3d
+    o3d = import_open3d()
 
     from spcp.spacing import point_spacing_m
 

@@ -61,3 +61,32 @@ def test_every_command_still_builds_its_parser() -> None:
     assert set(mods) == set(cli.COMMANDS)
     args = parser.parse_args(["booth", "A", "--out", "x"])
     assert args.group == "A"
+
+
+LAZY_PROBE = """
+import sys
+from spcp.lazy_open3d import import_open3d
+o3d = import_open3d()
+before = sorted(m for m in sys.modules if m.split(".")[0] in ("dash", "plotly"))
+import numpy as np
+pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.random.default_rng(0).random((50, 3))))
+pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.5, max_nn=10))
+assert np.asarray(pc.normals).shape == (50, 3)
+assert callable(o3d.t.io.read_point_cloud)
+during = sorted(m for m in sys.modules if m.split(".")[0] in ("dash", "plotly"))
+assert callable(o3d.visualization.draw_plotly)   # the real module, loaded on first use
+import open3d.visualization as vis
+from open3d.visualization import draw_plotly
+assert vis.draw_plotly is draw_plotly is o3d.visualization.draw_plotly
+assert callable(vis.draw_geometries) and vis.gui is not None
+after = sorted(m for m in sys.modules if m.split(".")[0] == "dash")
+print(before, during, bool(after))
+"""
+
+
+def test_open3d_imports_without_its_dash_viewer_until_asked() -> None:
+    """spcp.lazy_open3d defers open3d.visualization (plotly/dash); reading it still works."""
+    r = subprocess.run([sys.executable, "-c", LAZY_PROBE], capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "[] [] True"

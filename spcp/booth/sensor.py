@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from spcp.booth.workpieces import Workpiece
+from spcp.lazy_open3d import import_open3d
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ class Scan:
 
 def raycasting_scene(work: Workpiece):
     """An open3d ``RaycastingScene`` of the workpiece's mesh, to reuse across scans."""
-    import open3d as o3d
+    o3d = import_open3d()
 
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(o3d.core.Tensor(work.vertices_m.astype(np.float32)),
@@ -124,7 +125,7 @@ def raycast(camera: Camera, work: Workpiece, pixels: np.ndarray, scene=None) -> 
         The :class:`Scan` of the rays that hit the part (in ``pixels`` order) on its side
         facing the camera.
     """
-    import open3d as o3d
+    o3d = import_open3d()
 
     scene = scene if scene is not None else raycasting_scene(work)
     px = np.asarray(pixels, dtype=float).reshape(-1, 2)
