@@ -310,3 +310,34 @@ def test_palette_file_adds_a_paint(small_capture, tmp_path):
         load_capture(folder)
     (tmp_path / "pal.json").write_text(json.dumps({"paints": {"teal": 8}}))
     assert load_capture(folder, load_palette(tmp_path / "pal.json")).meta.paint == "teal"
+
+
+EAGER_SIMULATE = """
+import sys
+import open3d  # the plain import: open3d.visualization (plotly, dash) loaded eagerly
+assert "dash" in sys.modules
+from spcp import cli
+sys.exit(cli.main(["simulate", sys.argv[1], "--out", sys.argv[2]]))
+"""
+
+
+def test_simulate_with_open3d_deferred_matches_the_eager_import(small_capture, tmp_path):
+    """spcp.lazy_open3d changes what is imported, never a result: the thickness of
+    ``spcp simulate`` in a fresh process that defers open3d's viewer equals the one of a
+    process that imported open3d the plain way."""
+    import subprocess
+    import sys
+
+    folder = small_capture(kind="point", radius_meta_m=0.05)
+    lazy = ("import sys; from spcp import cli; "
+            "rc = cli.main(['simulate', sys.argv[1], '--out', sys.argv[2]]); "
+            "assert 'open3d' in sys.modules and 'dash' not in sys.modules; sys.exit(rc)")
+    runs = {"eager": EAGER_SIMULATE, "lazy": lazy}
+    for name, code in runs.items():
+        r = subprocess.run([sys.executable, "-c", code, str(folder), str(tmp_path / f"{name}.npy")],
+                           capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+    eager, lazy_t = np.load(tmp_path / "eager.npy"), np.load(tmp_path / "lazy.npy")
+    assert (eager > 0).any() and eager.shape == lazy_t.shape
+    np.testing.assert_allclose(lazy_t, eager, rtol=0, atol=1e-9)
+    assert np.array_equal(lazy_t, eager)
