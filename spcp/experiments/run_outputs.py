@@ -32,8 +32,13 @@ def _pareto_frame(case: OptimizationCase, res: OptimizationResult) -> pd.DataFra
 
 def write_outputs(out_dir: str | os.PathLike, case: OptimizationCase, res: OptimizationResult,
                   *, title: str = "optimization", figure_stem: str = "fig17_before_after",
-                  extra: dict | None = None, figures: bool = True) -> dict:
+                  extra: dict | None = None, figures: bool = True,
+                  painted_rgb: np.ndarray | None = None,
+                  painted_f1: float | None = None) -> dict:
     """Write a run's files: pareto.csv, best_trajectory*.csv, figures and summary.json.
+
+    ``painted_rgb`` (N, 3), with its f1 ``painted_f1``: the chosen solution as sprayed in the
+    booth (the lure cases), shown beside the prediction in the before/after figure.
 
     ``pareto.csv`` has columns f1, f2, then the decision vector (``height_m_k``,
     ``speed_m_s_k``, ``conf_k``; prefixed ``passJ_<paint>_`` when there are several passes).
@@ -67,7 +72,8 @@ def write_outputs(out_dir: str | os.PathLike, case: OptimizationCase, res: Optim
         fig = figs.before_after(obj.points_m, obj.base_rgb, obj.target_rgb, c0[0], c1[0],
                                 title=title, f_initial=res.F_initial, f_optimized=res.F_chosen,
                                 initial_paths=case.aim_paths(res.x_initial),
-                                optimized_paths=case.aim_paths(res.x_chosen))
+                                optimized_paths=case.aim_paths(res.x_chosen),
+                                painted_rgb=painted_rgb, painted_f1=painted_f1)
         written += render.save(fig, out / f"{figure_stem}.png", svg=False)
     summary = {
         "initial": {"f1": float(res.F_initial[0]), "f2": float(res.F_initial[1])},

@@ -6,7 +6,8 @@ Fig. 16 (Pareto front of the solutions NSGA-II finds): color error f1 against sp
 Figs. 17-18 (optimization effect of cases 1 and 2): the target sample, the predicted color
 under the initial and under the optimized trajectory, and the per-point color distance to the
 sample for both, on one pixel grid; the gun-on spans of both trajectories are drawn over the
-workpiece (where the spray axis meets it).
+workpiece (where the spray axis meets it). For the lure cases a fourth column shows the
+optimized trajectory as the booth paints it (its true physics) and that result's error.
 """
 from __future__ import annotations
 
@@ -74,7 +75,8 @@ def before_after(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndar
                  initial_rgb: np.ndarray, optimized_rgb: np.ndarray, *, title: str,
                  f_initial: Sequence[float] | np.ndarray,
                  f_optimized: Sequence[float] | np.ndarray,
-                 initial_paths: Sequence = (), optimized_paths: Sequence = ()):
+                 initial_paths: Sequence = (), optimized_paths: Sequence = (),
+                 painted_rgb: np.ndarray | None = None, painted_f1: float | None = None):
     """Figs. 17-18: sample, predictions before and after, error maps, trajectories.
 
     Args:
@@ -86,6 +88,8 @@ def before_after(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndar
         f_initial, f_optimized: (f1, f2) of the two trajectories.
         initial_paths, optimized_paths: per pass, ``(aim_m (M, 3), on (M,) bool)``: where the
             spray axis meets the surface along the path, and the gun state there.
+        painted_rgb: (N, 3) the optimized trajectory painted in the booth, or None (then the
+            figure has three columns); painted_f1: its f1 against the sample.
 
     Returns:
         The matplotlib Figure.
@@ -95,15 +99,24 @@ def before_after(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndar
     view = render.fit_view(points_m)
     err0 = np.linalg.norm(np.asarray(initial_rgb) - target_rgb, axis=1)
     err1 = np.linalg.norm(np.asarray(optimized_rgb) - target_rgb, axis=1)
-    vmax = max(float(np.percentile(np.concatenate([err0, err1]), 99.5)), 0.05)
+    errs = [err0, err1]
+    if painted_rgb is not None:
+        errs.append(np.linalg.norm(np.asarray(painted_rgb) - target_rgb, axis=1))
+    vmax = max(float(np.percentile(np.concatenate(errs), 99.5)), 0.05)
     h, w = view.shape
-    fig, axes = plt.subplots(2, 3, figsize=(15, 1.6 + 2 * 4.6 * min(1.0, max(0.35, h / w))))
+    ncol = 3 if painted_rgb is None else 4
+    fig, axes = plt.subplots(2, ncol, figsize=(5 * ncol,
+                                               1.6 + 2 * 4.6 * min(1.0, max(0.35, h / w))))
     panels = [
         (target_rgb, "(a) target sample", ()),
         (initial_rgb, f"(b) predicted, initial path (f1 {f_initial[0]:.3f})", initial_paths),
         (optimized_rgb, f"(c) predicted, optimized path (f1 {f_optimized[0]:.3f})",
          optimized_paths),
     ]
+    if painted_rgb is not None:
+        f1 = "" if painted_f1 is None else f" (f1 {painted_f1:.3f})"
+        panels.append((painted_rgb, f"(d) painted in the booth, optimized path{f1}",
+                       optimized_paths))
     for ax, (rgb, name, paths) in zip(axes[0], panels):
         render.show(ax, view, render.render(view, points_m, rgb), title=name)
         for path in paths:
@@ -112,14 +125,21 @@ def before_after(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndar
     if handles:
         uniq = dict(zip(labels, handles))
         axes[0, 2].legend(uniq.values(), uniq.keys(), fontsize=7, loc="lower right")
+    letters = "defgh"[ncol - 3:]
     render.show(axes[1, 0], view, render.render(view, points_m, base_rgb),
-                title="(d) workpiece before painting")
-    for ax, err, name, f in ((axes[1, 1], err0, "(e) color error, initial", f_initial),
-                             (axes[1, 2], err1, "(f) color error, optimized", f_optimized)):
+                title=f"({letters[0]}) workpiece before painting")
+    pred = "" if painted_rgb is None else "predicted "
+    sep = " " if painted_rgb is None else "\n"  # four columns: no room on one line
+    rows = [(err0, f"({letters[1]}) color error, {pred}initial", f_initial[1], "predicted"),
+            (err1, f"({letters[2]}) color error, {pred}optimized", f_optimized[1], "predicted")]
+    if painted_rgb is not None:
+        rows.append((errs[2], f"({letters[3]}) color error, painted optimized", f_optimized[1],
+                     "painted"))
+    for ax, (err, name, f2, what) in zip(axes[1, 1:], rows):
         im = render.show(ax, view, render.render(view, points_m, err),
-                         title=f"{name} (spray {f[1]:.1f} s)", cmap="magma", vmin=0.0,
+                         title=f"{name}{sep}(spray {f2:.1f} s)", cmap="magma", vmin=0.0,
                          vmax=vmax)
-        fig.colorbar(im, ax=ax, shrink=0.8, label="|predicted - sample| (RGB, 0-1)")
+        fig.colorbar(im, ax=ax, shrink=0.8, label=f"|{what} - sample| (RGB, 0-1)")
     fig.suptitle(title)
     fig.tight_layout()
     return fig
