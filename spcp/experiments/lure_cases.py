@@ -2,8 +2,10 @@
 (:mod:`spcp.optimize`) searches Eq. 26 for trajectories that reproduce it.
 
 :func:`lure_sample` is the booth's lure as the camera sees it before and after a case's sample
-spraying; :func:`run_lure_case` runs the cases end to end and writes Figs. 16-18;
-:func:`optimize_stage` is its stage of ``spcp reproduce``.
+spraying; :func:`paint_in_booth` sprays any trajectories on it with the booth's true physics
+and :func:`painted_scores` scores the optimized ones painted so; :func:`run_lure_case` runs the
+cases end to end and writes Figs. 16-18; :func:`optimize_stage` is its stage of
+``spcp reproduce``.
 """
 from __future__ import annotations
 
@@ -168,8 +170,10 @@ def painted_scores(case: OptimizationCase, res: OptimizationResult,
     Returns:
         ``(scores, chosen_rgb)``: scores ``{"initial" | "chosen": {"predicted_f1",
         "painted_f1", "painted_iou"}, "sample_trajectories": {"painted_f1", "painted_iou"}}``
-        (the last is what a repeat of the sample's own spraying scores: the booth's
-        repeatability floor), and (N, 3) the chosen solution's painted colors.
+        (the last is what a repeat of the sample's own spraying scores, on the same repeat
+        streams as the others: the booth's repeatability floor; ``chosen`` also has
+        ``painted_f1_sample_streams``, the chosen solution sprayed on the sample's own
+        streams), and (N, 3) the chosen solution's painted colors (repeat streams).
     """
     from spcp.score import score_colors
 
@@ -247,7 +251,7 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
                                  time_budget_s=float(f0[1]), show_progress=show_progress)
         t0 = time.perf_counter()
         booth, painted_rgb = painted_scores(case, res, sample)
-        booth["paint_s"] = time.perf_counter() - t0
+        booth["paint_wall_s"] = time.perf_counter() - t0
         extra = {"case": name, "setup_s": setup_s, "search": search_info,
                  "passes_used": [t is not None for t in case.trajectories(res.x_chosen)],
                  **region_scores(case, res, sample["thickness_um"]),
