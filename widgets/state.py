@@ -24,7 +24,7 @@ import numpy as np
 from spcp.errors import InputError
 from spcp.deposition import Gun
 from spcp.objective import ColorObjective, rms_color_error
-from spcp.raster import ControlPath
+from spcp.raster import ControlPath, pose_speeds_m_s
 from spcp.spacing import point_spacing_m
 from spcp.trajectory import Trajectory
 
@@ -325,9 +325,7 @@ def _fit_controls(case: EditorCase, traj, source: Path) -> np.ndarray:
     lateral = np.linalg.norm(off - h[:, None] * r.normal, axis=1)
     if np.median(lateral) > 0.5 * max(np.median(np.abs(h)), 1e-3):
         raise InputError(source, "the trajectory does not follow this workpiece's raster")
-    dpos = np.linalg.norm(np.diff(pos, axis=0), axis=1)
-    v_seg = dpos / np.maximum(np.diff(t), 1e-9)
-    v = np.concatenate([[v_seg[0]], 0.5 * (v_seg[1:] + v_seg[:-1]), [v_seg[-1]]])
+    v = pose_speeds_m_s(pos, t, min_dt_s=1e-9)
     W = case.path.weights
     vals = [np.linalg.lstsq(W, y, rcond=None)[0] for y in (h, v, on.astype(float))]
     obj = case.objective
