@@ -430,7 +430,7 @@ def test_optimize_then_adopt(editor) -> None:
     X, F = editor.front
     assert len(X) == len(editor.solutions.options) > 0
     assert np.all(np.diff(F[:, 0]) >= 0)
-    assert "(knee)" in editor.solutions.label
+    assert "(chosen)" in editor.solutions.label
     editor.adopt(editor.solutions.value)
     np.testing.assert_array_equal(editor.state.x, X[editor.solutions.value])
     assert editor.evaluation.f1 == pytest.approx(F[editor.solutions.value, 0], rel=1e-9)

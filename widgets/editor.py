@@ -380,7 +380,7 @@ class TrajectoryEditor:
     @_locked
     def optimize(self, generations: int, seed: int = 0) -> None:
         """Run a few NSGA-II generations from the current trajectory; list the front by f1
-        and preselect its knee (:func:`spcp.optimize.choose`)."""
+        and preselect the color-first choice (:func:`spcp.optimize.choose`)."""
         from spcp.optimize import choose
         self.progress.clear_output()
         with self.progress:
@@ -388,12 +388,12 @@ class TrajectoryEditor:
                                   seed)
         order = np.argsort(F[:, 0], kind="stable")
         self.front = (X[order], F[order])
-        knee = int(np.flatnonzero(order == choose(F))[0]) if len(order) else None
+        chosen = int(np.flatnonzero(order == choose(F))[0]) if len(order) else None
         self.solutions.options = [
-            (f"f1 {f1:.4f}, f2 {f2:.2f} s" + (" (knee)" if i == knee else ""), i)
+            (f"f1 {f1:.4f}, f2 {f2:.2f} s" + (" (chosen)" if i == chosen else ""), i)
             for i, (f1, f2) in enumerate(self.front[1])]
-        self.solutions.value = knee
-        self.adopt_button.disabled = knee is None
+        self.solutions.value = chosen
+        self.adopt_button.disabled = chosen is None
         self._report(f"{len(order)} non-dominated solutions after {generations} generations")
 
     @_locked
