@@ -11,6 +11,7 @@ import numpy as np
 import pandas as pd
 
 from spcp.palette import Palette
+from spcp.objective import Bounds, prepare
 from spcp.schema import Normalization
 
 #: masstone sRGB of the first paints of the default palette (white, red, yellow, blue, green)
@@ -135,3 +136,73 @@ def linear_model(n: int = 3000, classes: tuple[int, ...] = (1, 3)):
     n_train = 4 * n // 5
     m.fit(X[:n_train], y[:n_train], X[n_train:], y[n_train:])
     return m
+
+
+#: tiny settings so every kind fits in well under a second
+FAST_HP: dict[str, dict] = {
+    "spcp-ann": {"width": 8, "hidden": 16, "blocks": 2},
+    "mlp": {"hidden": [16, 16]},
+    "mlp-pso": {"pso_pop": 3, "pso_generations": 2, "pso_epochs": 1, "hidden_range": [4, 24]},
+    "lr": {},
+    "adaboost": {"n_estimators": 5},
+    "rf": {"n_estimators": 4, "max_depth": 4},
+    "svr": {"max_train": 300},
+}
+
+
+def fit_every_kind(df: pd.DataFrame, norm: Normalization, palette: Palette) -> dict:
+    """Each of the seven model kinds fitted on a dataset's train/val rows with
+    :data:`FAST_HP` (2 epochs, seed 0): kind -> fitted model."""
+    from spcp.models import MODEL_KINDS, make_model
+    from spcp.models.features import split_arrays
+
+    arrays = split_arrays(df, palette.n_classes)
+    out = {}
+    for kind in MODEL_KINDS:
+        m = make_model(kind, palette.n_classes, normalization=norm, palette=palette,
+                       **FAST_HP[kind])
+        m.fit(*arrays["train"], *arrays["val"], epochs=2, seed=0)
+        out[kind] = m
+    return out
+
+
+#: the dome cases of the optimizer tests (:func:`dome_case`): control points per pass, bounds
+OPT_K = 8
+OPT_BOUNDS = Bounds(height_m=(0.06, 0.16), speed_m_s=(0.04, 0.3))
+
+
+def opt_gun():
+    """The nominal gun of :func:`dome_case`."""
+    from spcp.deposition import BetaGun
+
+    return BetaGun(rate_um_s=60.0, radius_m=0.012, height_m=0.10)
+
+
+def _dome_base(n: int) -> np.ndarray:
+    rng = np.random.default_rng(5)
+    return np.clip(np.array([0.85, 0.82, 0.75]) + 0.01 * rng.standard_normal((n, 3)), 0, 1)
+
+
+def _dome_x_true(obj) -> np.ndarray:
+    """The known trajectory that painted the sample: slow, gun on over the first 30 %."""
+    x = []
+    for p in obj.passes:
+        k = p.path.n_control
+        conf = (np.arange(k) < 0.3 * k).astype(float)
+        x.append(np.concatenate([np.full(k, 0.09), np.full(k, 0.06), conf]))
+    return np.concatenate(x)
+
+
+@functools.lru_cache(maxsize=None)
+def dome_case(paints: tuple[str, ...] = ("green",), n: int = 1500):
+    """A curved part, a sample painted by :func:`_x_true` (through the same model and gun),
+    and the case set up from the slicing raster, gun on everywhere."""
+    p, nrm = dome(n)
+    base = _dome_base(n)
+    model = km_model()
+    kw = dict(bounds=OPT_BOUNDS, n_control=OPT_K, spacing_m=0.012, show_progress=False)
+    blank = prepare(model, p, nrm, base, p, base, list(paints), opt_gun(), **kw)
+    x_true = _dome_x_true(blank.objective)
+    t_true, c_true, _ = blank.objective.simulate(x_true[None])
+    case = prepare(model, p, nrm, base, p, c_true[0].astype(float), list(paints), opt_gun(), **kw)
+    return case, x_true, t_true[:, 0].sum(axis=0)

@@ -11,19 +11,7 @@ from spcp.errors import InputError
 from spcp.models import MODEL_KINDS, features, load_model, make_model
 from spcp.models.features import split_arrays
 from spcp.models.networks import SPCPANNNet
-from factories import synthetic_dataset
-
-#: tiny settings so every kind fits in well under a second
-FAST_HP = {
-    "spcp-ann": {"width": 8, "hidden": 16, "blocks": 2},
-    "mlp": {"hidden": [16, 16]},
-    "mlp-pso": {"pso_pop": 3, "pso_generations": 2, "pso_epochs": 1, "hidden_range": [4, 24]},
-    "lr": {},
-    "adaboost": {"n_estimators": 5},
-    "rf": {"n_estimators": 4, "max_depth": 4},
-    "svr": {"max_train": 300},
-}
-
+from factories import fit_every_kind, synthetic_dataset
 
 @pytest.fixture(scope="module")
 def data():
@@ -32,14 +20,8 @@ def data():
 
 
 @pytest.fixture(scope="module")
-def fitted(data):
-    arrays, norm, pal = data
-    out = {}
-    for kind in MODEL_KINDS:
-        m = make_model(kind, pal.n_classes, normalization=norm, palette=pal, **FAST_HP[kind])
-        m.fit(*arrays["train"], *arrays["val"], epochs=2, seed=0)
-        out[kind] = m
-    return out
+def fitted():
+    return fit_every_kind(*synthetic_dataset())
 
 
 def test_features_layout():

@@ -1,7 +1,6 @@
 """Eq. 26 and its NSGA-II solution: tables vs. direct evaluation, fronts, seeds, Dask, CLI."""
 from __future__ import annotations
 
-import functools
 import json
 
 import numpy as np
@@ -13,47 +12,11 @@ from spcp.objective import Bounds, prepare
 from spcp.experiments.lure_cases import painted_mask
 from spcp.metrics import region_iou
 from spcp.optimize import choose, dask_client, non_dominated, optimize
-from factories import dome, km_model
-
-K = 8  # control points per pass in these small cases
-BOUNDS = Bounds(height_m=(0.06, 0.16), speed_m_s=(0.04, 0.3))
-
-
-def _gun():
-    from spcp.deposition import BetaGun
-
-    return BetaGun(rate_um_s=60.0, radius_m=0.012, height_m=0.10)
-
-
-def _base(n: int) -> np.ndarray:
-    rng = np.random.default_rng(5)
-    return np.clip(np.array([0.85, 0.82, 0.75]) + 0.01 * rng.standard_normal((n, 3)), 0, 1)
-
-
-def _x_true(obj) -> np.ndarray:
-    """The known trajectory that painted the sample: slow, gun on over the first 30 %."""
-    x = []
-    for p in obj.passes:
-        k = p.path.n_control
-        conf = (np.arange(k) < 0.3 * k).astype(float)
-        x.append(np.concatenate([np.full(k, 0.09), np.full(k, 0.06), conf]))
-    return np.concatenate(x)
-
-
-@functools.lru_cache(maxsize=None)
-def world(paints: tuple[str, ...] = ("green",), n: int = 1500):
-    """A curved part, a sample painted by :func:`_x_true` (through the same model and gun),
-    and the case set up from the slicing raster, gun on everywhere."""
-    p, nrm = dome(n)
-    base = _base(n)
-    model = km_model()
-    kw = dict(bounds=BOUNDS, n_control=K, spacing_m=0.012, show_progress=False)
-    blank = prepare(model, p, nrm, base, p, base, list(paints), _gun(), **kw)
-    x_true = _x_true(blank.objective)
-    t_true, c_true, _ = blank.objective.simulate(x_true[None])
-    case = prepare(model, p, nrm, base, p, c_true[0].astype(float), list(paints), _gun(), **kw)
-    return case, x_true, t_true[:, 0].sum(axis=0)
-
+from factories import OPT_BOUNDS as BOUNDS
+from factories import OPT_K as K
+from factories import dome_case as world
+from factories import km_model
+from factories import opt_gun as _gun
 
 def _population(obj, n: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)

@@ -7,7 +7,7 @@ import pytest
 
 from spcp.optimize import F1_TOLERANCE
 from spcp.search import desired_films, place_knots, refine, retarget, seed_population, solve
-from test_optimize import world
+from factories import dome_case as world
 
 
 def fresh(paints=("green",), n=900):

@@ -9,10 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcp.models import MODEL_KINDS, make_model
+from spcp.models import MODEL_KINDS
 from spcp.models.base import THIN_FILM_UM
-from spcp.models.features import split_arrays
-from test_models import FAST_HP, synthetic_dataset
+from factories import fit_every_kind, synthetic_dataset
 
 
 @pytest.fixture(scope="module")
@@ -25,13 +24,7 @@ def fitted():
 
     norm = Normalization(float(df.thickness_um.min()), float(df.thickness_um.max()))
     df["thickness_norm"] = norm.normalize(df["thickness_um"].to_numpy())
-    arrays = split_arrays(df, pal.n_classes)
-    out = {}
-    for kind in MODEL_KINDS:
-        m = make_model(kind, pal.n_classes, normalization=norm, palette=pal, **FAST_HP[kind])
-        m.fit(*arrays["train"], *arrays["val"], epochs=2, seed=0)
-        out[kind] = m
-    return out
+    return fit_every_kind(df, norm, pal)
 
 
 #: bases from white to black and saturated colors, every paint of the synthetic set
