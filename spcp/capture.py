@@ -25,7 +25,7 @@ from typing import Iterator
 
 import numpy as np
 
-from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict
+from spcp.deposition import Gun, gun_from_dict, gun_to_dict
 from spcp.errors import InputError
 from spcp.fileio import atomic_path, write_bytes, write_text
 from spcp.lazy_open3d import import_open3d
@@ -71,7 +71,7 @@ class CaptureMeta:
     id: str
     paint: str
     base: str
-    gun: BetaGun | GaussianGun
+    gun: Gun
     extra: dict = field(default_factory=dict)
 
 

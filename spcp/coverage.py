@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from spcp.capture import Capture, Cloud, estimate_normals
-from spcp.deposition import BetaGun, GaussianGun, thickness_um
+from spcp.deposition import EllipticBetaGun, GaussianGun, Gun, thickness_um
 from spcp.errors import InputError
 from spcp.metrics import region_iou
 from spcp.progress import pbar
@@ -327,16 +327,20 @@ def _shift_search(q_of, changed: np.ndarray, r0: float, max_shift_m: float,
     return [(centre, radius), unpack(res.x)]
 
 
-def _with_spread(gun: BetaGun | GaussianGun, param: str, value: float
-                 ) -> BetaGun | GaussianGun:
-    """The gun with its spread parameter (``radius_m`` or ``sigma_m``) set to ``value``."""
+def _with_spread(gun: Gun, param: str, value: float
+                 ) -> Gun:
+    """The gun with its spread parameter (``radius_m`` or ``sigma_m``) set to ``value``; an
+    elliptic gun's spread is its major radius, the minor one scaled with it (same shape)."""
+    if isinstance(gun, EllipticBetaGun) and param == "radius_m":
+        return replace(gun, radius_m=value,
+                       radius_minor_m=gun.radius_minor_m * value / gun.radius_m)
     return replace(cast(Any, gun), **{param: value})
 
 
 def calibrate_coverage(capture: Capture, *, normals: np.ndarray | None = None,
                        fit_rate: bool = False, min_thickness_um: float = 0.0,
                        fit_shift: bool = True, max_shift_m: float = MAX_SHIFT_M
-                       ) -> tuple[BetaGun | GaussianGun, Calibration]:
+                       ) -> tuple[Gun, Calibration]:
     """Fit the spray's aim and spread so the simulated footprint matches the changed region.
 
     Step b of Sec. 2.3: the paper adjusts the simulation by hand until the simulated coating
@@ -414,17 +418,17 @@ class _CoverageFit:
         self.change = color_change(capture.pre, self.post)
         self.changed = np.zeros(len(self.post.points_m), dtype=bool)
 
-    def thick(self, gun: BetaGun | GaussianGun, shift: np.ndarray | None = None) -> np.ndarray:
+    def thick(self, gun: Gun, shift: np.ndarray | None = None) -> np.ndarray:
         """(N',) simulated film on the post cloud, um, with the path moved by ``shift``."""
         moved = self.samples if shift is None else replace(
             self.samples, position_m=self.samples.position_m + shift)
         return thickness_um(gun, self.post.points_m, self.normals, moved)
 
-    def iou(self, gun: BetaGun | GaussianGun, shift: np.ndarray | None = None) -> float:
+    def iou(self, gun: Gun, shift: np.ndarray | None = None) -> float:
         """IoU of the simulated footprint (film > ``min_thickness_um``) and the changed region."""
         return float(region_iou(self.thick(gun, shift) > self.min_thickness_um, self.changed))
 
-    def with_spread(self, gun: BetaGun | GaussianGun, value: float) -> BetaGun | GaussianGun:
+    def with_spread(self, gun: Gun, value: float) -> Gun:
         return _with_spread(gun, self.param, value)
 
 
@@ -443,7 +447,7 @@ def _changed_threshold(capture: Capture, fit: _CoverageFit) -> float:
 
 
 def _fit_footprint(fit: _CoverageFit, fit_shift: bool, max_shift_m: float, iou_before: float
-                   ) -> tuple[BetaGun | GaussianGun, np.ndarray, float]:
+                   ) -> tuple[Gun, np.ndarray, float]:
     """Step 1: the shift and the spread from the footprint geometry (thickness > 0 for every R
     at once); returns the gun, the shift (3,) m and its IoU."""
     gun0 = fit.gun0
@@ -474,7 +478,7 @@ def _fit_footprint(fit: _CoverageFit, fit_shift: bool, max_shift_m: float, iou_b
 
 
 def _fit_film(fit: _CoverageFit, shift: np.ndarray, fit_rate: bool
-              ) -> tuple[BetaGun | GaussianGun, float]:
+              ) -> tuple[Gun, float]:
     """Step 2, when the footprint is a film level: the spread (and, with ``fit_rate``, A)
     searched on the thickness; returns the gun and its IoU."""
     def search(values: np.ndarray, make) -> tuple[float, float]:
@@ -483,7 +487,7 @@ def _fit_film(fit: _CoverageFit, shift: np.ndarray, fit_rate: bool
                                          leave=False)])
         return _best(values, scores), float(scores.max())
 
-    def fit_spread(g: BetaGun | GaussianGun) -> tuple[float, float]:
+    def fit_spread(g: Gun) -> tuple[float, float]:
         coarse_v = np.geomspace(fit.v0 / 3, fit.v0 * 3, 41)
         v, _ = search(coarse_v, lambda x: fit.with_spread(g, x))
         step = coarse_v[1] / coarse_v[0]

@@ -23,7 +23,7 @@ import numpy as np
 
 from spcp.capture import Capture, estimate_normals
 from spcp.coverage import STEP_M, Calibration, calibrate_coverage, nearest_pre_index, shift_trajectory
-from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict, thickness_um
+from spcp.deposition import Gun, gun_from_dict, gun_to_dict, thickness_um
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
 from spcp.palette import Palette, load_palette
@@ -42,7 +42,7 @@ SPLIT_FRACTIONS = (0.9, 0.05, 0.05)  # Sec. 2.4
 
 
 # --------------------------------------------------------------------------- thickness
-def simulate_thickness_um(points_m: np.ndarray, gun: BetaGun | GaussianGun,
+def simulate_thickness_um(points_m: np.ndarray, gun: Gun,
                           trajectory: Trajectory, *, normals: np.ndarray | None = None,
                           step_m: float = STEP_M) -> np.ndarray:
     """Simulated film thickness on cloud points (Eq. 3-6).
@@ -64,7 +64,7 @@ def simulate_thickness_um(points_m: np.ndarray, gun: BetaGun | GaussianGun,
 def capture_thickness_um(capture: Capture, *, cloud: str = "post",
                          trajectory: Trajectory | None = None,
                          trajectory_source: str | os.PathLike | None = None,
-                         gun: BetaGun | GaussianGun | None = None,
+                         gun: Gun | None = None,
                          normals: np.ndarray | None = None) -> np.ndarray:
     """Thickness on one of a capture's clouds, in file order; the spray must reach the cloud.
 
@@ -115,9 +115,9 @@ def layers_below(capture: Capture) -> tuple[str, ...]:
 
 
 def _simulation(capture: Capture, calibrate: bool, normals: np.ndarray
-                ) -> tuple[BetaGun | GaussianGun, Trajectory, Calibration | None]:
+                ) -> tuple[Gun, Trajectory, Calibration | None]:
     """The gun and trajectory the dataset simulates a capture with, and its calibration."""
-    gun: BetaGun | GaussianGun = capture.meta.gun
+    gun: Gun = capture.meta.gun
     calib: Calibration | None = None
     traj = capture.trajectory
     if calibrate:
@@ -126,9 +126,9 @@ def _simulation(capture: Capture, calibrate: bool, normals: np.ndarray
     return gun, traj, calib
 
 
-def _capture_rows(capture: Capture, palette: Palette, gun: BetaGun | GaussianGun,
+def _capture_rows(capture: Capture, palette: Palette, gun: Gun,
                   traj: Trajectory, normals: np.ndarray,
-                  overlap: list[tuple[str, BetaGun | GaussianGun, Trajectory]]
+                  overlap: list[tuple[str, Gun, Trajectory]]
                   ) -> tuple[dict, dict]:
     post = capture.post
     t = capture_thickness_um(capture, gun=gun, trajectory=traj, normals=normals)
@@ -162,7 +162,7 @@ def _capture_rows(capture: Capture, palette: Palette, gun: BetaGun | GaussianGun
 
 
 def dataset_simulation(capture: Capture, dataset_attrs: dict | None
-                       ) -> tuple[BetaGun | GaussianGun, Trajectory]:
+                       ) -> tuple[Gun, Trajectory]:
     """The gun and trajectory a dataset simulated this capture with (step b applied, if it
     was calibrated); capture.json's gun and the recorded trajectory when the dataset does not
     know the capture.

@@ -1,10 +1,13 @@
 """Spray deposition models (Eq. 5, generalized) and culled, batched film thickness (Eq. 6).
 
 A gun is described by the cone it sprays onto a calibration plane square to the nozzle at
-distance ``height_m``: :class:`BetaGun` (the paper's beta distribution, Eq. 5) or
-:class:`GaussianGun`. On any surface point, at distance L from the nozzle, at angle theta off
-the nozzle axis and with incidence angle gamma between the point's normal and the ray back to
-the nozzle, the rate is the calibration profile at ``r = H tan(theta)`` carried along the ray:
+distance ``height_m``: :class:`BetaGun` (the paper's beta distribution, Eq. 5),
+:class:`GaussianGun`, or :class:`EllipticBetaGun` (a beta profile on an elliptical footprint,
+rolled about the spray axis; :func:`pattern_frame` fixes its axes). On any surface point, at
+distance L from the nozzle, at angle theta off the nozzle axis and with incidence angle gamma
+between the point's normal and the ray back to the nozzle, the rate is the calibration profile
+at ``r = H tan(theta)`` (for the elliptic gun: where the ray meets the calibration plane)
+carried along the ray:
 
     q = q_H(r) * (H / L)^2 * cos(gamma) / cos(theta)^3                          # Eq. 5
 
@@ -40,8 +43,8 @@ _PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few se
 #: Sane physical ranges of gun parameters (name -> (min, max, unit)); values outside them
 #: (1e300, 1e-300) would overflow or underflow Eq. 5 rather than describe a spray gun.
 GUN_LIMITS = {"rate_um_s": (1e-6, 1e6, "um/s"), "radius_m": (1e-5, 10.0, "m"),
-              "sigma_m": (1e-5, 10.0, "m"), "height_m": (1e-4, 100.0, "m"),
-              "beta": (1.0, 1000.0, "")}
+              "radius_minor_m": (1e-5, 10.0, "m"), "sigma_m": (1e-5, 10.0, "m"),
+              "height_m": (1e-4, 100.0, "m"), "beta": (1.0, 1000.0, "")}
 
 
 def _check_positive(label, **values) -> None:
@@ -102,6 +105,11 @@ class BetaGun:
         u *= self.rate_um_s
         return u
 
+    def profile_xy_um_s(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Calibration-plane rate at in-plane coordinates (x, y), m, um/s (any frame)."""
+        x, y = np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float)
+        return self.profile_um_s(x * x + y * y)
+
     def _shape_of_sec2(self, q: np.ndarray) -> np.ndarray:
         """Profile / A from q = 1 + tan^2(theta), in place (hot loop of thickness_um)."""
         c = (self.height_m / self.radius_m) ** 2    # 1 - r^2/R^2 = (1 + c) - c q
@@ -160,6 +168,11 @@ class GaussianGun:
         q[r2 > self.radius_m ** 2] = 0.0
         return q
 
+    def profile_xy_um_s(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Calibration-plane rate at in-plane coordinates (x, y), m, um/s (any frame)."""
+        x, y = np.asarray(x_m, dtype=float), np.asarray(y_m, dtype=float)
+        return self.profile_um_s(x * x + y * y)
+
     def _shape_of_sec2(self, q: np.ndarray) -> np.ndarray:
         """Profile / A from q = 1 + tan^2(theta), in place (hot loop of thickness_um)."""
         c = self.height_m ** 2 / self.sigma_m ** 2   # r^2 / sigma^2 = c (q - 1)
@@ -172,8 +185,108 @@ class GaussianGun:
         return q
 
 
-Gun = BetaGun | GaussianGun
-_MODELS = {"beta": BetaGun, "gaussian": GaussianGun}
+def pattern_frame(axis: np.ndarray, roll_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Major and minor axis directions of an elliptical spray pattern, (K, 3) each.
+
+    The major axis is the camera-x direction projected square to the spray axis (camera-y
+    when the axis lies within ~25 deg of x, |axis_x| > 0.9), rotated by ``roll_deg`` about the
+    spray axis; the minor axis is axis x major. The booth's true gun
+    (``spcp.booth.deposition``) uses the same convention.
+
+    Args:
+        axis: (K, 3) unit spray axes (or (3,)).
+        roll_deg: roll of the major axis about the spray axis, deg.
+    Returns:
+        e1, e2: (K, 3) unit major and minor directions, square to ``axis`` and to each other.
+    """
+    axis = np.asarray(axis, dtype=float).reshape(-1, 3)
+    ref = np.broadcast_to(np.array([1.0, 0.0, 0.0]), axis.shape).copy()
+    parallel = np.abs(axis[:, 0]) > 0.9
+    ref[parallel] = (0.0, 1.0, 0.0)
+    e1 = ref - np.sum(ref * axis, axis=1, keepdims=True) * axis
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    e2 = np.cross(axis, e1)
+    c, s = np.cos(np.radians(roll_deg)), np.sin(np.radians(roll_deg))
+    return c * e1 + s * e2, -s * e1 + c * e2
+
+
+@dataclass(frozen=True)
+class EllipticBetaGun:
+    """Elliptical beta-distribution spray cone, calibrated on a plane square to the gun.
+
+    On the calibration plane at ``height_m`` the film grows at
+    ``rate_um_s * (1 - (x / a)^2 - (y / b)^2) ** (beta - 1)`` inside the ellipse, with (x, y)
+    the in-plane coordinates along the pattern's major and minor axes (:func:`pattern_frame`).
+    Off the plane the rate is carried along the rays as Eq. 5 does: a ray at s = ray . axis
+    with in-plane components (x_ray, y_ray) hits the plane at (x_ray, y_ray) H / s. A major
+    radius smaller than the minor one is normalized on construction (the two are swapped and
+    the roll turned by 90 deg), so ``radius_m >= radius_minor_m`` always holds.
+
+    Attributes:
+        rate_um_s: A, film growth rate on the axis at the calibration distance, um/s.
+        radius_m: a, major semi-axis on the calibration plane, m.
+        radius_minor_m: b, minor semi-axis on the calibration plane, m.
+        roll_deg: angle of the major axis about the spray axis from the frame's reference
+            direction (:func:`pattern_frame`), deg, in [-180, 180].
+        height_m: H, calibration distance, m.
+        beta: beta >= 1 (2 gives the paper's parabolic profile).
+    """
+
+    rate_um_s: float
+    radius_m: float
+    radius_minor_m: float
+    roll_deg: float
+    height_m: float
+    beta: float = 2.0
+
+    def __post_init__(self) -> None:
+        _check_positive("gun", rate_um_s=self.rate_um_s, radius_m=self.radius_m,
+                        radius_minor_m=self.radius_minor_m, height_m=self.height_m,
+                        beta=self.beta)
+        roll = self.roll_deg
+        if isinstance(roll, bool) or not isinstance(roll, numbers.Real) \
+                or not math.isfinite(roll) or not -180.0 <= roll <= 180.0:
+            raise InputError("gun", f"roll_deg must be a number in [-180, 180] deg, got {roll!r}")
+        if self.radius_minor_m > self.radius_m:      # the same ellipse, major axis first
+            roll = float(roll) + 90.0
+            major, minor = self.radius_minor_m, self.radius_m
+            object.__setattr__(self, "radius_m", major)
+            object.__setattr__(self, "radius_minor_m", minor)
+            object.__setattr__(self, "roll_deg", roll - 360.0 if roll > 180.0 else roll)
+
+    @property
+    def tan_half_angle(self) -> float:
+        """tan of the half angle of the round cone around the pattern, max(a, b) / H (culling
+        stays conservative)."""
+        return max(self.radius_m, self.radius_minor_m) / self.height_m
+
+    @property
+    def output_um_m2_s(self) -> float:
+        """Paint output as film volume per second, um * m^2 / s: A pi a b / beta."""
+        return self.rate_um_s * math.pi * self.radius_m * self.radius_minor_m / self.beta
+
+    def profile_xy_um_s(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+        """Calibration-plane rate at in-plane coordinates x (major), y (minor), m, um/s; 0
+        outside the ellipse."""
+        x = np.asarray(x_m, dtype=float) / self.radius_m
+        y = np.asarray(y_m, dtype=float) / self.radius_minor_m
+        return self.rate_um_s * self._shape_of_rho2(x * x + y * y)
+
+    def _shape_of_rho2(self, q: np.ndarray) -> np.ndarray:
+        """Profile / A from rho^2 = (x/a)^2 + (y/b)^2, in place (hot loop of thickness_um)."""
+        q *= -1.0
+        q += 1.0
+        if self.beta == 1.0:                   # uniform ellipse, edge included
+            return (q >= 0.0).astype(float)
+        np.maximum(q, 0.0, out=q)
+        if self.beta != 2.0:
+            q **= self.beta - 1.0
+        return q
+
+
+Gun = BetaGun | GaussianGun | EllipticBetaGun
+_MODELS: dict[str, type[Gun]] = {"beta": BetaGun, "gaussian": GaussianGun,
+                                 "elliptic-beta": EllipticBetaGun}
 
 
 def gun_from_dict(d: dict, source: str | os.PathLike | None = None) -> Gun:
@@ -181,8 +294,9 @@ def gun_from_dict(d: dict, source: str | os.PathLike | None = None) -> Gun:
     ``{"model": "beta", "rate_um_s": 20, "radius_m": 0.06, "height_m": 0.15, "beta": 2}``.
 
     Args:
-        d: the entry; ``model`` is ``"beta"`` or ``"gaussian"``, the other keys are the fields
-            of :class:`BetaGun` / :class:`GaussianGun` (``beta`` defaults to 2).
+        d: the entry; ``model`` is ``"beta"``, ``"gaussian"`` or ``"elliptic-beta"``, the other
+            keys are the fields of :class:`BetaGun` / :class:`GaussianGun` /
+            :class:`EllipticBetaGun` (``beta`` defaults to 2).
         source: the file it came from, named in errors.
     Raises:
         InputError: (source or "gun", problem) for a missing, unknown or bad key or value.
@@ -209,7 +323,7 @@ def gun_from_dict(d: dict, source: str | os.PathLike | None = None) -> Gun:
 
 def gun_to_dict(gun: Gun) -> dict:
     """The capture.json ``"gun"`` entry of a gun (inverse of :func:`gun_from_dict`)."""
-    model = {BetaGun: "beta", GaussianGun: "gaussian"}[type(gun)]
+    model = {cls: name for name, cls in _MODELS.items()}[type(gun)]
     return {"model": model, **{f.name: float(getattr(gun, f.name)) for f in fields(gun)}}
 
 
@@ -233,7 +347,7 @@ def deposition_rate_um_s(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     arrays).
 
     Args:
-        gun: BetaGun or GaussianGun.
+        gun: BetaGun, GaussianGun or EllipticBetaGun.
         points_m: (N, 3) surface points, m.
         normals: (N, 3) unit surface normals.
         nozzle_m: (K, 3) nozzle positions, m.
@@ -253,8 +367,16 @@ def deposition_rate_um_s(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     cos_gamma = -(dx * nrm[:, 0] + dy * nrm[:, 1] + dz * nrm[:, 2]) / safe  # normal vs ray back
     ok = (dist > 0) & (cos_theta > 0) & (cos_gamma > 0)
     ct = np.where(ok, cos_theta, 1.0)
-    r2 = gun.height_m ** 2 * (1.0 - ct ** 2) / ct ** 2         # r = H tan(theta)
-    rate = gun.profile_um_s(r2) * (gun.height_m / safe) ** 2 * cos_gamma / ct ** 3  # Eq. 5
+    if isinstance(gun, EllipticBetaGun):
+        # Where the ray meets the calibration plane: its in-plane components times H / s.
+        e1, e2 = pattern_frame(a, gun.roll_deg)
+        h_over_s = gun.height_m / (safe * ct)
+        x = (dx * e1[:, 0, None] + dy * e1[:, 1, None] + dz * e1[:, 2, None]) * h_over_s
+        y = (dx * e2[:, 0, None] + dy * e2[:, 1, None] + dz * e2[:, 2, None]) * h_over_s
+        profile = gun.profile_xy_um_s(x, y)
+    else:
+        profile = gun.profile_um_s(gun.height_m ** 2 * (1.0 - ct ** 2) / ct ** 2)  # r = H tan
+    rate = profile * (gun.height_m / safe) ** 2 * cos_gamma / ct ** 3  # Eq. 5
     return np.where(ok, rate, 0.0)
 
 
@@ -310,19 +432,31 @@ def _tile_rate(gun, cell_p, cell_n, samp_sl, samp_w):
     1 + tan^2(theta) = L^2 / s^2. s, L^2 and w come out of small matrix products:
     ``cell_p`` (5, B) rows x, y, z, 1, |p|^2; ``cell_n`` (4, B) rows normal, p . normal;
     ``samp_sl`` (2m, 5) rows (axis, -nozzle . axis, 0) then (-2 nozzle, |nozzle|^2, 1);
-    ``samp_w`` (m, 4) rows (nozzle, -1). This is the hot loop: tiles stay cache-sized and
-    operations work in place.
+    ``samp_w`` (m, 4) rows (nozzle, -1). For an elliptic gun ``samp_sl`` is (3m, 5): the s
+    rows, then (e1, -nozzle . e1, 0) H / a and (e2, -nozzle . e2, 0) H / b, which give
+    x_ray H / a and y_ray H / b, so that rho^2 = ((x_ray H / a)^2 + (y_ray H / b)^2) / s^2.
+    This is the hot loop: tiles stay cache-sized and operations work in place.
     """
     m = samp_w.shape[0]
     sl = samp_sl @ cell_p
-    s, l2 = sl[:m], sl[m:]
+    s = sl[:m]
     w = samp_w @ cell_n
     inv = np.zeros_like(s)
     # Behind the nozzle (s <= 0) no paint; the tiny floor only keeps 1/s^3 finite.
     np.divide(1.0, s, out=inv, where=s > 1e-30)
-    l2 *= inv
-    l2 *= inv                                         # L^2 / s^2
-    rate = gun._shape_of_sec2(l2)
+    if isinstance(gun, EllipticBetaGun):
+        x, y = sl[m:2 * m], sl[2 * m:]
+        x *= inv
+        x *= x
+        y *= inv
+        y *= y
+        x += y                                        # rho^2
+        rate = gun._shape_of_rho2(x)
+    else:
+        l2 = sl[m:]
+        l2 *= inv
+        l2 *= inv                                     # L^2 / s^2
+        rate = gun._shape_of_sec2(l2)
     np.maximum(w, 0.0, out=w)                         # facing away: no paint
     w *= inv
     w *= inv
@@ -360,15 +494,16 @@ def _group_samples(p: np.ndarray, g_starts: np.ndarray, nozzle: np.ndarray, axis
 
 
 def _cell_thickness(gun: Gun, cell_p: np.ndarray, cell_n: np.ndarray, ks_all: np.ndarray,
-                    s_aug: np.ndarray, l2_aug: np.ndarray, w_aug: np.ndarray, dt: np.ndarray,
+                    ray_aug: list[np.ndarray], w_aug: np.ndarray, dt: np.ndarray,
                     pop: np.ndarray, n_pop: int) -> np.ndarray:
     """(P, n) Eq. 6 sums over the samples ``ks_all`` (ascending) of one cell's n points, in
-    tiles, without Eq. 5's constant factor."""
+    tiles, without Eq. 5's constant factor. ``ray_aug``: the per-sample (K, 5) row blocks
+    of :func:`_tile_rate`'s ``samp_sl``."""
     out = np.zeros((n_pop, cell_p.shape[1]))
     step = max(1, _TILE_ELEMENTS // cell_p.shape[1])
     for j0 in range(0, ks_all.size, step):
         ks = ks_all[j0:j0 + step]
-        rate = _tile_rate(gun, cell_p, cell_n, np.vstack([s_aug[ks], l2_aug[ks]]), w_aug[ks])
+        rate = _tile_rate(gun, cell_p, cell_n, np.vstack([r[ks] for r in ray_aug]), w_aug[ks])
         # Eq. 6: weight by dt and sum within each trajectory of the population.
         pk = pop[ks]
         if pk[0] == pk[-1]:
@@ -390,7 +525,7 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     the points actually inside each cone. Same formula as :func:`deposition_rate_um_s`, summed.
 
     Args:
-        gun: BetaGun or GaussianGun.
+        gun: BetaGun, GaussianGun or EllipticBetaGun.
         points_m: (N, 3) surface points, m.
         normals: (N, 3) unit surface normals (e.g. from ``spcp.capture.estimate_normals``).
         samples: Samples of one trajectory (K, ...) or stacked (P, K, ...) by
@@ -427,7 +562,16 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
     nrm_aug = np.vstack([nrm.T, np.einsum("ij,ij->i", p, nrm)])           # (4, N)
     ones = np.ones(dt.size)
     s_aug = np.c_[axis, -na, np.zeros(dt.size)]                           # (K, 5)
-    l2_aug = np.c_[-2.0 * nozzle, nn, ones]                               # (K, 5)
+    if isinstance(gun, EllipticBetaGun):
+        # In-plane ray components along the pattern's axes, scaled by H / a and H / b.
+        ray_aug = [s_aug]
+        for e, semi_m in zip(pattern_frame(axis, gun.roll_deg),
+                             (gun.radius_m, gun.radius_minor_m)):
+            k = gun.height_m / semi_m
+            ray_aug.append(np.c_[k * e, -k * np.einsum("kj,kj->k", nozzle, e),
+                                 np.zeros(dt.size)])                      # (K, 5)
+    else:
+        ray_aug = [s_aug, np.c_[-2.0 * nozzle, nn, ones]]                 # (K, 5) each
     w_aug = np.c_[nozzle, -ones]                                          # (K, 4)
 
     work = sum(float(ks.size) * (g_starts[g + 1] - g_starts[g])
@@ -448,7 +592,7 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
                 continue
             a, b = starts[c], starts[c + 1]
             out[:, a:b] += _cell_thickness(gun, pts_aug[:, a:b], nrm_aug[:, a:b], ks_all,
-                                           s_aug, l2_aug, w_aug, dt, pop, n_pop)
+                                           ray_aug, w_aug, dt, pop, n_pop)
     out *= gun.rate_um_s * gun.height_m ** 2                # the constants of Eq. 5
     result = np.empty_like(out)
     result[:, perm] = out

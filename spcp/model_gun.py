@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict
+from spcp.deposition import BetaGun, EllipticBetaGun, GaussianGun, Gun, gun_from_dict, gun_to_dict
 from spcp.errors import InputError
 from spcp.fileio import write_text
 
@@ -44,13 +44,26 @@ def _canonical(g: dict) -> tuple:
     h = float(gun.height_m)
     if isinstance(gun, BetaGun):
         return ("beta", gun.rate_um_s * h * h, gun.radius_m / h, float(gun.beta))
+    if isinstance(gun, EllipticBetaGun):
+        # The roll last, modulo 180 deg (an ellipse rolled by 180 deg is the same one).
+        return ("elliptic-beta", gun.rate_um_s * h * h, gun.radius_m / h,
+                gun.radius_minor_m / h, float(gun.beta), float(gun.roll_deg) % 180.0)
     return ("gaussian", gun.rate_um_s * h * h, gun.sigma_m / h)
 
 
 def _same(a: dict, b: dict) -> bool:
     ca, cb = _canonical(a), _canonical(b)
-    return ca[0] == cb[0] and all(abs(x - y) <= _RTOL * max(abs(x), abs(y))
-                                  for x, y in zip(ca[1:], cb[1:]))
+    if ca[0] != cb[0]:
+        return False
+    values = list(zip(ca[1:], cb[1:]))
+    if ca[0] == "elliptic-beta":
+        # Rolls agree to _RTOL of a half turn, across the wrap; irrelevant for a round pattern.
+        (ra, rb), values = values[-1], values[:-1]
+        round_pattern = abs(ca[2] - ca[3]) <= _RTOL * ca[2] and abs(cb[2] - cb[3]) <= _RTOL * cb[2]
+        d = abs(ra - rb) % 180.0
+        if not round_pattern and min(d, 180.0 - d) > _RTOL * 180.0:
+            return False
+    return all(abs(x - y) <= _RTOL * max(abs(x), abs(y)) for x, y in values)
 
 
 def dataset_guns(dataset_attrs: dict | None) -> dict[str, dict]:
@@ -85,6 +98,17 @@ def consensus_gun(guns: dict[str, dict]) -> dict | None:
         return gun_to_dict(BetaGun(rate_um_s=rate, radius_m=float(np.median(
             [g.radius_m * h / g.height_m for g in betas])), height_m=h,
             beta=float(np.median([g.beta for g in betas]))))
+    ellipses = [g for g in parsed if isinstance(g, EllipticBetaGun)]
+    if len(ellipses) == len(parsed):
+        # The roll's mean direction modulo 180 deg (doubled angles), not a plain median.
+        doubled = np.radians(2.0 * np.array([g.roll_deg for g in ellipses]))
+        roll = 0.5 * float(np.degrees(np.arctan2(np.sin(doubled).mean(), np.cos(doubled).mean())))
+        return gun_to_dict(EllipticBetaGun(
+            rate_um_s=rate, radius_m=float(np.median([g.radius_m * h / g.height_m
+                                                      for g in ellipses])),
+            radius_minor_m=float(np.median([g.radius_minor_m * h / g.height_m
+                                            for g in ellipses])),
+            roll_deg=roll, height_m=h, beta=float(np.median([g.beta for g in ellipses]))))
     gaussians = [g for g in parsed if isinstance(g, GaussianGun)]
     return gun_to_dict(GaussianGun(rate_um_s=rate, sigma_m=float(np.median(
         [g.sigma_m * h / g.height_m for g in gaussians])), height_m=h))
@@ -112,7 +136,7 @@ def _read_json(path: Path):
         raise InputError(path, f"not a JSON gun description ({e.__class__.__name__})") from None
 
 
-def load_gun_file(arg: str | os.PathLike) -> BetaGun | GaussianGun:
+def load_gun_file(arg: str | os.PathLike) -> Gun:
     """A gun from a JSON file holding a capture.json ``"gun"`` entry, a whole capture.json, a
     capture folder, or a model folder / its ``gun.json`` whose captures share one gun."""
     path = Path(arg)
@@ -139,7 +163,7 @@ def _mixed_problem(doc: dict) -> str:
 
 
 def resolve_gun(model_dir: str | os.PathLike, override: str | None = None
-                ) -> BetaGun | GaussianGun:
+                ) -> Gun:
     """The gun to predict or optimize with for a model folder.
 
     Args:

@@ -93,3 +93,35 @@ def test_one_gun_at_two_heights_is_one_gun():
     assert common_gun({"a": g12, "b": g16}) == g12
     assert common_gun({"a": g12, "b": dict(g16, radius_m=0.05)}) is None
     assert common_gun({}) is None
+
+
+def test_elliptic_guns_at_two_heights_are_one_gun_and_have_a_consensus():
+    from spcp.deposition import EllipticBetaGun, gun_from_dict
+    from spcp.model_gun import common_gun, consensus_gun
+
+    def ell(h, roll=25.0, scale=1.0, beta=2.0):
+        # The same cone at height h: A (0.16 / h)^2, radii 0.048 h / 0.16 and 0.0416 h / 0.16.
+        return gun_to_dict(EllipticBetaGun(50.0 * (0.16 / h) ** 2 * scale, 0.30 * h,
+                                           0.26 * h, roll, h, beta))
+
+    g12, g16 = ell(0.12), ell(0.16)
+    assert g12 != g16
+    assert common_gun({"a": g12, "b": g16}) == g12
+    assert common_gun({"a": g12, "b": ell(0.16, roll=-155.0)}) == g12     # roll mod 180
+    assert common_gun({"a": g12, "b": ell(0.16, roll=35.0)}) is None
+    assert common_gun({"a": g12, "b": ell(0.16, scale=1.05)}) is None
+    assert common_gun({"a": g12, "b": ell(0.16, beta=3.0)}) is None
+    assert common_gun({"a": g12, "b": gun_to_dict(EllipticBetaGun(
+        50.0, 0.048, 0.0416 * 0.9, 25.0, 0.16))}) is None
+    # A round ellipse is the same at any roll.
+    r1 = gun_to_dict(EllipticBetaGun(50.0, 0.05, 0.05, 10.0, 0.16))
+    r2 = gun_to_dict(EllipticBetaGun(50.0, 0.05, 0.05, 80.0, 0.16))
+    assert common_gun({"a": r1, "b": r2}) == r1
+    # The consensus: the median cone at the median height, rolls averaged across the wrap.
+    cons = gun_from_dict(consensus_gun({"a": ell(0.16, roll=88.0), "b": ell(0.16, roll=-88.0),
+                                        "c": ell(0.16, roll=90.0)}))
+    assert isinstance(cons, EllipticBetaGun)
+    assert cons.radius_m == pytest.approx(0.048) and cons.radius_minor_m == pytest.approx(0.0416)
+    assert abs(abs(cons.roll_deg) - 90.0) < 1.0
+    from spcp.booth.protocols import nominal_gun
+    assert consensus_gun({"a": g12, "b": gun_to_dict(nominal_gun(0.16))}) is None  # mixed kinds
