@@ -124,7 +124,8 @@ def test_paint_is_conserved_on_a_large_tilted_plate(tilt_deg, distance, beta):
     gun = EllipticBetaGun(20.0, 0.06, 0.03, 60.0, H, beta)
     pts, nrm, area = tilted_plate(gun, distance * H, tilt_deg, 1e-3)
     total = thickness_um(gun, pts, nrm, fixed_spray(2.0)).sum() * area
-    np.testing.assert_allclose(total, gun.output_um_m2_s * 2.0, rtol=1e-2)
+    # Measured: within 1.2e-5 of the output at 1 mm spacing; the brief asks for 1 %.
+    np.testing.assert_allclose(total, gun.output_um_m2_s * 2.0, rtol=1e-3)
     assert gun.output_um_m2_s == pytest.approx(20.0 * math.pi * 0.06 * 0.03 / beta)
 
 

@@ -18,7 +18,9 @@ a point at distance L, angle theta off the axis and incidence gamma receives
     q = A g(rho) (h_ref / L)^2 cos(gamma) / cos(theta)^3 exp(-(L - h_ref) / l_loss)
 
 with rho the elliptical off-axis coordinate (1 at the cone's edge). On a plane square to the
-gun at h_ref this is A g(rho). Film thickness is the sum of q dt over the trajectory's samples
+gun at h_ref this is A g(rho). For recovery tests a pattern may instead be a plain elliptical
+beta cone (``profile_beta``) without distance loss (``loss_length_m=math.inf``): then it is
+exactly :class:`spcp.deposition.EllipticBetaGun` (tests/test_booth_beta_truth.py). Film thickness is the sum of q dt over the trajectory's samples
 (Eq. 6), all points at once.
 """
 from __future__ import annotations
@@ -46,10 +48,15 @@ class SprayPattern:
         roll_deg: angle of the major axis about the spray axis from the camera-x direction.
         weights, sigmas: the Gaussians of the profile g(rho) = sum w exp(-rho^2 / 2 s^2)
             (1 - rho^2)^2, rho = 1 at the edge; the weights add up to 1.
-        loss_length_m: transfer efficiency exp(-(L - h_ref) / loss_length_m).
+        loss_length_m: transfer efficiency exp(-(L - h_ref) / loss_length_m); ``math.inf``
+            for no distance loss.
         flow_sigma: relative sigma of the flow rate from spraying to spraying.
         position_sigma_m: sigma of the nozzle position error per axis, m.
         tilt_sigma_deg: sigma of the spray axis error, deg.
+        profile_beta: None (the default) for the three-Gaussian profile above; a number
+            beta >= 1 for a plain beta cone instead, g(rho) = (1 - rho^2)^(beta - 1) with no
+            taper (the profile of :class:`spcp.deposition.EllipticBetaGun`; for recovery tests
+            whose true gun the nominal model family can express).
     """
 
     rate_um_s: float = 50.0
@@ -63,10 +70,14 @@ class SprayPattern:
     flow_sigma: float = 0.04
     position_sigma_m: float = 1.0e-3
     tilt_sigma_deg: float = 1.0
+    profile_beta: float | None = None
 
     def profile(self, rho2: np.ndarray) -> np.ndarray:
         """g(rho) in [0, 1] at squared elliptical radius rho^2; 0 from the edge (rho = 1) on."""
         rho2 = np.asarray(rho2, dtype=float)
+        if self.profile_beta is not None:
+            inside = np.clip(1.0 - rho2, 0.0, None)
+            return np.where(rho2 < 1.0, inside ** (self.profile_beta - 1.0), 0.0)
         g = sum(w * np.exp(-rho2 / (2.0 * s * s)) for w, s in zip(self.weights, self.sigmas))
         taper = np.clip(1.0 - rho2, 0.0, None) ** 2
         return g * taper
@@ -128,7 +139,10 @@ def ideal(spraying: Spraying) -> Spraying:
 
 
 def _pattern_frame(axis: np.ndarray, roll_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """Major and minor axis directions (K, 3) of the cone, perpendicular to ``axis`` (K, 3)."""
+    """Major and minor axis directions (K, 3) of the cone, perpendicular to ``axis`` (K, 3).
+
+    The same convention as :func:`spcp.deposition.pattern_frame` (kept here so the booth's
+    truth does not change with the core; a test checks that the two agree)."""
     ref = np.broadcast_to(np.array([1.0, 0.0, 0.0]), axis.shape).copy()
     parallel = np.abs(axis[:, 0]) > 0.9
     ref[parallel] = (0.0, 1.0, 0.0)
