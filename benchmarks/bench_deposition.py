@@ -8,6 +8,8 @@ Two cases, each timed side by side in this run:
 2. A population: P = 100 trajectories of K = 200 samples on 20k points, stacked and evaluated in
    one call, against looping the single-trajectory call (and, with ``--dense-population``,
    against the dense formula too).
+3. The elliptic gun (two extra rows per sample in the hot loop) against the round one on
+   case 1, same reach (a = R, b = 0.87 R, rolled 25 deg).
 
 Run: ``.venv/bin/python benchmarks/bench_deposition.py [--points 200000] [--repeat 3]``.
 """
@@ -18,10 +20,12 @@ import time
 
 import numpy as np
 
-from spcp.deposition import BetaGun, deposition_rate_um_s, thickness_um
+from spcp.deposition import BetaGun, EllipticBetaGun, deposition_rate_um_s, thickness_um
 from spcp.trajectory import Trajectory, discretize, stack_samples
 
 GUN = BetaGun(rate_um_s=20.0, radius_m=0.06, height_m=0.15)
+ELLIPSE = EllipticBetaGun(rate_um_s=20.0, radius_m=0.06, radius_minor_m=0.052, roll_deg=25.0,
+                          height_m=0.15)
 STANDOFF_M = 0.15
 
 
@@ -132,6 +136,14 @@ def main() -> None:
     if args.dense_population:
         t_dp, _ = best_of(lambda: dense_thickness(pts2, nrm2, stacked), 1)
         print(f"  dense NumPy reference {t_dp:8.3f} s   speed-up {t_dp / t_batch:.1f}x")
+
+    print("case 3: elliptic gun on case 1, timed alternately with the round gun")
+    t_round, t_ell = [], []
+    for _ in range(args.repeat):
+        t_round.append(best_of(lambda: thickness_um(GUN, pts, nrm, s), 1)[0])
+        t_ell.append(best_of(lambda: thickness_um(ELLIPSE, pts, nrm, s), 1)[0])
+    print(f"  round BetaGun         {min(t_round):8.3f} s")
+    print(f"  EllipticBetaGun       {min(t_ell):8.3f} s   ratio {min(t_ell) / min(t_round):.2f}")
 
 
 if __name__ == "__main__":

@@ -332,8 +332,8 @@ def _with_spread(gun: Gun, param: str, value: float
     """The gun with its spread parameter (``radius_m`` or ``sigma_m``) set to ``value``; an
     elliptic gun's spread is its major radius, the minor one scaled with it (same shape)."""
     if isinstance(gun, EllipticBetaGun) and param == "radius_m":
-        return replace(gun, radius_m=value,
-                       radius_minor_m=gun.radius_minor_m * value / gun.radius_m)
+        return replace(gun, radius_m=float(value),
+                       radius_minor_m=float(gun.radius_minor_m * value / gun.radius_m))
     return replace(cast(Any, gun), **{param: value})
 
 

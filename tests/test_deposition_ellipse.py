@@ -213,3 +213,21 @@ def test_bad_values_are_input_errors(change, problem):
     with pytest.raises(InputError) as e:
         gun_from_dict(d, source="capture.json")
     assert e.value.path == "capture.json" and problem in e.value.problem, e.value.problem
+
+
+def test_consumers_accept_an_elliptic_gun(small_capture):
+    # Step b's coverage fit treats the major radius as the spread (the shape kept), the
+    # recalibration rescales the rate, a capture with the gun round-trips through its folder.
+    from dataclasses import replace
+
+    from spcp.capture import load_capture
+    from spcp.coverage import calibrate_coverage
+    from spcp.recalibrate import scaled_gun
+
+    cap = load_capture(small_capture(id="ell", radius_true_m=0.04, radius_meta_m=0.03, seed=2))
+    ell = EllipticBetaGun(cap.meta.gun.rate_um_s, 0.03, 0.025, 30.0, cap.meta.gun.height_m)
+    gun, cal = calibrate_coverage(replace(cap, meta=replace(cap.meta, gun=ell)))
+    assert isinstance(gun, EllipticBetaGun) and cal.parameter == "radius_m"
+    assert gun.radius_minor_m / gun.radius_m == pytest.approx(0.025 / 0.03)
+    assert gun.roll_deg == 30.0 and cal.iou_after > cal.iou_before
+    assert scaled_gun(ell, 1.5) == replace(ell, rate_um_s=1.5 * ell.rate_um_s)
