@@ -5,7 +5,8 @@ on a few hundred points for two epochs, which leaves them untrained: the figures
 broken science. The notebooks then show this model's predictions beside their own smoke run,
 so that what they draw is qualitatively right.
 
-The model is an ordinary model folder (``model.json`` + ``weights.safetensors``; no pickle),
+The model is an ordinary model folder (``model.json`` + ``weights.safetensors``; no pickle;
+``gun.json``, the guns its calibrated dataset simulated each capture with, :mod:`spcp.model_gun`),
 trained on booth captures of groups A and B and the lure (:data:`CAPTURES`, :data:`POINTS`
 points each, coverage calibrated as the group datasets of ``spcp reproduce`` are), with the
 same seed every time (:data:`SEED`, another than the notebooks'). Regenerate it after a change to the booth, the models or their file
@@ -47,6 +48,41 @@ def reference_model():
     return load_model(FOLDER)
 
 
+def _dataset(seed: int, points: dict[str, int] | None, say: Callable[[str], None]):
+    """The calibrated dataset the reference model is trained on (booth captures written to a
+    temporary folder)."""
+    from spcp.booth import write_group
+    from spcp.capture import load_capture
+    from spcp.dataset import build_dataset
+    from spcp.palette import load_palette
+
+    points = points or POINTS
+    palette = load_palette()
+    with tempfile.TemporaryDirectory(prefix="spcp-reference-") as tmp:
+        folders = []
+        for group, ids in CAPTURES.items():
+            say(f"booth {group}: {', '.join(ids) if ids else 'all'}")
+            folders += write_group(group, Path(tmp) / group, seed=seed, points=points[group],
+                                   only=list(ids) if ids else None)
+        captures = [load_capture(f, palette) for f in folders]
+        return build_dataset(captures, seed=seed, calibrate=True, palette=palette)
+
+
+def write_gun(out: str | Path = FOLDER, *, seed: int = SEED,
+              points: dict[str, int] | None = None,
+              log: Callable[[str], None] | None = None) -> dict:
+    """Write only ``gun.json`` of a reference model folder (the dataset is rebuilt as
+    :func:`build` builds it; no training): ``python -m spcp.reference --gun-only``.
+
+    Returns:
+        The written :mod:`spcp.model_gun` document.
+    """
+    from spcp.model_gun import write_model_gun
+
+    df, _ = _dataset(seed, points, log or (lambda line: None))
+    return write_model_gun(out, df.attrs.get("spcp"))
+
+
 def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
           points: dict[str, int] | None = None,
           log: Callable[[str], None] | None = None) -> dict:
@@ -57,32 +93,25 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
         ``{"rows", "epochs", "test_rmse", "lr_test_rmse", "seconds"}``: the model's test RMSE
         (Eq. 24) on its dataset's test split beside the linear regression baseline's.
     """
-    from spcp.booth import write_group
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset
     from spcp.evaluation import evaluate_model
     from spcp.palette import load_palette
     from spcp.train import train_model
 
+    from spcp.model_gun import write_model_gun
+
     say = log or (lambda line: None)
-    points = points or POINTS
     t0 = time.perf_counter()
     palette = load_palette()
-    with tempfile.TemporaryDirectory(prefix="spcp-reference-") as tmp:
-        folders = []
-        for group, ids in CAPTURES.items():
-            say(f"booth {group}: {', '.join(ids) if ids else 'all'}")
-            folders += write_group(group, Path(tmp) / group, seed=seed, points=points[group],
-                                   only=list(ids) if ids else None)
-        captures = [load_capture(f, palette) for f in folders]
-        df, norm = build_dataset(captures, seed=seed, calibrate=True, palette=palette)
-    say(f"dataset: {len(df)} rows from {len(captures)} captures; training SPCP-ANN")
+    df, norm = _dataset(seed, points, say)
+    say(f"dataset: {len(df)} rows from {len(df.attrs['spcp']['captures'])} captures; "
+        f"training SPCP-ANN")
     model, history = train_model("spcp-ann", df, norm, palette, epochs=epochs, seed=seed)
     lr, _ = train_model("lr", df, norm, palette, seed=seed)
     out = Path(out)
     staging = out.with_name(out.name + ".new")
     shutil.rmtree(staging, ignore_errors=True)
     model.save(staging)
+    write_model_gun(staging, df.attrs.get("spcp"))
     shutil.rmtree(out, ignore_errors=True)
     staging.rename(out)
     return {"rows": int(len(df)), "epochs": len(history["val_rmse"]),
@@ -96,7 +125,14 @@ def main(argv: list[str] | None = None) -> int:
                                  description="regenerate the shipped reference SPCP-ANN")
     ap.add_argument("--out", default=str(FOLDER), help=f"model folder (default {FOLDER})")
     ap.add_argument("--epochs", type=int, default=EPOCHS, help=f"epochs (default {EPOCHS})")
+    ap.add_argument("--gun-only", action="store_true",
+                    help="rewrite only gun.json (the dataset's guns; no training)")
     args = ap.parse_args(argv)
+    if args.gun_only:
+        doc = write_gun(args.out, log=lambda s: print(s, file=sys.stderr))
+        print(f"wrote {Path(args.out) / 'gun.json'}: {len(doc['captures'])} captures, "
+              + ("one gun" if doc["gun"] else "different guns (pass --gun)"))
+        return 0
     info = build(args.out, epochs=args.epochs, log=lambda s: print(s, file=sys.stderr))
     print(f"wrote {args.out}: {info['rows']} rows, {info['epochs']} epochs, test RMSE "
           f"{info['test_rmse']:.4f} (linear regression {info['lr_test_rmse']:.4f}), "

@@ -273,6 +273,88 @@ def test_other_paint_matches_a_freshly_built_objective(plate_case) -> None:
     assert plate_case.for_paint("blue").tables[0] is obj.tables[0]  # the table is shared
 
 
+# --------------------------------------------------------------------------------------------
+# The editor sprays with the model's gun (gun.json), never a default one (issue 14)
+# --------------------------------------------------------------------------------------------
+_GUN = {"model": "beta", "rate_um_s": 30.0, "radius_m": 0.04, "height_m": 0.15, "beta": 2.0}
+
+
+@pytest.fixture(scope="module")
+def plate_model(tmp_path_factory):
+    """A model folder whose gun.json records the plate's gun for captures c1 and c2, and the
+    plate problem's inputs."""
+    from spcp.booth.workpieces import plate
+    from spcp.model_gun import write_model_gun
+
+    folder = tmp_path_factory.mktemp("editor-model") / "model"
+    linear_model().save(folder)
+    write_model_gun(folder, {"captures": {c: {"gun": _GUN} for c in ("c1", "c2")}})
+    wp = plate(cells=16)
+    base = np.full((len(wp.points_m), 3), 0.85)
+    target = np.where(((wp.points_m - wp.center_m) @ wp.axes[:, 0] < 0)[:, None],
+                      [0.8, 0.1, 0.1], base)
+    return folder, (wp.points_m, wp.normals, base, wp.points_m, target, "red")
+
+
+def _model_case(folder, inputs, **kw):
+    from spcp.objective import Bounds
+
+    return EditorCase.from_model(folder, *inputs, bounds=Bounds(height_m=(0.08, 0.25),
+                                 speed_m_s=(0.05, 0.5)), n_control=4, spacing_m=0.04,
+                                 step_m=0.006, show_progress=False, **kw)
+
+
+def test_editor_gun_is_the_models_gun_json(plate_model) -> None:
+    from spcp.deposition import gun_to_dict
+    from spcp.model_gun import resolve_gun
+
+    folder, inputs = plate_model
+    case = _model_case(folder, inputs, start=lambda x: np.where(x > 0, x, 0.0))
+    assert gun_to_dict(case.gun) == gun_to_dict(resolve_gun(folder)) == _GUN
+    assert all(gun_to_dict(p.gun) == _GUN for p in case.objective.passes)
+    assert case.gun_source.endswith("gun.json")
+    # the evaluation sprays with that gun: a fresh objective with it agrees exactly
+    from spcp.objective import ColorObjective, PaintPass
+
+    obj = case.objective
+    fresh = ColorObjective(obj.model, obj.points_m, obj.normals, obj.base_rgb, obj.target_rgb,
+                           [PaintPass("red", case.path, resolve_gun(folder))], obj.bounds,
+                           show_progress=False)
+    assert np.array_equal(fresh.evaluate(case.x0[None]), obj.evaluate(case.x0[None]))
+
+
+def test_editor_gun_override_wins(plate_model, tmp_path) -> None:
+    from spcp.deposition import gun_to_dict
+
+    folder, inputs = plate_model
+    other = dict(_GUN, radius_m=0.05, rate_um_s=20.0)
+    (tmp_path / "g.json").write_text(json.dumps({"gun": other}))
+    case = _model_case(folder, inputs, gun=str(tmp_path / "g.json"))
+    assert gun_to_dict(case.gun) == other
+    assert case.gun_source == f"--gun {tmp_path / 'g.json'}"
+    assert gun_to_dict(_model_case(folder, inputs, gun="c2").gun) == _GUN  # a capture id
+
+
+def test_editor_refuses_a_model_without_gun_json_or_with_mixed_guns(plate_model,
+                                                                     tmp_path) -> None:
+    from spcp.model_gun import write_model_gun
+
+    _, inputs = plate_model
+    bare = tmp_path / "bare"
+    linear_model().save(bare)
+    with pytest.raises(InputError) as e:
+        _model_case(bare, inputs)
+    assert "has no gun.json" in str(e.value) and "--gun" in str(e.value)
+    mixed = tmp_path / "mixed"
+    linear_model().save(mixed)
+    write_model_gun(mixed, {"captures": {"a": {"gun": _GUN},
+                                         "b": {"gun": dict(_GUN, radius_m=0.06)}}})
+    with pytest.raises(InputError) as e:
+        _model_case(mixed, inputs)
+    assert "different guns" in str(e.value) and "--gun" in str(e.value)
+    assert _model_case(mixed, inputs, gun="b").gun.radius_m == 0.06  # --gun resolves it
+
+
 def test_view_colors(plate_case) -> None:
     obj = plate_case.objective
     ev = plate_case.evaluate(plate_case.initial_state())

@@ -15,6 +15,8 @@ The editor is three layers, the lower two plain functions that tests call direct
 """
 from __future__ import annotations
 
+import html
+
 import functools
 import os
 import threading
@@ -181,7 +183,9 @@ class TrajectoryEditor:
 
         row = dict(layout=W.Layout(width="100%", flex_flow="row wrap", align_items="center"))
         controls = W.VBox([
-            W.HTML(f"<b>{self.case.name}</b>: {self.case.n_control} control points"),
+            W.HTML(f"<b>{self.case.name}</b>: {self.case.n_control} control points"
+                   + (f"; gun from <code>{html.escape(self.case.gun_source)}</code>"
+                      if self.case.gun_source else "")),
             self.f1_label, self.f2_label, self.plot,
             self.point, self.height, self.speed, self.confidence, self.paint,
             self.view, self.legend, W.HBox([self.play, self.time_label], **row), self.time,

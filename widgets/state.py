@@ -4,7 +4,9 @@
   Eq. 26 and the paint), :func:`set_control` and :class:`History` (undo, reset);
 * :class:`EditorCase` evaluates a state with the optimizer's own
   :class:`spcp.objective.ColorObjective` (f1 = color RMSE to the target, f2 = spray time,
-  Eq. 26) into an :class:`Evaluation`;
+  Eq. 26) into an :class:`Evaluation`; :meth:`EditorCase.from_model` sets one up from a model
+  folder with the model's own gun (``gun.json``, :func:`spcp.model_gun.resolve_gun`, with an
+  optional ``gun`` override as ``--gun`` on the CLI; never a default gun);
 * files: :func:`export_trajectory` / :func:`load_trajectory` of a trajectory.csv and its
   ``.controls.json`` sidecar (:func:`controls_path`), and :func:`run_nsga2`, a short NSGA-II
   run from a state.
@@ -18,6 +20,8 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from typing import Callable
 
 import numpy as np
 
@@ -173,6 +177,11 @@ class EditorCase:
         name: shown in the panel's title.
         point_size_m: size of the drawn points when there are no faces, m (0: 1.5 times
             the cloud's point spacing, :func:`spcp.spacing.point_spacing_m`).
+        gun_source: where the gun came from (shown in the panel), set by :meth:`from_model`.
+
+    An editor for a trained model is made with :meth:`from_model`, which takes the gun from
+    the model folder (the gun the model's thickness was simulated with); constructing one from
+    an objective uses that objective's gun as it is.
     """
 
     objective: ColorObjective
@@ -181,7 +190,52 @@ class EditorCase:
     faces: np.ndarray | None = None
     name: str = "workpiece"
     point_size_m: float = 0.0
+    gun_source: str = ""
     _by_paint: dict = field(default_factory=dict, repr=False)
+
+    @classmethod
+    def from_model(cls, model_dir: str | os.PathLike, points_m: np.ndarray,
+                   normals: np.ndarray, base_rgb: np.ndarray, target_points_m: np.ndarray,
+                   target_rgb: np.ndarray, paint: str, *, gun: str | None = None,
+                   start: Callable[[np.ndarray], np.ndarray] | None = None,
+                   paints: list[str] | None = None, faces: np.ndarray | None = None,
+                   name: str = "workpiece", point_size_m: float = 0.0,
+                   **prepare_kwargs) -> "EditorCase":
+        """The editor's case for a model folder, sprayed with the model's own gun.
+
+        The gun is :func:`spcp.model_gun.resolve_gun` of the folder: its ``gun.json`` (the gun
+        the model's dataset simulated its captures with), or ``gun`` when given (as ``--gun``
+        on the CLI: a gun JSON, a capture folder, one of the model's capture ids or
+        ``consensus``). The problem is :func:`spcp.objective.prepare`'s single-pass one.
+
+        Args:
+            model_dir: trained model folder (``model.json``, ``gun.json``).
+            points_m, normals, base_rgb: (N, 3) the workpiece (m, unit normals, RGB 0..1).
+            target_points_m, target_rgb: (N', 3) the target sample.
+            paint: the sprayed paint.
+            gun: optional override of the model's gun.
+            start: optional function of the initial raster's decision vector (3K,) giving
+                the editor's starting one (default: the initial raster itself).
+            paints, faces, name, point_size_m: as for :class:`EditorCase`.
+            **prepare_kwargs: passed to :func:`spcp.objective.prepare` (bounds, n_control,
+                spacing_m, step_m, trajectory, ...).
+
+        Raises:
+            InputError: the folder has no ``gun.json`` and no ``gun`` is given, its captures
+                used different guns, a bad override, or a bad model folder.
+        """
+        from spcp.model_gun import GUN_FILE, resolve_gun
+        from spcp.models import load_model
+        from spcp.objective import prepare
+
+        the_gun = resolve_gun(model_dir, gun)  # before the (slow) tables: refuse early
+        model = load_model(model_dir)
+        problem = prepare(model, points_m, normals, base_rgb, target_points_m, target_rgb,
+                          [paint], the_gun, **prepare_kwargs)
+        x0 = problem.x_initial if start is None else start(problem.x_initial.copy())
+        source = f"--gun {gun}" if gun is not None else str(Path(model_dir) / GUN_FILE)
+        return cls(problem.objective, x0, paints=list(paints or []), faces=faces, name=name,
+                   point_size_m=point_size_m, gun_source=source)
 
     def __post_init__(self) -> None:
         obj = self.objective
