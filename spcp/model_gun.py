@@ -13,7 +13,14 @@ guns, needs ``--gun``.
 
     {"format": "spcp-gun/1", "gun": {capture.json gun entry} or null (mixed),
      "captures": {capture id: gun entry, ...},
-     "consensus": the median cone of the captures' guns (used with ``--gun consensus``)}
+     "consensus": the median cone of the captures' guns (used with ``--gun consensus``),
+     "shift_m": {capture id: [dx, dy, dz], ...}}
+
+``shift_m`` holds the aim shift (m, camera frame) that step b's coverage calibration found
+for each capture the dataset calibrated: ``spcp predict`` of one of the model's captures (or
+of its own trajectory) simulates with the trajectory shifted by it, as the dataset did
+(:func:`capture_aim_shift`); a new trajectory gets no shift. Older files without the key
+apply none.
 """
 from __future__ import annotations
 
@@ -59,6 +66,18 @@ def dataset_guns(dataset_attrs: dict | None) -> dict[str, dict]:
     return {cid: dict(info["gun"]) for cid, info in caps.items() if info.get("gun")}
 
 
+def dataset_shifts(dataset_attrs: dict | None) -> dict[str, list[float]]:
+    """Capture id -> aim shift (3,) m of the captures the dataset calibrated
+    (``df.attrs["spcp"]["captures"][id]["calibration"]["shift_m"]``)."""
+    caps = (dataset_attrs or {}).get("captures") or {}
+    out = {}
+    for cid, info in caps.items():
+        shift = (info.get("calibration") or {}).get("shift_m")
+        if shift is not None:
+            out[cid] = [float(v) for v in shift]
+    return out
+
+
 def common_gun(guns: dict[str, dict]) -> dict | None:
     """The one gun all captures share (the first capture's entry; entries calibrated at
     different heights count as one gun when they are the same cone, see :func:`_canonical`),
@@ -98,7 +117,7 @@ def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> di
     """
     guns = dataset_guns(dataset_attrs)
     doc = {"format": FORMAT, "gun": common_gun(guns), "captures": guns,
-           "consensus": consensus_gun(guns)}
+           "consensus": consensus_gun(guns), "shift_m": dataset_shifts(dataset_attrs)}
     write_text(Path(folder) / GUN_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
     return doc
 
@@ -172,3 +191,49 @@ def resolve_gun(model_dir: str | os.PathLike, override: str | None = None
     if doc.get("gun") is None:
         raise InputError(path, _mixed_problem(doc))
     return gun_from_dict(doc["gun"], source=path)
+
+
+def _same_trajectory(a, b) -> bool:
+    return (a.t_s.shape == b.t_s.shape and np.array_equal(a.t_s, b.t_s)
+            and np.array_equal(a.position_m, b.position_m)
+            and np.array_equal(a.quat_wxyz, b.quat_wxyz) and np.array_equal(a.on, b.on))
+
+
+def capture_aim_shift(model_dir: str | os.PathLike, capture, trajectory=None
+                      ) -> np.ndarray | None:
+    """The aim shift the model's dataset simulated this capture with, if it applies.
+
+    It applies when the model's ``gun.json`` records a calibrated shift for the capture's id
+    and the trajectory is the capture's own (``trajectory`` None, or equal to it row for
+    row): the dataset then simulated the capture's thickness with the trajectory moved by it
+    (:func:`spcp.dataset.dataset_simulation`), and so must a prediction of it. A new
+    trajectory gets no shift (the calibration is of that capture's recorded path).
+
+    Args:
+        model_dir: the model folder.
+        capture: a loaded :class:`spcp.capture.Capture` (matched by its id).
+        trajectory: the :class:`spcp.trajectory.Trajectory` to predict for, or None (the
+            capture's own).
+
+    Returns:
+        (3,) float shift, m (camera frame), to add to every nozzle position once, or None
+        (none recorded, a zero shift, or another trajectory).
+
+    Raises:
+        InputError: an unreadable ``gun.json``.
+    """
+    path = Path(model_dir) / GUN_FILE
+    if not path.is_file():
+        return None
+    doc = _read_json(path)
+    shifts = doc.get("shift_m") if isinstance(doc, dict) else None
+    shift = (shifts or {}).get(capture.meta.id)
+    if shift is None:
+        return None
+    if trajectory is not None and not _same_trajectory(trajectory, capture.trajectory):
+        return None
+    out = np.asarray(shift, dtype=np.float64)
+    if out.shape != (3,) or not np.all(np.isfinite(out)):
+        raise InputError(path, f"shift_m of capture {capture.meta.id!r} is not 3 finite "
+                               f"numbers")
+    return out if np.any(out != 0.0) else None

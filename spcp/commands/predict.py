@@ -3,7 +3,12 @@
 Simulates the film thickness that the trajectory (default: the capture's own) leaves on the
 capture's pre-spray cloud (Eq. 3-6) with the model's gun (``gun.json`` in the model folder,
 the gun its dataset was simulated with; ``--gun`` overrides it; see :mod:`spcp.model_gun`),
-then recolors every point with the model's predicted painted color for the capture's paint. Thickness is normalized with
+then recolors every point with the model's predicted painted color for the capture's paint.
+When the capture is one of the model's own captures that its dataset coverage-calibrated
+(``spcp ingest --calibrate``), and the trajectory is the capture's own (no ``--trajectory``,
+or the same rows), the trajectory is shifted by the aim shift the calibration found, exactly
+as the dataset simulated it (recorded in ``gun.json``, :func:`spcp.model_gun.capture_aim_shift`);
+captures are matched by id. A new trajectory gets no shift. Thickness is normalized with
 the model's own dataset normalization (Eq. 11); thicker films than the model was trained on
 are clipped to 1, and points the spray does not reach keep their color.
 """
@@ -17,7 +22,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", metavar="MODEL_DIR", help="model folder (spcp train)")
     parser.add_argument("capture", metavar="CAPTURE_DIR", help="an spcp-capture/1 folder")
     parser.add_argument("--trajectory", metavar="CSV", default=None,
-                        help="trajectory to predict for (default: the capture's own)")
+                        help="trajectory to predict for (default: the capture's own; the "
+                             "capture's own trajectory of one of the model's calibrated "
+                             "captures is shifted by its calibrated aim shift, as the "
+                             "dataset did; a new trajectory gets no shift)")
     parser.add_argument("--gun", metavar="JSON", default=None,
                         help="gun: a JSON file, a capture folder or one of the model's capture "
                              "ids (default: MODEL_DIR/gun.json)")
@@ -30,9 +38,10 @@ def run(args: argparse.Namespace) -> int:
 
     from spcp.capture import Cloud, load_capture, save_cloud
     from spcp.commands.simulate import check_output
+    from spcp.coverage import shift_trajectory
     from spcp.dataset import capture_thickness_um
     from spcp.errors import InputError
-    from spcp.model_gun import resolve_gun
+    from spcp.model_gun import capture_aim_shift, resolve_gun
     from spcp.models import load_model
     from spcp.trajectory import Trajectory
 
@@ -46,6 +55,9 @@ def run(args: argparse.Namespace) -> int:
     capture = load_capture(args.capture, model.palette)
     paint = model.palette.code(capture.meta.paint, source=Path(args.capture) / "capture.json")
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
+    shift = capture_aim_shift(args.model, capture, traj)
+    if shift is not None:  # once, onto the recorded path: as the dataset simulated it
+        traj = shift_trajectory(traj if traj is not None else capture.trajectory, shift)
     t = capture_thickness_um(capture, cloud="pre", trajectory=traj,
                              trajectory_source=args.trajectory, gun=gun)
     colors = model.predict_painted(capture.pre.colors, t, paint)
@@ -54,5 +66,8 @@ def run(args: argparse.Namespace) -> int:
     clipped = int((model.normalization.normalize(t[wet]) > 1).sum())
     print(f"wrote {out}: {len(t)} points, {int(wet.sum())} painted ({capture.meta.paint}, "
           f"{model.name}), max thickness {t.max():.3g} um"
-          + (f", {clipped} above the training maximum (clipped)" if clipped else ""))
+          + (f", {clipped} above the training maximum (clipped)" if clipped else "")
+          + (f"; aim shifted by ({', '.join(f'{1e3 * v:+.1f}' for v in shift)}) mm as the "
+             f"model's dataset calibrated capture {capture.meta.id}" if shift is not None
+             else ""))
     return 0
