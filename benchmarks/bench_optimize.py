@@ -1,11 +1,17 @@
-"""Benchmark: the lure optimization (Sec. 4.5) at full size, and the fast evaluation against
-the straightforward per-individual one.
+"""Benchmark: the lure optimization (Sec. 4.5) at full size, as ``spcp reproduce`` runs it, and
+the fast evaluation against the straightforward per-individual one.
 
-The goal: population 100 for 100 generations on a cloud of >= 20k points with >= 200
-trajectory samples finishes within 60 s on a 2-core machine. Printed side by side, measured in
-one run:
+The goal (issue 14): the two-paint lure case (case 2, green then blue), population 100 for
+100 generations on 20k points, within 60 s on a 2-core machine (moonshot 15 s), with the
+refinement's cost reported separately. The case is set up and searched exactly as
+:func:`spcp.experiments.lure_cases.run_lure_cases` does (:func:`prepare_case`, then
+:func:`spcp.search.solve` with the ``full`` strategy and the initial raster's spray time as
+the budget). Printed side by side, measured in one run:
 
-- set-up (deposition table over heights, color table), the NSGA-II run and the total, s;
+- the stages: set-up (deposition table over heights, color table), seeding from the target,
+  NSGA-II, the refinement of the chosen solution (:func:`spcp.search.refine`) and the
+  search's total, s; and the whole process from interpreter start (imports and the timing
+  model's fit included);
 - the CPU seconds of the run and the machine's load average, since on a shared machine the
   wall time also counts other processes' share of the cores;
 - evaluations per second of the vectorized path (:meth:`ColorObjective.evaluate`, whole
@@ -23,14 +29,17 @@ on Kubelka-Munk rows rendered by the booth; its accuracy is irrelevant here, onl
 """
 from __future__ import annotations
 
-import argparse
-import os
-import sys
-import tempfile
 import time
+
+_PROCESS_T0 = time.perf_counter()  # before the heavy imports: the whole process is timed
+
+import argparse  # noqa: E402
+import os
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 from pathlib import Path
 
-import numpy as np
+import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -72,14 +81,17 @@ def main() -> None:
     ap.add_argument("--pop", type=int, default=100)
     ap.add_argument("--gens", type=int, default=100)
     ap.add_argument("--reference", type=int, default=5, help="individuals for the reference")
+    ap.add_argument("--strategy", default="full", choices=("nsga", "seeded", "full"),
+                    help="spcp.search.solve strategy (default full, as spcp reproduce)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--save", metavar="NPZ", help="write the front (X, F) and the chosen "
+                    "solution, to compare two versions' results for the same seed")
     args = ap.parse_args()
     progress.set_enabled(False)
 
-    from spcp.capture import estimate_normals
     from spcp.models import load_model
-    from spcp.objective import prepare
-    from spcp.experiments.lure_cases import LURE_BOUNDS, lure_sample
-    from spcp.optimize import optimize
+    from spcp.experiments.lure_cases import lure_sample, prepare_case
+    from spcp.search import solve
 
     if args.model:
         model = load_model(args.model)
@@ -87,21 +99,22 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as d:  # through a folder, as the CLI reads it
             timing_model().save(Path(d) / "m")
             model = load_model(Path(d) / "m")
-    sample = lure_sample(args.case, n_points=args.points, seed=0)
+    sample = lure_sample(args.case, n_points=args.points, seed=args.seed)
     pts = sample["points_m"]
-    nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
 
     load0 = os.getloadavg()[0]
     t0, c0 = time.perf_counter(), time.process_time()
-    case = prepare(model, pts, nrm, sample["base_rgb"], pts, sample["target_rgb"],
-                   sample["paints"], sample["gun"], bounds=LURE_BOUNDS, n_control=24,
-                   spacing_m=0.010, show_progress=False)
-    setup_s = time.perf_counter() - t0
+    case, setup_s = prepare_case(model, sample, show_progress=False)
     obj = case.objective
-    res = optimize(obj, case.x_initial, pop_size=args.pop, n_gen=args.gens, seed=0,
-                   show_progress=False)
+    f0 = obj.evaluate(case.x_initial[None])[0]
+    res, info = solve(case, pop_size=args.pop, n_gen=args.gens, seed=args.seed,
+                      strategy=args.strategy, time_budget_s=float(f0[1]))
     total_s = time.perf_counter() - t0
     total_cpu_s = time.process_time() - c0
+    process_s = time.perf_counter() - _PROCESS_T0
+    ref = info.get("refine") or {"wall_s": 0.0, "evaluations": 0, "iterations": 0}
+    if args.save:
+        np.savez(args.save, X=res.X, F=res.F, x_chosen=res.x_chosen, F_chosen=res.F_chosen)
 
     X = obj.xl + np.random.default_rng(1).random((args.reference, obj.n_var)) * (
         obj.xu - obj.xl)
@@ -118,17 +131,23 @@ def main() -> None:
           f"{n_samples} trajectory samples per pass, {obj.n_var} variables, "
           f"model {model.name}")
     print(f"  set-up (deposition + color tables)  {setup_s:8.1f} s")
+    print(f"  seeding from the target             {info['seed_s']:8.1f} s")
     print(f"  NSGA-II pop {args.pop} x {args.gens} gens       {res.wall_s:8.1f} s  "
-          f"({res.n_evaluations} evaluations, {res.evaluation_s:.1f} s evaluating)")
-    print(f"  total                               {total_s:8.1f} s  (goal: 60 s)   "
-          f"CPU {total_cpu_s:.1f} s over {os.cpu_count()} cores; load average "
+          f"({res.n_evaluations - ref['evaluations']} evaluations, "
+          f"{res.evaluation_s:.1f} s evaluating)")
+    print(f"  refinement (spcp.search.refine)     {ref['wall_s']:8.1f} s  "
+          f"({ref['evaluations']} evaluations, {ref['iterations']} iterations)")
+    print(f"  total (set-up + search)             {total_s:8.1f} s  (goal: 60 s, moonshot 15 s)"
+          f"   CPU {total_cpu_s:.1f} s over {os.cpu_count()} cores; load average "
           f"{load0:.1f} -> {os.getloadavg()[0]:.1f} (other processes share the cores)")
+    print(f"  whole process (imports, timing model, sample, search) {process_s:8.1f} s")
     print(f"  evaluations/s  vectorized {fast_per_s:9.1f}   per-individual reference "
           f"{ref_per_s:7.2f}   ratio {fast_per_s / ref_per_s:7.1f}x")
     print(f"  in the run: {res.evaluations_per_s:.1f} evaluations/s including NSGA-II")
     print(f"  |f1 fast - f1 reference| max {np.abs(F_fast[:, 0] - F_ref[:, 0]).max():.4f}, "
           f"|f2 fast - f2 reference| max {np.abs(F_fast[:, 1] - F_ref[:, 1]).max():.2e} s")
-    print(f"  f1 initial {res.F_initial[0]:.4f} -> best {res.F[:, 0].min():.4f}")
+    print(f"  f1 initial {res.F_initial[0]:.4f} -> best {res.F[:, 0].min():.4f}, chosen "
+          f"{res.F_chosen[0]:.6f} at {res.F_chosen[1]:.4f} s (fingerprint for the same seed)")
 
 
 if __name__ == "__main__":

@@ -323,8 +323,8 @@ class ColorObjective:
         return t.transpose(0, 2, 1), colors.transpose(1, 0, 2), time_s
 
     def _evaluate_chunk(self, X: np.ndarray) -> np.ndarray:
-        _, colors, time_s = self._simulate_points_first(X)  # colors (N, P, 3)
-        d = colors - self._target32[:, None, :]
+        _, d, time_s = self._simulate_points_first(X)  # colors (N, P, 3)
+        d -= self._target32[:, None, :]  # in place: the colors are not needed after
         f1 = np.sqrt(np.einsum("npc,npc->p", d, d, dtype=np.float64) / len(d))  # Eq. 26
         return np.column_stack([f1, time_s])
 

@@ -40,6 +40,9 @@ RGB_STEP = 1.0 / 32.0
 _LUT_BINS = 1 << 16
 #: the per-cell coefficient layout (fastest) while it needs at most this much memory
 _COEF_BYTES = 512 * 2 ** 20
+#: thickness values (points x individuals) per block of the coefficient look-up: its
+#: gathered (block, 4 x 3) float32 coefficients then fit in a core's L2 cache
+_BLOCK_ELEMENTS = 16384
 #: fine grid (points, quadratically spaced) and representative bases for node placement
 _FINE = 1001
 _REPRESENTATIVES = 16
@@ -304,14 +307,24 @@ class Predictor:
             self._coef = None
 
     def _locate(self, j: int, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        b = np.clip(t.astype(np.float32, copy=False) * self._lut_scale[j], 0.0,
-                    np.float32(_LUT_BINS * (1 - 1e-7)))
+        # The same float32 operations, in the same order, as written plainly
+        #   b = clip(t * scale, 0, hi); u = u_lut[b] + (b - int(b)) * du_lut[b]
+        #   i = min(int(u), G - 2); frac = min(u - i, 1)
+        # but in place: fewer (N, P) temporaries (bitwise the same result).
+        b = np.multiply(t.astype(np.float32, copy=False), self._lut_scale[j])
+        np.clip(b, 0.0, np.float32(_LUT_BINS * (1 - 1e-7)), out=b)
         bi = b.astype(np.int32)
         # (float32 - int32 would promote to float64: subtract float32 copies)
-        u = np.take(self._u_lut[j], bi) + (b - bi.astype(np.float32)) * np.take(
-            self._du_lut[j], bi)
-        i = np.minimum(u.astype(np.int32), self.levels - 2)
-        return i, np.minimum(u - i.astype(np.float32), np.float32(1.0))
+        frac = bi.astype(np.float32)
+        np.subtract(b, frac, out=frac)
+        frac *= np.take(self._du_lut[j], bi)
+        u = np.take(self._u_lut[j], bi)
+        u += frac
+        i = u.astype(np.int32)
+        np.minimum(i, self.levels - 2, out=i)
+        np.subtract(u, i.astype(np.float32), out=frac)
+        np.minimum(frac, np.float32(1.0), out=frac)
+        return i, frac
 
     def __call__(self, thickness_um: np.ndarray) -> np.ndarray:
         """Colors (..., N, 3) float32 for thickness (..., N) um, or (L, ..., N) for L passes."""
@@ -339,23 +352,49 @@ class Predictor:
         t = thickness_um
         g = self.levels
         n_pass = len(self.paints)
+        if self._coef is not None:
+            # in blocks of points, so that each block's gathered coefficients stay in cache
+            # (elementwise: the same arithmetic as one pass over all points)
+            n = t.shape[1]
+            out = np.empty(t.shape[1:] + (3,), dtype=np.float32)
+            step = max(1, _BLOCK_ELEMENTS // max(1, int(np.prod(t.shape[2:]))))
+            for a in range(0, n, step):
+                self._coef_colors(t[:, a:a + step], self.inverse[a:a + step], out[a:a + step])
+            return out
         located = [self._locate(j, t[j]) for j in range(n_pass)]
         row = self.inverse[:, None]
-        if self._coef is not None:
-            cell = located[0][0] if n_pass == 1 else located[0][0] * (g - 1) + located[1][0]
-            c = np.take(self._coef, row * (g - 1) ** n_pass + cell, axis=0)
-            f1 = located[0][1][..., None]
-            if n_pass == 1:
-                return c[..., :3] + f1 * c[..., 3:]
+        return self._corner_colors(located, row, t.shape[1:])
+
+    def _coef_colors(self, t: np.ndarray, inverse: np.ndarray, out: np.ndarray) -> None:
+        """Colors (n, P, 3) into ``out`` for thickness (L, n, P) of points with table rows
+        ``inverse`` (n,), from the per-cell coefficients (one or two passes)."""
+        g = self.levels
+        n_pass = len(self.paints)
+        located = [self._locate(j, t[j]) for j in range(n_pass)]
+        cell = located[0][0] if n_pass == 1 else located[0][0] * (g - 1) + located[1][0]
+        cell += (inverse * (g - 1) ** n_pass)[:, None].astype(cell.dtype)
+        c = np.take(self._coef, cell, axis=0)
+        f1 = located[0][1][..., None]
+        # c0 + f1 c1 (+ f2 (c2 + f1 c3)), operation for operation, in place
+        np.multiply(f1, c[..., 3:6], out=out)
+        out += c[..., :3]
+        if n_pass == 2:
             f2 = located[1][1][..., None]
-            return c[..., :3] + f1 * c[..., 3:6] + f2 * (c[..., 6:9] + f1 * c[..., 9:])
+            tmp = np.multiply(f1, c[..., 9:])
+            tmp += c[..., 6:9]
+            tmp *= f2
+            out += tmp
+
+    def _corner_colors(self, located, row: np.ndarray, shape: tuple) -> np.ndarray:
+        g = self.levels
+        n_pass = len(self.paints)
         table = self.table.reshape(-1, 3)
         stride = [g ** (n_pass - 1 - j) for j in range(n_pass)]
         base_idx = row * g ** n_pass + sum(i * s for (i, _), s in zip(located, stride))
-        out = np.zeros(t.shape[1:] + (3,), dtype=np.float32)
+        out = np.zeros(shape + (3,), dtype=np.float32)
         for corner in range(2 ** n_pass):  # multilinear: 2 corners per pass
             offset = 0
-            w = np.ones(t.shape[1:], dtype=np.float32)
+            w = np.ones(shape, dtype=np.float32)
             for j, (_, frac) in enumerate(located):
                 if (corner >> j) & 1:
                     offset += stride[j]

@@ -222,7 +222,10 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     0.25 or 0.75 on the other side of the threshold). It takes the sum of all improving
     moves when that is better than the best single one, else the best single one; with no
     improvement the height and speed steps halve (flips stay), and it stops when they are
-    below 0.1 % of their ranges. ``time_s`` bounds its own wall time; with
+    below 0.1 % of their ranges. Candidates already scored (a move clipped back onto x, and
+    the flips again after an iteration without improvement) are not evaluated again, which
+    leaves the search's path as it was (the scores are the same). ``time_s`` bounds its own
+    wall time; with
     ``time_budget_s`` moves that spray longer than the budget count as no improvement.
 
     Returns:
@@ -245,6 +248,8 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     f = float(score(x[None])[0])
     f_start, n_eval, it = f, 1, 0
     nc = len(cont)
+    flips = 2 * nc + np.arange(len(conf))
+    flip_f: np.ndarray | None = None  # the flips' scores while x stays where it is
     for it in range(1, max_iter + 1):
         if time_s is not None and time.perf_counter() - t0 > time_s:
             break
@@ -252,16 +257,27 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
         moves[np.arange(nc), cont] = step[cont]
         moves[nc + np.arange(nc), cont] = -step[cont]
         on = x[conf] >= ON_THRESHOLD
-        moves[2 * nc + np.arange(len(conf)), conf] = np.where(on, 0.25, 0.75) - x[conf]
+        moves[flips, conf] = np.where(on, 0.25, 0.75) - x[conf]
         cand = np.clip(x[None] + moves, objective.xl, objective.xu)
-        fc = score(cand)
-        n_eval += len(cand)
+        # Only the candidates that are new are evaluated: a move clipped back onto x (a
+        # variable at its bound) scores f (gain 0, never taken), and after an iteration
+        # without improvement x and so the flips are unchanged (only the steps halved).
+        fc = np.full(len(cand), f)
+        todo = ~np.all(cand == x[None], axis=1)
+        if flip_f is not None:
+            fc[flips] = flip_f
+            todo[flips] = False
+        if todo.any():
+            fc[todo] = score(cand[todo])
+        n_eval += int(todo.sum())
         gain = f - fc
         if gain.max() <= 1e-7:
+            flip_f = fc[flips]
             step[cont] *= 0.5
             if np.all(step[cont] < 1e-3 * span[cont]):
                 break
             continue
+        flip_f = None
         best = int(np.argmax(gain))
         # the sum of every variable's best improving move
         d = np.zeros(len(x))
