@@ -152,6 +152,20 @@ class DepositionTable:
         return float((peak @ dt_max.astype(np.float32)).max())
 
 
+def _distinct_rows(X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """(distinct rows in order of first appearance, (P,) index of each row among them), or
+    (X, None) when every row is distinct."""
+    if len(X) < 2:
+        return X, None
+    _, first, inverse = np.unique(X, axis=0, return_index=True, return_inverse=True)
+    if len(first) == len(X):
+        return X, None
+    order = np.argsort(first)
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return X[first[order]], rank[inverse.reshape(-1)]
+
+
 def rms_color_error(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
     """f1 of Eq. 26: sqrt(mean_j ||pred_j - target_j||^2).
 
@@ -304,17 +318,26 @@ class ColorObjective:
         blocks = self.split(X)
         n = len(blocks[0])
         weights, time_s = [], np.zeros(n)
+        expand: list[np.ndarray | None] = []
         for p, tab, xb in zip(self.passes, self.tables, blocks):
+            # A pass's film is simulated once per distinct control block: in a local search
+            # (spcp.search.refine) most candidates change one pass and leave the others'
+            # blocks as they were.
+            xb, inverse = _distinct_rows(xb)
             ps = p.path.samples(xb)
             weights.append(tab.weights(ps))
-            time_s += ps.spray_time_s
+            time_s += ps.spray_time_s if inverse is None else ps.spray_time_s[inverse]
+            expand.append(inverse)
         t = np.empty((len(self.passes), len(self.points_m), n), dtype=np.float32)
         # passes over the same table share one matrix product (wider is faster in BLAS)
         for tab in {id(tb): tb for tb in self.tables}.values():
             js = [j for j, tb in enumerate(self.tables) if tb is tab]
             prod = tab.rates_t @ np.vstack([weights[j] for j in js]).T  # Eq. 6
-            for k, j in enumerate(js):
-                t[j] = prod[:, k * n:(k + 1) * n]
+            col = 0
+            for j in js:
+                m, inverse = len(weights[j]), expand[j]
+                t[j] = prod[:, col:col + m] if inverse is None else prod[:, col + inverse]
+                col += m
         return t, self.predictor.colors_points_first(t), time_s
 
     def simulate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

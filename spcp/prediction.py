@@ -370,6 +370,7 @@ class Predictor:
         ``inverse`` (n,), from the per-cell coefficients (one or two passes)."""
         g = self.levels
         n_pass = len(self.paints)
+        assert self._coef is not None
         located = [self._locate(j, t[j]) for j in range(n_pass)]
         cell = located[0][0] if n_pass == 1 else located[0][0] * (g - 1) + located[1][0]
         cell += (inverse * (g - 1) ** n_pass)[:, None].astype(cell.dtype)
