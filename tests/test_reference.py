@@ -8,10 +8,19 @@ from spcp import reference
 
 def test_shipped_model_is_small_and_loads_without_code() -> None:
     files = sorted(p.name for p in reference.FOLDER.iterdir())
-    assert files == ["model.json", "weights.safetensors"]
+    assert files == ["gun.json", "model.json", "weights.safetensors"]
     assert sum(p.stat().st_size for p in reference.FOLDER.iterdir()) < 3_000_000
     model = reference.reference_model()
     assert model.name == "spcp-ann" and model.normalization is not None
+    # its gun.json: the calibrated guns of its captures (they differ, so one is named; the
+    # editor of notebook 09 takes the lure capture's)
+    import json
+
+    from spcp.model_gun import resolve_gun
+
+    doc = json.loads((reference.FOLDER / "gun.json").read_text(encoding="utf-8"))
+    assert doc["format"] == "spcp-gun/1" and "L-1" in doc["captures"]
+    assert resolve_gun(reference.FOLDER, "L-1").height_m == doc["captures"]["L-1"]["height_m"]
 
 
 def test_beats_the_linear_baseline_on_a_fresh_booth_capture(tmp_path: Path) -> None:
