@@ -22,6 +22,9 @@ then ``model.predict``. The table is built with it and tested against it.
 """
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from typing import Sequence
 
 import numpy as np
@@ -40,6 +43,30 @@ RGB_STEP = 1.0 / 32.0
 _LUT_BINS = 1 << 16
 #: the per-cell coefficient layout (fastest) while it needs at most this much memory
 _COEF_BYTES = 512 * 2 ** 20
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _look_up_threads() -> int:
+    """Threads for the blocked color look-up: ``OMP_NUM_THREADS`` when set (as the BLAS
+    products use), else the machine's cores."""
+    cores = os.cpu_count() or 1
+    try:
+        wanted = int(os.environ.get("OMP_NUM_THREADS") or cores)
+    except ValueError:
+        wanted = cores
+    return max(1, min(wanted, cores))
+
+
+def _pool() -> ThreadPoolExecutor:
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max_workers=_look_up_threads(),
+                                       thread_name_prefix="spcp-colors")
+        return _POOL
+
+
 #: thickness values (points x individuals) per block of the coefficient look-up: its
 #: gathered (block, 4 x 3) float32 coefficients then fit in a core's L2 cache
 _BLOCK_ELEMENTS = 16384
@@ -355,11 +382,21 @@ class Predictor:
         if self._coef is not None:
             # in blocks of points, so that each block's gathered coefficients stay in cache
             # (elementwise: the same arithmetic as one pass over all points)
+            # (elementwise, so the blocks run on the pool's threads, numpy releasing the
+            # GIL, with the same result as one after another)
             n = t.shape[1]
             out = np.empty(t.shape[1:] + (3,), dtype=np.float32)
             step = max(1, _BLOCK_ELEMENTS // max(1, int(np.prod(t.shape[2:]))))
-            for a in range(0, n, step):
+
+            def block(a: int) -> None:
                 self._coef_colors(t[:, a:a + step], self.inverse[a:a + step], out[a:a + step])
+
+            starts = range(0, n, step)
+            if len(starts) > 1 and _look_up_threads() > 1:
+                list(_pool().map(block, starts))
+            else:
+                for a in starts:
+                    block(a)
             return out
         located = [self._locate(j, t[j]) for j in range(n_pass)]
         row = self.inverse[:, None]
