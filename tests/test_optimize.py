@@ -60,6 +60,22 @@ def test_vectorized_and_per_individual_evaluation_agree(paints):
     np.testing.assert_array_equal(np.vstack([obj.evaluate(X[:2]), obj.evaluate(X[2:])]), F)
 
 
+def test_candidates_sharing_a_pass_are_simulated_once_with_the_same_result():
+    """A batch whose rows repeat a pass's control block (a local search's candidates) gives
+    the numbers of the same rows evaluated with every block distinct."""
+    case, _, _ = world(("green", "blue"))
+    obj = case.objective
+    X = _population(obj, 6, seed=4)
+    half = obj.n_var // 2
+    cand = np.vstack([X, X[:3]])
+    cand[6:, half:] = X[5, half:]        # pass 2 of the last rows = row 5's
+    cand[:2, :half] = X[4, :half]        # pass 1 of the first rows = row 4's
+    F = obj.evaluate(cand)
+    one_by_one = np.vstack([obj.evaluate(np.vstack([x[None], X[[0]] + 1e-3])[:2])[:1]
+                            for x in cand])  # each row beside a distinct one
+    np.testing.assert_allclose(F, one_by_one, rtol=1e-12, atol=1e-12)
+
+
 def test_bounds_front_and_seeds():
     case, _, _ = world()
     obj = case.objective

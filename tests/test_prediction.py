@@ -100,6 +100,32 @@ def test_coefficient_and_corner_layouts_agree(model, monkeypatch):
         np.testing.assert_allclose(fast(tt), corners(tt), atol=2e-6)
 
 
+def test_blocked_threaded_look_up_is_the_plain_formula(model, monkeypatch):
+    """The coefficient look-up in point blocks on several threads gives, bit for bit, the
+    one-shot formula c0 + f1 c1 (+ f2 (c2 + f1 c3)) over all points."""
+    import spcp.prediction as prediction
+
+    base = _bases(900)
+    rng = np.random.default_rng(7)
+    for paints in ("green", ["green", "blue"]):
+        pred = Predictor(model, base, paints, thickness_max_um=T_MAX_UM, show_progress=False)
+        n_pass = len(pred.paints)
+        t = np.ascontiguousarray(_films((n_pass, len(base), 24), rng).astype(np.float32))
+        g = pred.levels
+        loc = [pred._locate(j, t[j]) for j in range(n_pass)]
+        cell = loc[0][0] if n_pass == 1 else loc[0][0] * (g - 1) + loc[1][0]
+        c = np.take(pred._coef, pred.inverse[:, None] * (g - 1) ** n_pass + cell, axis=0)
+        f1 = loc[0][1][..., None]
+        want = (c[..., :3] + f1 * c[..., 3:] if n_pass == 1 else
+                c[..., :3] + f1 * c[..., 3:6] + loc[1][1][..., None] * (c[..., 6:9]
+                                                                       + f1 * c[..., 9:]))
+        monkeypatch.setattr(prediction, "_BLOCK_ELEMENTS", 1000)  # 22 blocks
+        for threads in (1, 2):
+            monkeypatch.setattr(prediction, "_look_up_threads", lambda: threads)
+            np.testing.assert_array_equal(pred.colors_points_first(t), want)
+        monkeypatch.undo()
+
+
 def test_nodes_follow_the_bend(model):
     nodes = adaptive_nodes(model, _bases(4), "green", 200.0, 33)
     assert nodes[0] == 0 and nodes[-1] == 200.0 and np.all(np.diff(nodes) >= 0)
