@@ -169,9 +169,70 @@ def _colors_unit(raw: np.ndarray) -> np.ndarray:
     return raw.astype(np.float64)
 
 
+#: numpy dtypes of the PLY scalar types the direct reader takes (others go to open3d)
+_PLY_NUMPY = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2",
+              "int16": "i2", "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4",
+              "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4", "double": "f8",
+              "float64": "f8"}
+
+
+def _read_binary_ply(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """Points and 8-bit colors of the common binary PLY, read with numpy; None otherwise.
+
+    Taken here: binary (either byte order), the vertex element first, every vertex property a
+    scalar, float or double ``x y z`` and uchar ``red green blue`` (what ``save_cloud``, the
+    booth and librealsense write). These files need no open3d at all, which costs ~0.4 s to
+    import; every other layout returns None and open3d reads it. Call after ``check_ply``,
+    which has checked the header against the file size.
+    """
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+        end = head.find(b"end_header")
+        nl = head.find(b"\n", end) if end >= 0 else -1
+        if not head.startswith(b"ply") or nl < 0:
+            return None
+        order, count, fields = "", -1, []
+        for line in head[:end].decode("ascii", "replace").splitlines()[1:]:
+            tok = line.split()
+            if not tok or tok[0] in ("comment", "obj_info"):
+                continue
+            if tok[0] == "format" and len(tok) >= 2:
+                order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(tok[1], "")
+            elif tok[0] == "element" and len(tok) == 3 and tok[2].isdigit():
+                if count >= 0:
+                    break                        # elements after the vertices: not needed
+                if tok[1] != "vertex":
+                    return None
+                count = int(tok[2])
+            elif (tok[0] == "property" and count >= 0 and len(tok) == 3
+                  and tok[1] in _PLY_NUMPY):
+                fields.append((tok[2], tok[1]))
+            else:
+                return None
+        names = [name for name, _ in fields]
+        types = dict(fields)
+        if (not order or count <= 0 or len(set(names)) != len(names)
+                or any(types.get(k) not in ("float", "float32", "double", "float64")
+                       for k in "xyz")
+                or any(types.get(k) not in ("uchar", "uint8") for k in ("red", "green", "blue"))):
+            return None
+        dtype = np.dtype([(name, order + _PLY_NUMPY[t]) for name, t in fields])
+        f.seek(nl + 1)
+        data = f.read(count * dtype.itemsize)
+    if len(data) < count * dtype.itemsize:
+        return None                              # check_ply has said so already
+    rows = np.frombuffer(data, dtype=dtype, count=count)
+    points = np.column_stack([rows[k].astype(np.float64) for k in "xyz"])
+    colors = np.column_stack([rows[k] for k in ("red", "green", "blue")])
+    return points, colors
+
+
 def _read_open3d(path: Path) -> Cloud:
     if path.suffix.lower() == ".ply":
         check_ply(path)  # header against body and file size, before open3d allocates
+        direct = _read_binary_ply(path)
+        if direct is not None:
+            return _from_file(path, direct[0], _colors_unit(direct[1]))
     o3d = import_open3d()
 
     with _native_output() as said:
@@ -190,6 +251,11 @@ def _read_open3d(path: Path) -> Cloud:
     colors = _colors_unit(pc.point.colors.numpy()) if "colors" in pc.point else None
     if colors is not None and colors.ndim == 2 and colors.shape[1] > 3:  # RGBA
         colors = colors[:, :3]
+    return _from_file(path, points, colors)
+
+
+def _from_file(path: Path, points: np.ndarray, colors: np.ndarray | None) -> Cloud:
+    """A cloud as read from ``path``, in the camera frame and validated."""
     finite = np.isfinite(points).all(axis=1)
     if path.suffix.lower() == ".ply" and finite.any() and np.median(points[finite, 2]) < 0:
         # librealsense >= 2.19 exports (x, -y, -z): OpenGL's x right, y up, looking down -z.

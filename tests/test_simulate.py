@@ -1,0 +1,189 @@
+"""``spcp simulate``'s fast path gives the same numbers: clouds read without open3d, threads.
+
+Issue 12 asks ``spcp simulate`` for 10x the dense loop (benchmarks/bench_simulate.py). Two
+things got it faster, and both must leave every number as it was: binary PLYs are read with
+numpy (no open3d import unless normals need it), and the culled thickness runs its cell groups
+on two threads. Here each is checked against the path it replaced, bit for bit, on synthetic,
+booth and real RealSense clouds.
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import REALSENSE
+
+import spcp.capture as capture_mod
+import spcp.deposition as deposition
+from spcp.capture import Cloud, estimate_normals, load_cloud, save_cloud
+from spcp.trajectory import Trajectory, discretize
+
+
+def _by_open3d(path: Path, monkeypatch) -> Cloud:
+    with monkeypatch.context() as m:
+        m.setattr(capture_mod, "_read_binary_ply", lambda p: None)
+        return load_cloud(path)
+
+
+def _ply(path: Path, fields: list[tuple[str, str, np.ndarray]], fmt: str = "binary_little_endian",
+         tail: bytes = b"", tail_header: str = "") -> Path:
+    """A PLY of one vertex element with these (type, name, values) scalar properties."""
+    codes = {"float": "f4", "double": "f8", "uchar": "u1", "ushort": "u2", "int": "i4"}
+    order = ">" if fmt == "binary_big_endian" else "<"
+    n = len(fields[0][2])
+    rows = np.zeros(n, dtype=[(name, order + codes[t]) for t, name, _ in fields])
+    for _, name, values in fields:
+        rows[name] = values
+    head = "\n".join(["ply", f"format {fmt} 1.0", "comment made by test_simulate",
+                      f"element vertex {n}", *[f"property {t} {name}" for t, name, _ in fields]])
+    head += ("\n" + tail_header if tail_header else "") + "\nend_header\n"
+    path.write_bytes(head.encode() + rows.tobytes() + tail)
+    return path
+
+
+def _xyz_rgb(n: int = 500, seed: int = 0, z: float = 0.3):
+    rng = np.random.default_rng(seed)
+    pts = np.column_stack([rng.uniform(-0.05, 0.05, (n, 2)), z + rng.normal(0, 1e-3, n)])
+    return pts, rng.integers(0, 256, (n, 3))
+
+
+LAYOUTS = {
+    "double, as save_cloud writes": dict(xyz="double"),
+    "float32": dict(xyz="float"),
+    "big endian": dict(xyz="float", fmt="binary_big_endian"),
+    "alpha and normals too": dict(xyz="float", extra=True),
+    "faces after the vertices": dict(xyz="double", faces=True),
+    "librealsense frame (z < 0)": dict(xyz="float", flip=True),
+}
+
+
+@pytest.mark.parametrize("layout", list(LAYOUTS))
+def test_binary_ply_read_with_numpy_equals_open3d(tmp_path, monkeypatch, layout):
+    o = LAYOUTS[layout]
+    pts, rgb = _xyz_rgb()
+    if o.get("flip"):
+        pts = pts * np.array([1.0, -1.0, -1.0])
+    fields = [(o["xyz"], k, pts[:, i]) for i, k in enumerate("xyz")]
+    if o.get("extra"):
+        fields += [("float", f"n{k}", np.full(len(pts), 0.5)) for k in "xyz"]
+    fields += [("uchar", k, rgb[:, i]) for i, k in enumerate(("red", "green", "blue"))]
+    if o.get("extra"):
+        fields.append(("uchar", "alpha", np.full(len(pts), 200)))
+    tail, tail_header = b"", ""
+    if o.get("faces"):
+        tail_header = "element face 1\nproperty list uchar int vertex_indices"
+        tail = bytes([3]) + np.array([0, 1, 2], "<i4").tobytes()
+    path = _ply(tmp_path / "c.ply", fields, o.get("fmt", "binary_little_endian"), tail,
+                tail_header)
+    assert capture_mod._read_binary_ply(path) is not None          # the numpy path took it
+    mine, theirs = load_cloud(path), _by_open3d(path, monkeypatch)
+    assert np.array_equal(mine.points_m, theirs.points_m)
+    assert np.array_equal(mine.colors, theirs.colors)
+    assert mine.points_m.dtype == theirs.points_m.dtype == np.float64
+
+
+def test_other_plys_are_left_to_open3d(tmp_path):
+    pts, rgb = _xyz_rgb(50)
+    rgb_f = [("float", k, rgb[:, i] / 255) for i, k in enumerate(("red", "green", "blue"))]
+    xyz = [("float", k, pts[:, i]) for i, k in enumerate("xyz")]
+    rgb_u = [("uchar", k, rgb[:, i]) for i, k in enumerate(("red", "green", "blue"))]
+    assert capture_mod._read_binary_ply(_ply(tmp_path / "f.ply", xyz + rgb_f)) is None
+    assert capture_mod._read_binary_ply(_ply(tmp_path / "a.ply", xyz + rgb_u, "ascii")) is None
+    assert capture_mod._read_binary_ply(_ply(tmp_path / "n.ply", xyz)) is None   # no colors
+    other_first = _ply(tmp_path / "o.ply", xyz + rgb_u)
+    other_first.write_bytes(other_first.read_bytes().replace(
+        b"element vertex", b"element camera 0\nelement vertex", 1))
+    assert capture_mod._read_binary_ply(other_first) is None
+
+
+@pytest.mark.skipif(not (REALSENSE / "green_object_0p2m.ply").exists(),
+                    reason="real RealSense captures not present")
+def test_real_ascii_ply_still_reads_through_open3d(monkeypatch):
+    path = REALSENSE / "green_object_0p2m.ply"
+    assert capture_mod._read_binary_ply(path) is None
+    mine, theirs = load_cloud(path), _by_open3d(path, monkeypatch)
+    assert np.array_equal(mine.points_m, theirs.points_m)
+    assert np.array_equal(mine.colors, theirs.colors)
+
+
+def test_reading_a_saved_capture_does_not_import_open3d(small_capture):
+    folder = small_capture(n_points=400)
+    code = ("import sys; from spcp.capture import load_capture; "
+            f"c = load_capture({str(folder)!r}); "
+            "print(len(c.post), 'open3d' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == [str(len(load_cloud(folder / "post.ply"))), "False"]
+
+
+def _raster_over(points: np.ndarray, height_m: float = 0.15) -> Trajectory:
+    """Four passes across the cloud's extent, looking down +z at it from ``height_m``."""
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    z = float(np.median(points[:, 2])) - height_m
+    rows, t = [], 0.0
+    for i, y in enumerate(np.linspace(lo[1], hi[1], 4)):
+        xs = (lo[0], hi[0]) if i % 2 == 0 else (hi[0], lo[0])
+        rows += [(t, xs[0], y), (t + 0.8, xs[1], y)]
+        t += 1.0
+    t_s, x, y = np.array(rows).T
+    pos = np.c_[x, y, np.full_like(x, z)]
+    return Trajectory.from_axis(t_s, pos, np.tile([0.0, 0.0, 1.0], (len(t_s), 1)),
+                                np.tile([1, 0], 4))
+
+
+def _threads_agree(cloud: Cloud, monkeypatch, gun=None) -> np.ndarray:
+    """Thickness with the two-thread pool (forced on) and with one thread: bit-identical."""
+    gun = gun or deposition.BetaGun(rate_um_s=40.0, height_m=0.15, radius_m=0.04)
+    pts = cloud.points_m
+    nrm = estimate_normals(pts)
+    samples = discretize(_raster_over(pts), 1e-3)
+    with monkeypatch.context() as m:
+        m.setattr(deposition, "_THREADS", 1)
+        one = deposition.thickness_um(gun, pts, nrm, samples)
+    with monkeypatch.context() as m:
+        m.setattr(deposition, "_THREADS", 2)
+        m.setattr(deposition, "_THREAD_ELEMENTS", 0)
+        two = deposition.thickness_um(gun, pts, nrm, samples)
+    assert (one > 0).sum() > len(pts) // 10
+    assert np.array_equal(one, two)
+    return one
+
+
+def test_thickness_on_two_threads_is_bit_identical_on_a_booth_capture(tmp_path, monkeypatch):
+    from spcp.booth import write_group
+
+    folder = write_group("A", tmp_path, seed=0, points=3000, only=["1-9"])[0]
+    cloud = load_cloud(folder / "post.ply")
+    _threads_agree(cloud, monkeypatch)
+    # and the numpy-read booth cloud is open3d's, point for point
+    assert np.array_equal(cloud.points_m, _by_open3d(folder / "post.ply", monkeypatch).points_m)
+
+
+@pytest.mark.skipif(not (REALSENSE / "green_object_0p2m.ply").exists(),
+                    reason="real RealSense captures not present")
+def test_thickness_on_two_threads_is_bit_identical_on_a_real_capture(monkeypatch):
+    _threads_agree(load_cloud(REALSENSE / "green_object_0p2m.ply"), monkeypatch)
+
+
+def test_population_thickness_on_two_threads_is_bit_identical(tmp_path, monkeypatch):
+    """Stacked samples (the optimizer's population) split by trajectory the same way."""
+    from spcp.trajectory import stack_samples
+
+    pts, rgb = _xyz_rgb(3000, seed=2, z=0.35)
+    save_cloud(tmp_path / "c.ply", Cloud(pts, rgb / 255.0))
+    cloud = load_cloud(tmp_path / "c.ply")
+    gun = deposition.BetaGun(rate_um_s=40.0, height_m=0.15, radius_m=0.04)
+    nrm = estimate_normals(cloud.points_m)
+    a = discretize(_raster_over(cloud.points_m), 1e-3)
+    b = discretize(_raster_over(cloud.points_m, height_m=0.12), 1e-3)
+    pop = stack_samples([a, b])
+    runs = []
+    for threads, limit in ((1, deposition._THREAD_ELEMENTS), (2, 0)):
+        with monkeypatch.context() as m:
+            m.setattr(deposition, "_THREADS", threads)
+            m.setattr(deposition, "_THREAD_ELEMENTS", limit)
+            runs.append(deposition.thickness_um(gun, cloud.points_m, nrm, pop))
+    assert runs[0].shape == (2, len(pts)) and np.array_equal(*runs)
