@@ -217,7 +217,49 @@ def test_fig12_rows_and_shared_error_scale(trained):
     assert [r["capture"] for r in info["rows"]] == ["spot", "line"]
     for r in info["rows"]:
         assert r["n"] > 0 and 0 <= r["rmse"] < 0.5 and r["de2000"] >= 0
+        assert r["rows"] == "unknown"                  # no dataset given: it says so
+    assert "not known" in fig._suptitle.get_text()
     plt.close(fig)
+
+
+def test_fig12_says_which_rows_and_scores_the_test_rows(trained):
+    import matplotlib.pyplot as plt
+    from spcp.figures import predicted_vs_actual
+    from spcp.figures.predicted_vs_actual import post_splits, surface
+    from spcp.metrics import color_metrics
+
+    a, b, df, model = trained
+    fig, info = predicted_vs_actual.fig12([a, b], model, dataset=df)
+    for cap, r in zip((a, b), info["rows"]):
+        splits = post_splits(cap, df)
+        rows = df[df["capture"] == cap.meta.id]
+        assert (splits != "").sum() == len(rows)                 # every row found, once
+        assert sorted(splits[splits != ""]) == sorted(rows["split"])
+        s = surface(cap, model, dataset_attrs=df.attrs["spcp"])
+        test = (s.thickness_um > 0) & (splits == "test")
+        ref = color_metrics(s.predicted_rgb[test], cap.post.colors[test])
+        assert r["rows"] == "test" and r["test"] == pytest.approx(ref)
+        assert r["train_share"] == pytest.approx((rows["split"] == "train").mean())
+    errors = [ax.get_title() for ax in fig.axes if ax.get_title().startswith("CIEDE2000")]
+    assert len(errors) == 2 and all("test rows" in t and "trained on" in t for t in errors)
+    assert "test rows did not" in fig._suptitle.get_text()
+    plt.close(fig)
+    # a capture the dataset does not hold is a held-out capture, and the figure says so
+    fig, info = predicted_vs_actual.fig12([a], model, dataset=df[df["capture"] != "spot"])
+    assert info["rows"][0]["rows"] == "held-out" and info["rows"][0]["test"] is None
+    assert "held-out" in fig._suptitle.get_text()
+    plt.close(fig)
+
+
+def test_post_splits_refuses_rows_of_another_cloud(trained):
+    from spcp.errors import InputError
+    from spcp.figures.predicted_vs_actual import post_splits
+
+    a, _, df, _ = trained
+    moved = df.copy()
+    moved.loc[moved["capture"] == "spot", "x"] += 1e-3
+    with pytest.raises(InputError, match="not points of its post cloud"):
+        post_splits(a, moved)
 
 
 # --------------------------------------------------------------------------- Figs. 14-15
@@ -256,16 +298,25 @@ def test_fig14_panels(lure_trained):
 def test_fig15_metrics_match_the_metrics_module(lure_trained):
     import matplotlib.pyplot as plt
     from spcp.figures import lure
-    from spcp.figures.predicted_vs_actual import surface
+    from spcp.figures.predicted_vs_actual import post_splits, surface
     from spcp.metrics import color_metrics
 
     cap, df, model = lure_trained
-    fig, info = lure.fig15(cap, model, dataset_attrs=df.attrs["spcp"])
+    fig, info = lure.fig15(cap, model, dataset=df)
     _axes_are_labelled(fig)
     s = surface(cap, model, dataset_attrs=df.attrs["spcp"])
     wet = s.thickness_um > 0
     ref = color_metrics(s.predicted_rgb[wet], cap.post.colors[wet])
     assert info["rmse"] == pytest.approx(ref["rmse"]) and info["n"] == ref["n"]
+    # the numbers say which rows: the test rows (never trained on), beside all painted points
+    test = wet & (post_splits(cap, df) == "test")
+    assert info["rows"] == "test"
+    assert info["test"] == pytest.approx(color_metrics(s.predicted_rgb[test],
+                                                       cap.post.colors[test]))
+    d = next(ax for ax in fig.axes if ax.get_title().startswith("(d)"))
+    assert f"the {int(test.sum())} test rows" in d.get_title()
+    assert sum(len(c.get_offsets()) for c in d.collections) == 3 * int(test.sum())
+    assert "test rows did not" in fig._suptitle.get_text()
     # the painted points are the dataset's rows: same calibrated gun and path (Eq. 7-9)
     assert info["n"] == len(df)
     np.testing.assert_allclose(s.thickness_um[wet], df["thickness_um"].to_numpy())

@@ -17,7 +17,7 @@ import numpy as np
 from spcp.capture import Capture, estimate_normals
 from spcp.figures import render
 from spcp.figures.predicted_vs_actual import (MIN_ERROR_SCALE, load_captures, load_model_arg,
-                                              row_metrics, surface)
+                                              post_splits, rows_said, split_metrics, surface)
 
 #: the 3D views' viewpoint: from above the lure's back and a little from its head
 ORBIT: dict[str, float] = {"azimuth_deg": 25.0, "elevation_deg": 35.0}
@@ -119,23 +119,34 @@ def fig14(capture, model, *, dataset_attrs: dict | None = None,
     return fig, info
 
 
-def fig15(capture, model, *, dataset_attrs: dict | None = None):
+def fig15(capture, model, *, dataset_attrs: dict | None = None, dataset=None):
     """Fig. 15: predicted vs. real painted color on the lure.
+
+    The views show every post point; the numbers and panel (d) say which points they cover:
+    the capture's test rows of ``dataset`` (never trained on) where it has some, all painted
+    points of a held-out capture, and all painted points (most of them training rows) beside.
 
     Args:
         capture: the lure capture (loaded or its folder).
         model: fitted model (or its folder), SPCP-ANN in the paper.
-        dataset_attrs: ``df.attrs["spcp"]`` of the lure dataset.
+        dataset_attrs: ``df.attrs["spcp"]`` of the lure dataset; by default ``dataset``'s.
+        dataset: the model's training dataset frame, to tell training from test rows; None:
+            the figure says it does not know.
     Returns:
-        (figure, info): info holds Eq. 24-25 and CIEDE2000 over the painted points.
+        (figure, info): info holds Eq. 24-25 and CIEDE2000 over the painted points, and
+        :func:`~spcp.figures.predicted_vs_actual.split_metrics`'s ``rows``, ``test`` and
+        ``train_share``.
     """
     import matplotlib.pyplot as plt
     from spcp.metrics import delta_e2000
 
     cap = _one(capture)
     model = load_model_arg(model)
+    if dataset_attrs is None and dataset is not None:
+        dataset_attrs = dataset.attrs.get("spcp")
     surf = surface(cap, model, dataset_attrs=dataset_attrs)
-    m = row_metrics(surf)
+    splits = None if dataset is None else post_splits(cap, dataset)
+    m = split_metrics(surf, splits)
     err = delta_e2000(surf.predicted_rgb, cap.post.colors)
     fig, axes = plt.subplots(3, 2, figsize=(14, 11), constrained_layout=True)
     axes = axes.ravel()
@@ -151,22 +162,33 @@ def fig15(capture, model, *, dataset_attrs: dict | None = None):
     _orbit(cap, axes[3], cap.post.points_m, cap.post.colors, "(b') real, 3D view", view)
     vmax = max(MIN_ERROR_SCALE, float(np.percentile(err, 99)))
     im = render.show(axes[4], cam, render.render(cam, cap.post.points_m, err),
-                     title=f"(c) CIEDE2000 difference, painted mean {m['de2000']:.2f}",
+                     title=f"(c) CIEDE2000 difference, mean {rows_said(m)}",
                      cmap="magma", vmin=0.0, vmax=vmax)
     fig.colorbar(im, ax=axes[4], label="Delta E 2000 (CIEDE2000 units)", shrink=0.85)
     ax = axes[5]
     wet = surf.thickness_um > 0
+    # (d) shows the points the model never trained on where there are any
+    test = m["test"] is not None
+    pick = wet & (splits == "test") if test else wet
+    which = (f"the {m['test']['n']} test rows" if test else
+             "all painted points (held-out capture)" if m["rows"] == "held-out" else
+             "all painted points (training rows among them)")
     for c, color in enumerate(("tab:red", "tab:green", "tab:blue")):
-        ax.scatter(cap.post.colors[wet, c], surf.predicted_rgb[wet, c], s=2, alpha=0.3,
-                   color=color, label="RGB"[c], rasterized=True)
+        ax.scatter(cap.post.colors[pick, c], surf.predicted_rgb[pick, c], s=4 if test else 2,
+                   alpha=0.5 if test else 0.3, color=color, label="RGB"[c], rasterized=True)
     ax.plot([0, 1], [0, 1], "k--", lw=1, label="prediction = actual")
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
     ax.set_aspect("equal")
     ax.set_xlabel("actual color (normalized RGB, 0-1)")
     ax.set_ylabel("predicted color (normalized RGB, 0-1)")
-    ax.set_title(f"(d) painted points: RMSE {m['rmse']:.4f}, MRE {m['mre']:.2f} %")
+    mm = m["test"] if test else m
+    ax.set_title(f"(d) {which}:\nRMSE {mm['rmse']:.4f}, MRE {mm['mre']:.2f} %")
     ax.legend(fontsize="small", markerscale=4)
+    rows = {"test": f"{100 * (m['train_share'] or 0):.0f} % of its painted points trained "
+                    f"the model, its test rows did not",
+            "held-out": "a capture the model never trained on",
+            "unknown": "which points trained the model is not known here"}[m["rows"]]
     fig.suptitle(f"Fig. 15: predicted vs. real {cap.meta.paint} spray on the lure bait "
-                 f"(capture {cap.meta.id}, {m['n']} painted points)")
+                 f"(capture {cap.meta.id}, {m['n']} painted points; {rows})")
     return fig, {**m, "error_scale_max": vmax}

@@ -110,15 +110,87 @@ def row_metrics(surf: Surface) -> dict:
             "base": surf.capture.meta.base, **m}
 
 
-def fig12(captures, model, *, dataset_attrs: dict | None = None):
+def post_splits(capture: Capture, dataset) -> np.ndarray:
+    """The split of the dataset row of each post point of a capture.
+
+    Args:
+        capture: a loaded capture.
+        dataset: the model's training dataset (``spcp.dataset.read_dataset``'s frame); its
+            rows of this capture are matched to post points by their coordinates.
+    Returns:
+        (N,) str: ``"train"``, ``"val"`` or ``"test"``, or ``""`` where the point is no row
+        (unpainted, or a capture the dataset does not hold: held out).
+    Raises:
+        InputError: a row of this capture that is no post point of it.
+    """
+    out = np.full(len(capture.post), "", dtype="<U5")
+    rows = dataset[dataset["capture"].astype(str) == capture.meta.id]
+    if len(rows) == 0:
+        return out
+    where = {p: i for i, p in enumerate(map(tuple, capture.post.points_m.tolist()))}
+    idx = [where.get(p, -1) for p in map(tuple, rows[["x", "y", "z"]].to_numpy(float).tolist())]
+    if min(idx) < 0:
+        raise InputError(capture.path, f"{idx.count(-1)} dataset rows of capture "
+                                       f"'{capture.meta.id}' are not points of its post cloud")
+    out[np.asarray(idx)] = rows["split"].astype(str).to_numpy()
+    return out
+
+
+def split_metrics(surf: Surface, splits: np.ndarray | None) -> dict:
+    """:func:`row_metrics` over the painted points, and over those that are test rows.
+
+    Returns:
+        ``row_metrics`` plus ``"rows"``: ``"test"`` (the capture's test rows, which the model
+        never trained on), ``"held-out"`` (the dataset holds no row of the capture) or
+        ``"unknown"`` (no dataset given), ``"test"``: the metrics over the test rows (or
+        None), and ``"train_share"``: the fraction of painted points that are training rows.
+    """
+    from spcp.metrics import color_metrics
+
+    m = row_metrics(surf)
+    if splits is None:
+        return {**m, "rows": "unknown", "test": None, "train_share": None}
+    wet = surf.thickness_um > 0
+    if not (splits != "").any():
+        return {**m, "rows": "held-out", "test": None, "train_share": 0.0}
+    test = wet & (splits == "test")
+    tm = (color_metrics(surf.predicted_rgb[test], surf.capture.post.colors[test])
+          if test.any() else None)
+    share = float((wet & (splits == "train")).sum() / max(1, int(wet.sum())))
+    return {**m, "rows": "test", "test": tm, "train_share": share}
+
+
+def rows_said(m: dict, what: str = "de2000") -> str:
+    """Which points a figure's error number covers, with the number (``split_metrics``)."""
+    fmt = "{:.2f}" if what == "de2000" else "{:.4f}"
+    if m["rows"] == "held-out":
+        return f"{fmt.format(m[what])} (held-out capture, never trained on)"
+    if m["rows"] == "test" and m["test"] is not None:
+        return (f"{fmt.format(m['test'][what])} on its {m['test']['n']} test rows,\n"
+                f"{fmt.format(m[what])} on all painted ({100 * m['train_share']:.0f} % trained on)")
+    if m["rows"] == "test":
+        return f"{fmt.format(m[what])} on all painted (no test row; " \
+               f"{100 * m['train_share']:.0f} % trained on)"
+    return f"{fmt.format(m[what])} on all painted (training rows among them)"
+
+
+def fig12(captures, model, *, dataset_attrs: dict | None = None, dataset=None):
     """Fig. 12: one row per capture, base | predicted | actual | error map.
+
+    The surfaces show every post point. The error numbers say which points they cover: a
+    capture's test rows (rows of ``dataset`` split ``"test"``, never trained on) beside all
+    its painted points, of which most are training rows; all painted points of a held-out
+    capture (one ``dataset`` holds no row of).
 
     Args:
         captures: loaded captures or folders (the paper shows three).
         model: fitted model or model folder (SPCP-ANN in the paper).
-        dataset_attrs: ``df.attrs["spcp"]`` of the training dataset (per-capture gun).
+        dataset_attrs: ``df.attrs["spcp"]`` of the training dataset (per-capture gun); by
+            default ``dataset``'s.
+        dataset: the model's training dataset frame, to tell training from test rows; None:
+            the figure says it does not know.
     Returns:
-        (figure, info): the Figure and ``{"rows": [row_metrics per capture]}``.
+        (figure, info): the Figure and ``{"rows": [split_metrics per capture]}``.
     """
     import matplotlib.pyplot as plt
     from spcp.metrics import delta_e2000
@@ -127,6 +199,8 @@ def fig12(captures, model, *, dataset_attrs: dict | None = None):
     if not caps:
         raise InputError("captures", "no capture given")
     model = load_model_arg(model)
+    if dataset_attrs is None and dataset is not None:
+        dataset_attrs = dataset.attrs.get("spcp")
     surfs = [surface(c, model, dataset_attrs=dataset_attrs) for c in caps]
     errors = [delta_e2000(s.predicted_rgb, s.capture.post.colors) for s in surfs]
     vmax = max(MIN_ERROR_SCALE, max(float(np.percentile(e, 99)) for e in errors))
@@ -137,7 +211,7 @@ def fig12(captures, model, *, dataset_attrs: dict | None = None):
     for i, (s, err) in enumerate(zip(surfs, errors)):
         cap = s.capture
         view = render.fit_view(cap.pre.points_m, cap.post.points_m)
-        m = row_metrics(s)
+        m = split_metrics(s, None if dataset is None else post_splits(cap, dataset))
         rows.append(m)
         k = 3 * i
         render.show(axes[i, 0], view, render.render(view, cap.pre.points_m, cap.pre.colors),
@@ -147,10 +221,15 @@ def fig12(captures, model, *, dataset_attrs: dict | None = None):
         render.show(axes[i, 2], view, render.render(view, cap.post.points_m, cap.post.colors),
                     title=f"({letters[(k + 2) % 26]}) actual: {cap.meta.paint} paint")
         im = render.show(axes[i, 3], view, render.render(view, cap.post.points_m, err),
-                         title=f"CIEDE2000 error, painted mean {m['de2000']:.2f}, "
-                               f"RMSE {m['rmse']:.4f}", cmap="magma", vmin=0.0, vmax=vmax)
+                         title=f"CIEDE2000 error, mean {rows_said(m)}", cmap="magma",
+                         vmin=0.0, vmax=vmax)
         fig.colorbar(im, ax=axes[i, 3], label="Delta E 2000 (CIEDE2000 units)", shrink=0.85)
+    kinds = {r["rows"] for r in rows}
+    shown = ("held-out captures: no point of them trained the model" if kinds == {"held-out"}
+             else "every post point shown; the training rows among them trained the model, "
+                  "the test rows did not" if "unknown" not in kinds
+             else "every post point shown; which are training rows is not known here")
     fig.suptitle(f"Fig. 12: predicted vs. actual painted surfaces ({model.name}), "
                  f"capture{'s' if len(caps) > 1 else ''} "
-                 f"{', '.join(c.meta.id for c in caps)}")
+                 f"{', '.join(c.meta.id for c in caps)} ({shown})")
     return fig, {"rows": rows, "error_scale_max": vmax}
