@@ -8,7 +8,7 @@ shows the outermost step's bar only, not one per inner loop.
 """
 from __future__ import annotations
 
-from tqdm.auto import tqdm
+import sys
 
 _enabled: bool | None = None
 
@@ -25,10 +25,19 @@ def enabled() -> bool:
 
 def _open_bars() -> int:
     """Bars shown and not yet closed (tqdm drops a disabled or closed bar from this set)."""
-    return sum(1 for b in list(tqdm._instances) if not getattr(b, "disable", True))
+    std = sys.modules.get("tqdm.std")  # no tqdm imported yet: no bar open
+    if std is None:
+        return 0
+    return sum(1 for b in list(std.tqdm._instances) if not getattr(b, "disable", True))
 
 
 def pbar(iterable=None, *, total=None, desc=None, **kwargs):
-    """A tqdm.auto bar, disabled when progress is switched off or another bar is open."""
+    """A tqdm.auto bar, disabled when progress is switched off or another bar is open.
+
+    tqdm.auto (with asyncio, 30-70 ms) is imported at the first bar, not with this module:
+    a short ``spcp simulate`` opens none.
+    """
+    from tqdm.auto import tqdm
+
     nested = _open_bars() > 0
     return tqdm(iterable, total=total, desc=desc, disable=nested or not enabled(), **kwargs)

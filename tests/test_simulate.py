@@ -187,3 +187,43 @@ def test_population_thickness_on_two_threads_is_bit_identical(tmp_path, monkeypa
             m.setattr(deposition, "_THREAD_ELEMENTS", limit)
             runs.append(deposition.thickness_um(gun, cloud.points_m, nrm, pop))
     assert runs[0].shape == (2, len(pts)) and np.array_equal(*runs)
+
+
+def test_simulate_takes_only_the_kd_tree_from_scipy_spatial(small_capture, tmp_path):
+    """`spcp simulate` loads scipy.spatial's kd-tree only (spcp.lazy_scipy) and no tqdm for a
+    short run, and writes the thickness the library gives."""
+    from spcp.capture import load_capture
+    from spcp.dataset import capture_thickness_um
+
+    folder = small_capture(n_points=900)
+    out = tmp_path / "t.npy"
+    code = ("import sys; from spcp.cli import main; "
+            f"sys.argv = ['spcp', 'simulate', {str(folder)!r}, '--out', {str(out)!r}]; "
+            "rc = main(); "
+            "print(rc, *(m in sys.modules for m in ('scipy.spatial._ckdtree', "
+            "'scipy.spatial.distance', 'scipy.spatial._qhull', 'tqdm')))")
+    said = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True).stdout.split()
+    assert said[-5:] == ["0", "True", "False", "False", "False"]
+    assert np.array_equal(np.load(out), capture_thickness_um(load_capture(folder)))
+
+
+def test_deferred_scipy_spatial_is_the_real_one_when_asked():
+    code = """
+import sys
+from spcp.lazy_scipy import defer_spatial
+defer_spatial()
+from scipy.spatial import cKDTree
+import scipy.spatial as sp
+assert 'scipy.spatial.distance' not in sys.modules
+import scipy.spatial.distance as d            # a submodule imports as usual
+assert d.cdist([[0.0, 0.0]], [[3.0, 4.0]])[0, 0] == 5.0
+hull = sp.ConvexHull([[0, 0], [1, 0], [0, 1], [0.2, 0.2]])   # the rest of the package runs
+assert sorted(hull.vertices) == [0, 1, 2] and sp.cKDTree is cKDTree
+assert 'Delaunay' in dir(sp) and type(sp).__name__ == 'module'
+from scipy.spatial.transform import Rotation
+print('ok', Rotation.identity().as_quat()[-1])
+"""
+    said = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True).stdout.split()
+    assert said == ["ok", "1.0"]

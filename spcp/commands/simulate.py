@@ -46,6 +46,9 @@ def check_output(out: Path, captures: list[Path]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp.lazy_scipy import defer_spatial
+
+    defer_spatial()  # the kd-tree is all this command takes from scipy.spatial (issue 12)
     import numpy as np
 
     from spcp.capture import load_capture
