@@ -50,7 +50,7 @@ def _materialize(module: ModuleType) -> None:
     with _LOCK:
         loader = module.__dict__.pop("_spcp_real_loader", None)
         if type(module) is _DeferredSpatial:
-            module.__class__ = ModuleType
+            module.__class__ = ModuleType  # type: ignore[assignment]
         if loader is not None:
             loader.exec_module(module)
 
