@@ -2,7 +2,9 @@
 
 Writes one synthetic capture (tests/capture_factory.py: a 0.24 m plate of ``--points`` points per
 cloud, 0.35 m from the camera; its trajectory.csv then replaced by a 2 m raster, eight 0.24 m
-passes 30 mm apart with the gun off on the turns, as bench_deposition.py's case 1), then times, side by side in this run and best of ``--repeat``:
+passes 30 mm apart with the gun off on the turns, as bench_deposition.py's case 1), then times,
+side by side and interleaved in this run (min and median of ``--repeat`` and ``--dense-repeat``
+runs; the load average is printed, as the machine may be shared):
 
 1. ``spcp simulate CAPTURE --out t.npy`` (the installed command: start-up, imports, loading the
    capture, normals, culled thickness, writing the file);
@@ -14,6 +16,8 @@ It also times ``spcp --help``. Run: ``.venv/bin/python benchmarks/bench_simulate
 from __future__ import annotations
 
 import argparse
+import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -63,19 +67,22 @@ def raster_csv(path: Path) -> None:
                          np.tile([1, 0], 8)).to_csv(path)
 
 
-def timed(cmd: list[str], repeat: int) -> float:
-    best = float("inf")
+def timed(cmd: list[str], repeat: int) -> list[float]:
+    """Wall times of ``repeat`` runs of ``cmd``, s."""
+    times = []
     for _ in range(repeat):
         t0 = time.perf_counter()
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
-        best = min(best, time.perf_counter() - t0)
-    return best
+        times.append(time.perf_counter() - t0)
+    return times
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=189_225)
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=3, help="runs of spcp simulate (default 3)")
+    ap.add_argument("--dense-repeat", type=int, default=1,
+                    help="runs of the dense loop (default 1; about 14 s each on a quiet machine)")
     ap.add_argument("--dense", nargs=2, metavar=("CAPTURE", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.dense:
@@ -91,16 +98,28 @@ def main() -> None:
         cap = make_capture(Path(tmp) / "plate", n_points=args.points)
         (cap / "trajectory.csv").unlink()     # a throwaway capture of this run only
         raster_csv(cap / "trajectory.csv")
-        t_help = timed([spcp, "--help"], 5)
-        t_cli = timed([spcp, "simulate", str(cap), "--out", f"{tmp}/culled.npy"], args.repeat)
-        t_dense = timed([sys.executable, __file__, "--dense", str(cap), f"{tmp}/dense.npy"], 1)
+        t_help = min(timed([spcp, "--help"], 5))
+        load_before = os.getloadavg()[0]
+        t_cli, t_dense = [], []
+        # interleaved, so that a change of load on a shared machine touches both
+        for i in range(max(args.repeat, args.dense_repeat)):
+            if i < args.repeat:
+                t_cli += timed([spcp, "simulate", str(cap), "--out", f"{tmp}/culled.npy"], 1)
+            if i < args.dense_repeat:
+                t_dense += timed([sys.executable, __file__, "--dense", str(cap),
+                                  f"{tmp}/dense.npy"], 1)
         a, b = np.load(f"{tmp}/culled.npy"), np.load(f"{tmp}/dense.npy")
-    print(f"capture: {args.points} points per cloud")
-    print(f"  spcp --help                  {t_help:7.3f} s")
-    print(f"  spcp simulate (process)      {t_cli:7.3f} s")
-    print(f"  dense NumPy loop (process)   {t_dense:7.3f} s")
-    print(f"  ratio {t_dense / t_cli:.1f}x   max |diff| {np.abs(a - b).max():.2e} um "
-          f"(max {b.max():.2f} um)")
+    med = statistics.median
+    print(f"capture: {args.points} points per cloud; load average {load_before:.2f} before, "
+          f"{os.getloadavg()[0]:.2f} after ({os.cpu_count()} CPUs)")
+    print(f"  spcp --help                  {t_help:7.3f} s (best of 5)")
+    print(f"  spcp simulate (process)      {min(t_cli):7.3f} s min, {med(t_cli):7.3f} s median "
+          f"of {len(t_cli)}")
+    print(f"  dense NumPy loop (process)   {min(t_dense):7.3f} s min, {med(t_dense):7.3f} s median "
+          f"of {len(t_dense)}")
+    print(f"  ratio {min(t_dense) / min(t_cli):.1f}x (min/min), "
+          f"{med(t_dense) / med(t_cli):.1f}x (median/median)   max |diff| "
+          f"{np.abs(a - b).max():.2e} um (max {b.max():.2f} um)")
 
 
 if __name__ == "__main__":

@@ -227,3 +227,48 @@ print('ok', Rotation.identity().as_quat()[-1])
     said = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True).stdout.split()
     assert said == ["ok", "1.0"]
+
+
+HELPER = """
+import os, sys, numpy as np
+from spcp.commands.simulate import NormalsHelper
+from spcp.lazy_open3d import hybrid_normals
+rng = np.random.default_rng(4)
+pts = np.column_stack([rng.uniform(-0.05, 0.05, (3000, 2)), 0.3 + rng.normal(0, 1e-3, 3000)])
+here = hybrid_normals(pts, 0.006, 30)
+helper = NormalsHelper.start()
+assert helper is not None, "no helper process on this platform"
+same = np.array_equal(helper.fit(pts, 0.006, 30), here)
+helper.close()
+try:
+    os.waitpid(helper.pid, 0)
+    reaped = False
+except ChildProcessError:
+    reaped = True
+dead = NormalsHelper.start()                 # a child that dies before answering
+os.kill(dead.pid, 9)
+fallback = np.array_equal(dead.fit(pts, 0.006, 30), here)
+dead.close()
+early = NormalsHelper.start()                # the command fails before asking: killed, reaped
+early.close()
+print(same, reaped, fallback)
+"""
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the helper process forks (Linux only)")
+def test_normals_helper_answers_what_open3d_gives_here_and_falls_back():
+    said = subprocess.run([sys.executable, "-c", HELPER], capture_output=True, text=True,
+                          check=True)
+    assert said.stdout.split() == ["True", "True", "True"], said.stderr
+
+
+def test_simulate_with_its_helper_writes_the_library_thickness_on_pre_too(small_capture,
+                                                                          tmp_path):
+    from spcp.capture import load_capture
+    from spcp.dataset import capture_thickness_um
+
+    folder = small_capture(n_points=900, seed=5)
+    out = tmp_path / "pre.npy"
+    subprocess.run([sys.executable, "-m", "spcp.cli", "simulate", str(folder), "--cloud", "pre",
+                    "--out", str(out)], check=True, capture_output=True)
+    assert np.array_equal(np.load(out), capture_thickness_um(load_capture(folder), cloud="pre"))
