@@ -21,14 +21,14 @@ import sys
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Iterator
 
 import numpy as np
 
 from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict
 from spcp.errors import InputError
 from spcp.fileio import atomic_path, write_bytes, write_text
-from spcp.lazy_open3d import hybrid_normals, import_open3d
+from spcp.lazy_open3d import import_open3d
 from spcp.palette import Palette, load_palette
 from spcp.trajectory import Trajectory
 from spcp.validate import (check_ply, clean, describe_os_error, finite_array, input_stat,
@@ -361,9 +361,8 @@ def save_cloud(path: str | os.PathLike, cloud: Cloud) -> None:
 
 # --------------------------------------------------------------------------- normals
 def estimate_normals(points_m: np.ndarray, *, toward: tuple[float, float, float] | np.ndarray
-                     = (0.0, 0.0, 0.0), k: int = 30, radius_m: float | None = None,
-                     fit: Callable[[np.ndarray, float, int], np.ndarray] | None = None
-                     ) -> np.ndarray:
+                     = (0.0, 0.0, 0.0), k: int = 30,
+                     radius_m: float | None = None) -> np.ndarray:
     """Unit surface normals by local plane fits (open3d, hybrid KD search), facing ``toward``.
 
     Args:
@@ -373,16 +372,15 @@ def estimate_normals(points_m: np.ndarray, *, toward: tuple[float, float, float]
         k: at most this many neighbours per fit.
         radius_m: search radius; by default 4x the median nearest-neighbour spacing, so a
             regular sampling yields about k neighbours.
-        fit: ``fit(points, radius_m, k)`` giving open3d's unoriented normals; by default
-            :func:`spcp.lazy_open3d.hybrid_normals` here (``spcp simulate`` runs that same
-            function in a helper process).
 
     Returns:
         (N, 3) float64 unit normals with ``dot(n, toward - p) >= 0``.
     """
+    o3d = import_open3d()
+
     from spcp.spacing import point_spacing_m
 
-    pts = np.array(points_m, dtype=np.float64, order="C")
+    pts = np.array(points_m, dtype=np.float64, order="C")  # a writeable copy for open3d
     if pts.ndim != 2 or pts.shape[1] != 3:
         raise ValueError(f"points_m must be (N, 3); got {pts.shape}")
     toward_arr = np.asarray(toward, dtype=np.float64).reshape(3)
@@ -391,9 +389,9 @@ def estimate_normals(points_m: np.ndarray, *, toward: tuple[float, float, float]
     if radius_m is None:
         spacing = point_spacing_m(pts, max_queries=20000) if len(pts) > 1 else 1.0
         radius_m = 4.0 * spacing if spacing > 0 else 1e-3
-    n = np.array((fit or hybrid_normals)(pts, float(radius_m), int(k)), dtype=np.float64)
-    if n.shape != pts.shape:
-        raise ValueError(f"normals fit returned {n.shape} for {pts.shape} points")
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius_m, max_nn=k))
+    n = np.asarray(pc.normals, dtype=np.float64).copy()
     to_cam = toward_arr - pts
     norm = np.linalg.norm(n, axis=1)
     degenerate = norm < 0.5  # too few neighbours for a plane: face the camera

@@ -15,10 +15,6 @@ import importlib.util
 import os
 import sys
 from types import ModuleType
-from typing import TYPE_CHECKING
-
-if TYPE_CHECKING:
-    import numpy as np
 
 _VIS = "open3d.visualization"
 
@@ -70,26 +66,3 @@ def import_open3d() -> ModuleType:
     import open3d
 
     return open3d
-
-
-def hybrid_normals(points_m: np.ndarray, radius_m: float, k: int) -> np.ndarray:
-    """open3d's plane-fit normals, unoriented, as open3d returns them.
-
-    The one open3d call behind :func:`spcp.capture.estimate_normals` (which picks the radius
-    and orients the result), kept here so that a process that has imported nothing but this
-    module and numpy can run it (``spcp simulate``'s helper process).
-
-    Args:
-        points_m: (N, 3) float, metres.
-        radius_m: hybrid KD search radius.
-        k: at most this many neighbours per plane fit.
-    Returns:
-        (N, 3) float64 normals (unit, or zero where open3d found no plane).
-    """
-    import numpy as np
-
-    o3d = import_open3d()
-    pts = np.array(points_m, dtype=np.float64, order="C")  # a writeable copy for open3d
-    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius_m, max_nn=k))
-    return np.asarray(pc.normals, dtype=np.float64).copy()

@@ -331,7 +331,7 @@ def test_simulate_with_open3d_deferred_matches_the_eager_import(small_capture, t
     folder = small_capture(kind="point", radius_meta_m=0.05)
     lazy = ("import sys; from spcp import cli; "
             "rc = cli.main(['simulate', sys.argv[1], '--out', sys.argv[2]]); "
-            "assert 'dash' not in sys.modules; sys.exit(rc)")  # open3d: in its helper
+            "assert 'open3d' in sys.modules and 'dash' not in sys.modules; sys.exit(rc)")
     runs = {"eager": EAGER_SIMULATE, "lazy": lazy}
     for name, code in runs.items():
         r = subprocess.run([sys.executable, "-c", code, str(folder), str(tmp_path / f"{name}.npy")],
