@@ -227,3 +227,14 @@ print('ok', Rotation.identity().as_quat()[-1])
     said = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True).stdout.split()
     assert said == ["ok", "1.0"]
+
+
+def test_simulate_writes_the_library_thickness_on_pre_too(small_capture, tmp_path):
+    from spcp.capture import load_capture
+    from spcp.dataset import capture_thickness_um
+
+    folder = small_capture(n_points=900, seed=5)
+    out = tmp_path / "pre.npy"
+    subprocess.run([sys.executable, "-m", "spcp.cli", "simulate", str(folder), "--cloud", "pre",
+                    "--out", str(out)], check=True, capture_output=True)
+    assert np.array_equal(np.load(out), capture_thickness_um(load_capture(folder), cloud="pre"))
