@@ -17,11 +17,9 @@ the calibration plane's area per solid angle is H^2 / cos^3(theta), the surface'
 """
 from __future__ import annotations
 
-import contextlib
 import math
 import numbers
 import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import MISSING, dataclass, fields
 from typing import Iterable
 
@@ -37,8 +35,6 @@ _CELL_POINTS = 64           # points per culling cell (64-128 measured best on 2
 _GROUP_CELLS = 16           # cells per group in the first culling pass
 _TILE_ELEMENTS = 1 << 15    # (points x samples) per tile: small enough to stay in cache
 _PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few seconds)
-_THREADS = 2                # threads over cell groups (bit-identical sums, see thickness_um)
-_THREAD_ELEMENTS = 2e7      # (sample, point) pairs above which the threads pay for themselves
 
 
 #: Sane physical ranges of gun parameters (name -> (min, max, unit)); values outside them
@@ -436,11 +432,13 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
 
     work = sum(float(ks.size) * (g_starts[g + 1] - g_starts[g])
                for g, ks in enumerate(group_samples))                     # an upper bound
-
-    def one_group(g: int) -> None:
+    loop: Iterable[int] = range(n_groups)
+    if work > _PBAR_ELEMENTS:
+        loop = pbar(loop, total=n_groups, desc="thickness", unit="cell group")
+    for g in loop:
         ks_group = group_samples[g]
         if ks_group.size == 0:
-            return
+            continue
         c0, c1 = g * _GROUP_CELLS, min((g + 1) * _GROUP_CELLS, n_cells)
         fine = _cone_hits(centre[c0:c1], radius[c0:c1], nozzle[ks_group], axis[ks_group],
                           na[ks_group], nn[ks_group], gun.tan_half_angle)
@@ -451,19 +449,6 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
             a, b = starts[c], starts[c + 1]
             out[:, a:b] += _cell_thickness(gun, pts_aug[:, a:b], nrm_aug[:, a:b], ks_all,
                                            s_aug, l2_aug, w_aug, dt, pop, n_pop)
-
-    # Groups write disjoint slices of ``out`` and each point's sum runs in the same order
-    # whichever thread computes it, so the result is bit-identical to one thread. numpy's
-    # kernels release the GIL, so a second thread overlaps one group's arithmetic with
-    # another's Python overhead (issue 12: ``spcp simulate`` against the dense loop).
-    n_threads = min(_THREADS, n_groups) if work > _THREAD_ELEMENTS else 1
-    with (ThreadPoolExecutor(n_threads) if n_threads > 1 else contextlib.nullcontext()) as pool:
-        done: Iterable[None] = (pool.map(one_group, range(n_groups)) if pool is not None
-                                else map(one_group, range(n_groups)))
-        if work > _PBAR_ELEMENTS:
-            done = pbar(done, total=n_groups, desc="thickness", unit="cell group")
-        for _ in done:
-            pass
     out *= gun.rate_um_s * gun.height_m ** 2                # the constants of Eq. 5
     result = np.empty_like(out)
     result[:, perm] = out

@@ -1,10 +1,11 @@
-"""``spcp simulate``'s fast path gives the same numbers: clouds read without open3d, threads.
+"""``spcp simulate``'s fast path gives the same numbers: clouds read without open3d, and only
+the kd-tree of scipy.spatial.
 
-Issue 12 asks ``spcp simulate`` for 10x the dense loop (benchmarks/bench_simulate.py). Two
-things got it faster, and both must leave every number as it was: binary PLYs are read with
-numpy (no open3d import unless normals need it), and the culled thickness runs its cell groups
-on two threads. Here each is checked against the path it replaced, bit for bit, on synthetic,
-booth and real RealSense clouds.
+Issue 12 asks ``spcp simulate`` for 10x the dense loop (benchmarks/bench_simulate.py). Binary
+PLYs are read with numpy (no open3d import unless normals need it) and scipy.spatial's
+``__init__`` is deferred (:mod:`spcp.lazy_scipy`); both must leave every number as it was, so
+each is checked against the path it replaced, bit for bit, on synthetic, booth and real
+RealSense clouds.
 """
 from __future__ import annotations
 
@@ -17,9 +18,9 @@ import pytest
 from conftest import REALSENSE
 
 import spcp.capture as capture_mod
-import spcp.deposition as deposition
-from spcp.capture import Cloud, estimate_normals, load_cloud, save_cloud
-from spcp.trajectory import Trajectory, discretize
+from spcp.capture import Cloud, load_capture, load_cloud
+from spcp.dataset import capture_thickness_um
+from spcp.trajectory import Trajectory
 
 
 def _by_open3d(path: Path, monkeypatch) -> Cloud:
@@ -134,67 +135,46 @@ def _raster_over(points: np.ndarray, height_m: float = 0.15) -> Trajectory:
                                 np.tile([1, 0], 4))
 
 
-def _threads_agree(cloud: Cloud, monkeypatch, gun=None) -> np.ndarray:
-    """Thickness with the two-thread pool (forced on) and with one thread: bit-identical."""
-    gun = gun or deposition.BetaGun(rate_um_s=40.0, height_m=0.15, radius_m=0.04)
-    pts = cloud.points_m
-    nrm = estimate_normals(pts)
-    samples = discretize(_raster_over(pts), 1e-3)
-    with monkeypatch.context() as m:
-        m.setattr(deposition, "_THREADS", 1)
-        one = deposition.thickness_um(gun, pts, nrm, samples)
-    with monkeypatch.context() as m:
-        m.setattr(deposition, "_THREADS", 2)
-        m.setattr(deposition, "_THREAD_ELEMENTS", 0)
-        two = deposition.thickness_um(gun, pts, nrm, samples)
-    assert (one > 0).sum() > len(pts) // 10
-    assert np.array_equal(one, two)
-    return one
+def _simulate_process(folder: Path, out: Path) -> np.ndarray:
+    subprocess.run([sys.executable, "-m", "spcp.cli", "simulate", str(folder), "--out",
+                    str(out)], check=True, capture_output=True)
+    return np.load(out)
 
 
-def test_thickness_on_two_threads_is_bit_identical_on_a_booth_capture(tmp_path, monkeypatch):
+def _as_before(folder: Path, monkeypatch) -> np.ndarray:
+    """The thickness as the code before issue 12's changes made it: clouds read by open3d."""
+    with monkeypatch.context() as m:
+        m.setattr(capture_mod, "_read_binary_ply", lambda p: None)
+        cap = load_capture(folder)
+    return capture_thickness_um(cap)
+
+
+def test_simulate_on_a_booth_capture_is_unchanged(tmp_path, monkeypatch):
     from spcp.booth import write_group
 
-    folder = write_group("A", tmp_path, seed=0, points=3000, only=["1-9"])[0]
-    cloud = load_cloud(folder / "post.ply")
-    _threads_agree(cloud, monkeypatch)
-    # and the numpy-read booth cloud is open3d's, point for point
-    assert np.array_equal(cloud.points_m, _by_open3d(folder / "post.ply", monkeypatch).points_m)
+    folder = write_group("A", tmp_path / "booth", seed=0, points=3000, only=["1-9"])[0]
+    assert capture_mod._read_binary_ply(folder / "post.ply") is not None   # the numpy path
+    t = _simulate_process(folder, tmp_path / "t.npy")
+    assert (t > 0).sum() > 100 and np.array_equal(t, _as_before(folder, monkeypatch))
 
 
 @pytest.mark.skipif(not (REALSENSE / "green_object_0p2m.ply").exists(),
                     reason="real RealSense captures not present")
-def test_thickness_on_two_threads_is_bit_identical_on_a_real_capture(monkeypatch):
-    _threads_agree(load_cloud(REALSENSE / "green_object_0p2m.ply"), monkeypatch)
+def test_simulate_on_a_real_capture_is_unchanged(small_capture, tmp_path, monkeypatch):
+    import shutil
 
-
-def test_population_thickness_on_two_threads_is_bit_identical(tmp_path, monkeypatch):
-    """Stacked samples (the optimizer's population) split by trajectory the same way."""
-    from spcp.trajectory import stack_samples
-
-    pts, rgb = _xyz_rgb(3000, seed=2, z=0.35)
-    save_cloud(tmp_path / "c.ply", Cloud(pts, rgb / 255.0))
-    cloud = load_cloud(tmp_path / "c.ply")
-    gun = deposition.BetaGun(rate_um_s=40.0, height_m=0.15, radius_m=0.04)
-    nrm = estimate_normals(cloud.points_m)
-    a = discretize(_raster_over(cloud.points_m), 1e-3)
-    b = discretize(_raster_over(cloud.points_m, height_m=0.12), 1e-3)
-    pop = stack_samples([a, b])
-    runs = []
-    for threads, limit in ((1, deposition._THREAD_ELEMENTS), (2, 0)):
-        with monkeypatch.context() as m:
-            m.setattr(deposition, "_THREADS", threads)
-            m.setattr(deposition, "_THREAD_ELEMENTS", limit)
-            runs.append(deposition.thickness_um(gun, cloud.points_m, nrm, pop))
-    assert runs[0].shape == (2, len(pts)) and np.array_equal(*runs)
+    folder = small_capture(id="real", n_points=400)
+    for stem in ("pre", "post"):                  # the real cloud, in a throwaway copy
+        shutil.copyfile(REALSENSE / "green_object_0p2m.ply", folder / f"{stem}.ply")
+    (folder / "trajectory.csv").unlink()
+    _raster_over(load_cloud(folder / "post.ply").points_m).to_csv(folder / "trajectory.csv")
+    t = _simulate_process(folder, tmp_path / "t.npy")
+    assert (t > 0).sum() > 1000 and np.array_equal(t, _as_before(folder, monkeypatch))
 
 
 def test_simulate_takes_only_the_kd_tree_from_scipy_spatial(small_capture, tmp_path):
     """`spcp simulate` loads scipy.spatial's kd-tree only (spcp.lazy_scipy) and no tqdm for a
     short run, and writes the thickness the library gives."""
-    from spcp.capture import load_capture
-    from spcp.dataset import capture_thickness_um
-
     folder = small_capture(n_points=900)
     out = tmp_path / "t.npy"
     code = ("import sys; from spcp.cli import main; "
@@ -230,9 +210,6 @@ print('ok', Rotation.identity().as_quat()[-1])
 
 
 def test_simulate_writes_the_library_thickness_on_pre_too(small_capture, tmp_path):
-    from spcp.capture import load_capture
-    from spcp.dataset import capture_thickness_um
-
     folder = small_capture(n_points=900, seed=5)
     out = tmp_path / "pre.npy"
     subprocess.run([sys.executable, "-m", "spcp.cli", "simulate", str(folder), "--cloud", "pre",
