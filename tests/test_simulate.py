@@ -181,10 +181,11 @@ def test_simulate_takes_only_the_kd_tree_from_scipy_spatial(small_capture, tmp_p
             f"sys.argv = ['spcp', 'simulate', {str(folder)!r}, '--out', {str(out)!r}]; "
             "rc = main(); "
             "print(rc, *(m in sys.modules for m in ('scipy.spatial._ckdtree', "
-            "'scipy.spatial.distance', 'scipy.spatial._qhull', 'tqdm')))")
+            "'scipy.spatial.distance', 'scipy.spatial._qhull', 'tqdm', "
+            "'numpy.f2py.crackfortran')))")
     said = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           check=True).stdout.split()
-    assert said[-5:] == ["0", "True", "False", "False", "False"]
+    assert said[-6:] == ["0", "True", "False", "False", "False", "False"]
     assert np.array_equal(np.load(out), capture_thickness_um(load_capture(folder)))
 
 
@@ -202,6 +203,10 @@ hull = sp.ConvexHull([[0, 0], [1, 0], [0, 1], [0.2, 0.2]])   # the rest of the p
 assert sorted(hull.vertices) == [0, 1, 2] and sp.cKDTree is cKDTree
 assert 'Delaunay' in dir(sp) and type(sp).__name__ == 'module'
 from scipy.spatial.transform import Rotation
+import numpy, numpy.f2py                      # numpy.f2py: a stand-in until first used
+assert 'numpy.f2py.crackfortran' not in sys.modules
+assert callable(numpy.f2py.run_main) and type(sys.modules['numpy.f2py']).__name__ == 'module'
+from numpy.f2py import crackfortran
 print('ok', Rotation.identity().as_quat()[-1])
 """
     said = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
