@@ -1,0 +1,191 @@
+"""spcp.profile: the spray-profile calibration recovers a known gun from the color change."""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from spcp.capture import load_capture
+from spcp.profile import ELLIPTIC_GUN, ProfileFit, fit_profile, fit_profiles, paint_color
+
+
+def _in_plane(v: np.ndarray, axis=(0.0, 0.0, 1.0)) -> np.ndarray:
+    a = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    return np.asarray(v, dtype=float) - (np.asarray(v) @ a) * a
+
+
+# --------------------------------------------------------------------------- nuisance model
+def test_paint_color_is_the_base_at_zero_and_the_masstone_when_thick():
+    base = np.array([[0.2, 0.5, 0.8], [0.9, 0.1, 0.3]])
+    r_inf, s = np.array([0.05, 0.6, 0.3]), np.array([0.2, 0.5, 1.0])
+    from spcp.profile import linear_to_srgb
+
+    np.testing.assert_allclose(paint_color(base, np.zeros(2), r_inf, s), linear_to_srgb(base),
+                               atol=1e-12)
+    np.testing.assert_allclose(paint_color(base, np.full(2, 1e4), r_inf, s),
+                               np.tile(linear_to_srgb(r_inf), (2, 1)), atol=1e-9)
+
+
+# --------------------------------------------------------------------------- booth captures
+#: three sprayings of group A's 1-8 (red over white at 16 cm): capture id -> (true flow
+#: factor, true nozzle offset m, in the plate's plane). One paint over one base: the relative
+#: flows are what the nuisance color model can tell apart (over different bases its
+#: per-channel Kubelka-Munk only approximates the booth's spectral rendering, which biases
+#: them; see the report of issue 11).
+SPOTS = {"s-1": (0.93, (0.0012, -0.0008, 0.0)),
+         "s-2": (1.02, (-0.0009, 0.0011, 0.0)),
+         "s-3": (1.07, (0.0004, 0.0013, 0.0))}
+
+
+def _booth_spots(root, true_film) -> list:
+    """Booth captures of :data:`SPOTS` (booth scan, spectral render and sensor noise; 3,000
+    points) whose true film is ``true_film(step, trajectory, flow, offset, surface, normals)``;
+    capture.json records the booth's nominal gun."""
+    from spcp.booth import protocols
+    from spcp.booth.deposition import Spraying
+    from spcp.booth.generate import Shot, _rng, surface_colors, write_shot
+    from spcp.booth.sensor import D435I, grid_step_px, raycasting_scene, scan, sense
+
+    work = protocols.workpiece("A")
+    step_px = grid_step_px(D435I, work, 3000)
+    scene = raycasting_scene(work)
+    step = {s.id: s for s in protocols.steps("A")}["1-8"]
+    caps = []
+    for cid, (flow, offset) in SPOTS.items():
+        st = dataclasses.replace(step, id=cid, experiment=cid)
+        traj = protocols.trajectory(st, work)
+        this = Spraying(st.paint, traj, flow_factor=flow, offset_m=np.asarray(offset))
+        pre = scan(D435I, work, step_px, _rng(0, "pre", cid), scene)
+        post = scan(D435I, work, step_px, _rng(0, "post", cid), scene)
+        pre_rgb = surface_colors(st.coat, [], np.zeros((len(pre.surface_m), 0)))
+        thick = true_film(st, traj, flow, np.asarray(offset), post.surface_m, post.normals)
+        painted = surface_colors(st.coat, [this], thick[:, None])
+        noise = _rng(0, "sense", cid)
+        pre_pts, pre8 = sense(D435I, pre.surface_m, pre_rgb, noise)
+        post_pts, post8 = sense(D435I, post.surface_m, painted, noise)
+        truth = {"thickness_um": thick, "painted_rgb": painted,
+                 "flow_factor": np.float64(flow), "offset_m": np.asarray(offset)}
+        shot = Shot(st, this, pre_pts, pre8, post_pts, post8, truth)
+        caps.append(load_capture(write_shot(shot, root / cid, seed=0)))
+    return caps
+
+
+def _spray_axis(cap) -> np.ndarray:
+    from spcp.trajectory import discretize
+
+    return discretize(cap.trajectory).direction[0]
+
+
+def _relative(flows: dict) -> dict:
+    geo = math.exp(np.mean([math.log(f) for f in flows.values()]))
+    return {k: f / geo for k, f in flows.items()}
+
+
+# --------------------------------------------------------------------------- round beta truth
+ROUND_TAN, ROUND_BETA = 0.25, 3.0
+
+
+@pytest.fixture(scope="module")
+def round_spots(tmp_path_factory):
+    """Booth dwells painted by a round beta cone (tan 0.25, beta 3; capture.json: tan 0.28,
+    beta 2) with known flows and offsets, simulated by spcp.deposition on the true surface."""
+    from spcp.deposition import BetaGun, thickness_um
+    from spcp.trajectory import discretize
+
+    def film(st, traj, flow, offset, surface, normals):
+        h = st.height_cm / 100.0
+        gun = BetaGun(45.0 * flow, ROUND_TAN * h, h, ROUND_BETA)
+        s = discretize(traj)
+        return thickness_um(gun, surface, normals,
+                            dataclasses.replace(s, position_m=s.position_m + offset))
+
+    return _booth_spots(tmp_path_factory.mktemp("booth-round"), film)
+
+
+def test_round_fit_recovers_aim_radius_beta_and_relative_flow(round_spots):
+    fits = fit_profiles(round_spots, elliptic=False)
+    for cap in round_spots:
+        f = fits[cap.meta.id]
+        _, offset = SPOTS[cap.meta.id]
+        h = cap.meta.gun.height_m
+        err = _in_plane(np.asarray(f.shift_m) - offset, _spray_axis(cap))
+        assert np.linalg.norm(err) < 0.5e-3
+        assert f.gun.radius_m / h == pytest.approx(ROUND_TAN, rel=0.05)
+        # beta comes out ~12-19 % low on the booth (the per-channel nuisance model vs the
+        # spectral render), measured for true beta 2, 3, 5
+        assert f.gun.beta == pytest.approx(ROUND_BETA, rel=0.2)
+        assert f.residual_after < f.residual_before
+        assert f.pooled_with == tuple(SPOTS)
+    want = _relative({k: v[0] for k, v in SPOTS.items()})
+    for cid, rel in want.items():
+        assert fits[cid].flow_factor == pytest.approx(rel, rel=0.05)
+    # the geometric mean of one gun and paint is anchored at capture.json's rate
+    assert _relative({k: f.flow_factor for k, f in fits.items()}) == pytest.approx(
+        {k: f.flow_factor for k, f in fits.items()})
+    cap = round_spots[0]
+    f = fits[cap.meta.id]
+    assert f.pooled_gun.rate_um_s == cap.meta.gun.rate_um_s
+    assert f.gun.rate_um_s == pytest.approx(cap.meta.gun.rate_um_s * f.flow_factor)
+    # the check can fail: a truth 10 % off in radius or flow is not within the tolerance
+    assert f.gun.radius_m / cap.meta.gun.height_m != pytest.approx(1.1 * ROUND_TAN, rel=0.05)
+    assert f.flow_factor != pytest.approx(1.1 * want[cap.meta.id], rel=0.05)
+
+
+def test_single_capture_fit_keeps_the_recorded_rate_and_round_trips(round_spots):
+    cap = round_spots[1]
+    f = fit_profile(cap, elliptic=False)
+    assert f.flow_factor == 1.0 and f.gun.rate_um_s == cap.meta.gun.rate_um_s
+    assert f.gun.radius_m / cap.meta.gun.height_m == pytest.approx(ROUND_TAN, rel=0.05)
+    assert f.pooled_with == ()
+    assert ProfileFit.from_dict(f.to_dict()) == f
+    moved = f.apply(cap.trajectory)
+    np.testing.assert_allclose(moved.position_m - cap.trajectory.position_m,
+                               np.tile(f.shift_m, (len(moved.position_m), 1)))
+
+
+# --------------------------------------------------------------------------- booth, elliptical
+def _booth_has_beta_profile() -> bool:
+    from spcp.booth.deposition import SprayPattern
+
+    return ELLIPTIC_GUN is not None and "profile_beta" in {
+        f.name for f in dataclasses.fields(SprayPattern)}
+
+
+TRUE_BETA, TRUE_TAN, TRUE_ROLL = 2.6, (0.30, 0.22), 25.0
+
+
+@pytest.fixture(scope="module")
+def booth_spots(tmp_path_factory):
+    """Booth dwells whose TRUE gun is the booth's elliptical beta cone with no distance loss
+    (``profile_beta``), known flows and nozzle offsets and no tilt."""
+    from spcp.booth.deposition import SprayPattern, Spraying, true_thickness_um
+
+    pattern = SprayPattern(tan_major=TRUE_TAN[0], tan_minor=TRUE_TAN[1], roll_deg=TRUE_ROLL,
+                           profile_beta=TRUE_BETA, loss_length_m=math.inf)  # type: ignore
+
+    def film(st, traj, flow, offset, surface, normals):
+        return true_thickness_um(Spraying(st.paint, traj, pattern, flow, offset, np.eye(3)),
+                                 surface, normals)
+
+    return _booth_spots(tmp_path_factory.mktemp("booth-ellipse"), film)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not _booth_has_beta_profile(),
+                    reason="needs EllipticBetaGun and the booth's profile_beta (profile-cal)")
+def test_booth_elliptical_beta_gun_is_recovered(booth_spots):
+    fits = fit_profiles(booth_spots)
+    for cap in booth_spots:
+        f = fits[cap.meta.id]
+        _, offset = SPOTS[cap.meta.id]
+        h = cap.meta.gun.height_m
+        err = _in_plane(np.asarray(f.shift_m) - offset, _spray_axis(cap))
+        assert np.linalg.norm(err) < 0.5e-3
+        assert f.gun.radius_m / h == pytest.approx(TRUE_TAN[0], rel=0.05)
+        assert f.gun.radius_minor_m / h == pytest.approx(TRUE_TAN[1], rel=0.05)
+        assert abs((f.gun.roll_deg - TRUE_ROLL + 90.0) % 180.0 - 90.0) < 10.0
+        assert f.gun.beta == pytest.approx(TRUE_BETA, rel=0.15)
+    for cid, rel in _relative({k: v[0] for k, v in SPOTS.items()}).items():
+        assert fits[cid].flow_factor == pytest.approx(rel, rel=0.05)
