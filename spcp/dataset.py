@@ -3,7 +3,8 @@
 For each capture: the film thickness the nominal gun leaves on the post cloud (Eq. 3-6, normals
 estimated on the post cloud), optionally after fitting the simulated coverage (an in-plane
 shift of the path for the registration and aim error, and the cone's spread) to the region
-whose color changed (step b, :mod:`spcp.coverage`), the points with thickness > 0 (Eq. 7-9),
+whose color changed (step b, :mod:`spcp.coverage`) or the spray profile (aim, flow, footprint
+shape, exponent) to the color change itself (:mod:`spcp.profile`), the points with thickness > 0 (Eq. 7-9),
 their base color from the nearest pre point (Eq. 10) and their painted color. Over all
 captures together the thickness is min-max normalized (Eq. 11) and the rows are split
 0.9 / 0.05 / 0.05 at random (Sec. 2.4).
@@ -27,6 +28,7 @@ from spcp.deposition import Gun, gun_from_dict, gun_to_dict, thickness_um
 from spcp.errors import InputError
 from spcp.fileio import atomic_path
 from spcp.palette import Palette, load_palette
+from spcp.profile import ProfileFit, fit_profiles
 from spcp.progress import pbar
 from spcp.schema import SPLITS, Normalization
 from spcp.trajectory import Trajectory, discretize
@@ -114,13 +116,35 @@ def layers_below(capture: Capture) -> tuple[str, ...]:
     return tuple(raw)
 
 
-def _simulation(capture: Capture, calibrate: bool, normals: np.ndarray
+#: ``build_dataset(calibrate=...)``: step b's coverage fit (True means it), the spray-profile
+#: fit (:mod:`spcp.profile`), or none (False / None / "none")
+CALIBRATE_MODES = ("coverage", "profile", "none")
+
+
+def calibrate_mode(calibrate: bool | str | None) -> str:
+    """The calibration mode of a ``calibrate`` argument: "coverage", "profile" or "none".
+
+    Raises:
+        InputError: an unknown mode.
+    """
+    if calibrate is None or calibrate is False:
+        return "none"
+    if calibrate is True:
+        return "coverage"
+    if calibrate not in CALIBRATE_MODES:
+        raise InputError("--calibrate", f"must be one of {', '.join(CALIBRATE_MODES)}, got "
+                                        f"{calibrate!r}")
+    return str(calibrate)
+
+
+def _simulation(capture: Capture, mode: str, normals: np.ndarray
                 ) -> tuple[Gun, Trajectory, Calibration | None]:
-    """The gun and trajectory the dataset simulates a capture with, and its calibration."""
+    """The gun and trajectory the dataset simulates a capture with, and its calibration
+    (per capture: the coverage mode; the profile mode fits all captures together)."""
     gun: Gun = capture.meta.gun
     calib: Calibration | None = None
     traj = capture.trajectory
-    if calibrate:
+    if mode == "coverage":
         gun, calib = calibrate_coverage(capture, normals=normals)
         traj = calib.apply(traj)
     return gun, traj, calib
@@ -192,7 +216,7 @@ def split_labels(n: int, seed: int) -> np.ndarray:
     return labels
 
 
-def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = False,
+def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | str = False,
                   palette: Palette | None = None, overlap_only: bool = False
                   ) -> tuple[pd.DataFrame, Normalization]:
     """The Eq. 7-13 dataset of one or more captures.
@@ -200,9 +224,16 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
     Args:
         captures: loaded captures (ids must be unique).
         seed: seed of the train/val/test split (numpy ``default_rng``).
-        calibrate: fit each capture's coverage first (:func:`calibrate_coverage`: the aim
-            shift and the spread); the thickness then comes from the fitted gun and the
-            shifted trajectory (:func:`dataset_simulation` gives both back).
+        calibrate: ``"coverage"`` (or True): fit each capture's coverage first
+            (:func:`calibrate_coverage`: the aim shift and the spread); ``"profile"``: fit
+            the spray profile to the color change (:func:`spcp.profile.fit_profiles`: per
+            capture the aim and a relative flow, per gun the footprint's radii, roll and
+            beta, pooled over the captures whose capture.json guns are one gun);
+            False / ``"none"``: capture.json's gun and path. Calibrated, the thickness comes
+            from the fitted gun and the shifted trajectory (:func:`dataset_simulation` gives
+            both back); the profile mode also records each capture's ``pooled_gun`` (the
+            gun's shape at capture.json's rate), which :func:`spcp.model_gun.write_model_gun`
+            makes the model's gun.
         palette: paint registry for ``paint_class`` (default palette if None).
         overlap_only: build layered captures as the paper's group B (Fig. 4 d-g, Fig. 7 g):
             a capture sprayed over earlier captures of the list (:func:`layers_below`) keeps
@@ -213,14 +244,16 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
     Returns:
         The frame (columns :data:`COLUMNS`, a row per painted post point, captures in the
         order given, points in file order) and the thickness normalization over all of them.
-        ``df.attrs["spcp"]`` holds the seed and per-capture details (gun used, calibration
-        with shift and IoU before and after), which :func:`write_dataset` stores.
+        ``df.attrs["spcp"]`` holds the seed, the calibration mode (``calibrate``) and
+        per-capture details (gun used, calibration with shift and IoU before and after, and
+        in the profile mode the pooled gun), which :func:`write_dataset` stores.
     Raises:
         InputError: duplicate capture ids, a spray that misses its cloud, calibration failure.
     """
     import pandas as pd
 
     palette = palette or load_palette()
+    mode = calibrate_mode(calibrate)
     if not captures:
         raise InputError(None, "no captures given")
     by_id: dict[str, Capture] = {}
@@ -237,10 +270,14 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
                              f"layer(s) below {', '.join(missing)} not among the captures "
                              f"given (needed to keep only the overlap)")
     bases = {i for ids in below.values() for i in ids}
-    sims, normals = {}, {}
+    sims: dict[str, tuple[Gun, Trajectory, Calibration | ProfileFit | None]] = {}
+    normals = {}
     for cid, cap in pbar(by_id.items(), total=len(by_id), desc="captures", unit="capture"):
         normals[cid] = estimate_normals(cap.post.points_m)
-        sims[cid] = _simulation(cap, calibrate, normals[cid])
+        sims[cid] = _simulation(cap, mode, normals[cid])
+    if mode == "profile":
+        fits = fit_profiles(list(by_id.values()), normals=[normals[c] for c in by_id])
+        sims = {cid: (f.gun, f.apply(by_id[cid].trajectory), f) for cid, f in fits.items()}
     parts, infos = [], {}
     for cid, cap in by_id.items():
         gun, traj, calib = sims[cid]
@@ -254,6 +291,8 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
             cols, infos[cid] = _capture_rows(cap, palette, gun, traj, normals[cid], overlap)
             parts.append(cols)
         infos[cid]["calibration"] = calib.to_dict() if calib is not None else None
+        if isinstance(calib, ProfileFit):
+            infos[cid]["pooled_gun"] = gun_to_dict(calib.pooled_gun)
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     if len(merged["thickness_um"]) == 0:
         raise InputError(None, "no painted points to make rows of (every spray misses its "
@@ -265,7 +304,7 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool = F
     df = pd.DataFrame({c: merged[c] for c in COLUMNS})
     for c in ("capture", "paint", "split"):
         df[c] = df[c].astype(str)
-    df.attrs["spcp"] = {"seed": int(seed), "captures": infos}
+    df.attrs["spcp"] = {"seed": int(seed), "calibrate": mode, "captures": infos}
     if bases:
         df.attrs["spcp"]["overlap_only"] = True
     return df, norm

@@ -13,7 +13,13 @@ guns, needs ``--gun``.
 
     {"format": "spcp-gun/1", "gun": {capture.json gun entry} or null (mixed),
      "captures": {capture id: gun entry, ...},
-     "consensus": the median cone of the captures' guns (used with ``--gun consensus``)}
+     "consensus": the median cone of the captures' guns (used with ``--gun consensus``),
+     "pooled": {capture id: pooled gun entry, ...} (profile-calibrated datasets only)}
+
+A profile-calibrated dataset (``spcp.profile``) simulates each capture with its own fitted
+flow, so its captures' guns differ by design; it also records per capture the *pooled* gun
+(the shape its gun's captures share, at capture.json's rate), and then ``gun`` and
+``consensus`` come from the pooled guns.
 """
 from __future__ import annotations
 
@@ -72,6 +78,14 @@ def dataset_guns(dataset_attrs: dict | None) -> dict[str, dict]:
     return {cid: dict(info["gun"]) for cid, info in caps.items() if info.get("gun")}
 
 
+def pooled_guns(dataset_attrs: dict | None) -> dict[str, dict]:
+    """Capture id -> the pooled gun a profile-calibrated dataset recorded (``pooled_gun``:
+    the shape shared by the captures of one gun, at capture.json's rate); empty otherwise."""
+    caps = (dataset_attrs or {}).get("captures") or {}
+    return {cid: dict(info["pooled_gun"]) for cid, info in caps.items()
+            if info.get("pooled_gun")}
+
+
 def common_gun(guns: dict[str, dict]) -> dict | None:
     """The one gun all captures share (the first capture's entry; entries calibrated at
     different heights count as one gun when they are the same cone, see :func:`_canonical`),
@@ -115,14 +129,21 @@ def consensus_gun(guns: dict[str, dict]) -> dict | None:
 
 
 def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> dict:
-    """Write ``gun.json`` into a model folder from the dataset's per-capture guns.
+    """Write ``gun.json`` into a model folder from the dataset's per-capture guns (the pooled
+    guns when every capture has one: a profile-calibrated dataset).
 
     Returns:
         The written document.
     """
     guns = dataset_guns(dataset_attrs)
-    doc = {"format": FORMAT, "gun": common_gun(guns), "captures": guns,
-           "consensus": consensus_gun(guns)}
+    pooled = pooled_guns(dataset_attrs)
+    # The profile calibration fits per-spraying flows by design: the captures' guns differ,
+    # and the model's gun is the pooled one (shape shared per gun, rate at capture.json's).
+    shared = pooled if pooled and len(pooled) == len(guns) else guns
+    doc = {"format": FORMAT, "gun": common_gun(shared), "captures": guns,
+           "consensus": consensus_gun(shared)}
+    if shared is pooled:
+        doc["pooled"] = pooled
     write_text(Path(folder) / GUN_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
     return doc
 

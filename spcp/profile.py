@@ -1,11 +1,12 @@
-"""Spray-profile calibration: the gun that leaves the film the colors show (Sec. 2.3 step b, further).
+"""Spray-profile calibration: the gun that leaves the film the colors show (step b, further).
 
 :func:`spcp.coverage.calibrate_coverage` matches only the footprint (an aim shift and the cone's
 radius). Here the whole film is fitted to the color change between pre and post: per capture
 the aim (an in-plane shift of the path, as :func:`spcp.coverage.shift_trajectory`), and per gun
-the footprint's two radii and orientation (an elliptical cone, when ``spcp.deposition`` has
-one; a round one otherwise) and the profile exponent beta of Eq. 5. The film enters through a
-nuisance color model, per paint and per channel, on linearized sRGB (Eq. 1 with coth)::
+the footprint's two radii and orientation (:class:`spcp.deposition.EllipticBetaGun`; one
+radius, a round :class:`~spcp.deposition.BetaGun`, with ``elliptic=False``) and the profile
+exponent beta of Eq. 5. The film enters through a nuisance color model, per paint and per
+channel, on linearized sRGB (Eq. 1 with coth)::
 
     R_c(t) = KM(R_g,c, R_inf,c, S_c t)
 
@@ -30,23 +31,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Any, Sequence
+from typing import Sequence
 
 import numpy as np
 
-import spcp.deposition as _dep
 from spcp.capture import Capture, estimate_normals
 from spcp.coverage import (STEP_M, _plane_basis, calibrate_coverage, color_change,
                            nearest_pre_index, shift_trajectory)
-from spcp.deposition import BetaGun, GaussianGun, gun_from_dict, gun_to_dict, thickness_um
-from spcp.errors import InputError
+from spcp.deposition import (BetaGun, EllipticBetaGun, GaussianGun, Gun, gun_from_dict,
+                              gun_to_dict, thickness_um)
 from spcp.kubelka_munk import layer_reflectance
 from spcp.metrics import region_iou
 from spcp.progress import pbar
 from spcp.trajectory import Samples, Trajectory, discretize
-
-#: The elliptical beta cone, where spcp.deposition provides it; the fit is round without it.
-ELLIPTIC_GUN: Any = getattr(_dep, "EllipticBetaGun", None)
 
 MAX_CHANGED = 6000            # changed points kept for the fit (random, seeded)
 MAX_RING = 1500               # unchanged points inside the nominal cone widened by half
@@ -87,8 +84,8 @@ class ProfileFit:
     """
 
     capture: str
-    gun: Any
-    pooled_gun: Any
+    gun: Gun
+    pooled_gun: Gun
     flow_factor: float
     shift_m: tuple[float, float, float]
     iou_before: float
@@ -275,7 +272,7 @@ def _shape_bounds(tan_start: float, elliptic: bool) -> tuple[np.ndarray, np.ndar
     return np.array(lo), np.array(hi)
 
 
-def _make_gun(shape: np.ndarray, height_m: float, rate_um_s: float):
+def _make_gun(shape: np.ndarray, height_m: float, rate_um_s: float) -> Gun:
     """The deposition gun of shape parameters at a calibration height and rate."""
     tan, beta = math.exp(shape[0]), float(shape[1])
     if len(shape) == 2:
@@ -284,7 +281,7 @@ def _make_gun(shape: np.ndarray, height_m: float, rate_um_s: float):
     eps = math.hypot(shape[2], shape[3])
     roll = 0.5 * math.degrees(math.atan2(shape[3], shape[2]))
     r = tan * height_m
-    return ELLIPTIC_GUN(rate_um_s=rate_um_s, radius_m=r * math.exp(eps / 2),
+    return EllipticBetaGun(rate_um_s=rate_um_s, radius_m=r * math.exp(eps / 2),
                         radius_minor_m=r * math.exp(-eps / 2), roll_deg=roll,
                         height_m=height_m, beta=beta)
 
@@ -510,7 +507,7 @@ def _starts(prob: _Problem, data: list[_Data], shapes: Sequence[np.ndarray] | No
 
 
 def fit_profile(capture: Capture, *, normals: np.ndarray | None = None,
-                elliptic: bool | None = None, seed: int = 0, max_nfev: int = 200
+                elliptic: bool = True, seed: int = 0, max_nfev: int = 200
                 ) -> ProfileFit:
     """Fit one capture's aim, footprint shape and exponent to its color change.
 
@@ -519,14 +516,13 @@ def fit_profile(capture: Capture, *, normals: np.ndarray | None = None,
     Args:
         capture: a loaded capture.
         normals: (N', 3) post-cloud normals if already estimated.
-        elliptic: fit an elliptical cone (default: when ``spcp.deposition`` has one).
+        elliptic: fit an elliptical cone (default) or a round one.
         seed: seed of the point subsample.
         max_nfev: most residual evaluations per start of ``least_squares``.
     Returns:
         The :class:`ProfileFit`.
     Raises:
-        InputError: nothing changed color beyond sensor noise (from the coverage step), or
-            an elliptical fit asked for without the elliptical gun.
+        InputError: nothing changed color beyond sensor noise (from the coverage step).
     """
     return fit_profiles([capture], normals=None if normals is None else [normals],
                         elliptic=elliptic, seed=seed, max_nfev=max_nfev, pooled=False
@@ -551,7 +547,7 @@ def gun_groups(captures: Sequence[Capture]) -> list[list[int]]:
 
 
 def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] | None = None,
-                 elliptic: bool | None = None, seed: int = 0, max_nfev: int = 200,
+                 elliptic: bool = True, seed: int = 0, max_nfev: int = 200,
                  pooled: bool = True) -> dict[str, ProfileFit]:
     """Fit the film of several captures, pooled per gun.
 
@@ -564,21 +560,15 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
     Args:
         captures: loaded captures (unique ids).
         normals: per capture, (N', 3) post-cloud normals if already estimated.
-        elliptic: fit an elliptical cone (default: when ``spcp.deposition`` has one).
+        elliptic: fit an elliptical cone (default) or a round one.
         seed: seed of the point subsample.
         max_nfev: most residual evaluations per start of ``least_squares``.
         pooled: refit per gun (False: every capture alone, flow at capture.json's rate).
     Returns:
         Capture id -> :class:`ProfileFit`, in the order given.
     Raises:
-        InputError: a capture with no changed point, or an elliptical fit asked for without
-            the elliptical gun.
+        InputError: a capture with no changed point (from the coverage step).
     """
-    if elliptic is None:
-        elliptic = ELLIPTIC_GUN is not None
-    if elliptic and ELLIPTIC_GUN is None:
-        raise InputError("calibrate", "an elliptical profile fit needs spcp.deposition's "
-                                      "EllipticBetaGun")
     data = [_prepare(c, None if normals is None else normals[i], seed)
             for i, c in enumerate(pbar(captures, desc="profile: prepare", leave=False))]
     before = {d.capture.meta.id: _before(d) for d in data}

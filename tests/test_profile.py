@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from spcp.capture import load_capture
-from spcp.profile import ELLIPTIC_GUN, ProfileFit, fit_profile, fit_profiles, paint_color
+from spcp.deposition import EllipticBetaGun
+from spcp.profile import ProfileFit, fit_profile, fit_profiles, paint_color
 
 
 def _in_plane(v: np.ndarray, axis=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -166,7 +167,6 @@ def _check_elliptic(fits, caps, flow_rel: float) -> None:
         assert fits[cid].flow_factor == pytest.approx(rel, rel=flow_rel)
 
 
-@pytest.mark.skipif(ELLIPTIC_GUN is None, reason="needs spcp.deposition.EllipticBetaGun")
 def test_elliptical_gun_is_recovered(tmp_path_factory):
     """Booth dwells painted by an elliptical beta cone (spcp.deposition's, on the true
     surface): the fit finds its radii, roll, exponent, the aims and the relative flows."""
@@ -175,7 +175,7 @@ def test_elliptical_gun_is_recovered(tmp_path_factory):
 
     def film(st, traj, flow, offset, surface, normals):
         h = st.height_cm / 100.0
-        gun = ELLIPTIC_GUN(45.0 * flow, TRUE_TAN[0] * h, TRUE_TAN[1] * h, TRUE_ROLL, h,
+        gun = EllipticBetaGun(45.0 * flow, TRUE_TAN[0] * h, TRUE_TAN[1] * h, TRUE_ROLL, h,
                            TRUE_BETA)
         s = discretize(traj)
         return thickness_um(gun, surface, normals,
@@ -189,7 +189,7 @@ def test_elliptical_gun_is_recovered(tmp_path_factory):
 def _booth_has_beta_profile() -> bool:
     from spcp.booth.deposition import SprayPattern
 
-    return ELLIPTIC_GUN is not None and "profile_beta" in {
+    return "profile_beta" in {
         f.name for f in dataclasses.fields(SprayPattern)}
 
 
@@ -214,3 +214,53 @@ def booth_spots(tmp_path_factory):
                     reason="needs EllipticBetaGun and the booth's profile_beta (profile-cal)")
 def test_booth_elliptical_beta_gun_is_recovered(booth_spots):
     _check_elliptic(fit_profiles(booth_spots), booth_spots, flow_rel=0.06)
+
+
+# --------------------------------------------------------------------------- dataset, ingest
+def test_profile_dataset_records_fitted_and_pooled_guns(round_spots, tmp_path, capsys):
+    from spcp import cli
+    from spcp.dataset import build_dataset, dataset_simulation, read_dataset, write_dataset
+    from spcp.deposition import gun_to_dict
+    from spcp.model_gun import resolve_gun, write_model_gun
+    from spcp.palette import load_palette
+
+    df, norm = build_dataset(round_spots, calibrate="profile")
+    attrs = df.attrs["spcp"]
+    assert attrs["calibrate"] == "profile"
+    for cap in round_spots:
+        info = attrs["captures"][cap.meta.id]
+        fit = ProfileFit.from_dict(info["calibration"])
+        assert info["gun"] == gun_to_dict(fit.gun) and info["pooled_gun"] == gun_to_dict(
+            fit.pooled_gun)
+        assert fit.pooled_with == tuple(SPOTS)
+        gun, traj = dataset_simulation(cap, attrs)   # the dataset's simulation, given back
+        assert gun == fit.gun
+        np.testing.assert_allclose(traj.position_m, fit.apply(cap.trajectory).position_m)
+    write_dataset(tmp_path / "d.parquet", df, norm, load_palette())
+    back, _, _ = read_dataset(tmp_path / "d.parquet")
+    # the model's gun is the pooled one: per-spraying flows differ by design
+    doc = write_model_gun(tmp_path, back.attrs["spcp"])
+    assert doc["gun"] == attrs["captures"][round_spots[0].meta.id]["pooled_gun"]
+    assert len({json_key(g) for g in doc["captures"].values()}) == len(round_spots)
+    assert gun_to_dict(resolve_gun(tmp_path)) == doc["gun"]
+
+    # spcp ingest: the mode is a value; the bare flag still means coverage
+    folders = [str(c.path) for c in round_spots]
+    assert cli.main(["ingest", *folders, "--out", str(tmp_path / "p.parquet"),
+                     "--calibrate", "profile"]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("profile ")]
+    assert len(lines) == 3 and all("IoU" in ln and "color residual" in ln for ln in lines)
+    assert cli.main(["ingest", "--calibrate", *folders, "--out",
+                     str(tmp_path / "c.parquet")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("calibrated ") == 3 and "wrote" in out
+    assert cli.main(["ingest", *folders, "--out", str(tmp_path / "x.parquet"),
+                     "--calibrate", "elliptic"]) == 2
+    err = capsys.readouterr().err
+    assert "--calibrate" in err and "elliptic" in err and len(err.strip().splitlines()) == 1
+
+
+def json_key(g: dict) -> str:
+    import json
+
+    return json.dumps(g, sort_keys=True)

@@ -2,9 +2,12 @@
 
 Loads the captures, simulates thickness on each post cloud, keeps the painted points, pairs
 them with the nearest pre points, normalizes thickness over all captures, splits
-0.9 / 0.05 / 0.05 with ``--seed`` and writes one Parquet file. ``--calibrate`` first fits each
-capture's aim shift and spray radius to the region whose color changed (step b,
-``spcp.coverage``) and prints the fit: spread before and after, shift in mm, IoU before and after.
+0.9 / 0.05 / 0.05 with ``--seed`` and writes one Parquet file. ``--calibrate`` (or
+``--calibrate coverage``) first fits each capture's aim shift and spray radius to the region
+whose color changed (step b, ``spcp.coverage``) and prints the fit: spread before and after,
+shift in mm, IoU before and after. ``--calibrate profile`` fits the spray profile to the color
+change (``spcp.profile``: aim, relative flow, the footprint's radii and roll, beta; pooled per
+gun) and prints per capture what was fitted, the IoU and the color residual before and after.
 """
 from __future__ import annotations
 
@@ -16,15 +19,20 @@ from spcp.commands.simulate import check_output
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("captures", nargs="+", metavar="CAPTURE_DIR",
+    # nargs="*": a bare --calibrate written before the folders takes the first one as its
+    # value; run() gives it back (see _calibrate_mode)
+    parser.add_argument("captures", nargs="*", metavar="CAPTURE_DIR",
                         help="spcp-capture/1 folders")
     parser.add_argument("--out", required=True, metavar="PARQUET",
                         help="output dataset file (.parquet)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the train/val/test split (default 0)")
-    parser.add_argument("--calibrate", action="store_true",
-                        help="fit each capture's aim shift and spray radius to its changed "
-                             "region first")
+    parser.add_argument("--calibrate", nargs="?", const="coverage", default="none",
+                        metavar="MODE",
+                        help="calibrate the simulation first: 'coverage' (the bare flag: each "
+                             "capture's aim shift and spray radius fitted to its changed "
+                             "region), 'profile' (aim, flow, footprint radii, roll and beta "
+                             "fitted to the color change, pooled per gun) or 'none' (default)")
     parser.add_argument("--overlap-only", action="store_true",
                         help="layered captures as the paper's group B: keep a capture's points "
                              "only where its layers below (capture.json 'layers_below') were "
@@ -33,16 +41,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="palette JSON with extra paint names (default: built-in paints)")
 
 
+def _calibrate_mode(args: argparse.Namespace) -> tuple[str, list[str]]:
+    """The calibration mode and the capture folders: a bare ``--calibrate`` before the
+    folders took the first folder as its value, which is a folder and not a mode."""
+    from spcp.dataset import CALIBRATE_MODES
+    from spcp.errors import InputError
+
+    mode, folders = args.calibrate, list(args.captures)
+    if mode not in CALIBRATE_MODES:
+        if not Path(mode).exists():
+            raise InputError("--calibrate", f"must be one of {', '.join(CALIBRATE_MODES)}, "
+                                            f"got {mode!r}")
+        mode, folders = "coverage", [mode, *folders]
+    if not folders:
+        raise InputError("ingest", "no CAPTURE_DIR given")
+    return mode, folders
+
+
 def run(args: argparse.Namespace) -> int:
     from spcp.capture import load_capture
     from spcp.dataset import SPLITS, build_dataset, write_dataset
     from spcp.palette import load_palette
 
+    mode, folders = _calibrate_mode(args)
     out = Path(args.out)
-    check_output(out, [Path(c) for c in args.captures])
+    check_output(out, [Path(c) for c in folders])
     palette = load_palette(args.palette)
-    captures = [load_capture(c, palette) for c in args.captures]
-    df, norm = build_dataset(captures, seed=args.seed, calibrate=args.calibrate,
+    captures = [load_capture(c, palette) for c in folders]
+    df, norm = build_dataset(captures, seed=args.seed, calibrate=mode,
                              palette=palette, overlap_only=args.overlap_only)
     write_dataset(out, df, norm, palette)
     counts = df["split"].value_counts()
@@ -50,14 +76,31 @@ def run(args: argparse.Namespace) -> int:
     print("rows per split: " + ", ".join(f"{s} {int(counts.get(s, 0))}" for s in SPLITS))
     print(f"thickness normalization (Eq. 11): min {norm.thickness_min_um:.4g} um, "
           f"max {norm.thickness_max_um:.4g} um")
-    if args.calibrate:
-        for cid, info in df.attrs["spcp"]["captures"].items():
-            c = info["calibration"]
-            if c is None:
-                continue
+    for cid, info in df.attrs["spcp"]["captures"].items():
+        c = info["calibration"]
+        if c is None:
+            continue
+        if c.get("mode") == "profile":
+            print(_profile_line(cid, c))
+        else:
             shift_mm = [1e3 * float(x) for x in c["shift_m"]]
             print(f"calibrated {cid}: {c['parameter']} {c['value_before']:.4g} -> "
                   f"{c['value_after']:.4g} m, shift ({shift_mm[0]:+.2f}, {shift_mm[1]:+.2f}, "
                   f"{shift_mm[2]:+.2f}) mm (|{math.hypot(*shift_mm):.2f}| mm), "
                   f"IoU {c['iou_before']:.3f} -> {c['iou_after']:.3f}")
     return 0
+
+
+def _profile_line(cid: str, c: dict) -> str:
+    """One line per profile-calibrated capture: what was fitted and how well."""
+    g = c["gun"]
+    h = float(g["height_m"])
+    shape = (f"tan {g['radius_m'] / h:.3f}/{g['radius_minor_m'] / h:.3f} roll "
+             f"{g['roll_deg']:+.0f} deg" if "radius_minor_m" in g
+             else f"tan {g['radius_m'] / h:.3f}")
+    shift_mm = [1e3 * float(x) for x in c["shift_m"]]
+    return (f"profile {cid}: {shape}, beta {g.get('beta', float('nan')):.2f}, flow "
+            f"x{c['flow_factor']:.3f}, shift |{math.hypot(*shift_mm):.2f}| mm, "
+            f"IoU {c['iou_before']:.3f} -> {c['iou_after']:.3f}, color residual "
+            f"{c['residual_before']:.4f} -> {c['residual_after']:.4f}"
+            f"{'' if c.get('pooled_with') else ' (alone)'}")
