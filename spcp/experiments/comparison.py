@@ -118,6 +118,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
     from spcp.capture import load_capture
     from spcp.coverage import calibration_summary
     from spcp.dataset import build_dataset, read_dataset, write_dataset
+    from spcp.experiments.data import GROUP_CALIBRATION
     from spcp.palette import load_palette
 
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
@@ -131,7 +132,8 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
         # fitted to its color-changed region (aim shift and R) before the rows are taken.
         # Group B keeps only the crossed sprays' points over the gradient (Fig. 7 g).
         df, norm = build_dataset([load_capture(d, palette) for d in capture_dirs], seed=seed,
-                                 calibrate=True, palette=palette, overlap_only=True)
+                                 calibrate=GROUP_CALIBRATION, palette=palette,
+                                 overlap_only=True)
         dataset_path = out / "dataset.parquet"
         write_dataset(dataset_path, df, norm, palette)
     df, norm, palette = read_dataset(dataset_path)

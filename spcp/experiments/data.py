@@ -9,6 +9,11 @@ import numpy as np
 
 from spcp.stages import Context
 
+#: How the group datasets (and the model comparison's) calibrate the simulation before their
+#: rows are taken (``spcp.dataset.build_dataset(calibrate=...)``): "coverage" (Sec. 2.3 step b,
+#: aim shift and R) or "profile" (``spcp.profile``: aim, flow, elliptical footprint, beta).
+GROUP_CALIBRATION = "coverage"
+
 GROUPS = ("A", "B", "lure")
 
 #: training rows a `model*` stage's SPCP-ANN sees in all (epochs x rows), at most
@@ -58,8 +63,9 @@ def datasets_stage(ctx: Context) -> dict:
         calibrate = name != "all"
         # Group B as the paper built it (Fig. 7 g): the crossed sprays' points over the
         # gradient only. The optimization's model keeps every painted point of every capture.
-        df, norm = build_dataset(group_caps, seed=ctx.seed, calibrate=calibrate, palette=palette,
-                                 overlap_only=calibrate)
+        df, norm = build_dataset(group_caps, seed=ctx.seed,
+                                 calibrate=GROUP_CALIBRATION if calibrate else "none",
+                                 palette=palette, overlap_only=calibrate)
         write_dataset(root / f"{name}.parquet", df, norm, palette)
         info[name] = {"rows": int(len(df)), "captures": len(group_caps),
                       "thickness_max_um": norm.thickness_max_um}
