@@ -141,6 +141,7 @@ def test_single_capture_fit_keeps_the_recorded_rate_and_round_trips(round_spots)
     assert f.gun.radius_m / cap.meta.gun.height_m == pytest.approx(ROUND_TAN, rel=0.05)
     assert f.pooled_with == ()
     assert ProfileFit.from_dict(f.to_dict()) == f
+    assert fit_profile(cap, elliptic=False) == f          # same capture, same fit
     moved = f.apply(cap.trajectory)
     np.testing.assert_allclose(moved.position_m - cap.trajectory.position_m,
                                np.tile(f.shift_m, (len(moved.position_m), 1)))
@@ -264,3 +265,18 @@ def json_key(g: dict) -> str:
     import json
 
     return json.dumps(g, sort_keys=True)
+
+
+def test_gun_groups_pool_one_gun_across_calibration_heights():
+    from types import SimpleNamespace
+
+    from spcp.booth.protocols import nominal_gun
+    from spcp.deposition import BetaGun
+    from spcp.profile import gun_groups
+
+    def cap(gun):
+        return SimpleNamespace(meta=SimpleNamespace(gun=gun))
+
+    caps = [cap(nominal_gun(0.12)), cap(nominal_gun(0.16)), cap(BetaGun(45.0, 0.05, 0.16)),
+            cap(nominal_gun(0.16))]
+    assert gun_groups(caps) == [[0, 1, 3], [2]]   # Eq. 5 carries one cone to any height
