@@ -23,8 +23,8 @@ Hence
   at capture.json's rate, so only relative flows are fitted.
 
 The fits are scipy's ``least_squares`` (trust-region reflective, bounds, x_scale), starting
-from the coverage calibration's aim and radius, with a few starts of the footprint's
-orientation (its ellipticity is small). Points are subsampled: the changed region (up to
+from the coverage calibration's aim and radius, with a slightly elliptical footprint at one or
+more starts of its orientation (:data:`ROLL_STARTS_DEG`). Points are subsampled: the changed region (up to
 :data:`MAX_CHANGED`), a ring around it and some far points.
 """
 from __future__ import annotations
@@ -53,7 +53,10 @@ RADIUS_BOUNDS = (0.5, 2.0)    # mean radius within this factor of the coverage r
 MAX_ELLIPTICITY = 0.7         # |ln(major / minor)| at most this (2:1)
 BETA_BOUNDS = (1.05, 12.0)
 FLOW_BOUNDS = (0.5, 2.0)      # relative flow of one capture in a pooled fit
-ROLL_STARTS_DEG = (0.0, 60.0, 120.0)
+#: starts of the footprint's orientation. One suffices with the doubled-angle parametrization
+#: (measured: 0, 60 and 120 deg gave the same fit, to 0.8 deg of roll, on 7 booth captures of
+#: groups A and B, at 3x the time); pass more to fit_profiles for a harder case.
+ROLL_STARTS_DEG: tuple[float, ...] = (0.0,)
 START_ELLIPTICITY = 0.08
 _ANCHOR_WEIGHT = 100.0        # residual weight pinning the geometric-mean flow (pooled)
 
@@ -489,14 +492,15 @@ def _before(d: _Data) -> tuple[float, float]:
     return d.footprint_iou(gun0, np.zeros(3)), _rms(fun(c), 3 * len(d.idx))
 
 
-def _starts(prob: _Problem, data: list[_Data], shapes: Sequence[np.ndarray] | None
+def _starts(prob: _Problem, data: list[_Data], shapes: Sequence[np.ndarray] | None,
+            roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG
             ) -> tuple[list[np.ndarray], float]:
     tans = [d.start_radius_m / d.height_m for d in data]
     tan_start = float(np.median(tans))
     beta = float(np.median([_start_beta(d.gun0) for d in data]))
     elliptic = prob.n_shape == 4
     if shapes is None:
-        rolls = ROLL_STARTS_DEG if elliptic else (0.0,)
+        rolls = tuple(roll_starts_deg) if elliptic else (0.0,)
         shapes = [_shape_x0(tan_start, 1.0, beta, r, elliptic) for r in rolls]
     starts = []
     for s in shapes:
@@ -507,8 +511,8 @@ def _starts(prob: _Problem, data: list[_Data], shapes: Sequence[np.ndarray] | No
 
 
 def fit_profile(capture: Capture, *, normals: np.ndarray | None = None,
-                elliptic: bool = True, seed: int = 0, max_nfev: int = 200
-                ) -> ProfileFit:
+                elliptic: bool = True, seed: int = 0, max_nfev: int = 200,
+                roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG) -> ProfileFit:
     """Fit one capture's aim, footprint shape and exponent to its color change.
 
     The flow is capture.json's rate (S absorbs any error in it; see the module text).
@@ -519,14 +523,15 @@ def fit_profile(capture: Capture, *, normals: np.ndarray | None = None,
         elliptic: fit an elliptical cone (default) or a round one.
         seed: seed of the point subsample.
         max_nfev: most residual evaluations per start of ``least_squares``.
+        roll_starts_deg: starts of the footprint's orientation (the best fit is kept).
     Returns:
         The :class:`ProfileFit`.
     Raises:
         InputError: nothing changed color beyond sensor noise (from the coverage step).
     """
     return fit_profiles([capture], normals=None if normals is None else [normals],
-                        elliptic=elliptic, seed=seed, max_nfev=max_nfev, pooled=False
-                        )[capture.meta.id]
+                        elliptic=elliptic, seed=seed, max_nfev=max_nfev, pooled=False,
+                        roll_starts_deg=roll_starts_deg)[capture.meta.id]
 
 
 def gun_groups(captures: Sequence[Capture]) -> list[list[int]]:
@@ -548,7 +553,8 @@ def gun_groups(captures: Sequence[Capture]) -> list[list[int]]:
 
 def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] | None = None,
                  elliptic: bool = True, seed: int = 0, max_nfev: int = 200,
-                 pooled: bool = True) -> dict[str, ProfileFit]:
+                 pooled: bool = True, roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG
+                 ) -> dict[str, ProfileFit]:
     """Fit the film of several captures, pooled per gun.
 
     Each capture is first fitted alone (:func:`fit_profile`'s problem); with ``pooled``,
@@ -564,6 +570,7 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
         seed: seed of the point subsample.
         max_nfev: most residual evaluations per start of ``least_squares``.
         pooled: refit per gun (False: every capture alone, flow at capture.json's rate).
+        roll_starts_deg: starts of the footprint's orientation in the per-capture fits.
     Returns:
         Capture id -> :class:`ProfileFit`, in the order given.
     Raises:
@@ -576,7 +583,7 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
     shapes: dict[str, np.ndarray] = {}
     for d in pbar(data, desc="profile: per capture", leave=False):
         prob = _Problem([d], elliptic, fit_flow=False)
-        starts, tan_start = _starts(prob, [d], None)
+        starts, tan_start = _starts(prob, [d], None, roll_starts_deg)
         x = _solve(prob, starts, tan_start, max_nfev)
         shapes[d.capture.meta.id] = x[:prob.n_shape]
         single.update(_group_records(prob, x, before))

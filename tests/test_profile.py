@@ -151,7 +151,7 @@ def test_single_capture_fit_keeps_the_recorded_rate_and_round_trips(round_spots)
 TRUE_BETA, TRUE_TAN, TRUE_ROLL = 2.6, (0.30, 0.22), 25.0
 
 
-def _check_elliptic(fits, caps, flow_rel: float) -> None:
+def _check_elliptic(fits, caps, flow_rel: float, roll_deg: float = TRUE_ROLL) -> None:
     for cap in caps:
         f = fits[cap.meta.id]
         _, offset = SPOTS[cap.meta.id]
@@ -160,7 +160,7 @@ def _check_elliptic(fits, caps, flow_rel: float) -> None:
         assert np.linalg.norm(err) < 0.5e-3
         assert f.gun.radius_m / h == pytest.approx(TRUE_TAN[0], rel=0.05)
         assert f.gun.radius_minor_m / h == pytest.approx(TRUE_TAN[1], rel=0.05)
-        assert abs((f.gun.roll_deg - TRUE_ROLL + 90.0) % 180.0 - 90.0) < 10.0
+        assert abs((f.gun.roll_deg - roll_deg + 90.0) % 180.0 - 90.0) < 10.0
         # beta comes out ~11 % low (the nuisance color model vs the booth's spectral render)
         assert f.gun.beta == pytest.approx(TRUE_BETA, rel=0.2)
         assert f.iou_after > f.iou_before
@@ -168,7 +168,8 @@ def _check_elliptic(fits, caps, flow_rel: float) -> None:
         assert fits[cid].flow_factor == pytest.approx(rel, rel=flow_rel)
 
 
-def test_elliptical_gun_is_recovered(tmp_path_factory):
+@pytest.mark.parametrize("roll_deg", [TRUE_ROLL, 100.0])   # 100: far from the one roll start
+def test_elliptical_gun_is_recovered(tmp_path_factory, roll_deg):
     """Booth dwells painted by an elliptical beta cone (spcp.deposition's, on the true
     surface): the fit finds its radii, roll, exponent, the aims and the relative flows."""
     from spcp.deposition import thickness_um
@@ -176,14 +177,14 @@ def test_elliptical_gun_is_recovered(tmp_path_factory):
 
     def film(st, traj, flow, offset, surface, normals):
         h = st.height_cm / 100.0
-        gun = EllipticBetaGun(45.0 * flow, TRUE_TAN[0] * h, TRUE_TAN[1] * h, TRUE_ROLL, h,
+        gun = EllipticBetaGun(45.0 * flow, TRUE_TAN[0] * h, TRUE_TAN[1] * h, roll_deg, h,
                            TRUE_BETA)
         s = discretize(traj)
         return thickness_um(gun, surface, normals,
                             dataclasses.replace(s, position_m=s.position_m + offset))
 
     caps = _booth_spots(tmp_path_factory.mktemp("booth-ellipse-dep"), film)
-    _check_elliptic(fit_profiles(caps), caps, flow_rel=0.06)
+    _check_elliptic(fit_profiles(caps), caps, flow_rel=0.06, roll_deg=roll_deg)
 
 
 # --------------------------------------------------------------------------- booth, elliptical
