@@ -217,7 +217,7 @@ class _Data:
         return float(self.gun0.height_m)
 
     def film(self, gun, shift: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
-        """Simulated film (um) on the fit points (or ``idx``, or all with ``idx=...``)."""
+        """Simulated film (um) on the fit points, or on the post points ``idx``."""
         pts = self.capture.post.points_m
         moved = replace(self.samples, position_m=self.samples.position_m + shift)
         sel = self.idx if idx is None else idx
