@@ -244,7 +244,7 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     Returns:
         The frame (columns :data:`COLUMNS`, a row per painted post point, captures in the
         order given, points in file order) and the thickness normalization over all of them.
-        ``df.attrs["spcp"]`` holds the seed, the calibration mode (``calibrate``) and
+        ``df.attrs["spcp"]`` holds the seed, ``calibrate: "profile"`` in that mode, and
         per-capture details (gun used, calibration with shift and IoU before and after, and
         in the profile mode the pooled gun), which :func:`write_dataset` stores.
     Raises:
@@ -304,7 +304,9 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     df = pd.DataFrame({c: merged[c] for c in COLUMNS})
     for c in ("capture", "paint", "split"):
         df[c] = df[c].astype(str)
-    df.attrs["spcp"] = {"seed": int(seed), "calibrate": mode, "captures": infos}
+    df.attrs["spcp"] = {"seed": int(seed), "captures": infos}
+    if mode == "profile":   # (the other modes' datasets stay byte for byte what they were)
+        df.attrs["spcp"]["calibrate"] = mode
     if bases:
         df.attrs["spcp"]["overlap_only"] = True
     return df, norm
