@@ -13,16 +13,17 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import os
 import zipfile
 import zlib
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 
 from spcp.booth import protocols, spectra
-from spcp.booth.deposition import Spraying, realize, true_thickness_um
+from spcp.booth.deposition import SprayPattern, Spraying, realize, true_thickness_um
 from spcp.booth.paints import booth_paint
 from spcp.booth.render import render_srgb
 from spcp.booth.sensor import D435I, Camera, raycasting_scene, grid_step_px, scan, sense
@@ -46,9 +47,12 @@ def _rng(seed: int, what: str, step_id: str) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(key))
 
 
-def spraying(step: protocols.Step, work: Workpiece, seed: int) -> Spraying:
-    """The realized (true) spraying of a protocol step."""
-    return realize(step.paint, protocols.trajectory(step, work), _rng(seed, "spray", step.id))
+def spraying(step: protocols.Step, work: Workpiece, seed: int,
+             pattern: SprayPattern | None = None) -> Spraying:
+    """The realized (true) spraying of a protocol step (with ``pattern``, default the booth's
+    own gun :class:`~spcp.booth.deposition.SprayPattern`)."""
+    return realize(step.paint, protocols.trajectory(step, work), _rng(seed, "spray", step.id),
+                   pattern)
 
 
 def layer_thickness_um(sprayings: list[Spraying], points_m: np.ndarray, normals: np.ndarray
@@ -99,18 +103,24 @@ class Shot:
 
 
 def simulate_step(step: protocols.Step, work: Workpiece, step_px: float, *, seed: int = 0,
-                  camera: Camera = D435I, scene=None) -> Shot:
+                  camera: Camera = D435I, scene=None,
+                  pattern: SprayPattern | None = None) -> Shot:
     """Spray one protocol step and capture the part before and after.
+
+    ``pattern`` is the true gun of this step's spraying and of those below it (None: the
+    booth's default :class:`~spcp.booth.deposition.SprayPattern`).
 
     ``truth`` holds, per post point in file order: ``thickness_um`` (N',) this spraying's
     true film, ``painted_rgb`` (N', 3) and ``base_rgb`` (N', 3) noiseless colors after and
     before it, ``surface_m`` (N', 3) the true surface point, ``normals`` (N', 3); per pre
     point ``pre_rgb`` (N, 3) and ``pre_surface_m`` (N, 3); and this spraying's realized errors
-    ``flow_factor`` (), ``offset_m`` (3,), ``tilt`` (3, 3).
+    ``flow_factor`` (), ``offset_m`` (3,), ``tilt`` (3, 3); with a non-default ``pattern``
+    also ``spray_pattern``, its fields as a JSON string (absent by default, so that the
+    default captures keep their bytes).
     """
     by_id = {s.id: s for s in protocols.steps(step.group)}
-    below = [spraying(by_id[i], work, seed) for i in step.below]
-    this = spraying(step, work, seed)
+    below = [spraying(by_id[i], work, seed, pattern) for i in step.below]
+    this = spraying(step, work, seed, pattern)
     pre = scan(camera, work, step_px, _rng(seed, "pre", step.id), scene)
     post = scan(camera, work, step_px, _rng(seed, "post", step.id), scene)
     pre_rgb = surface_colors(step.coat, below,
@@ -125,6 +135,8 @@ def simulate_step(step: protocols.Step, work: Workpiece, step_px: float, *, seed
              "surface_m": post.surface_m, "normals": post.normals, "pre_rgb": pre_rgb,
              "pre_surface_m": pre.surface_m, "flow_factor": np.float64(this.flow_factor),
              "offset_m": this.offset_m, "tilt": this.tilt}
+    if pattern is not None:   # the answer sheet says which gun made it (scoring only)
+        truth["spray_pattern"] = np.array(json.dumps(asdict(pattern), sort_keys=True))
     return Shot(step, this, pre_pts, pre8, post_pts, post8, truth)
 
 
@@ -239,7 +251,8 @@ def _write_index(out_dir: Path, rows: list[dict]) -> None:
 
 
 def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
-                points: int | None = None, only: list[str] | None = None) -> list[Path]:
+                points: int | None = None, only: list[str] | None = None,
+                pattern: SprayPattern | None = None) -> list[Path]:
     """Run a protocol in the booth and write one capture folder per spraying step.
 
     Args:
@@ -250,6 +263,10 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
         points: points per capture (about; default :data:`DEFAULT_POINTS`).
         only: capture ids (``1-7``, ``2-3b``) or experiment ids (``2-3``: both its steps)
             to write instead of the whole protocol.
+        pattern: the booth's true gun for every spraying (None: the default
+            :class:`~spcp.booth.deposition.SprayPattern`, the gun of every capture the project
+            ships); another one makes captures whose true profile the simulation does not
+            share (benchmarks/bench_heldout.py). It is recorded only in ``truth.npz``.
     Returns:
         The capture folders written, in protocol order.
     Raises:
@@ -281,7 +298,7 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
     scene = raycasting_scene(work)
     written = []
     for st in pbar(todo, total=len(todo), desc=f"booth {group}"):
-        shot = simulate_step(st, work, step_px, seed=seed, scene=scene)
+        shot = simulate_step(st, work, step_px, seed=seed, scene=scene, pattern=pattern)
         written.append(write_shot(shot, out / st.id, seed=seed))
         # After each capture, so that the index lists exactly the captures that exist.
         _write_index(out, [{"id": st.id, "base": st.base, "paint": st.paint,
