@@ -2,7 +2,7 @@
 same wall time, each choice painted in the booth and scored (issue 14).
 
     python benchmarks/bench_closed_loop.py --root /tmp/closed-loop [--case one] [--pop 100]
-        [--gens 50] [--rounds 1] [--points 1500] [--model spcp-ann]
+        [--gens 50] [--rounds 1] [--points 1500] [--model spcp-ann] [--calibrate profile]
 
 The budget of ``full`` (seeding + NSGA-II + refinement) sets the others': ``nsga`` and
 ``seeded`` get as many more generations as its refinement's evaluations are worth (equal
@@ -29,12 +29,13 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=1500)
     ap.add_argument("--model", default="spcp-ann")
     ap.add_argument("--strategies", default="full,seeded,nsga")
+    ap.add_argument("--calibrate", default="profile", help="profile, coverage or none")
     a = ap.parse_args()
     from spcp.experiments.closed_loop import build_model, format_summary, run_case
 
     root = Path(a.root)
     t = time.perf_counter()
-    model = build_model(root, points=a.points, kind=a.model, calibrate=False)
+    model = build_model(root, points=a.points, kind=a.model, calibrate=a.calibrate)
     print(f"model {model} ({time.perf_counter() - t:.0f} s)", flush=True)
     budget = None
     rows = []

@@ -150,7 +150,7 @@ def test_good_runs_print_where_the_output_went(small_capture, tmp_path, capsys):
     rc = cli.main(["simulate", str(folder), "--out", str(tmp_path / "pre.npy"), "--cloud", "pre"])
     assert rc == 0 and np.load(tmp_path / "pre.npy").shape == (3600,)
     capsys.readouterr()
-    rc = cli.main(["ingest", str(folder), "--out", str(tmp_path / "d.parquet"), "--calibrate",
+    rc = cli.main(["ingest", str(folder), "--out", str(tmp_path / "d.parquet"), "--calibrate", "coverage",
                    "--seed", "2"])
     out = capsys.readouterr().out
     assert rc == 0 and str(tmp_path / "d.parquet") in out

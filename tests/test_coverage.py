@@ -189,7 +189,7 @@ def test_ingest_prints_the_fitted_shift_in_mm(aimed, tmp_path, capsys):
 
     cap = aimed("aim-cli", (0.0035, -0.0025), 0.045)
     out = tmp_path / "d.parquet"
-    assert cli.main(["ingest", str(cap.path), "--out", str(out), "--calibrate"]) == 0
+    assert cli.main(["ingest", str(cap.path), "--out", str(out), "--calibrate", "coverage"]) == 0
     line = [s for s in capsys.readouterr().out.splitlines() if s.startswith("calibrated")]
     cal = read_dataset(out)[0].attrs["spcp"]["captures"]["aim-cli"]["calibration"]
     sx, sy, sz = (1e3 * v for v in cal["shift_m"])

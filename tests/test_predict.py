@@ -112,7 +112,7 @@ def test_uncalibrated_model_and_old_gun_json_apply_no_shift(calibrated, small_ca
     assert capture_aim_shift(tmp_path, cap) is None
     plain = small_capture(id="plain", n_points=900)
     data, m2 = tmp_path / "d.parquet", tmp_path / "m2"
-    assert main(["ingest", str(plain), "--out", str(data)]) == 0
+    assert main(["ingest", str(plain), "--out", str(data), "--calibrate", "none"]) == 0
     assert main(["train", str(data), "--model", "lr", "--out", str(m2)]) == 0
     assert json.loads((m2 / "gun.json").read_text())["shift_m"] == {}
     assert capture_aim_shift(m2, load_capture(plain)) is None

@@ -2,12 +2,14 @@
 
 Loads the captures, simulates thickness on each post cloud, keeps the painted points, pairs
 them with the nearest pre points, normalizes thickness over all captures, splits
-0.9 / 0.05 / 0.05 with ``--seed`` and writes one Parquet file. ``--calibrate`` (or
-``--calibrate coverage``) first fits each capture's aim shift and spray radius to the region
-whose color changed (step b, ``spcp.coverage``) and prints the fit: spread before and after,
-shift in mm, IoU before and after. ``--calibrate profile`` fits the spray profile to the color
-change (``spcp.profile``: aim, relative flow, the footprint's radii and roll, beta; pooled per
-gun) and prints per capture what was fitted, the IoU and the color residual before and after.
+0.9 / 0.05 / 0.05 with ``--seed`` and writes one Parquet file. By default (``--calibrate``,
+``--calibrate profile``) it first fits the spray profile to the color change (``spcp.profile``:
+aim, relative flow, the footprint's radii and roll, beta; pooled per gun) and prints per
+capture what was fitted, the IoU and the color residual before and after: on booth group A it
+brings SPCP-ANN from about 6x the sensor's noise floor to about 1.2x (README).
+``--calibrate coverage`` fits only each capture's aim shift and spray radius to the region whose
+color changed (step b as the paper does it, ``spcp.coverage``); ``--calibrate none`` simulates
+with capture.json's gun and trajectory as recorded.
 """
 from __future__ import annotations
 
@@ -27,12 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output dataset file (.parquet)")
     parser.add_argument("--seed", type=int, default=0,
                         help="seed of the train/val/test split (default 0)")
-    parser.add_argument("--calibrate", nargs="?", const="coverage", default="none",
+    parser.add_argument("--calibrate", nargs="?", const="profile", default="profile",
                         metavar="MODE",
-                        help="calibrate the simulation first: 'coverage' (the bare flag: each "
-                             "capture's aim shift and spray radius fitted to its changed "
-                             "region), 'profile' (aim, flow, footprint radii, roll and beta "
-                             "fitted to the color change, pooled per gun) or 'none' (default)")
+                        help="calibrate the simulation first: 'profile' (default: aim, flow, footprint "
+                             "radii, roll and beta fitted to the color change, pooled per gun), "
+                             "'coverage' (each capture's aim shift and spray radius fitted to "
+                             "its changed region) or 'none' (capture.json's gun as recorded)")
     parser.add_argument("--overlap-only", action="store_true",
                         help="layered captures as the paper's group B: keep a capture's points "
                              "only where its layers below (capture.json 'layers_below') were "
@@ -52,7 +54,7 @@ def _calibrate_mode(args: argparse.Namespace) -> tuple[str, list[str]]:
         if not Path(mode).exists():
             raise InputError("--calibrate", f"must be one of {', '.join(CALIBRATE_MODES)}, "
                                             f"got {mode!r}")
-        mode, folders = "coverage", [mode, *folders]
+        mode, folders = "profile", [mode, *folders]
     if not folders:
         raise InputError("ingest", "no CAPTURE_DIR given")
     return mode, folders

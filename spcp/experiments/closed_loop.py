@@ -71,10 +71,10 @@ def target_passes(case: str) -> list[tuple[str, object]]:
 
 def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "spcp-ann",
                 epochs: int | None = None, seed: int = 0, groups=("A", "B"),
-                calibrate: bool = True, show_progress: bool = False) -> Path:
-    """Booth captures of ``groups``, their dataset (coverage-calibrated by default, step b)
-    and a model folder with its ``gun.json``; reused when already there. Returns the model
-    folder."""
+                calibrate: bool | str = "profile", show_progress: bool = False) -> Path:
+    """Booth captures of ``groups``, their dataset (profile-calibrated by default,
+    ``spcp.dataset.build_dataset``'s ``calibrate``) and a model folder with its ``gun.json``;
+    reused when already there. Returns the model folder."""
     from spcp.booth.generate import write_group
     from spcp.capture import load_capture
     from spcp.dataset import build_dataset
@@ -83,7 +83,9 @@ def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "s
     from spcp.train import train_model
 
     folder = Path(folder)
-    model_dir = folder / f"model-{kind}{'-calibrated' if calibrate else ''}"
+    from spcp.dataset import calibrate_mode
+
+    model_dir = folder / f"model-{kind}-{calibrate_mode(calibrate)}"
     if (model_dir / "gun.json").is_file():
         return model_dir
     caps = []

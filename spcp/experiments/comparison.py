@@ -93,7 +93,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
             models and every run's ``run.json``), ``table3|4|6.csv|md``, ``fig13.png``,
             ``comparison.json``.
         dataset_path: an existing dataset; None generates booth captures and the dataset,
-            with the coverage calibration of step b (Sec. 2.3) as the paper always does it,
+            calibrated as the group datasets are (``GROUP_CALIBRATION``: the spray profile),
             and for group B only the crossed sprays' points over the gradient (Fig. 7 g).
         quick: smoke-test sizes (fewer booth points and epochs, a tiny PSO budget).
         seed: booth and the first run's split and training; run i uses ``seed + i``.
@@ -128,8 +128,9 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
     if dataset_path is None:
         capture_dirs = list(_booth_captures(group, out, seed, 1500 if quick else None))
         palette = load_palette()
-        # Sec. 2.3 step b, as the paper always does: each capture's simulated coverage is
-        # fitted to its color-changed region (aim shift and R) before the rows are taken.
+        # Sec. 2.3 step b, taken further (GROUP_CALIBRATION): each capture's simulated film is
+        # fitted to its color change (spcp.profile: aim, flow, footprint, beta) before the
+        # rows are taken.
         # Group B keeps only the crossed sprays' points over the gradient (Fig. 7 g).
         df, norm = build_dataset([load_capture(d, palette) for d in capture_dirs], seed=seed,
                                  calibrate=GROUP_CALIBRATION, palette=palette,

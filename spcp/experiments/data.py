@@ -12,7 +12,7 @@ from spcp.stages import Context
 #: How the group datasets (and the model comparison's) calibrate the simulation before their
 #: rows are taken (``spcp.dataset.build_dataset(calibrate=...)``): "coverage" (Sec. 2.3 step b,
 #: aim shift and R) or "profile" (``spcp.profile``: aim, flow, elliptical footprint, beta).
-GROUP_CALIBRATION = "coverage"
+GROUP_CALIBRATION = "profile"
 
 GROUPS = ("A", "B", "lure")
 
