@@ -514,16 +514,25 @@ def calibration_summary(dataset_attrs: dict | None) -> dict | None:
     Args:
         dataset_attrs: ``df.attrs["spcp"]`` of a dataset frame, or None.
     Returns:
-        ``{"captures", "calibrated", "iou_before", "iou_after", "shift_mm_mean",
-        "shift_mm_max"}`` (IoU means over the calibrated captures; |shift| in mm), or None
-        when no capture was calibrated.
+        ``{"captures", "calibrated", "mode", "iou_before", "iou_after", "shift_mm_mean",
+        "shift_mm_max"}`` (IoU means over the calibrated captures; |shift| in mm; mode
+        "coverage" or "profile"), for the profile calibration also ``residual_before``,
+        ``residual_after`` (mean color RMS of its Kubelka-Munk fit, nominal gun and fitted) and
+        ``flow_min`` / ``flow_max`` (relative flows); or None when no capture was calibrated.
     """
     infos = ((dataset_attrs or {}).get("captures") or {}).values()
     cals = [i["calibration"] for i in infos if i.get("calibration")]
     if not cals:
         return None
     shift_mm = [1e3 * float(np.linalg.norm(c.get("shift_m", (0.0, 0.0, 0.0)))) for c in cals]
-    return {"captures": len(infos), "calibrated": len(cals),
-            "iou_before": float(np.mean([c["iou_before"] for c in cals])),
-            "iou_after": float(np.mean([c["iou_after"] for c in cals])),
-            "shift_mm_mean": float(np.mean(shift_mm)), "shift_mm_max": float(max(shift_mm))}
+    out = {"captures": len(infos), "calibrated": len(cals),
+           "mode": str(cals[0].get("mode", "coverage")),
+           "iou_before": float(np.mean([c["iou_before"] for c in cals])),
+           "iou_after": float(np.mean([c["iou_after"] for c in cals])),
+           "shift_mm_mean": float(np.mean(shift_mm)), "shift_mm_max": float(max(shift_mm))}
+    if all("residual_after" in c for c in cals):       # the profile calibration's color fit
+        out |= {"residual_before": float(np.mean([c["residual_before"] for c in cals])),
+                "residual_after": float(np.mean([c["residual_after"] for c in cals])),
+                "flow_min": float(min(c["flow_factor"] for c in cals)),
+                "flow_max": float(max(c["flow_factor"] for c in cals))}
+    return out

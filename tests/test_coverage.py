@@ -181,7 +181,27 @@ def test_calibration_summary_and_the_tables_note(aimed, halves):
     assert calibration_summary(build_dataset([halves])[0].attrs["spcp"]) is None
     note = dataset_note({"A": {"calibration": s}, "B": {"calibration": None}})
     assert "Group A" in note and "step b" in note and f"{s['iou_after']:.3f}" in note
-    assert "Group B: dataset without coverage calibration" in note
+    assert "Group B: dataset without calibration" in note
+    assert s["mode"] == "coverage" and "residual_after" not in s
+
+
+def test_profile_calibration_summary_and_note(aimed):
+    """A profile-calibrated dataset's summary carries the color fit's residual and the
+    relative flows, and the tables' note names the profile calibration with them."""
+    from spcp.coverage import calibration_summary
+    from spcp.figures.tables import dataset_note
+
+    cap = aimed("aim-prof", (0.002, -0.001), 0.04)
+    df, _ = build_dataset([cap], calibrate="profile")
+    s = calibration_summary(df.attrs["spcp"])
+    (c,) = [i["calibration"] for i in df.attrs["spcp"]["captures"].values()]
+    assert s["mode"] == "profile" and s["calibrated"] == 1
+    assert s["residual_after"] == pytest.approx(c["residual_after"])
+    assert s["residual_after"] < s["residual_before"]
+    assert s["flow_min"] == s["flow_max"] == pytest.approx(c["flow_factor"])
+    note = dataset_note({"A": {"calibration": s}})
+    assert "spray-profile calibration" in note and f"{s['residual_after']:.3f}" in note
+    assert "coverage" not in note
 
 
 def test_ingest_prints_the_fitted_shift_in_mm(aimed, tmp_path, capsys):

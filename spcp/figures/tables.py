@@ -139,20 +139,31 @@ def write_table(df: pd.DataFrame, out_dir: str | os.PathLike, stem: str,
 
 
 def dataset_note(results: dict[str, dict]) -> str:
-    """How each group's dataset simulated its thickness: with the coverage calibration of
-    Sec. 2.3 step b (aim shift and R fitted per capture, mean IoU before -> after) or with
-    capture.json's gun and trajectory as recorded."""
+    """How each group's dataset simulated its thickness: after the spray-profile calibration
+    (aim, flow, footprint and beta fitted to the color change, mean residual and IoU before ->
+    after), the coverage calibration of Sec. 2.3 step b (aim shift and R fitted per capture,
+    mean IoU before -> after), or with capture.json's gun and trajectory as recorded."""
     lines = []
     for group, res in results.items():
         c = res.get("calibration")
-        if c:
+        if c and c.get("mode") == "profile":
+            lines.append(f"Group {group}: thickness simulated after the spray-profile "
+                         f"calibration (spcp.profile) of {c['calibrated']} of {c['captures']} "
+                         f"captures: aim shift (mean {c['shift_mm_mean']:.1f} mm, max "
+                         f"{c['shift_mm_max']:.1f} mm), relative flow "
+                         f"({c['flow_min']:.2f}-{c['flow_max']:.2f}) and, pooled per gun, the "
+                         f"elliptical footprint and beta fitted to the color change; mean "
+                         f"color residual of the fit {c['residual_before']:.3f} -> "
+                         f"{c['residual_after']:.3f}, footprint IoU {c['iou_before']:.3f} -> "
+                         f"{c['iou_after']:.3f}.")
+        elif c:
             lines.append(f"Group {group}: thickness simulated after the coverage calibration "
                          f"(Sec. 2.3 step b) of {c['calibrated']} of {c['captures']} captures: "
                          f"aim shift (mean {c['shift_mm_mean']:.1f} mm, max "
                          f"{c['shift_mm_max']:.1f} mm) and R fitted to the color-changed "
                          f"region, mean IoU {c['iou_before']:.3f} -> {c['iou_after']:.3f}.")
         elif "calibration" in res:
-            lines.append(f"Group {group}: dataset without coverage calibration (step b): "
+            lines.append(f"Group {group}: dataset without calibration (step b): "
                          f"thickness from capture.json's gun on the recorded trajectory.")
         if res.get("overlap_only"):
             lines.append(f"Group {group}: rows only where a crossed spray lies over its "
