@@ -1,0 +1,186 @@
+"""Held-out captures whose true spray profile the simulation does not share: SPCP-ANN vs floor.
+
+Writes booth group A with a seed the project never developed on (11) and a true gun that is
+neither the booth's default (three Gaussians) nor in the family the profile calibration fits
+(an elliptical beta cone, :class:`spcp.deposition.EllipticBetaGun`): a single tapered Gaussian
+on another footprint, :data:`HELD_OUT` (chosen before any result was seen, not tuned after).
+Builds the dataset with ``calibrate="coverage"`` and ``calibrate="profile"``, trains the
+comparison's full settings (:func:`spcp.experiments.comparison.comparison_settings`) of each
+model kind on each seed (seed s draws the split and seeds the training, as the comparison's
+runs do) and reports test RMSE, mean and min-max over the seeds, against the booth's noise
+floor on the same rows. The control is the same models given the booth's TRUE thickness
+(coverage rows): the booth's truth is read here for scoring and that control only.
+
+    .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
+        [--kinds spcp-ann,rf] [--epochs 40]
+
+Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from bench_profile import _ratio_spread   # benchmarks/ is the script's folder: on sys.path
+from spcp.booth.deposition import SprayPattern
+
+#: The held-out true gun: one tapered Gaussian (sigma 0.45 of the edge radius) on an ellipse
+#: of edge tangents 0.28 x 0.25 rolled -40 deg; distance loss, flow, aim and tilt errors as
+#: the booth's default gun. Fixed before measuring.
+HELD_OUT = SprayPattern(weights=(1.0,), sigmas=(0.45,), tan_major=0.28, tan_minor=0.25,
+                        roll_deg=-40.0)
+#: Booth seed of the held-out captures (the project's captures use 0).
+BOOTH_SEED = 11
+MODES = ("coverage", "profile")
+
+
+def _captures(caps_dir: Path, points: int | None, booth_seed: int) -> list[Path]:
+    from spcp.booth import write_group
+
+    if not caps_dir.exists():
+        write_group("A", caps_dir, seed=booth_seed, points=points, pattern=HELD_OUT)
+    dirs = sorted((p for p in caps_dir.iterdir() if (p / "capture.json").is_file()),
+                  key=lambda p: p.name)
+    with np.load(dirs[0] / "truth.npz", allow_pickle=False) as z:   # reused: the same gun?
+        made_with = json.loads(z["spray_pattern"].reshape(-1)[0])
+    if made_with != json.loads(json.dumps(asdict(HELD_OUT))):
+        raise SystemExit(f"{caps_dir}: captures made with another gun; remove the folder")
+    return dirs
+
+
+def _dataset(out: Path, mode: str, caps, palette, seed: int):
+    from spcp.dataset import build_dataset, read_dataset, write_dataset
+
+    path = out / f"dataset-{mode}.parquet"
+    if path.exists():   # reused: the timing is the one recorded when it was built
+        df, norm, _ = read_dataset(path)
+        return df, norm, float(df.attrs["spcp"].get("bench_seconds", float("nan")))
+    t0 = time.perf_counter()
+    df, norm = build_dataset(caps, seed=seed, calibrate=mode, palette=palette)
+    seconds = time.perf_counter() - t0
+    df.attrs["spcp"]["bench_seconds"] = seconds
+    write_dataset(path, df, norm, palette)
+    return df, norm, seconds
+
+
+def _spread(values: list[float]) -> dict:
+    return {"mean": float(np.mean(values)), "min": float(min(values)),
+            "max": float(max(values)), "values": [float(v) for v in values]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=int, default=None, help="points per capture "
+                    "(default: the booth's full size)")
+    ap.add_argument("--booth-seed", type=int, default=BOOTH_SEED)
+    ap.add_argument("--seeds", default="0,1,2", help="split and training seeds")
+    ap.add_argument("--kinds", default="spcp-ann,rf", help="comma-separated model kinds")
+    ap.add_argument("--epochs", type=int, default=None, help="network epochs "
+                    "(default: the comparison's full setting)")
+    ap.add_argument("--no-control", action="store_true",
+                    help="skip the true-thickness control")
+    ap.add_argument("--out", default="/tmp/bench_heldout", help="work folder")
+    a = ap.parse_args(argv)
+
+    from spcp.capture import load_capture
+    from spcp.dataset import split_labels
+    from spcp.evaluation import evaluate_model, noise_floor, with_true_thickness
+    from spcp.experiments.comparison import comparison_settings
+    from spcp.palette import load_palette
+    from spcp.progress import pbar
+    from spcp.train import train_model
+
+    seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
+    kinds = [k for k in a.kinds.split(",") if k]
+    out = Path(a.out) / f"A-{a.points or 'full'}-b{a.booth_seed}"
+    t0 = time.perf_counter()
+    dirs = _captures(out / "captures", a.points, a.booth_seed)
+    booth_s = time.perf_counter() - t0
+    palette = load_palette()
+    caps = [load_capture(d, palette) for d in dirs]
+    settings = comparison_settings(False, a.epochs)
+    result: dict = {"pattern": asdict(HELD_OUT), "booth_seed": a.booth_seed,
+                    "points": a.points or "full", "captures": len(caps), "seeds": seeds,
+                    "kinds": kinds, "epochs": settings["spcp-ann"]["epochs"],
+                    "booth_s": booth_s, "modes": {}}
+    frames = {}
+    for mode in MODES:
+        df, norm, seconds = _dataset(out, mode, caps, palette, seeds[0])
+        frames[mode] = (df, norm)
+        cals = [i["calibration"] for i in df.attrs["spcp"]["captures"].values()]
+        res: dict = {"rows": len(df), "dataset_s_per_capture": seconds / len(caps),
+                     "iou_before": float(np.mean([c["iou_before"] for c in cals])),
+                     "iou_after": float(np.mean([c["iou_after"] for c in cals])),
+                     "ratio": _ratio_spread(df, dirs)}
+        if mode == "profile":
+            res["residual_before"] = float(np.mean([c["residual_before"] for c in cals]))
+            res["residual_after"] = float(np.mean([c["residual_after"] for c in cals]))
+            res["pooled_gun"] = cals[0]["pooled_gun"]
+        result["modes"][mode] = res
+    if not a.no_control:
+        frames["true t"] = with_true_thickness(frames["coverage"][0], dirs)
+        result["modes"]["true t"] = {"rows": len(frames["true t"][0])}
+
+    jobs = [(m, s) for m in frames for s in seeds]
+    for mode, s in pbar(jobs, total=len(jobs), desc="held-out runs"):
+        df, norm = frames[mode]
+        rows = df.copy()
+        rows["split"] = split_labels(len(df), s)   # seed s's split (seeds[0]: the dataset's)
+        floor = noise_floor(rows, dirs, "test")
+        res = result["modes"][mode]
+        res.setdefault("floor", []).append(floor["rmse"])
+        for kind in kinds:
+            t1 = time.perf_counter()
+            model, _ = train_model(kind, rows, norm, palette, seed=s, **settings[kind])
+            m = evaluate_model(model, rows, "test")
+            run = res.setdefault("models", {}).setdefault(kind, {"runs": []})
+            run["runs"].append({"seed": s, "rmse": m["rmse"], "floor": floor["rmse"],
+                                "x_floor": m["rmse"] / floor["rmse"], "n": m["n"],
+                                "train_s": time.perf_counter() - t1})
+    for res in result["modes"].values():
+        for run in res["models"].values():
+            run["rmse"] = _spread([r["rmse"] for r in run["runs"]])
+            run["x_floor"] = _spread([r["x_floor"] for r in run["runs"]])
+
+    print(f"held-out group A: {len(caps)} captures, points {a.points or 'full'}, booth seed "
+          f"{a.booth_seed}, true gun one Gaussian sigma {HELD_OUT.sigmas[0]}, tan "
+          f"{HELD_OUT.tan_major}/{HELD_OUT.tan_minor}, roll {HELD_OUT.roll_deg:g} deg; "
+          f"seeds {seeds}, {result['epochs']} network epochs")
+    for mode in MODES:
+        r = result["modes"][mode]
+        q = r["ratio"]
+        extra = (f", color residual {r['residual_before']:.4f} -> {r['residual_after']:.4f}"
+                 if mode == "profile" else "")
+        print(f"  {mode}: {r['rows']} rows, {r['dataset_s_per_capture']:.2f} s/capture, IoU "
+              f"{r['iou_before']:.3f} -> {r['iou_after']:.3f}, true/sim thickness p5/p50/p95 "
+              f"{q['p5']:.2f}/{q['median']:.2f}/{q['p95']:.2f} (std ln {q['std_log']:.3f})"
+              f"{extra}")
+    print(f"{'thickness':<10}{'model':<10}{'floor':>8}{'RMSE mean':>11}{'min-max':>16}"
+          f"{'x floor mean':>14}{'min-max':>13}   x floor per seed")
+    for mode, r in result["modes"].items():
+        for kind, run in r["models"].items():
+            rm, xf = run["rmse"], run["x_floor"]
+            print(f"{mode:<10}{kind:<10}{np.mean(r['floor']):>8.4f}{rm['mean']:>11.4f}"
+                  f"{rm['min']:>8.4f}-{rm['max']:.4f}{xf['mean']:>13.2f}x"
+                  f"{xf['min']:>7.2f}-{xf['max']:.2f}x   "
+                  + " ".join(f"{v:.3f}" for v in xf["values"]))
+    (out / "bench_heldout.json").write_text(json.dumps(result, indent=1, default=float))
+    print(json.dumps({"bench": "heldout", "points": a.points or "full", "seeds": seeds,
+                      "x_floor": {m: {k: round(run["x_floor"]["mean"], 3)
+                                      for k, run in r["models"].items()}
+                                  for m, r in result["modes"].items()},
+                      "rmse": {m: {k: round(run["rmse"]["mean"], 5)
+                                   for k, run in r["models"].items()}
+                               for m, r in result["modes"].items()}}))
+    print(f"wrote {out / 'bench_heldout.json'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
