@@ -12,7 +12,7 @@ floor on the same rows. The control is the same models given the booth's TRUE th
 (coverage rows): the booth's truth is read here for scoring and that control only.
 
     .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
-        [--kinds spcp-ann,rf] [--epochs 40]
+        [--kinds spcp-ann,rf] [--epochs 40] [--modes coverage,profile,true]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
 """
@@ -83,8 +83,9 @@ def main(argv=None) -> int:
     ap.add_argument("--kinds", default="spcp-ann,rf", help="comma-separated model kinds")
     ap.add_argument("--epochs", type=int, default=None, help="network epochs "
                     "(default: the comparison's full setting)")
-    ap.add_argument("--no-control", action="store_true",
-                    help="skip the true-thickness control")
+    ap.add_argument("--modes", default="coverage,profile,true",
+                    help="thickness sources to train on: coverage, profile (calibrations), "
+                         "true (the control: the booth's true thickness, coverage rows)")
     ap.add_argument("--out", default="/tmp/bench_heldout", help="work folder")
     a = ap.parse_args(argv)
 
@@ -97,6 +98,9 @@ def main(argv=None) -> int:
     from spcp.train import train_model
 
     seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
+    wanted = [m for m in a.modes.split(",") if m]
+    if not wanted or set(wanted) - {*MODES, "true"}:
+        ap.error(f"--modes: use coverage, profile, true (got {a.modes!r})")
     kinds = [k for k in a.kinds.split(",") if k]
     out = Path(a.out) / f"A-{a.points or 'full'}-b{a.booth_seed}"
     t0 = time.perf_counter()
@@ -123,11 +127,12 @@ def main(argv=None) -> int:
             res["residual_after"] = float(np.mean([c["residual_after"] for c in cals]))
             res["pooled_gun"] = cals[0]["pooled_gun"]
         result["modes"][mode] = res
-    if not a.no_control:
+    if "true" in wanted:
         frames["true t"] = with_true_thickness(frames["coverage"][0], dirs)
         result["modes"]["true t"] = {"rows": len(frames["true t"][0])}
+    trained = [m for m in frames if (m if m in MODES else "true") in wanted]
 
-    jobs = [(m, s) for m in frames for s in seeds]
+    jobs = [(m, s) for m in trained for s in seeds]
     for mode, s in pbar(jobs, total=len(jobs), desc="held-out runs"):
         df, norm = frames[mode]
         rows = df.copy()
@@ -143,8 +148,10 @@ def main(argv=None) -> int:
             run["runs"].append({"seed": s, "rmse": m["rmse"], "floor": floor["rmse"],
                                 "x_floor": m["rmse"] / floor["rmse"], "n": m["n"],
                                 "train_s": time.perf_counter() - t1})
+            print(f"  {mode} {kind} seed {s}: RMSE {m['rmse']:.4f}, floor {floor['rmse']:.4f}, "
+                  f"{m['rmse'] / floor['rmse']:.3f}x", flush=True)
     for res in result["modes"].values():
-        for run in res["models"].values():
+        for run in res.get("models", {}).values():
             run["rmse"] = _spread([r["rmse"] for r in run["runs"]])
             run["x_floor"] = _spread([r["x_floor"] for r in run["runs"]])
 
@@ -164,20 +171,21 @@ def main(argv=None) -> int:
     print(f"{'thickness':<10}{'model':<10}{'floor':>8}{'RMSE mean':>11}{'min-max':>16}"
           f"{'x floor mean':>14}{'min-max':>13}   x floor per seed")
     for mode, r in result["modes"].items():
-        for kind, run in r["models"].items():
+        for kind, run in r.get("models", {}).items():
             rm, xf = run["rmse"], run["x_floor"]
             print(f"{mode:<10}{kind:<10}{np.mean(r['floor']):>8.4f}{rm['mean']:>11.4f}"
                   f"{rm['min']:>8.4f}-{rm['max']:.4f}{xf['mean']:>13.2f}x"
                   f"{xf['min']:>7.2f}-{xf['max']:.2f}x   "
                   + " ".join(f"{v:.3f}" for v in xf["values"]))
     (out / "bench_heldout.json").write_text(json.dumps(result, indent=1, default=float))
+    done = {m: r["models"] for m, r in result["modes"].items() if r.get("models")}
     print(json.dumps({"bench": "heldout", "points": a.points or "full", "seeds": seeds,
-                      "x_floor": {m: {k: round(run["x_floor"]["mean"], 3)
-                                      for k, run in r["models"].items()}
-                                  for m, r in result["modes"].items()},
-                      "rmse": {m: {k: round(run["rmse"]["mean"], 5)
-                                   for k, run in r["models"].items()}
-                               for m, r in result["modes"].items()}}))
+                      "x_floor": {m: {k: [round(v, 3) for v in run["x_floor"]["values"]]
+                                      for k, run in models.items()}
+                                  for m, models in done.items()},
+                      "rmse": {m: {k: [round(v, 5) for v in run["rmse"]["values"]]
+                                   for k, run in models.items()}
+                               for m, models in done.items()}}))
     print(f"wrote {out / 'bench_heldout.json'}")
     return 0
 
