@@ -29,7 +29,7 @@ def test_gun_round_trip(small_capture, tmp_path, capsys):
 
     caps = [small_capture(id=f"g{i}", seed=i, n_points=900) for i in range(2)]
     data, model = tmp_path / "d.parquet", tmp_path / "m"
-    assert main(["ingest", *map(str, caps), "--out", str(data)]) == 0
+    assert main(["ingest", *map(str, caps), "--out", str(data), "--calibrate", "none"]) == 0
     assert main(["train", str(data), "--model", "lr", "--out", str(model)]) == 0
     doc = json.loads((model / "gun.json").read_text())
     want = gun_to_dict(load_capture(caps[0]).meta.gun)

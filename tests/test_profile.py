@@ -246,7 +246,7 @@ def test_profile_dataset_records_fitted_and_pooled_guns(round_spots, tmp_path, c
     assert len({json_key(g) for g in doc["captures"].values()}) == len(round_spots)
     assert gun_to_dict(resolve_gun(tmp_path)) == doc["gun"]
 
-    # spcp ingest: the mode is a value; the bare flag still means coverage
+    # spcp ingest: the mode is a value; the bare flag (and no flag) means profile
     folders = [str(c.path) for c in round_spots]
     assert cli.main(["ingest", *folders, "--out", str(tmp_path / "p.parquet"),
                      "--calibrate", "profile"]) == 0
@@ -255,7 +255,11 @@ def test_profile_dataset_records_fitted_and_pooled_guns(round_spots, tmp_path, c
     assert cli.main(["ingest", "--calibrate", *folders, "--out",
                      str(tmp_path / "c.parquet")]) == 0
     out = capsys.readouterr().out
-    assert out.count("calibrated ") == 3 and "wrote" in out
+    assert out.count("\nprofile ") == 3 and "wrote" in out
+    assert cli.main(["ingest", *folders, "--out", str(tmp_path / "v.parquet"),
+                     "--calibrate", "coverage"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("calibrated ") == 3 and "profile " not in out
     assert cli.main(["ingest", *folders, "--out", str(tmp_path / "x.parquet"),
                      "--calibrate", "elliptic"]) == 2
     err = capsys.readouterr().err
