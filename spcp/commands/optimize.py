@@ -29,8 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="paint of each pass, in spraying order (one or more)")
     p.add_argument("--trajectory", metavar="CSV",
                    help="initial trajectory (default: the slicing raster of the workpiece)")
-    p.add_argument("--control-points", type=int, default=24, metavar="K",
-                   help="control points per pass (default 24)")
+    p.add_argument("--control-points", type=int, default=36, metavar="K",
+                   help="control points per pass (default 36: on the closed-loop plate cases "
+                        "36 painted closer to the target than 24)")
     p.add_argument("--pop", type=int, default=100, metavar="N", help="population (100)")
     p.add_argument("--gens", type=int, default=100, metavar="N", help="generations (100)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (0)")

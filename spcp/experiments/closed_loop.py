@@ -103,7 +103,7 @@ def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "s
 
 
 def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str, *,
-             pop_size: int = 100, n_gen: int = 100, seed: int = 0, n_control: int = 24,
+             pop_size: int = 100, n_gen: int = 100, seed: int = 0, n_control: int = 36,
              strategy: str = "full", gun: str | None = None, rounds: int = 1,
              show_progress: bool = False) -> dict:
     """One closed-loop case: target, optimize, paint the choice in the booth, score.
@@ -112,7 +112,9 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
         out_dir: folder for the target capture, the run and the painted capture.
         model_dir: model folder with ``gun.json`` (:func:`build_model`).
         case: ``one`` or ``two`` (:func:`target_passes`).
-        pop_size, n_gen, seed, n_control: the optimizer's settings.
+        pop_size, n_gen, seed, n_control: the optimizer's settings (36 control points per
+            pass: on the development cases ``one`` and ``two`` they painted f1 0.120 and 0.181
+            against 0.189 and 0.255 with 24).
         strategy: ``nsga`` (NSGA-II alone) or ``full`` (seeded population + local
             refinement, :mod:`spcp.search`).
         gun: ``--gun`` for :func:`spcp.model_gun.resolve_gun` (``"consensus"`` for a model
