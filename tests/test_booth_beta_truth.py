@@ -10,7 +10,7 @@ import pytest
 
 from spcp.booth import deposition as dep
 from spcp.booth import protocols, workpieces
-from spcp.deposition import EllipticBetaGun, pattern_frame, thickness_um
+from spcp.deposition import EllipticBetaGun, thickness_um
 from spcp.trajectory import Trajectory, discretize
 
 
@@ -37,16 +37,6 @@ def tilted_path():
     pos = [[-0.1, -0.04, 0.0], [0.1, -0.04, 0.01], [-0.12, 0.05, 0.0], [0.08, 0.05, 0.0]]
     axis = [[0.2, -0.1, 1.0], [-0.2, 0.1, 1.0], [0.05, 0.3, 1.0], [0.1, -0.2, 1.0]]
     return Trajectory.from_axis(t, pos, axis, [1, 0, 1, 0])
-
-
-def test_the_booth_frame_is_the_core_frame():
-    rng = np.random.default_rng(0)
-    axis = rng.normal(size=(300, 3))
-    axis[:30] = np.c_[np.ones(30), rng.normal(0, 0.2, (30, 2))]
-    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
-    for roll in (25.0, -110.0):
-        for mine, core in zip(dep._pattern_frame(axis, roll), pattern_frame(axis, roll)):
-            np.testing.assert_array_equal(mine, core)
 
 
 def test_default_pattern_keeps_the_three_gaussian_profile():

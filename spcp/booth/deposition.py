@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from spcp.deposition import pattern_frame
 from spcp.trajectory import Trajectory, discretize
 
 #: Arc-length step of the true integration, m (finer than the simulator's default 1 mm).
@@ -138,25 +139,10 @@ def ideal(spraying: Spraying) -> Spraying:
     return replace(spraying, flow_factor=1.0, offset_m=np.zeros(3), tilt=np.eye(3))
 
 
-def _pattern_frame(axis: np.ndarray, roll_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """Major and minor axis directions (K, 3) of the cone, perpendicular to ``axis`` (K, 3).
-
-    The same convention as :func:`spcp.deposition.pattern_frame` (kept here so the booth's
-    truth does not change with the core; a test checks that the two agree)."""
-    ref = np.broadcast_to(np.array([1.0, 0.0, 0.0]), axis.shape).copy()
-    parallel = np.abs(axis[:, 0]) > 0.9
-    ref[parallel] = (0.0, 1.0, 0.0)
-    e1 = ref - np.sum(ref * axis, axis=1, keepdims=True) * axis
-    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-    e2 = np.cross(axis, e1)
-    c, s = np.cos(np.radians(roll_deg)), np.sin(np.radians(roll_deg))
-    return c * e1 + s * e2, -s * e1 + c * e2
-
-
 def _rate_pairs(pattern: SprayPattern, p: np.ndarray, n: np.ndarray, c: np.ndarray,
                 a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(pose index, point index, rate um/s) of every pose-point pair the cone reaches."""
-    e1, e2 = _pattern_frame(a, pattern.roll_deg)
+    e1, e2 = pattern_frame(a, pattern.roll_deg)   # the core's axis convention
     # Coordinates of every point in every pose's frame, as (K, N) via matrix products.
     z = p @ a.T - np.sum(c * a, axis=1)
     x = p @ e1.T - np.sum(c * e1, axis=1)
