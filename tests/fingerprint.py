@@ -4,16 +4,22 @@ sha256 of every dataset's rows (Parquet content and metadata, output folder mask
 weights, CSV and Markdown tables, point clouds and truth files, and of every figure's decoded
 pixels (PNG bytes carry metadata). Timings, stamps and the index pages are left out.
 
-``tests/data/reproduce_tiny_seed0.json`` was recorded with this before the issue-10 refactor
-(``reproduce(out, sizes="tiny", seed=0)``, OMP_NUM_THREADS=1); test_reproduce compares a fresh
-run with it. Rerecord after a deliberate change of numbers::
+The digests are bitwise, so they hold for one kind of machine: numpy and torch pick SIMD
+kernels at run time (AVX2 or AVX-512 exp, log, matmul), whose last bits differ. So
+``tests/data/reproduce_tiny_seed0.json`` keeps one fingerprint per :func:`machine_key` of a
+``reproduce(out, sizes="tiny", seed=0)`` run (OMP_NUM_THREADS=1); test_reproduce compares a
+fresh run with the entry of its own machine kind, and on every machine a forced rerun with the
+first run. Record (or rerecord after a deliberate change of numbers) this machine's entry::
 
-    .venv/bin/python tests/fingerprint.py OUT > tests/data/reproduce_tiny_seed0.json
+    .venv/bin/python tests/fingerprint.py OUT --record tests/data/reproduce_tiny_seed0.json
+
+After a deliberate change, remove the other machines' entries (they are stale) first.
 """
 from __future__ import annotations
 
 import hashlib
 import json
+import platform
 import sys
 from pathlib import Path
 
@@ -64,5 +70,39 @@ def fingerprint(out: str | Path) -> dict[str, str]:
     return res
 
 
+def machine_key() -> str:
+    """What decides the last bits of the numbers: CPU architecture, numpy and the SIMD targets
+    it dispatches to here, torch and its CPU capability."""
+    import torch
+    from numpy._core import _multiarray_umath as umath
+
+    targets = [t for t in umath.__cpu_dispatch__ if umath.__cpu_features__.get(t)]
+    return (f"{platform.machine()} numpy {np.__version__} {'+'.join(targets) or 'baseline'} "
+            f"torch {torch.__version__} {torch.backends.cpu.get_cpu_capability()}")
+
+
+def recorded(path: str | Path) -> dict[str, dict[str, str]]:
+    """{machine key: fingerprint} of a record file (empty if it does not exist)."""
+    path = Path(path)
+    if not path.exists():
+        return {}
+    return json.loads(path.read_text(encoding="utf-8"))["machines"]
+
+
 if __name__ == "__main__":
-    print(json.dumps(fingerprint(sys.argv[1]), indent=1, sort_keys=True))
+    import argparse
+
+    ap = argparse.ArgumentParser(description="fingerprint of a spcp reproduce output folder")
+    ap.add_argument("out")
+    ap.add_argument("--record", metavar="JSON", help="add or replace this machine's entry in "
+                    "JSON (default: print the fingerprint)")
+    a = ap.parse_args()
+    fp = fingerprint(a.out)
+    if not a.record:
+        print(json.dumps(fp, indent=1, sort_keys=True))
+        sys.exit(0)
+    machines = recorded(a.record)
+    machines[machine_key()] = fp
+    Path(a.record).write_text(json.dumps({"machines": machines}, indent=1, sort_keys=True)
+                              + "\n", encoding="utf-8")
+    print(f"{a.record}: {machine_key()} ({len(fp)} files; {len(machines)} machine kinds)")
