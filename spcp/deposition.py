@@ -34,7 +34,7 @@ from spcp.progress import pbar
 from spcp.trajectory import Samples
 
 GAUSSIAN_CUT_SIGMAS = 3.0   # the Gaussian cone ends at r = 3 sigma (98.9 % of its paint)
-_CELL_POINTS = 64           # points per culling cell (64-128 measured best on 2 cores)
+_CELL_POINTS = 128          # points per culling cell (bench_deposition: 128 best of 64-256)
 _GROUP_CELLS = 16           # cells per group in the first culling pass
 _TILE_ELEMENTS = 1 << 15    # (points x samples) per tile: small enough to stay in cache
 _PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few seconds)
@@ -494,16 +494,16 @@ def _group_samples(p: np.ndarray, g_starts: np.ndarray, nozzle: np.ndarray, axis
 
 
 def _cell_thickness(gun: Gun, cell_p: np.ndarray, cell_n: np.ndarray, ks_all: np.ndarray,
-                    ray_aug: list[np.ndarray], w_aug: np.ndarray, dt: np.ndarray,
+                    ray_aug: np.ndarray, w_aug: np.ndarray, dt: np.ndarray,
                     pop: np.ndarray, n_pop: int) -> np.ndarray:
     """(P, n) Eq. 6 sums over the samples ``ks_all`` (ascending) of one cell's n points, in
-    tiles, without Eq. 5's constant factor. ``ray_aug``: the per-sample (K, 5) row blocks
+    tiles, without Eq. 5's constant factor. ``ray_aug``: (J, K, 5), the per-sample row blocks
     of :func:`_tile_rate`'s ``samp_sl``."""
     out = np.zeros((n_pop, cell_p.shape[1]))
     step = max(1, _TILE_ELEMENTS // cell_p.shape[1])
     for j0 in range(0, ks_all.size, step):
         ks = ks_all[j0:j0 + step]
-        rate = _tile_rate(gun, cell_p, cell_n, np.vstack([r[ks] for r in ray_aug]), w_aug[ks])
+        rate = _tile_rate(gun, cell_p, cell_n, ray_aug[:, ks].reshape(-1, 5), w_aug[ks])
         # Eq. 6: weight by dt and sum within each trajectory of the population.
         pk = pop[ks]
         if pk[0] == pk[-1]:
@@ -572,6 +572,7 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
                                  np.zeros(dt.size)])                      # (K, 5)
     else:
         ray_aug = [s_aug, np.c_[-2.0 * nozzle, nn, ones]]                 # (K, 5) each
+    ray_stack = np.stack(ray_aug)                     # (J, K, 5): one gather per tile
     w_aug = np.c_[nozzle, -ones]                                          # (K, 4)
 
     work = sum(float(ks.size) * (g_starts[g + 1] - g_starts[g])
@@ -592,7 +593,7 @@ def thickness_um(gun: Gun, points_m: np.ndarray, normals: np.ndarray,
                 continue
             a, b = starts[c], starts[c + 1]
             out[:, a:b] += _cell_thickness(gun, pts_aug[:, a:b], nrm_aug[:, a:b], ks_all,
-                                           ray_aug, w_aug, dt, pop, n_pop)
+                                           ray_stack, w_aug, dt, pop, n_pop)
     out *= gun.rate_um_s * gun.height_m ** 2                # the constants of Eq. 5
     result = np.empty_like(out)
     result[:, perm] = out
