@@ -82,7 +82,8 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=189_225)
     ap.add_argument("--repeat", type=int, default=3, help="runs of spcp simulate (default 3)")
     ap.add_argument("--dense-repeat", type=int, default=1,
-                    help="runs of the dense loop (default 1; about 14 s each on a quiet machine)")
+                    help="runs of the dense loop (default 1; 10-21 s each on a quiet "
+                         "machine, by CPU)")
     ap.add_argument("--dense", nargs=2, metavar=("CAPTURE", "OUT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.dense:
