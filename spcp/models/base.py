@@ -36,7 +36,7 @@ HP_LIMITS: dict[str, float] = {
     "width": 4096, "hidden": 4096, "blocks": 64, "block_layers": 16, "branch_layers": 16,
     "epochs": 100_000, "batch_size": 1 << 20, "n_estimators": 10_000, "max_depth": 64,
     "max_train": 100_000_000, "pso_pop": 1000, "pso_generations": 1000, "pso_epochs": 10_000,
-    "pso_max_train": 100_000_000,
+    "pso_max_train": 100_000_000, "lr_final": 1.0,
 }
 #: most weights a network built from model.json may have
 MAX_NETWORK_PARAMETERS = 50_000_000

@@ -55,16 +55,23 @@ def default_device() -> torch.device:
 
 def fit_network(net: torch.nn.Module, X_train: np.ndarray, Y_train: np.ndarray,
                 X_val: np.ndarray, Y_val: np.ndarray, *, epochs: int, lr: float = 1e-3,
-                batch_size: int = 256, seed: int = 0, device: str | torch.device | None = None,
+                lr_final: float = 1.0, batch_size: int = 256, seed: int = 0,
+                device: str | torch.device | None = None,
                 desc: str = "train") -> TrainResult:
     """Train ``net`` with Adam on the Eq. 23 batch loss; restore the best-validation weights.
+
+    The learning rate falls from ``lr`` to ``lr_final * lr`` along a cosine over all batches
+    (``lr_final = 1``: constant, Adam as the paper states it). The networks' default, 0.01,
+    was chosen on the development groups A and B: SPCP-ANN's test RMSE fell on each of three
+    seeds on both (A 1.15x -> 1.11x the noise floor, B 1.27x -> 1.24x, docs/models.md).
 
     Args:
         net: maps (B, F) float32 to (B, 3).
         X_train, Y_train: (N, F) features, (N, 3) colors in [0, 1].
         X_val, Y_val: (M, F), (M, 3) validation set; RMSE (Eq. 24) after each epoch.
         epochs: number of passes over the training set.
-        lr: Adam learning rate.
+        lr: Adam learning rate at the start.
+        lr_final: the learning rate at the last batch, as a fraction of ``lr`` (0..1).
         batch_size: mini-batch size m of Eq. 23.
         seed: seeds the batch order (the caller seeds the initial weights).
         device: torch device; CUDA when present by default.
@@ -83,7 +90,12 @@ def fit_network(net: torch.nn.Module, X_train: np.ndarray, Y_train: np.ndarray,
     n = Xt.shape[0]
     if n == 0 or Xv.shape[0] == 0:
         raise ValueError("training and validation sets must not be empty")
+    if not 0.0 <= lr_final <= 1.0:
+        raise ValueError(f"lr_final must lie in [0, 1], got {lr_final}")
     opt = torch.optim.Adam(net.parameters(), lr=lr)
+    steps = max(1, epochs * -(-n // batch_size))
+    sched = (torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps, eta_min=lr * lr_final)
+             if lr_final < 1.0 else None)
     gen = torch.Generator().manual_seed(int(seed))
     res = TrainResult()
     best_state = copy.deepcopy(net.state_dict())
@@ -103,6 +115,8 @@ def fit_network(net: torch.nn.Module, X_train: np.ndarray, Y_train: np.ndarray,
                 opt.zero_grad(set_to_none=True)
                 loss.backward()
                 opt.step()
+                if sched is not None:
+                    sched.step()
                 loss_sum += loss.detach()
                 n_batches += 1
                 samples += idx.shape[0]

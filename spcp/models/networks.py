@@ -27,6 +27,10 @@ from spcp.models.fit import fit_network
 from spcp.models.layers import Residual, mlp, plain_mlp
 from spcp.models.pso import search
 
+#: the networks' learning rate at the last batch, as a fraction of ``lr`` (a cosine decay in
+#: :func:`spcp.models.fit.fit_network`; 1.0 is the paper's constant rate)
+LR_FINAL = 0.01
+
 
 class SPCPANNNet(nn.Module):
     """The SPCP-ANN network (Fig. 10, Eq. 15-21); input (B, 4 + C), output (B, 3)."""
@@ -74,8 +78,8 @@ class TorchColorModel(ColorModel):
         torch.manual_seed(int(seed))
         self.net = self.build()  # initial weights from the seed
         res = fit_network(self.net, X_train, Y_train, X_val, Y_val, epochs=epochs,
-                          lr=self.lr, batch_size=int(self.hp["batch_size"]), seed=seed,
-                          desc=self.name)
+                          lr=self.lr, lr_final=float(self.hp["lr_final"]),
+                          batch_size=int(self.hp["batch_size"]), seed=seed, desc=self.name)
         self.fitted = True
         self.history = {**self.history, **res.to_dict(), "seed": int(seed),
                         "n_train": int(len(X_train)), "lr": self.lr}
@@ -105,7 +109,8 @@ class SPCPANN(TorchColorModel):
 
     name = "spcp-ann"
     DEFAULTS = {"width": 64, "hidden": 124, "blocks": 4, "block_layers": 2,
-                "branch_layers": 2, "lr": 1e-3, "batch_size": 512, "epochs": 40}
+                "branch_layers": 2, "lr": 1e-3, "lr_final": LR_FINAL, "batch_size": 512,
+                "epochs": 40}
 
     def build(self) -> nn.Module:
         hp = self.hp
@@ -118,7 +123,8 @@ class MultiLayerMLP(TorchColorModel):
     """Multi-hidden-layer MLP with about SPCP-ANN's parameter count (Table 3)."""
 
     name = "mlp"
-    DEFAULTS = {"hidden": [194] * 5, "lr": 1e-3, "batch_size": 512, "epochs": 40}
+    DEFAULTS = {"hidden": [194] * 5, "lr": 1e-3, "lr_final": LR_FINAL, "batch_size": 512,
+                "epochs": 40}
 
     def build(self) -> nn.Module:
         return plain_mlp(self.n_features, [int(h) for h in self.hp["hidden"]])
@@ -133,7 +139,8 @@ class PSOMLP(TorchColorModel):
     """
 
     name = "mlp-pso"
-    DEFAULTS = {"hidden": None, "lr": None, "batch_size": 512, "epochs": 40,
+    DEFAULTS = {"hidden": None, "lr": None, "lr_final": LR_FINAL, "batch_size": 512,
+                "epochs": 40,
                 "hidden_range": [4, 256], "log10_lr_range": [-4.0, -1.0],
                 "pso_pop": 8, "pso_generations": 5, "pso_epochs": 4, "pso_max_train": 20000,
                 "pso_result": None}

@@ -48,6 +48,7 @@ class _HiddenLrProblem(Problem):
                 torch.manual_seed(self.seed)
                 net = self.build(hidden)
                 res = fit_network(net, *self.data, epochs=int(self.hp["pso_epochs"]), lr=lr,
+                                  lr_final=float(self.hp["lr_final"]),
                                   batch_size=int(self.hp["batch_size"]), seed=self.seed,
                                   desc=f"pso h={hidden}")
                 if res.interrupted:  # Ctrl-C stops the whole search, not one trial
