@@ -40,6 +40,36 @@ def test_training_lowers_validation_rmse(synth):
     assert res.samples_per_s > 0
 
 
+def test_learning_rate_falls_along_a_cosine_to_lr_final(synth, monkeypatch):
+    df, norm, pal = synth
+    a = split_arrays(df, pal.n_classes)
+    seen: list[float] = []
+    step = torch.optim.Adam.step
+
+    def recording(self, *args, **kwargs):
+        seen.append(self.param_groups[0]["lr"])
+        return step(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", recording)
+    n_batches = -(-len(a["train"][0]) // 64)
+    for lr_final in (0.01, 1.0):
+        seen.clear()
+        torch.manual_seed(0)
+        net = SPCPANNNet(pal.n_classes, width=8, hidden=16, blocks=1)
+        fit_network(net, *a["train"], *a["val"], epochs=3, lr=2e-3, lr_final=lr_final,
+                    batch_size=64, seed=0)
+        assert len(seen) == 3 * n_batches and seen[0] == pytest.approx(2e-3)
+        if lr_final == 1.0:                      # the paper's constant rate
+            assert set(seen) == {2e-3}
+        else:                                    # falls monotonically to about 2e-5
+            assert all(x >= y for x, y in zip(seen, seen[1:]))
+            assert seen[-1] == pytest.approx(2e-5, rel=0.05)
+            half = seen[len(seen) // 2]
+            assert half == pytest.approx(2e-3 * (0.01 + 0.99 * 0.5), rel=0.05)
+    with pytest.raises(ValueError, match="lr_final"):
+        fit_network(net, *a["train"], *a["val"], epochs=1, lr_final=1.5)
+
+
 def test_same_seed_same_weights(synth):
     df, norm, pal = synth
     hp = {"width": 8, "hidden": 16, "blocks": 1}
