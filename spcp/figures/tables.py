@@ -46,6 +46,8 @@ def table3(results: dict[str, dict]) -> pd.DataFrame:
         if m is None:
             continue
         lr = m["lr"]
+        final = float(m["hyperparameters"].get("lr_final", 1.0))
+        rate = f"{lr:.4g}" if final >= 1.0 else f"{lr:.4g}, cosine to {lr * final:.2g}"
         note = ""
         if kind == "mlp-pso":
             p = m["hyperparameters"]["pso_result"] or {}
@@ -53,7 +55,7 @@ def table3(results: dict[str, dict]) -> pd.DataFrame:
                     f"{p.get('generations')} generations of {p.get('epochs')}-epoch runs on "
                     f"{p.get('n_train')} rows")
         po, plr, pn = PAPER_TABLE3[kind]
-        rows.append({"Dataset": group, "Model": LABELS[kind], "Optimizer": "Adam", "Learning rate": f"{lr:.4g}",
+        rows.append({"Dataset": group, "Model": LABELS[kind], "Optimizer": "Adam", "Learning rate": rate,
                      "Parameters": m["n_parameters"], "Optimizer (paper)": po,
                      "Learning rate (paper)": plr, "Parameters (paper)": pn, "Note": note})
     return pd.DataFrame(rows)
