@@ -11,6 +11,7 @@ from spcp.deposition import (GAUSSIAN_CUT_SIGMAS, BetaGun, GaussianGun, depositi
                              gun_from_dict, gun_to_dict, thickness_um)
 from spcp.errors import InputError
 from spcp.trajectory import Samples, Trajectory, discretize, stack_samples
+from factories import tilted_plate
 
 H = 0.15
 GUNS = {
@@ -32,26 +33,6 @@ def sweep(speed_m_s, half_length_m=0.2, z=0.0):
                                 [[-half_length_m, 0, z], [half_length_m, 0, z]],
                                 [[0, 0, 1], [0, 0, 1]], [1, 0])
     return discretize(traj)
-
-
-def tilted_plate(gun, distance_m, tilt_deg, spacing_m):
-    """Grid on a plane crossing the gun axis at ``distance_m``, tilted about x, covering the
-    cone's footprint. Returns points (N, 3), unit normals toward the gun, area per point."""
-    phi = math.radians(tilt_deg)
-    n = np.array([0.0, math.sin(phi), math.cos(phi)])       # away from the gun
-    c0 = np.array([0.0, 0.0, distance_m])
-    e_u, e_v = np.array([1.0, 0.0, 0.0]), np.array([0.0, math.cos(phi), -math.sin(phi)])
-    alpha = math.atan(gun.tan_half_angle)
-    psi = np.linspace(0, 2 * np.pi, 721)
-    rays = np.c_[np.sin(alpha) * np.cos(psi), np.sin(alpha) * np.sin(psi),
-                 np.full_like(psi, np.cos(alpha))]
-    hits = rays * (c0 @ n / (rays @ n))[:, None] - c0
-    u, v = hits @ e_u, hits @ e_v
-    gu = np.arange(u.min() - 3 * spacing_m, u.max() + 3 * spacing_m, spacing_m)
-    gv = np.arange(v.min() - 3 * spacing_m, v.max() + 3 * spacing_m, spacing_m)
-    uu, vv = np.meshgrid(gu, gv, indexing="ij")
-    pts = c0 + uu.reshape(-1, 1) * e_u + vv.reshape(-1, 1) * e_v
-    return pts, np.tile(-n, (pts.shape[0], 1)), spacing_m ** 2
 
 
 @pytest.mark.parametrize("name", sorted(GUNS))

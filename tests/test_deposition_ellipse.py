@@ -11,6 +11,7 @@ from spcp.deposition import (BetaGun, EllipticBetaGun, deposition_rate_um_s, gun
                              gun_to_dict, pattern_frame, thickness_um)
 from spcp.errors import InputError
 from spcp.trajectory import Trajectory, discretize, stack_samples
+from factories import tilted_plate
 
 H = 0.15
 ELL = EllipticBetaGun(rate_um_s=20.0, radius_m=0.06, radius_minor_m=0.035, roll_deg=25.0,
@@ -97,26 +98,6 @@ def test_the_calibration_plane_gives_the_profile():
     want = 2.0 * ELL.rate_um_s * np.clip(1 - (u / 0.06) ** 2 - (v / 0.035) ** 2, 0, None)
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(ELL.profile_xy_um_s(u, v) * 2.0, want, rtol=1e-12, atol=1e-12)
-
-
-def tilted_plate(gun, distance_m, tilt_deg, spacing_m):
-    """Grid on a plane crossing the gun axis at ``distance_m``, tilted about x, covering the
-    round cone around the pattern. Returns points (N, 3), unit normals, area per point."""
-    phi = math.radians(tilt_deg)
-    n = np.array([0.0, math.sin(phi), math.cos(phi)])
-    c0 = np.array([0.0, 0.0, distance_m])
-    e_u, e_v = np.array([1.0, 0.0, 0.0]), np.array([0.0, math.cos(phi), -math.sin(phi)])
-    alpha = math.atan(gun.tan_half_angle)
-    psi = np.linspace(0, 2 * np.pi, 721)
-    rays = np.c_[np.sin(alpha) * np.cos(psi), np.sin(alpha) * np.sin(psi),
-                 np.full_like(psi, np.cos(alpha))]
-    hits = rays * (c0 @ n / (rays @ n))[:, None] - c0
-    u, v = hits @ e_u, hits @ e_v
-    gu = np.arange(u.min() - 3 * spacing_m, u.max() + 3 * spacing_m, spacing_m)
-    gv = np.arange(v.min() - 3 * spacing_m, v.max() + 3 * spacing_m, spacing_m)
-    uu, vv = np.meshgrid(gu, gv, indexing="ij")
-    pts = c0 + uu.reshape(-1, 1) * e_u + vv.reshape(-1, 1) * e_v
-    return pts, np.tile(-n, (pts.shape[0], 1)), spacing_m ** 2
 
 
 @pytest.mark.parametrize("tilt_deg, distance, beta", [(50, 1.4, 2.0), (30, 0.8, 3.0)])
