@@ -48,7 +48,10 @@ def target_passes(case: str) -> list[tuple[str, object]]:
     then a blue stripe along the top edge overlapping its right end. These two were used
     while developing the search; ``held-one`` (blue over the right half) and ``held-two``
     (green on the left, then a red stripe across the top) were fixed before any run and
-    measured only at the end.
+    measured only at the end. ``held-one-b`` (green over the lower right) and ``held-two-b``
+    (blue across the middle, then a green stripe above its left part, overlapping it) were
+    fixed after those had been measured, before the search was changed in response to them,
+    and measured only after that change.
     """
     from spcp.booth import protocols
 
@@ -65,8 +68,15 @@ def target_passes(case: str) -> list[tuple[str, object]]:
     if case == "held-two":
         green = ("green", _plate_path(work, (-0.04, -0.015, 0.01), (-0.07, -0.02), 0.12, 0.07))
         return [green, ("red", _plate_path(work, (0.03,), (-0.06, 0.06), 0.10, 0.09))]
+    # a second held-out pair, fixed (2026-12-16) after held-one/held-two had been measured and
+    # before any change made in response to them, and before any run on these two
+    if case == "held-one-b":
+        return [("green", _plate_path(work, (-0.05, -0.025), (-0.02, 0.07), 0.13, 0.075))]
+    if case == "held-two-b":
+        blue = ("blue", _plate_path(work, (-0.03, -0.005), (-0.03, 0.07), 0.12, 0.07))
+        return [blue, ("green", _plate_path(work, (0.02,), (-0.07, 0.01), 0.11, 0.08))]
     raise InputError("case", f"unknown closed-loop case {case!r} "
-                             f"(one, two, held-one, held-two)")
+                             f"(one, two, held-one, held-two, held-one-b, held-two-b)")
 
 
 def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "spcp-ann",
