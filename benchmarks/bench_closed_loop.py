@@ -29,6 +29,10 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=1500)
     ap.add_argument("--model", default="spcp-ann")
     ap.add_argument("--strategies", default="full,seeded,nsga")
+    ap.add_argument("--refine-iter", type=int, default=None)
+    ap.add_argument("--layouts", default=None, help="comma-separated spcp.search.LAYOUTS")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--polish-iter", type=int, default=0)
     ap.add_argument("--calibrate", default="profile", help="profile, coverage or none")
     a = ap.parse_args()
     from spcp.experiments.closed_loop import build_model, format_summary, run_case
@@ -43,12 +47,18 @@ def main() -> None:
         gens = a.gens
         if strat != "full" and budget is not None:
             gens = a.gens + int(round(budget / a.pop))
-        s = run_case(root / f"{a.case}-{strat}-{a.pop}x{gens}-r{a.rounds}", model, a.case,
-                     pop_size=a.pop, n_gen=gens, strategy=strat, rounds=a.rounds)
+        s = run_case(root / (f"{a.case}-{strat}-{a.pop}x{gens}-r{a.rounds}"
+                            + (f"-ri{a.refine_iter}" if a.refine_iter else "")
+                            + (f"-L{a.layouts.replace(',', '+')}" if a.layouts else "") + (f"-s{a.seed}" if a.seed else "")
+                            + (f"-p{a.polish_iter}" if a.polish_iter else "")), model, a.case,
+                     pop_size=a.pop, n_gen=gens, strategy=strat, rounds=a.rounds,
+                     refine_iter=a.refine_iter, seed=a.seed,
+                     layouts=a.layouts.split(",") if a.layouts else None,
+                     polish_iter=a.polish_iter)
         first = s["rounds"][0]["search"]
         if strat == "full":
             budget = first["refine"]["evaluations"]
-        rows.append((strat, gens, first["total_s"], s))
+        rows.append((strat, gens, first.get("search_s", first["total_s"]), s))
         print(format_summary(s), flush=True)
     print(f"\n{'strategy':8s} {'gens':>5s} {'search s':>9s} {'pred f1':>8s} {'painted f1':>10s} "
           f"{'IoU':>5s} {'f2 s':>6s}  (case {a.case}, pop {a.pop}, {os.cpu_count()} cpus)")

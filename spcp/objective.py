@@ -423,13 +423,61 @@ def initial_decision(path: ControlPath, height_m, speed_m_s, confidence) -> np.n
     return np.concatenate(vals)
 
 
+#: color distance (RGB, 0..1) above which a target point counts as changed from its base
+CHANGED_RGB = 0.1
+#: sweep directions :func:`target_sweep` compares (every 5 degrees)
+SWEEP_DIRECTIONS = 36
+#: neighbours of the majority vote that smooths the changed-region mask against noise
+CHANGED_K = 12
+
+
+def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray
+                   ) -> np.ndarray:
+    """(N,) bool: the points whose target color differs from their base by more than
+    :data:`CHANGED_RGB`, by a majority of their :data:`CHANGED_K` nearest neighbours."""
+    from scipy.spatial import cKDTree
+
+    raw = np.linalg.norm(np.asarray(target_rgb) - np.asarray(base_rgb), axis=1) > CHANGED_RGB
+    k = min(CHANGED_K, len(points_m))
+    nb = cKDTree(points_m).query(points_m, k=k)[1].reshape(len(points_m), -1)
+    return raw[nb].mean(axis=1) > 0.5
+
+
+def target_sweep(points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
+                 target_rgb: np.ndarray, *, spacing_m: float, step_m: float,
+                 lever_m: float) -> np.ndarray:
+    """(3,) the sweep direction, of :data:`SWEEP_DIRECTIONS` in the cloud's plane (from its
+    longest principal axis), whose raster crosses the target's changed region
+    (:func:`changed_region`) the fewest times: a painter runs the gun along a stripe, not
+    across it. The count is the total variation along the path of the region's share among
+    each anchor's :data:`CHANGED_K` nearest points (a smooth edge count); ties keep the
+    direction nearest the longest axis."""
+    from scipy.spatial import cKDTree
+
+    changed = changed_region(points_m, base_rgb, target_rgb)
+    centre = points_m.mean(axis=0)
+    a1, a2 = np.linalg.svd(points_m - centre, full_matrices=False)[2][:2]
+    ang = np.pi * np.arange(SWEEP_DIRECTIONS) / SWEEP_DIRECTIONS
+    order = np.argsort(np.minimum(ang, np.pi - ang), kind="stable")  # nearest a1 first
+    axes = [np.cos(ang[i]) * a1 + np.sin(ang[i]) * a2 for i in order]
+    tree = cKDTree(points_m)
+    edges = []
+    for ax in axes:
+        r = slice_cloud(points_m, normals, spacing_m=spacing_m, step_m=step_m,
+                        lever_m=lever_m, sweep=ax)
+        share = changed[tree.query(r.anchor_m, k=min(CHANGED_K, len(points_m)))[1]]
+        edges.append(float(np.abs(np.diff(share.reshape(len(share), -1).mean(axis=1))).sum()))
+    return axes[int(np.argmin(edges))]  # argmin keeps the first (longest) on a tie
+
+
 def prepare(model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
             target_points_m: np.ndarray, target_rgb: np.ndarray, paints: Sequence[str], gun: Gun,
             *, bounds: Bounds | None = None, n_control: int = 24,
             trajectory: Trajectory | None = None,
             spacing_m: float | None = None, step_m: float | None = None,
             initial_height_m: float | None = None, initial_speed_m_s: float | None = None,
-            pass_guns: Sequence | None = None, **objective_kwargs) -> OptimizationCase:
+            pass_guns: Sequence | None = None, sweep: str | np.ndarray | None = None,
+            **objective_kwargs) -> OptimizationCase:
     """Set up Eq. 26 for a workpiece cloud, a target sample and a list of paints.
 
     Without ``trajectory`` the initial path is the slicing raster of the cloud
@@ -479,8 +527,14 @@ def prepare(model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_r
     v_anchor: float | np.ndarray
     c_anchor: float | np.ndarray
     if trajectory is None:
-        raster = slice_cloud(points_m, normals, spacing_m=spacing_m or gun.radius_m,
-                             step_m=step_m, lever_m=h_min)
+        pitch = spacing_m or gun.radius_m
+        if isinstance(sweep, str):
+            if sweep != "target":
+                raise InputError("sweep", f"unknown sweep {sweep!r} (target or a direction)")
+            sweep = target_sweep(points_m, normals, base_rgb, target_rgb, spacing_m=pitch,
+                                 step_m=step_m, lever_m=h_min)
+        raster = slice_cloud(points_m, normals, spacing_m=pitch, step_m=step_m, lever_m=h_min,
+                             sweep=sweep)
         h = gun.height_m if initial_height_m is None else initial_height_m
         v = (float(np.sqrt(bounds.speed_m_s[0] * bounds.speed_m_s[1]))
              if initial_speed_m_s is None else initial_speed_m_s)

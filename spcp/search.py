@@ -23,6 +23,7 @@ and knots, ``"full"`` adds the refinement.
 from __future__ import annotations
 
 import time
+from typing import Sequence
 
 import numpy as np
 
@@ -312,9 +313,7 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
     Returns:
         (:class:`spcp.optimize.OptimizationResult`, info dict with the stages' wall times).
     """
-    from dataclasses import replace
-
-    from spcp.optimize import choose, non_dominated, optimize, target_coverage
+    from spcp.optimize import optimize
 
     if strategy not in ("nsga", "seeded", "full"):
         raise ValueError(f"unknown strategy {strategy!r}")
@@ -332,18 +331,100 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
     info["nsga_s"] = res.wall_s
     info["nsga_chosen_f1"] = float(res.F_chosen[0])
     if strategy == "full":
-        x_ref, r = refine(obj, res.x_chosen, max_iter=refine_iter,
-                          time_budget_s=time_budget_s)
-        info["refine"] = r
-        X = np.vstack([res.X, x_ref[None]])
-        F = np.vstack([res.F, obj.evaluate(x_ref[None])])
-        keep = non_dominated(F)
-        X, F = X[keep], F[keep]
-        order = np.lexsort((F[:, 0], F[:, 1]))
-        X, F = X[order], F[order]
-        chosen = choose(F, time_budget_s=time_budget_s,
-                        coverage=None if time_budget_s is not None else target_coverage(obj, X))
-        res = replace(res, X=X, F=F, chosen=chosen,
-                      n_evaluations=res.n_evaluations + r["evaluations"])
+        res, info["refine"] = refine_chosen(obj, res, max_iter=refine_iter,
+                                            time_budget_s=time_budget_s)
     info["total_s"] = time.perf_counter() - t0
     return res, info
+
+
+def refine_chosen(objective: ColorObjective, res, *, max_iter: int = 40,
+                  time_budget_s: float | None = None):
+    """:func:`refine` from a result's chosen solution; the refined solution joins the front
+    and the choice is made again. Returns (the new result, the refinement's info)."""
+    from dataclasses import replace
+
+    from spcp.optimize import choose, non_dominated, target_coverage
+
+    x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter, time_budget_s=time_budget_s)
+    X = np.vstack([res.X, x_ref[None]])
+    F = np.vstack([res.F, objective.evaluate(x_ref[None])])
+    keep = non_dominated(F)
+    X, F = X[keep], F[keep]
+    order = np.lexsort((F[:, 0], F[:, 1]))
+    X, F = X[order], F[order]
+    chosen = choose(F, time_budget_s=time_budget_s,
+                    coverage=None if time_budget_s is not None
+                    else target_coverage(objective, X))
+    return replace(res, X=X, F=F, chosen=chosen,
+                   n_evaluations=res.n_evaluations + r["evaluations"]), r
+
+
+#: The initial paths :func:`solve_layouts` can try: ``(name, sweep, pitch as a share of the
+#: base pitch)``: the slicing raster (along the cloud's longest axis), the raster run along
+#: the target (:func:`spcp.objective.target_sweep`) and one at 3/4 pitch. Which one paints a
+#: target best depends on how its rows fall on the target's edges, and the search's predicted
+#: f1 tells: on the development plate cases it ranked the layouts as painting did
+#: (docs/optimization.md).
+LAYOUTS: tuple[tuple[str, str | None, float], ...] = (
+    ("raster", None, 1.0), ("along-target", "target", 1.0), ("fine", None, 0.75))
+#: the layouts tried by default: on the development cases "raster" won one and "fine" the
+#: other; "along-target" won neither (docs/optimization.md)
+DEFAULT_LAYOUTS = ("raster", "fine")
+
+
+def layout_names() -> list[str]:
+    return [name for name, _, _ in LAYOUTS]
+
+
+def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None = None,
+                  polish_iter: int = 0, **solve_kw):
+    """:func:`solve` from each initial path of ``layouts`` (names of :data:`LAYOUTS`, default
+    :data:`DEFAULT_LAYOUTS`); the result whose chosen solution has the lowest predicted f1
+    wins.
+
+    Args:
+        make_case: ``make_case(sweep=..., spacing_m=...)`` -> a fresh
+            :class:`spcp.objective.OptimizationCase` (``spcp.objective.prepare`` with the
+            rest of its arguments bound).
+        radius_m: the base pitch the layouts' pitches are shares of (the slicing raster's,
+            by default the gun's cone radius), metres.
+        polish_iter: with the ``full`` strategy, further :func:`refine` iterations of the
+            winner's chosen solution (:func:`refine_chosen`); its info under ``"polish"``.
+        **solve_kw: passed to :func:`solve`.
+
+    Returns:
+        (the winning case, its :class:`spcp.optimize.OptimizationResult`, info): info is the
+        winner's :func:`solve` info with ``"layout"`` (its name) and ``"layouts"`` (per
+        layout: set-up and search seconds, the chosen solution's predicted f1 and f2).
+    """
+    names = list(layouts) if layouts is not None else list(DEFAULT_LAYOUTS)
+    table = {name: (sweep, share) for name, sweep, share in LAYOUTS}
+    unknown = [n for n in names if n not in table]
+    if unknown or not names:
+        from spcp.errors import InputError
+
+        raise InputError("--layouts", f"unknown layout {unknown[0] if unknown else '(none)'}"
+                                      f" (one or more of {', '.join(table)})")
+    best = None
+    tried = {}
+    for name in names:
+        sweep, share = table[name]
+        t0 = time.perf_counter()
+        case = make_case(sweep=sweep, spacing_m=share * float(radius_m))
+        setup_s = time.perf_counter() - t0
+        res, info = solve(case, **solve_kw)
+        f = res.F_chosen
+        tried[name] = {"setup_s": setup_s, "search_s": info["total_s"],
+                       "samples": int(case.objective.passes[0].path.n_samples),
+                       "predicted_f1": float(f[0]), "f2_s": float(f[1])}
+        if best is None or f[0] < best[1].F_chosen[0]:
+            best = (case, res, {**info, "layout": name})
+    assert best is not None
+    case, res, info = best
+    info["layouts"] = tried
+    if polish_iter > 0 and solve_kw.get("strategy", "full") == "full":
+        t0 = time.perf_counter()
+        res, info["polish"] = refine_chosen(case.objective, res, max_iter=int(polish_iter),
+                                            time_budget_s=solve_kw.get("time_budget_s"))
+        info["total_s"] += time.perf_counter() - t0
+    return case, res, info

@@ -190,6 +190,12 @@ def test_cli_writes_the_run(cli_files):
         assert key in summary
     # NSGA-II's 8 x 3 plus the default search's refinement
     assert summary["evaluations"] > 24 and summary["search"]["strategy"] == "full"
+    # searched from both default layouts; the lower predicted f1 won
+    tried = summary["search"]["layouts"]
+    assert set(tried) == {"raster", "fine"}
+    assert summary["search"]["layout"] == min(tried, key=lambda k: tried[k]["predicted_f1"])
+    assert summary["chosen"]["f1"] == pytest.approx(
+        tried[summary["search"]["layout"]]["predicted_f1"], rel=1e-6)
     assert _cli(d, "--search", "nsga", out="out-nsga") == 0
     assert json.loads((d / "out-nsga" / "summary.json").read_text())["evaluations"] == 24
     front = pd.read_csv(out / "pareto.csv")
@@ -207,6 +213,9 @@ def test_cli_writes_the_run(cli_files):
     (["--paint", "chartreuse"], "unknown paint"),
     (["--target", "{d}/empty.ply"], ""),
     (["--pop", "2"], "--pop"),
+    (["--layouts", "diagonal"], "unknown layout"),
+    (["--layouts", "fine", "--trajectory", "{d}/work.ply"], "--trajectory"),
+    (["--polish", "-1"], "--polish"),
 ])
 def test_cli_bad_inputs_exit_2(cli_files, capsys, change, message):
     d = cli_files

@@ -81,3 +81,65 @@ def test_solve_full_beats_nsga_alone_and_uses_every_pass(paints):
     assert res_f.F_chosen[0] <= res_f.F[:, 0].min() + F1_TOLERANCE
     used = [t is not None for t in case_f.trajectories(res_f.x_chosen)]
     assert all(used), used
+
+
+def _plate(n_side=40, half_m=0.08):
+    u = np.linspace(-half_m, half_m, n_side)
+    uu, vv = np.meshgrid(u, u)
+    pts = np.column_stack([uu.ravel(), vv.ravel(), np.full(uu.size, 0.4)])
+    nrm = np.tile([0.0, 0.0, -1.0], (len(pts), 1))
+    return pts, nrm
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 30.0, 90.0, 125.0])
+def test_target_sweep_runs_along_a_stripe(angle_deg):
+    from spcp.objective import changed_region, target_sweep
+
+    pts, nrm = _plate()
+    a = np.radians(angle_deg)
+    along = np.array([np.cos(a), np.sin(a), 0.0])
+    across = np.array([-np.sin(a), np.cos(a), 0.0])
+    base = np.full((len(pts), 3), 0.9)
+    target = base.copy()
+    stripe = np.abs(pts[:, :2] @ across[:2] - 0.02) < 0.015
+    target[stripe] = (0.8, 0.1, 0.1)
+    lone = int(np.argmax(np.abs(pts[:, :2] @ across[:2] - 0.02)))  # far from the stripe
+    target[lone] = (0.1, 0.1, 0.8)  # one point of sensor noise: voted out
+    changed = changed_region(pts, base, target)
+    assert not changed[lone] and (changed != stripe).mean() < 0.03
+    sweep = target_sweep(pts, nrm, base, target, spacing_m=0.03, step_m=0.003, lever_m=0.06)
+    off = np.degrees(np.arccos(min(1.0, abs(float(sweep @ along)))))
+    assert off <= 5.0 + 1e-6, off
+    # nothing changed: no edges anywhere, the tie keeps the cloud's longest axis
+    assert np.linalg.norm(target_sweep(pts, nrm, base, base, spacing_m=0.03, step_m=0.003,
+                                       lever_m=0.06)) == pytest.approx(1.0)
+
+
+def test_solve_layouts_keeps_the_lowest_predicted_f1_and_polish_never_worsens():
+    import functools
+
+    from spcp.errors import InputError
+    from spcp.objective import prepare
+    from spcp.search import solve_layouts
+    from factories import OPT_BOUNDS, OPT_K, dome, km_model, opt_gun
+
+    case, _, _ = fresh(n=600)
+    obj = case.objective
+    pts, nrm = dome(600)
+    make = functools.partial(prepare, km_model(), pts, nrm, obj.base_rgb, pts, obj.target_rgb,
+                             ["green"], opt_gun(), bounds=OPT_BOUNDS, n_control=OPT_K,
+                             show_progress=False)
+    kw = dict(pop_size=12, n_gen=3, seed=0, refine_iter=4)
+    won, res, info = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"], **kw)
+    f = {k: v["predicted_f1"] for k, v in info["layouts"].items()}
+    assert set(f) == {"raster", "fine"} and info["layout"] == min(f, key=f.get)
+    assert res.F_chosen[0] == pytest.approx(min(f.values()))
+    # the fine layout's path has more rows than the raster's
+    n_samples = {n: v["samples"] for n, v in info["layouts"].items()}
+    assert n_samples["fine"] > n_samples["raster"]
+    _, res_p, info_p = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
+                                     polish_iter=6, **kw)
+    assert res_p.F_chosen[0] <= res.F_chosen[0] + 1e-12
+    assert info_p["polish"]["f_end"] <= info_p["polish"]["f_start"]
+    with pytest.raises(InputError, match="unknown layout"):
+        solve_layouts(make, opt_gun().radius_m, layouts=["diagonal"], **kw)

@@ -57,6 +57,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="full (default): a population seeded from the target, knots at its "
                         "edges and a local refinement after NSGA-II; seeded: without the "
                         "refinement; nsga: NSGA-II alone (spcp.search)")
+    p.add_argument("--layouts", nargs="+", metavar="NAME", default=None,
+                   help="initial paths to search from, the lowest predicted f1 wins: raster "
+                        "(the slicing raster), along-target (run along the target's "
+                        "stripes), fine (3/4 pitch); default raster fine (spcp.search)")
+    p.add_argument("--polish", type=int, default=0, metavar="N",
+                   help="further refinement iterations of the winner (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
@@ -90,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
     from spcp.objective import Bounds, prepare
     from spcp.experiments.run_outputs import write_outputs
     from spcp.optimize import dask_client
-    from spcp.search import solve
+    from spcp.search import layout_names, refine_chosen, solve, solve_layouts
     from spcp.trajectory import Trajectory
 
     from spcp.fileio import replace_folder
@@ -116,6 +122,17 @@ def run(args: argparse.Namespace) -> int:
     if args.raster_spacing is not None:
         # A raster line costs work per point: below 1 mm the path has no more detail to give.
         number(args.raster_spacing, "spacing", "--raster-spacing", lo=1e-3, hi=10.0, unit="m")
+    if args.layouts is not None:
+        if args.trajectory:
+            raise InputError("--layouts", "comes with the slicing raster; --trajectory gives "
+                                          "the path itself")
+        known = layout_names()
+        for name in args.layouts:
+            if name not in known:
+                raise InputError("--layouts", f"unknown layout {name!r} "
+                                              f"(one or more of {', '.join(known)})")
+    if not 0 <= args.polish <= 100_000:
+        raise InputError("--polish", f"need 0 to 100000, got {args.polish}")
     if args.time_budget is not None:
         number(args.time_budget, "time budget", "--time-budget", positive=True, hi=1e6,
                unit="s")
@@ -132,13 +149,25 @@ def run(args: argparse.Namespace) -> int:
     check_target_near(work.points_m, target.points_m, args.target)
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
     normals = estimate_normals(work.points_m, toward=(0.0, 0.0, 0.0))
-    case = prepare(model, work.points_m, normals, work.colors, target.points_m, target.colors,
-                   args.paint, gun, bounds=bounds, n_control=args.control_points,
-                   trajectory=traj, spacing_m=args.raster_spacing, chunk=args.chunk)
+    def make_case(**layout):
+        return prepare(model, work.points_m, normals, work.colors, target.points_m,
+                       target.colors, args.paint, gun, bounds=bounds,
+                       n_control=args.control_points, trajectory=traj, chunk=args.chunk,
+                       **layout)
+
     with dask_client(args.scheduler, args.workers) as client:
-        res, info = solve(case, pop_size=args.pop, n_gen=args.gens, seed=args.seed,
-                          strategy=args.search, client=client, time_budget_s=args.time_budget,
-                          show_progress=True)
+        kw = dict(pop_size=args.pop, n_gen=args.gens, seed=args.seed, strategy=args.search,
+                  client=client, time_budget_s=args.time_budget, show_progress=True)
+        if traj is not None:  # the user's path: no layouts to compare
+            case = make_case(spacing_m=args.raster_spacing)
+            res, info = solve(case, **kw)
+            if args.polish > 0 and args.search == "full":
+                res, info["polish"] = refine_chosen(case.objective, res, max_iter=args.polish,
+                                                    time_budget_s=args.time_budget)
+        else:
+            case, res, info = solve_layouts(make_case, args.raster_spacing or gun.radius_m,
+                                            layouts=args.layouts, polish_iter=args.polish,
+                                            **kw)
     # The run goes into a new folder that replaces --out whole: no stale file of an earlier
     # run (best_trajectory_pass2.csv of a two-paint run) survives beside the new results.
     with replace_folder(args.out, marker="optimize") as staging:

@@ -115,6 +115,7 @@ def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "s
 def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str, *,
              pop_size: int = 100, n_gen: int = 100, seed: int = 0, n_control: int = 36,
              strategy: str = "full", gun: str | None = None, rounds: int = 1,
+             refine_iter: int | None = None, layouts=None, polish_iter: int = 0,
              show_progress: bool = False) -> dict:
     """One closed-loop case: target, optimize, paint the choice in the booth, score.
 
@@ -132,6 +133,11 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
         rounds: optimize-and-paint rounds; after each but the last, the gun's rate is
             rescaled from the painting's measured colors (:mod:`spcp.recalibrate`) and the
             optimization runs again; the last round's choice is the result.
+        refine_iter: iterations of the refinement (``spcp.search.solve``'s default if None).
+        layouts: the initial paths to search from (names of ``spcp.search.LAYOUTS``; default
+            ``spcp.search.DEFAULT_LAYOUTS``); the lowest predicted f1 wins
+            (:func:`spcp.search.solve_layouts`). "Initial raster" is the first one's.
+        polish_iter: further refinement iterations of the winner (``solve_layouts``).
 
     Returns:
         The summary (also ``out_dir/closed_loop.json``): f1 and IoU of spraying nothing, the
@@ -143,7 +149,7 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     from spcp.models import load_model
     from spcp.objective import Bounds, prepare
     from spcp.score import score_capture, score_colors
-    from spcp.search import solve
+    from spcp.search import solve_layouts
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -188,24 +194,36 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     init: dict | None = None
     scale = np.ones(len(paints))
     for r in range(int(rounds)):
+        built: list = []
+
+        def make_case(**layout):
+            c = prepare(model, pts, nrm, work.pre.colors, target.post.points_m,
+                        target.post.colors, paints, model_gun, bounds=bounds,
+                        n_control=n_control, show_progress=show_progress,
+                        pass_guns=[scaled_gun(model_gun, float(sc)) for sc in scale], **layout)
+            built.append(c)
+            return c
+
+        kw = {} if refine_iter is None else {"refine_iter": int(refine_iter)}
         t0 = time.perf_counter()
-        oc = prepare(model, pts, nrm, work.pre.colors, target.post.points_m,
-                     target.post.colors, paints, model_gun, bounds=bounds, n_control=n_control,
-                     show_progress=show_progress,
-                     pass_guns=[scaled_gun(model_gun, float(sc)) for sc in scale])
-        setup_s = time.perf_counter() - t0
-        res, info = solve(oc, pop_size=pop_size, n_gen=n_gen, seed=seed, strategy=strategy,
-                          show_progress=show_progress)
+        oc, res, info = solve_layouts(make_case, model_gun.radius_m, layouts=layouts,
+                                      pop_size=pop_size, n_gen=n_gen, seed=seed,
+                                      strategy=strategy, show_progress=show_progress,
+                                      polish_iter=polish_iter, **kw)
+        setup_s = sum(v["setup_s"] for v in info["layouts"].values())
+        info["search_s"] = time.perf_counter() - t0 - setup_s  # all layouts and the polish
         obj = oc.objective
         _, c_pred, _ = obj.simulate(np.vstack([res.x_initial, res.x_chosen]))
         save_cloud(out / f"predicted-chosen-{r + 1}.ply",
                    Cloud(pts, np.clip(c_pred[1], 0.0, 1.0)))
-        if init is None:
-            init_scores, _ = painted(oc, res.x_initial, "painted-initial")
-            pred_init = score_colors(c_pred[0], obj.base_rgb, obj.target_rgb)
+        if init is None:  # the first layout's initial path (the gun on everywhere)
+            first = built[0]
+            init_scores, _ = painted(first, first.x_initial, "painted-initial")
+            _, c_first, _ = first.objective.simulate(first.x_initial[None])
+            pred_init = score_colors(c_first[0], obj.base_rgb, obj.target_rgb)
             init = {"predicted_f1": pred_init["f1"], "painted_f1": init_scores["f1"],
                     "predicted_iou": pred_init["iou"], "painted_iou": init_scores["iou"],
-                    "f2_s": float(res.F_initial[1])}
+                    "f2_s": float(first.objective.evaluate(first.x_initial[None])[0, 1])}
         chosen, folder = painted(oc, res.x_chosen, f"painted-chosen-{r + 1}")
         pred = score_colors(c_pred[1], obj.base_rgb, obj.target_rgb)
         rec = {"round": r + 1, "film_scale": scale.tolist(), "setup_s": setup_s,
