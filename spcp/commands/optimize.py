@@ -174,7 +174,11 @@ def run(args: argparse.Namespace) -> int:
         summary = write_outputs(staging, case, res,
                                 title=f"{Path(args.target).name} ({' then '.join(args.paint)})",
                                 extra={"search": info})
-    print(f"f1 {summary['initial']['f1']:.4f} -> {summary['chosen']['f1']:.4f}, "
+    tried = info.get("layouts", {})
+    where = (f"from the {info['layout']} path (predicted f1 "
+             + ", ".join(f"{k} {v['predicted_f1']:.4f}" for k, v in tried.items()) + "): "
+             if len(tried) > 1 else "")
+    print(f"{where}f1 {summary['initial']['f1']:.4f} -> {summary['chosen']['f1']:.4f}, "
           f"f2 {summary['initial']['f2']:.2f} s -> {summary['chosen']['f2']:.2f} s; "
           f"{summary['evaluations']} evaluations at {summary['evaluations_per_s']:.0f}/s; "
           f"wrote {args.out}")
