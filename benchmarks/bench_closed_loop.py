@@ -47,10 +47,11 @@ def main() -> None:
         gens = a.gens
         if strat != "full" and budget is not None:
             gens = a.gens + int(round(budget / a.pop))
-        s = run_case(root / (f"{a.case}-{strat}-{a.pop}x{gens}-r{a.rounds}"
-                            + (f"-ri{a.refine_iter}" if a.refine_iter else "")
-                            + (f"-L{a.layouts.replace(',', '+')}" if a.layouts else "") + (f"-s{a.seed}" if a.seed else "")
-                            + (f"-p{a.polish_iter}" if a.polish_iter else "")), model, a.case,
+        name = f"{a.case}-{strat}-{a.pop}x{gens}-r{a.rounds}"
+        name += f"-ri{a.refine_iter}" if a.refine_iter is not None else ""
+        name += f"-L{a.layouts.replace(',', '+')}" if a.layouts else ""
+        name += (f"-s{a.seed}" if a.seed else "") + (f"-p{a.polish_iter}" if a.polish_iter else "")
+        s = run_case(root / name, model, a.case,
                      pop_size=a.pop, n_gen=gens, strategy=strat, rounds=a.rounds,
                      refine_iter=a.refine_iter, seed=a.seed,
                      layouts=a.layouts.split(",") if a.layouts else None,

@@ -363,8 +363,8 @@ def refine_chosen(objective: ColorObjective, res, *, max_iter: int = 40,
 #: base pitch)``: the slicing raster (along the cloud's longest axis), the raster run along
 #: the target (:func:`spcp.objective.target_sweep`) and one at 3/4 pitch. Which one paints a
 #: target best depends on how its rows fall on the target's edges, and the search's predicted
-#: f1 tells: on the development plate cases it ranked the layouts as painting did
-#: (docs/optimization.md).
+#: f1 tells: on the development plate cases the layout with the lowest predicted f1 also
+#: painted best (docs/optimization.md).
 LAYOUTS: tuple[tuple[str, str | None, float], ...] = (
     ("raster", None, 1.0), ("along-target", "target", 1.0), ("fine", None, 0.75))
 #: the layouts tried by default: on the development cases "raster" won one and "fine" the
@@ -376,11 +376,16 @@ def layout_names() -> list[str]:
     return [name for name, _, _ in LAYOUTS]
 
 
+def _rank(f_chosen: np.ndarray, budget_s: float | None) -> tuple[bool, float]:
+    """Sort key of a layout's chosen (f1, f2): within the time budget first, then f1."""
+    return (budget_s is not None and float(f_chosen[1]) > budget_s, float(f_chosen[0]))
+
+
 def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None = None,
                   polish_iter: int = 0, **solve_kw):
     """:func:`solve` from each initial path of ``layouts`` (names of :data:`LAYOUTS`, default
     :data:`DEFAULT_LAYOUTS`); the result whose chosen solution has the lowest predicted f1
-    wins.
+    wins (with a ``time_budget_s``, a choice within the budget beats any over it).
 
     Args:
         make_case: ``make_case(sweep=..., spacing_m=...)`` -> a fresh
@@ -397,7 +402,7 @@ def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None =
         winner's :func:`solve` info with ``"layout"`` (its name) and ``"layouts"`` (per
         layout: set-up and search seconds, the chosen solution's predicted f1 and f2).
     """
-    names = list(layouts) if layouts is not None else list(DEFAULT_LAYOUTS)
+    names = list(dict.fromkeys(layouts if layouts is not None else DEFAULT_LAYOUTS))
     table = {name: (sweep, share) for name, sweep, share in LAYOUTS}
     unknown = [n for n in names if n not in table]
     if unknown or not names:
@@ -405,6 +410,7 @@ def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None =
 
         raise InputError("--layouts", f"unknown layout {unknown[0] if unknown else '(none)'}"
                                       f" (one or more of {', '.join(table)})")
+    budget = solve_kw.get("time_budget_s")
     best = None
     tried = {}
     for name in names:
@@ -417,7 +423,7 @@ def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None =
         tried[name] = {"setup_s": setup_s, "search_s": info["total_s"],
                        "samples": int(case.objective.passes[0].path.n_samples),
                        "predicted_f1": float(f[0]), "f2_s": float(f[1])}
-        if best is None or f[0] < best[1].F_chosen[0]:
+        if best is None or _rank(f, budget) < _rank(best[1].F_chosen, budget):
             best = (case, res, {**info, "layout": name})
     assert best is not None
     case, res, info = best

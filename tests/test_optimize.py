@@ -216,6 +216,7 @@ def test_cli_writes_the_run(cli_files):
     (["--layouts", "diagonal"], "unknown layout"),
     (["--layouts", "fine", "--trajectory", "{d}/work.ply"], "--trajectory"),
     (["--polish", "-1"], "--polish"),
+    (["--polish", "3", "--search", "nsga"], "no refinement"),
 ])
 def test_cli_bad_inputs_exit_2(cli_files, capsys, change, message):
     d = cli_files

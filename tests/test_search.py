@@ -110,9 +110,13 @@ def test_target_sweep_runs_along_a_stripe(angle_deg):
     sweep = target_sweep(pts, nrm, base, target, spacing_m=0.03, step_m=0.003, lever_m=0.06)
     off = np.degrees(np.arccos(min(1.0, abs(float(sweep @ along)))))
     assert off <= 5.0 + 1e-6, off
-    # nothing changed: no edges anywhere, the tie keeps the cloud's longest axis
-    assert np.linalg.norm(target_sweep(pts, nrm, base, base, spacing_m=0.03, step_m=0.003,
-                                       lever_m=0.06)) == pytest.approx(1.0)
+    # nothing changed: no edges anywhere, and the tie keeps the cloud's longest axis (x on
+    # a plate half as tall as it is wide)
+    flat = pts[np.abs(pts[:, 1]) <= 0.04]
+    bare = np.full((len(flat), 3), 0.9)
+    tie = target_sweep(flat, nrm[:len(flat)], bare, bare, spacing_m=0.03, step_m=0.003,
+                       lever_m=0.06)
+    assert abs(float(tie[0])) == pytest.approx(1.0)
 
 
 def test_solve_layouts_keeps_the_lowest_predicted_f1_and_polish_never_worsens():
@@ -139,7 +143,22 @@ def test_solve_layouts_keeps_the_lowest_predicted_f1_and_polish_never_worsens():
     assert n_samples["fine"] > n_samples["raster"]
     _, res_p, info_p = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
                                      polish_iter=6, **kw)
-    assert res_p.F_chosen[0] <= res.F_chosen[0] + 1e-12
+    # the polished solution joins the front: its lowest f1 never rises, and the color-first
+    # rule still picks within its tolerance of it
+    assert info_p["layout"] == info["layout"]
+    assert res_p.F[:, 0].min() <= res.F[:, 0].min() + 1e-12
+    assert res_p.F_chosen[0] <= res_p.F[:, 0].min() + F1_TOLERANCE
     assert info_p["polish"]["f_end"] <= info_p["polish"]["f_start"]
+    # with a time budget that only the slower layout's choice breaks, the other one wins
+    slow = max(info["layouts"], key=lambda k: info["layouts"][k]["f2_s"])
+    fast = min(info["layouts"], key=lambda k: info["layouts"][k]["f2_s"])
+    # the f1 winner is the slower one, so the budget must overturn the ranking
+    assert slow == info["layout"]
+    assert info["layouts"][slow]["f2_s"] > info["layouts"][fast]["f2_s"]
+    budget = 0.5 * (info["layouts"][slow]["f2_s"] + info["layouts"][fast]["f2_s"])
+    _, res_b, info_b = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
+                                     time_budget_s=budget, **kw)
+    fits = {k for k, v in info_b["layouts"].items() if v["f2_s"] <= budget}
+    assert fits and info_b["layout"] in fits and res_b.F_chosen[1] <= budget
     with pytest.raises(InputError, match="unknown layout"):
         solve_layouts(make, opt_gun().radius_m, layouts=["diagonal"], **kw)

@@ -49,7 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gun", metavar="JSON", help="gun: a JSON file, a capture folder or one of the model's capture ids "
                    "(default: MODEL_DIR/gun.json)")
     p.add_argument("--raster-spacing", type=float, metavar="M",
-                   help="slicing raster pitch, m (default: the gun's cone radius)")
+                   help="slicing raster pitch, m (default: the gun's cone radius); the "
+                        "base pitch of every layout (fine: 3/4 of it)")
     p.add_argument("--time-budget", type=float, metavar="S",
                    help="choose the lowest f1 within this spray time (default: color first, the lowest f1 or the least time "
                         "within 0.005 of it)")
@@ -62,7 +63,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(the slicing raster), along-target (run along the target's "
                         "stripes), fine (3/4 pitch); default raster fine (spcp.search)")
     p.add_argument("--polish", type=int, default=0, metavar="N",
-                   help="further refinement iterations of the winner (default 0)")
+                   help="further refinement iterations of the chosen solution, with "
+                        "--search full (default 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
@@ -91,6 +93,8 @@ def check_target_near(work_m, target_m, source: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import time
+
     from spcp.capture import estimate_normals, load_cloud
     from spcp.models import load_model
     from spcp.objective import Bounds, prepare
@@ -133,6 +137,9 @@ def run(args: argparse.Namespace) -> int:
                                               f"(one or more of {', '.join(known)})")
     if not 0 <= args.polish <= 100_000:
         raise InputError("--polish", f"need 0 to 100000, got {args.polish}")
+    if args.polish > 0 and args.search != "full":
+        raise InputError("--polish", f"refines the full search's choice; --search "
+                                     f"{args.search} has no refinement")
     if args.time_budget is not None:
         number(args.time_budget, "time budget", "--time-budget", positive=True, hi=1e6,
                unit="s")
@@ -161,9 +168,11 @@ def run(args: argparse.Namespace) -> int:
         if traj is not None:  # the user's path: no layouts to compare
             case = make_case(spacing_m=args.raster_spacing)
             res, info = solve(case, **kw)
-            if args.polish > 0 and args.search == "full":
+            if args.polish > 0:
+                t0 = time.perf_counter()
                 res, info["polish"] = refine_chosen(case.objective, res, max_iter=args.polish,
                                                     time_budget_s=args.time_budget)
+                info["total_s"] += time.perf_counter() - t0
         else:
             case, res, info = solve_layouts(make_case, args.raster_spacing or gun.radius_m,
                                             layouts=args.layouts, polish_iter=args.polish,
