@@ -467,7 +467,9 @@ def target_sweep(points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray
                         lever_m=lever_m, sweep=ax)
         share = changed[tree.query(r.anchor_m, k=min(CHANGED_K, len(points_m)))[1]]
         edges.append(float(np.abs(np.diff(share.reshape(len(share), -1).mean(axis=1))).sum()))
-    return axes[int(np.argmin(edges))]  # argmin keeps the first (longest) on a tie
+    best = axes[int(np.argmin(edges))]  # argmin keeps the first (longest) on a tie
+    # the slicing raster's sign convention: the same cloud and target give the same raster
+    return -best if best[np.argmax(np.abs(best))] < 0 else best
 
 
 def prepare(model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,

@@ -116,7 +116,7 @@ def test_target_sweep_runs_along_a_stripe(angle_deg):
     bare = np.full((len(flat), 3), 0.9)
     tie = target_sweep(flat, nrm[:len(flat)], bare, bare, spacing_m=0.03, step_m=0.003,
                        lever_m=0.06)
-    assert abs(float(tie[0])) == pytest.approx(1.0)
+    assert float(tie[0]) == pytest.approx(1.0)  # and the raster's sign: the same raster
 
 
 def test_solve_layouts_keeps_the_lowest_predicted_f1_and_polish_never_worsens():
