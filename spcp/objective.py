@@ -431,15 +431,17 @@ SWEEP_DIRECTIONS = 36
 CHANGED_K = 12
 
 
-def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray
-                   ) -> np.ndarray:
+def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray,
+                   tree=None) -> np.ndarray:
     """(N,) bool: the points whose target color differs from their base by more than
-    :data:`CHANGED_RGB`, by a majority of their :data:`CHANGED_K` nearest neighbours."""
+    :data:`CHANGED_RGB`, by a majority of their :data:`CHANGED_K` nearest neighbours
+    (``tree``: a kd-tree of ``points_m`` to reuse)."""
     from scipy.spatial import cKDTree
 
     raw = np.linalg.norm(np.asarray(target_rgb) - np.asarray(base_rgb), axis=1) > CHANGED_RGB
     k = min(CHANGED_K, len(points_m))
-    nb = cKDTree(points_m).query(points_m, k=k)[1].reshape(len(points_m), -1)
+    tree = cKDTree(points_m) if tree is None else tree
+    nb = tree.query(points_m, k=k)[1].reshape(len(points_m), -1)
     return raw[nb].mean(axis=1) > 0.5
 
 
@@ -454,13 +456,13 @@ def target_sweep(points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray
     direction nearest the longest axis."""
     from scipy.spatial import cKDTree
 
-    changed = changed_region(points_m, base_rgb, target_rgb)
+    tree = cKDTree(points_m)
+    changed = changed_region(points_m, base_rgb, target_rgb, tree)
     centre = points_m.mean(axis=0)
     a1, a2 = np.linalg.svd(points_m - centre, full_matrices=False)[2][:2]
     ang = np.pi * np.arange(SWEEP_DIRECTIONS) / SWEEP_DIRECTIONS
     order = np.argsort(np.minimum(ang, np.pi - ang), kind="stable")  # nearest a1 first
     axes = [np.cos(ang[i]) * a1 + np.sin(ang[i]) * a2 for i in order]
-    tree = cKDTree(points_m)
     edges = []
     for ax in axes:
         r = slice_cloud(points_m, normals, spacing_m=spacing_m, step_m=step_m,

@@ -376,6 +376,36 @@ def layout_names() -> list[str]:
     return [name for name, _, _ in LAYOUTS]
 
 
+def check_layouts(layouts: Sequence[str] | None, source: str = "--layouts") -> list[str]:
+    """The layout names to try, in order, each once (default :data:`DEFAULT_LAYOUTS`).
+
+    Raises:
+        InputError: none given, or a name not in :data:`LAYOUTS` (named by ``source``).
+    """
+    from spcp.errors import InputError
+
+    names = list(dict.fromkeys(layouts if layouts is not None else DEFAULT_LAYOUTS))
+    known = layout_names()
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise InputError(source, f"unknown layout {repr(unknown[0]) if unknown else '(none)'}"
+                                 f" (one or more of {', '.join(known)})")
+    return names
+
+
+def polish(objective: ColorObjective, res, info: dict, polish_iter: int,
+           time_budget_s: float | None = None):
+    """``polish_iter`` further :func:`refine_chosen` iterations of a full search's result;
+    the info gains ``"polish"`` and the time in ``"total_s"``. Returns the new result."""
+    if polish_iter <= 0:
+        return res
+    t0 = time.perf_counter()
+    res, info["polish"] = refine_chosen(objective, res, max_iter=int(polish_iter),
+                                        time_budget_s=time_budget_s)
+    info["total_s"] += time.perf_counter() - t0
+    return res
+
+
 def _rank(f_chosen: np.ndarray, budget_s: float | None) -> tuple[bool, float]:
     """Sort key of a layout's chosen (f1, f2): within the time budget first, then f1."""
     return (budget_s is not None and float(f_chosen[1]) > budget_s, float(f_chosen[0]))
@@ -402,14 +432,8 @@ def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None =
         winner's :func:`solve` info with ``"layout"`` (its name) and ``"layouts"`` (per
         layout: set-up and search seconds, the chosen solution's predicted f1 and f2).
     """
-    names = list(dict.fromkeys(layouts if layouts is not None else DEFAULT_LAYOUTS))
+    names = check_layouts(layouts)
     table = {name: (sweep, share) for name, sweep, share in LAYOUTS}
-    unknown = [n for n in names if n not in table]
-    if unknown or not names:
-        from spcp.errors import InputError
-
-        raise InputError("--layouts", f"unknown layout {unknown[0] if unknown else '(none)'}"
-                                      f" (one or more of {', '.join(table)})")
     budget = solve_kw.get("time_budget_s")
     best = None
     tried = {}
@@ -428,9 +452,6 @@ def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None =
     assert best is not None
     case, res, info = best
     info["layouts"] = tried
-    if polish_iter > 0 and solve_kw.get("strategy", "full") == "full":
-        t0 = time.perf_counter()
-        res, info["polish"] = refine_chosen(case.objective, res, max_iter=int(polish_iter),
-                                            time_budget_s=solve_kw.get("time_budget_s"))
-        info["total_s"] += time.perf_counter() - t0
+    if solve_kw.get("strategy", "full") == "full":
+        res = polish(case.objective, res, info, polish_iter, budget)
     return case, res, info

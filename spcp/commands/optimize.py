@@ -93,14 +93,12 @@ def check_target_near(work_m, target_m, source: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import time
-
     from spcp.capture import estimate_normals, load_cloud
     from spcp.models import load_model
     from spcp.objective import Bounds, prepare
     from spcp.experiments.run_outputs import write_outputs
     from spcp.optimize import dask_client
-    from spcp.search import layout_names, refine_chosen, solve, solve_layouts
+    from spcp.search import check_layouts, polish, solve, solve_layouts
     from spcp.trajectory import Trajectory
 
     from spcp.fileio import replace_folder
@@ -130,11 +128,7 @@ def run(args: argparse.Namespace) -> int:
         if args.trajectory:
             raise InputError("--layouts", "comes with the slicing raster; --trajectory gives "
                                           "the path itself")
-        known = layout_names()
-        for name in args.layouts:
-            if name not in known:
-                raise InputError("--layouts", f"unknown layout {name!r} "
-                                              f"(one or more of {', '.join(known)})")
+        check_layouts(args.layouts)
     if not 0 <= args.polish <= 100_000:
         raise InputError("--polish", f"need 0 to 100000, got {args.polish}")
     if args.polish > 0 and args.search != "full":
@@ -168,11 +162,7 @@ def run(args: argparse.Namespace) -> int:
         if traj is not None:  # the user's path: no layouts to compare
             case = make_case(spacing_m=args.raster_spacing)
             res, info = solve(case, **kw)
-            if args.polish > 0:
-                t0 = time.perf_counter()
-                res, info["polish"] = refine_chosen(case.objective, res, max_iter=args.polish,
-                                                    time_budget_s=args.time_budget)
-                info["total_s"] += time.perf_counter() - t0
+            res = polish(case.objective, res, info, args.polish, args.time_budget)
         else:
             case, res, info = solve_layouts(make_case, args.raster_spacing or gun.radius_m,
                                             layouts=args.layouts, polish_iter=args.polish,

@@ -149,12 +149,9 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     from spcp.models import load_model
     from spcp.objective import Bounds, prepare
     from spcp.score import score_capture, score_colors
-    from spcp.search import layout_names, solve_layouts
+    from spcp.search import check_layouts, solve_layouts
 
-    unknown = [n for n in (layouts or ()) if n not in layout_names()]
-    if unknown:  # before anything is painted
-        raise InputError("layouts", f"unknown layout {unknown[0]!r} "
-                                    f"(one or more of {', '.join(layout_names())})")
+    layouts = check_layouts(layouts, "layouts")  # before anything is painted
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     workpiece = out.parent / "booth" / "B" / WORKPIECE_ID
