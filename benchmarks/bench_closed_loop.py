@@ -30,7 +30,7 @@ def main() -> None:
     ap.add_argument("--model", default="spcp-ann")
     ap.add_argument("--strategies", default="full,seeded,nsga")
     ap.add_argument("--refine-iter", type=int, default=None)
-    ap.add_argument("--layouts", default=None, help="comma-separated spcp.search.LAYOUTS")
+    ap.add_argument("--layouts", default=None, help="comma-separated spcp.planning.search.LAYOUTS")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--polish-iter", type=int, default=0)
     ap.add_argument("--calibrate", default="profile", help="profile, coverage or none")

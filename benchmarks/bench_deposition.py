@@ -1,4 +1,4 @@
-"""Culled, batched thickness (spcp.deposition.thickness_um) against plain dense NumPy.
+"""Culled, batched thickness (spcp.physics.deposition.thickness_um) against plain dense NumPy.
 
 Two cases, each timed side by side in this run:
 
@@ -20,8 +20,9 @@ import time
 
 import numpy as np
 
-from spcp.deposition import BetaGun, EllipticBetaGun, deposition_rate_um_s, thickness_um
-from spcp.trajectory import Trajectory, discretize, stack_samples
+from spcp.physics.deposition import deposition_rate_um_s, thickness_um
+from spcp.physics.guns import BetaGun, EllipticBetaGun
+from spcp.physics.trajectory import Trajectory, discretize, stack_samples
 
 GUN = BetaGun(rate_um_s=20.0, radius_m=0.06, height_m=0.15)
 ELLIPSE = EllipticBetaGun(rate_um_s=20.0, radius_m=0.06, radius_minor_m=0.052, roll_deg=25.0,

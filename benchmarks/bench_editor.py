@@ -2,9 +2,9 @@
 
 Goal: at most 100 ms for a 50k-point workpiece and a 200-sample trajectory (one raster segment
 is one spray sample, Eq. 4), on this machine. The workpiece is the booth's lure as the camera
-sees it (``spcp.optimize.lure_sample``, case 1, 50k points), the path the slicing raster of its
+sees it (``spcp.planning.optimize.lure_sample``, case 1, 50k points), the path the slicing raster of its
 flank resampled to 201 anchors, 24 control points. The color model is a linear model fitted to
-synthetic colors: the editor never calls the model per edit (``spcp.prediction.Predictor``
+synthetic colors: the editor never calls the model per edit (``spcp.planning.prediction.Predictor``
 tabulates it once), so its kind does not change the latency.
 
 Each of the ``--edits`` changes sets ``editor.height.value`` (the same observe callback as a
@@ -27,9 +27,10 @@ import numpy as np
 
 
 def _linear_model():
-    from spcp.schema import Normalization
-    from spcp.models import features, make_model
-    from spcp.palette import Palette
+    from spcp.ingest.palette import Palette
+    from spcp.ingest.schema import Normalization
+    from spcp.models.features import features
+    from spcp.models.registry import make_model
 
     rng = np.random.default_rng(0)
     pal = Palette()
@@ -48,10 +49,10 @@ def _linear_model():
 
 
 def build_case(n_points: int, n_samples: int):
-    from spcp.capture import estimate_normals
-    from spcp.objective import prepare
     from spcp.experiments.lure_cases import LURE_BOUNDS, lure_sample
-    from spcp.raster import slice_cloud
+    from spcp.ingest.normals import estimate_normals
+    from spcp.planning.case import prepare
+    from spcp.planning.raster import slice_cloud
     from widgets.editor import EditorCase
 
     sample = lure_sample("case1", n_points=n_points, seed=0)
@@ -120,7 +121,7 @@ def main() -> None:
     ap.add_argument("--reference-edits", type=int, default=3)
     args = ap.parse_args()
 
-    from spcp.progress import set_enabled
+    from spcp._plumbing.progress import set_enabled
     from widgets import viewer as V
     from widgets.editor import EditState, TrajectoryEditor
 

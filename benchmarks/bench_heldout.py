@@ -2,7 +2,7 @@
 
 Writes booth group A with a seed the project never developed on (11) and a true gun that is
 neither the booth's default (three Gaussians) nor in the family the profile calibration fits
-(an elliptical beta cone, :class:`spcp.deposition.EllipticBetaGun`): a single tapered Gaussian
+(an elliptical beta cone, :class:`spcp.physics.guns.EllipticBetaGun`): a single tapered Gaussian
 on another footprint, :data:`HELD_OUT` (chosen before any result was seen, not tuned after).
 Builds the dataset with ``calibrate="coverage"`` and ``calibrate="profile"``, trains the
 comparison's full settings (:func:`spcp.experiments.comparison.comparison_settings`) of each
@@ -26,8 +26,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
+from bench_profile import _ratio_spread  # benchmarks/ is the script's folder: on sys.path
 
-from bench_profile import _ratio_spread   # benchmarks/ is the script's folder: on sys.path
 from spcp.booth.deposition import SprayPattern
 
 #: The held-out true gun: one tapered Gaussian (sigma 0.45 of the edge radius) on an ellipse
@@ -55,7 +55,7 @@ def _captures(caps_dir: Path, points: int | None, booth_seed: int) -> list[Path]
 
 
 def _dataset(out: Path, mode: str, caps, palette, seed: int):
-    from spcp.dataset import build_dataset, read_dataset, write_dataset
+    from spcp.ingest.dataset import build_dataset, read_dataset, write_dataset
 
     path = out / f"dataset-{mode}.parquet"
     if path.exists():   # reused: the timing is the one recorded when it was built
@@ -89,13 +89,14 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="/tmp/bench_heldout", help="work folder")
     a = ap.parse_args(argv)
 
-    from spcp.capture import load_capture
-    from spcp.dataset import split_labels
-    from spcp.evaluation import evaluate_model, noise_floor, with_true_thickness
+    from spcp._plumbing.progress import pbar
+    from spcp.booth.truth import noise_floor, with_true_thickness
     from spcp.experiments.comparison import comparison_settings
-    from spcp.palette import load_palette
-    from spcp.progress import pbar
-    from spcp.train import train_model
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import split_labels
+    from spcp.ingest.palette import load_palette
+    from spcp.models.evaluation import evaluate_model
+    from spcp.models.train import train_model
 
     seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
     wanted = [m for m in a.modes.split(",") if m]

@@ -5,18 +5,18 @@ The goal (issue 14): the two-paint lure case (case 2, green then blue), populati
 100 generations on 20k points, within 60 s on a 2-core machine (moonshot 15 s), with the
 refinement's cost reported separately. The case is set up and searched exactly as
 :func:`spcp.experiments.lure_cases.run_lure_cases` does (:func:`prepare_case`, then
-:func:`spcp.search.solve` with the ``full`` strategy and the initial raster's spray time as
+:func:`spcp.planning.search.solve` with the ``full`` strategy and the initial raster's spray time as
 the budget). Printed side by side, measured in one run:
 
 - the stages: set-up (deposition table over heights, color table), seeding from the target,
-  NSGA-II, the refinement of the chosen solution (:func:`spcp.search.refine`) and the
+  NSGA-II, the refinement of the chosen solution (:func:`spcp.planning.search.refine`) and the
   search's total, s; and the whole process from interpreter start (imports and the timing
   model's fit included);
 - the CPU seconds of the run and the machine's load average, since on a shared machine the
   wall time also counts other processes' share of the cores;
 - evaluations per second of the vectorized path (:meth:`ColorObjective.evaluate`, whole
   population per call) and of the per-individual reference (trajectory -> Eq. 4 samples ->
-  ``spcp.deposition.thickness_um`` -> the model, :meth:`ColorObjective.evaluate_reference`),
+  ``spcp.physics.deposition.thickness_um`` -> the model, :meth:`ColorObjective.evaluate_reference`),
   and their ratio.
 
 Usage::
@@ -43,7 +43,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from spcp import progress  # noqa: E402
+from spcp._plumbing import progress
 
 
 def timing_model():
@@ -51,10 +51,10 @@ def timing_model():
     from spcp.booth import spectra
     from spcp.booth.paints import booth_paint
     from spcp.booth.render import render_srgb
-    from spcp.schema import Normalization
-    from spcp.models import make_model
+    from spcp.ingest.palette import Palette
+    from spcp.ingest.schema import Normalization
     from spcp.models.features import features
-    from spcp.palette import Palette
+    from spcp.models.registry import make_model
 
     pal = Palette()
     rng = np.random.default_rng(0)
@@ -82,16 +82,16 @@ def main() -> None:
     ap.add_argument("--gens", type=int, default=100)
     ap.add_argument("--reference", type=int, default=5, help="individuals for the reference")
     ap.add_argument("--strategy", default="full", choices=("nsga", "seeded", "full"),
-                    help="spcp.search.solve strategy (default full, as spcp reproduce)")
+                    help="spcp.planning.search.solve strategy (default full, as spcp reproduce)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--save", metavar="NPZ", help="write the front (X, F) and the chosen "
                     "solution, to compare two versions' results for the same seed")
     args = ap.parse_args()
     progress.set_enabled(False)
 
-    from spcp.models import load_model
     from spcp.experiments.lure_cases import lure_sample, prepare_case
-    from spcp.search import solve
+    from spcp.models.registry import load_model
+    from spcp.planning.search import solve
 
     if args.model:
         model = load_model(args.model)
@@ -135,7 +135,7 @@ def main() -> None:
     print(f"  NSGA-II pop {args.pop} x {args.gens} gens       {res.wall_s:8.1f} s  "
           f"({res.n_evaluations - ref['evaluations']} evaluations, "
           f"{res.evaluation_s:.1f} s evaluating)")
-    print(f"  refinement (spcp.search.refine)     {ref['wall_s']:8.1f} s  "
+    print(f"  refinement (spcp.planning.search.refine)     {ref['wall_s']:8.1f} s  "
           f"({ref['evaluations']} evaluations, {ref['iterations']} iterations)")
     print(f"  total (set-up + search)             {total_s:8.1f} s  (goal: 60 s, moonshot 15 s)"
           f"   CPU {total_cpu_s:.1f} s over {os.cpu_count()} cores; load average "

@@ -1,7 +1,7 @@
 """Does the spray-profile calibration help? Coverage vs profile calibration on a booth group.
 
 Builds the booth group's captures once, then the dataset with ``calibrate="coverage"`` (step b
-today) and ``calibrate="profile"`` (:mod:`spcp.profile`), trains the same fast model(s) on each
+today) and ``calibrate="profile"`` (:mod:`spcp.ingest.profile`), trains the same fast model(s) on each
 and reports, side by side: test RMSE against the booth's noise floor on the same rows, the
 calibration's wall time per capture, its IoU and color residual, and the spread of the true /
 simulated thickness ratio on the dataset's rows (the booth's truth is read HERE, for scoring
@@ -21,7 +21,7 @@ import numpy as np
 
 
 def _ratio_spread(df, dirs) -> dict:
-    from spcp.evaluation import match_truth
+    from spcp.booth.truth import match_truth
 
     true = match_truth(df, dirs, "thickness_um")
     sim = df["thickness_um"].to_numpy(np.float64)
@@ -45,12 +45,13 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
 
     from spcp.booth import write_group
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset, read_dataset, write_dataset
-    from spcp.evaluation import evaluate_model, noise_floor, with_true_thickness
+    from spcp.booth.truth import noise_floor, with_true_thickness
     from spcp.experiments.comparison import comparison_settings
-    from spcp.palette import load_palette
-    from spcp.train import train_model
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import build_dataset, read_dataset, write_dataset
+    from spcp.ingest.palette import load_palette
+    from spcp.models.evaluation import evaluate_model
+    from spcp.models.train import train_model
 
     out = Path(a.out) / f"{a.group}-{a.points or 'full'}-s{a.seed}"
     caps_dir = out / "captures"

@@ -31,9 +31,10 @@ def dense(capture_dir: str, out: str, tile: int = 1 << 15) -> None:
     """The plain reference as a process of its own: load, normals, dense Eq. 5-6, save."""
     import numpy as np
 
-    from spcp.capture import estimate_normals, load_capture
-    from spcp.deposition import deposition_rate_um_s
-    from spcp.trajectory import discretize
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.normals import estimate_normals
+    from spcp.physics.deposition import deposition_rate_um_s
+    from spcp.physics.trajectory import discretize
 
     cap = load_capture(capture_dir)
     pts = cap.post.points_m
@@ -54,7 +55,7 @@ def raster_csv(path: Path) -> None:
     """Eight 0.24 m passes along x, 30 mm apart, 0.20 m off the plate, 0.2 m/s."""
     import numpy as np
 
-    from spcp.trajectory import Trajectory
+    from spcp.physics.trajectory import Trajectory
 
     rows, t = [], 0.0
     for i, y in enumerate(np.linspace(-0.105, 0.105, 8)):

@@ -18,10 +18,9 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
-from spcp import progress
+from spcp._plumbing import progress
 
 
 def dataloader_epoch_samples_per_s(net, X, Y, batch_size: int, lr: float = 1e-3) -> float:
@@ -41,15 +40,16 @@ def dataloader_epoch_samples_per_s(net, X, Y, batch_size: int, lr: float = 1e-3)
 
 
 def main(argv=None) -> int:
-    from spcp.dataset import read_dataset
-    from spcp.evaluation import evaluate_model, noise_floor
+    from spcp.booth.truth import noise_floor
     from spcp.experiments.comparison import comparison_settings
     from spcp.figures.tables import LABELS
+    from spcp.ingest.dataset import read_dataset
+    from spcp.models.evaluation import evaluate_model
     from spcp.models.features import split_arrays
     from spcp.models.fit import configure_threads, fit_network
     from spcp.models.networks import SPCPANN, SPCPANNNet
-    from spcp.schema import MODEL_KINDS as ALL_KINDS
-    from spcp.train import train_model
+    from spcp.models.protocol import MODEL_KINDS as ALL_KINDS
+    from spcp.models.train import train_model
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dataset", default=None)
@@ -64,9 +64,9 @@ def main(argv=None) -> int:
     work = Path(args.out or tempfile.mkdtemp(prefix="spcp-bench-"))
     if args.dataset is None:
         from spcp.booth import write_group
-        from spcp.capture import load_capture
-        from spcp.dataset import build_dataset, write_dataset
-        from spcp.palette import load_palette
+        from spcp.ingest.capture import load_capture
+        from spcp.ingest.dataset import build_dataset, write_dataset
+        from spcp.ingest.palette import load_palette
 
         t0 = time.perf_counter()
         dirs = write_group("A", work / "captures", seed=0, points=1500 if args.quick else None)

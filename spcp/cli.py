@@ -2,7 +2,7 @@
 
 Each subcommand lives in ``spcp/commands/<name>.py`` with two functions:
 ``add_arguments(parser)`` and ``run(args) -> int | None``. Library code raises
-:class:`spcp.errors.InputError` for bad input; here it becomes one line on stderr,
+:class:`spcp._plumbing.errors.InputError` for bad input; here it becomes one line on stderr,
 ``spcp <command>: <file>: <problem>``, and exit code 2, never a traceback.
 """
 from __future__ import annotations
@@ -38,7 +38,7 @@ if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "spcp":  # run as 
 import argparse  # noqa: E402
 import importlib  # noqa: E402
 
-from spcp.errors import InputError  # noqa: E402
+from spcp._plumbing.errors import InputError
 
 #: subcommand name -> (module under spcp.commands, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -89,7 +89,7 @@ def build_parser(argv: list[str] | None = None
 
 
 def _one_line(text: str) -> str:
-    from spcp.validate import clean
+    from spcp._plumbing.validate import clean
 
     return clean(text)
 
@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help()
             return 2
         name = f"spcp {args.command}"
-        from spcp import progress  # tqdm: not needed for --help
+        from spcp._plumbing import progress
 
         progress.set_enabled(sys.stderr.isatty())
         rc = mods[args.command].run(args)

@@ -20,9 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from spcp.capture import CaptureMeta, Cloud, write_capture
-from spcp.deposition import BetaGun, thickness_um
-from spcp.trajectory import Trajectory, discretize
+from spcp.ingest.capture import CaptureMeta, write_capture
+from spcp.ingest.clouds import Cloud
+from spcp.physics.deposition import thickness_um
+from spcp.physics.guns import BetaGun
+from spcp.physics.trajectory import Trajectory, discretize
 
 PAINT_RGB = {"red": (0.80, 0.10, 0.10), "blue": (0.10, 0.20, 0.75),
              "yellow": (0.95, 0.85, 0.10), "white": (0.97, 0.97, 0.97)}

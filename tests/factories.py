@@ -11,9 +11,10 @@ import math
 import numpy as np
 import pandas as pd
 
-from spcp.palette import Palette
-from spcp.objective import Bounds, prepare
-from spcp.schema import Normalization
+from spcp.ingest.palette import Palette
+from spcp.ingest.schema import Normalization
+from spcp.planning.case import prepare
+from spcp.planning.objective import Bounds
 
 #: masstone sRGB of the first paints of the default palette (white, red, yellow, blue, green)
 _MASS = np.array([[0.95, 0.95, 0.93], [0.80, 0.10, 0.10], [0.95, 0.85, 0.10],
@@ -54,7 +55,7 @@ def km_rows(n: int, seed: int):
 
     Returns (base (M, 3), thickness_um (M,), paint code (M,), painted (M, 3)).
     """
-    from spcp.kubelka_munk import ks_from_r_inf, layer_reflectance
+    from spcp.physics.kubelka_munk import ks_from_r_inf, layer_reflectance
 
     pal = Palette()
     rng = np.random.default_rng(seed)
@@ -84,8 +85,8 @@ def km_rows(n: int, seed: int):
 @functools.lru_cache(maxsize=None)
 def km_model():
     """A small MLP trained (through the models API) on :func:`km_rows`; cached per process."""
-    from spcp.models import make_model
     from spcp.models.features import features
+    from spcp.models.registry import make_model
 
     base, t, codes, y = km_rows(4000, seed=0)
     norm = Normalization(0.0, T_MAX_UM)
@@ -94,7 +95,7 @@ def km_model():
     model = make_model("mlp", pal.n_classes, normalization=norm, palette=pal,
                        hidden=[64, 64], lr=3e-3, batch_size=128)
     n_val = len(X) // 8
-    from spcp import progress
+    from spcp._plumbing import progress
     progress.set_enabled(False)  # no training bar in the test log
     try:
         model.fit(X[n_val:], y[n_val:].astype(np.float32), X[:n_val],
@@ -120,7 +121,8 @@ def dome(n: int = 3000, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
 def linear_model(n: int = 3000, classes: tuple[int, ...] = (1, 3)):
     """A fitted "lr" model of a linear-in-hiding color law over the given paint classes
     (default red and blue): fast and exact enough for the editor's and the optimizer's tests."""
-    from spcp.models import features, make_model
+    from spcp.models.features import features
+    from spcp.models.registry import make_model
 
     rng = np.random.default_rng(0)
     pal = Palette()
@@ -154,8 +156,9 @@ FAST_HP: dict[str, dict] = {
 def fit_every_kind(df: pd.DataFrame, norm: Normalization, palette: Palette) -> dict:
     """Each of the seven model kinds fitted on a dataset's train/val rows with
     :data:`FAST_HP` (2 epochs, seed 0): kind -> fitted model."""
-    from spcp.models import MODEL_KINDS, make_model
     from spcp.models.features import split_arrays
+    from spcp.models.protocol import MODEL_KINDS
+    from spcp.models.registry import make_model
 
     arrays = split_arrays(df, palette.n_classes)
     out = {}
@@ -174,7 +177,7 @@ OPT_BOUNDS = Bounds(height_m=(0.06, 0.16), speed_m_s=(0.04, 0.3))
 
 def opt_gun():
     """The nominal gun of :func:`dome_case`."""
-    from spcp.deposition import BetaGun
+    from spcp.physics.guns import BetaGun
 
     return BetaGun(rate_um_s=60.0, radius_m=0.012, height_m=0.10)
 

@@ -10,8 +10,9 @@ import pytest
 
 from spcp.booth import deposition as dep
 from spcp.booth import protocols, workpieces
-from spcp.deposition import EllipticBetaGun, thickness_um
-from spcp.trajectory import Trajectory, discretize
+from spcp.physics.deposition import thickness_um
+from spcp.physics.guns import EllipticBetaGun
+from spcp.physics.trajectory import Trajectory, discretize
 
 
 def matching_gun(pattern: dep.SprayPattern) -> EllipticBetaGun:

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from spcp._plumbing.errors import InputError
 from spcp.booth import generate, write_group
 from spcp.booth.sensor import D435I
-from spcp.capture import load_capture
-from spcp.errors import InputError
+from spcp.ingest.capture import load_capture
 
 POINTS = 1500
 
@@ -105,7 +105,7 @@ def test_group_b_rows_are_the_overlap_of_gradient_and_cross(booth):
 
     from spcp.booth import protocols
     from spcp.booth.deposition import true_thickness_um
-    from spcp.dataset import build_dataset
+    from spcp.ingest.dataset import build_dataset
 
     caps = [load_capture(booth / "B" / i) for i in ("2-1a", "2-1b")]
     assert caps[1].meta.extra["layers_below"] == ["2-1a"]
@@ -127,7 +127,7 @@ def test_group_b_rows_are_the_overlap_of_gradient_and_cross(booth):
     # the simulated films' edges are not the true ones (the booth's gun is not the nominal
     # one): a few rows sit one point beside the true overlap, on its rim, none farther
     assert overlap[idx].mean() > 0.97
-    from spcp.spacing import point_spacing_m
+    from spcp.physics.spacing import point_spacing_m
 
     pts = caps[1].post.points_m
     off, _ = cKDTree(pts[overlap]).query(pts[idx[~overlap[idx]]])
@@ -161,7 +161,7 @@ def test_noise_floor_matches_the_injected_color_noise(booth):
 def test_ingested_painted_region_agrees_with_the_true_one(booth):
     from scipy.spatial import cKDTree
 
-    from spcp.dataset import build_dataset
+    from spcp.ingest.dataset import build_dataset
 
     caps = [load_capture(booth / "A" / i) for i in ("1-1", "1-8", "1-13", "1-24")]
     caps.append(load_capture(booth / "lure" / "L-1"))
@@ -256,7 +256,7 @@ def test_noise_floor_function_and_figures(booth, tmp_path):
 
     nf = noise_floor(booth / "A" / "1-1")
     assert nf["points"] > 100 and 0.01 < nf["rmse"] < 0.02 and nf["mre"] > 0
-    # MRE in percent (Eq. 25), as spcp.metrics.mre gives it: a 0.014 RMSE on colors of norm
+    # MRE in percent (Eq. 25), as spcp.models.metrics.mre gives it: a 0.014 RMSE on colors of norm
     # about 0.3-1.7 is a few percent, not a few hundredths
     assert 0.5 < nf["mre"] < 20
     with pytest.raises(InputError, match="truth"):

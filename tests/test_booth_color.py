@@ -111,7 +111,7 @@ def test_paint_from_spectrum_scales_to_any_hiding():
 
 
 def test_unknown_paint_is_input_error():
-    from spcp.errors import InputError
+    from spcp._plumbing.errors import InputError
 
     with pytest.raises(InputError, match="no paint 'teal'"):
         paints.booth_paint("teal")

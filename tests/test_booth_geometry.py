@@ -9,7 +9,7 @@ import pytest
 
 from spcp.booth import deposition as dep
 from spcp.booth import protocols, sensor, workpieces
-from spcp.trajectory import Trajectory, discretize
+from spcp.physics.trajectory import Trajectory, discretize
 
 REALSENSE = Path(__file__).resolve().parents[2] / "shared" / "data" / "realsense"
 
@@ -86,7 +86,7 @@ def test_true_deposition_conserves_paint_on_a_tilted_plane(tilt_deg):
 
 
 def test_true_pattern_is_elliptical_compact_and_not_the_nominal_gun():
-    from spcp.deposition import deposition_rate_um_s
+    from spcp.physics.deposition import deposition_rate_um_s
 
     pattern = dep.SprayPattern()
     h = pattern.h_ref_m

@@ -24,7 +24,7 @@ def _one_line(capsys) -> str:
 
 
 def test_paint_own_trajectory_reproduces_the_capture(booth_capture, tmp_path, capsys):
-    from spcp.capture import load_capture
+    from spcp.ingest.capture import load_capture
 
     cap = load_capture(booth_capture)
     out = tmp_path / "again"
@@ -70,9 +70,9 @@ def test_paint_needs_a_booth_capture(small_capture, tmp_path, capsys):
 
 
 def test_score_against_itself_is_its_noise_floor(booth_capture, tmp_path, capsys):
-    from spcp.booth.generate import noise_floor
-    from spcp.capture import load_capture
-    from spcp.score import score_capture
+    from spcp.booth.truth import capture_noise_floor as noise_floor
+    from spcp.ingest.capture import load_capture
+    from spcp.planning.score import score_capture
 
     cap = load_capture(booth_capture)
     s = score_capture(booth_capture, cap.post.points_m, cap.post.colors)

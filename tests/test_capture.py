@@ -1,4 +1,4 @@
-"""spcp.capture: cloud loading (ply, pcd, bag, librealsense PLY), validation, writing, normals."""
+"""spcp.ingest.capture: cloud loading (ply, pcd, bag, librealsense PLY), validation, writing, normals."""
 from __future__ import annotations
 
 import json
@@ -10,9 +10,10 @@ import pytest
 from conftest import REALSENSE
 from hostile_files import write_binary_ply
 
-from spcp.capture import (Cloud, estimate_normals, load_capture, load_cloud, save_cloud,
-                          write_capture)
-from spcp.errors import InputError
+from spcp._plumbing.errors import InputError
+from spcp.ingest.capture import load_capture, write_capture
+from spcp.ingest.clouds import Cloud, load_cloud, save_cloud
+from spcp.ingest.normals import estimate_normals
 
 
 def _ply_header(n, fmt="ascii", colors=True, faces=0, normals=False, comment=None,
@@ -302,7 +303,7 @@ def test_missing_pieces_and_ambiguous_clouds(small_capture, tmp_path):
 
 
 def test_palette_file_adds_a_paint(small_capture, tmp_path):
-    from spcp.palette import load_palette
+    from spcp.ingest.palette import load_palette
 
     folder = small_capture()
     _edit_json(folder, paint="Teal")
@@ -322,7 +323,7 @@ sys.exit(cli.main(["simulate", sys.argv[1], "--out", sys.argv[2]]))
 
 
 def test_simulate_with_open3d_deferred_matches_the_eager_import(small_capture, tmp_path):
-    """spcp.lazy_open3d changes what is imported, never a result: the thickness of
+    """spcp._plumbing.lazy_open3d changes what is imported, never a result: the thickness of
     ``spcp simulate`` in a fresh process that defers open3d's viewer equals the one of a
     process that imported open3d the plain way."""
     import subprocess

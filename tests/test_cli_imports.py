@@ -48,7 +48,7 @@ def test_booth_parser_constants_match_the_booth() -> None:
     from spcp.booth.generate import DEFAULT_POINTS
     from spcp.booth.protocols import GROUPS
     from spcp.commands import booth, train
-    from spcp.models import MODEL_KINDS
+    from spcp.models.protocol import MODEL_KINDS
 
     assert booth.GROUPS == tuple(GROUPS) and booth.DEFAULT_POINTS == DEFAULT_POINTS
     assert set(train.KINDS) == set(MODEL_KINDS)
@@ -65,7 +65,7 @@ def test_every_command_still_builds_its_parser() -> None:
 
 LAZY_PROBE = """
 import sys
-from spcp.lazy_open3d import import_open3d
+from spcp._plumbing.lazy_open3d import import_open3d
 o3d = import_open3d()
 before = sorted(m for m in sys.modules if m.split(".")[0] in ("dash", "plotly"))
 import numpy as np
@@ -85,7 +85,7 @@ print(before, during, bool(after))
 
 
 def test_open3d_imports_without_its_dash_viewer_until_asked() -> None:
-    """spcp.lazy_open3d defers open3d.visualization (plotly/dash); reading it still works."""
+    """spcp._plumbing.lazy_open3d defers open3d.visualization (plotly/dash); reading it still works."""
     r = subprocess.run([sys.executable, "-c", LAZY_PROBE], capture_output=True, text=True,
                        timeout=120)
     assert r.returncode == 0, r.stderr

@@ -1,13 +1,13 @@
-"""spcp.coverage: step b, the simulated footprint fitted to the changed region (aim shift, R)."""
+"""spcp.ingest.coverage: step b, the simulated footprint fitted to the changed region (aim shift, R)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from spcp.capture import load_capture
-from spcp.coverage import calibrate_coverage, color_change
-from spcp.dataset import build_dataset, capture_thickness_um, read_dataset, write_dataset
-from spcp.palette import load_palette
+from spcp.ingest.capture import load_capture
+from spcp.ingest.coverage import calibrate_coverage, color_change
+from spcp.ingest.dataset import build_dataset, capture_thickness_um, read_dataset, write_dataset
+from spcp.ingest.palette import load_palette
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,7 @@ def test_rate_is_fitted_only_where_it_matters(small_capture):
 
 
 def test_noise_threshold_without_an_unsprayed_region(small_capture):
-    from spcp.coverage import change_threshold, pre_noise_change
+    from spcp.ingest.coverage import change_threshold, pre_noise_change
 
     cap = load_capture(small_capture(id="noise", seed=6))
     truth = np.load(cap.path / "truth.npz")["thickness_um"] > 0
@@ -85,10 +85,11 @@ def test_noise_threshold_without_an_unsprayed_region(small_capture):
 # --------------------------------------------------------------------------- aim shift (step b)
 @pytest.mark.parametrize("gun_kind", ["beta", "gaussian"])
 def test_footprint_radius_is_where_the_dense_reference_paints(halves, gun_kind):
-    from spcp.capture import estimate_normals
-    from spcp.coverage import STEP_M, footprint_radius_m
-    from spcp.deposition import BetaGun, GaussianGun, deposition_rate_um_s
-    from spcp.trajectory import discretize
+    from spcp.ingest.coverage import STEP_M, footprint_radius_m
+    from spcp.ingest.normals import estimate_normals
+    from spcp.physics.deposition import deposition_rate_um_s
+    from spcp.physics.guns import BetaGun, GaussianGun
+    from spcp.physics.trajectory import discretize
 
     gun = BetaGun(40.0, 0.04, 0.2) if gun_kind == "beta" else GaussianGun(40.0, 0.013, 0.2)
     pts = halves.post.points_m
@@ -139,7 +140,7 @@ def test_shift_along_a_pass_that_leaves_the_plate_stays_small(aimed):
 
 
 def test_calibrated_dataset_uses_the_shifted_trajectory(aimed, tmp_path):
-    from spcp.dataset import dataset_simulation
+    from spcp.ingest.dataset import dataset_simulation
 
     cap = aimed("aim-ds", (0.004, 0.003), 0.04)
     truth = np.load(cap.path / "truth.npz")["thickness_um"] > 0
@@ -165,8 +166,8 @@ def test_calibrated_dataset_uses_the_shifted_trajectory(aimed, tmp_path):
 
 
 def test_calibration_summary_and_the_tables_note(aimed, halves):
-    from spcp.coverage import calibration_summary
     from spcp.figures.tables import dataset_note
+    from spcp.ingest.coverage import calibration_summary
 
     cap = aimed("aim-sum", (-0.003, 0.002), 0.04)
     df, _ = build_dataset([cap, halves], calibrate=True)
@@ -188,8 +189,8 @@ def test_calibration_summary_and_the_tables_note(aimed, halves):
 def test_profile_calibration_summary_and_note(aimed):
     """A profile-calibrated dataset's summary carries the color fit's residual and the
     relative flows, and the tables' note names the profile calibration with them."""
-    from spcp.coverage import calibration_summary
     from spcp.figures.tables import dataset_note
+    from spcp.ingest.coverage import calibration_summary
 
     cap = aimed("aim-prof", (0.002, -0.001), 0.04)
     df, _ = build_dataset([cap], calibrate="profile")

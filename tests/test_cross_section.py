@@ -9,8 +9,8 @@ import pytest
 @pytest.fixture(scope="module")
 def sparse_surface(tmp_path_factory):
     from spcp.booth import write_group
+    from spcp.experiments.reference import reference_model
     from spcp.figures.predicted_vs_actual import surface
-    from spcp.reference import reference_model
 
     folder = write_group("A", tmp_path_factory.mktemp("booth"), points=500, only=["1-9"])[0]
     return surface(folder, reference_model())

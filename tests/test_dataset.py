@@ -1,4 +1,4 @@
-"""spcp.dataset: Eq. 7-13 rows, normalization, splits, Parquet (step b: test_coverage)."""
+"""spcp.ingest.dataset: Eq. 7-13 rows, normalization, splits, Parquet (step b: test_coverage)."""
 from __future__ import annotations
 
 import json
@@ -7,11 +7,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from spcp.capture import load_capture
-from spcp.dataset import (COLUMNS, SPLITS, Normalization, build_dataset, capture_thickness_um,
-                          read_dataset, write_dataset)
-from spcp.errors import InputError
-from spcp.palette import load_palette
+from spcp._plumbing.errors import InputError
+from spcp.ingest.capture import load_capture
+from spcp.ingest.dataset import (COLUMNS, SPLITS, Normalization, build_dataset,
+                                 capture_thickness_um, read_dataset, write_dataset)
+from spcp.ingest.palette import load_palette
 
 
 @pytest.fixture(scope="module")

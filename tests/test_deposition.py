@@ -5,13 +5,13 @@ import math
 
 import numpy as np
 import pytest
+from factories import tilted_plate
 from scipy.special import gamma as gamma_fn
 
-from spcp.deposition import (GAUSSIAN_CUT_SIGMAS, BetaGun, GaussianGun, deposition_rate_um_s,
-                             gun_from_dict, gun_to_dict, thickness_um)
-from spcp.errors import InputError
-from spcp.trajectory import Samples, Trajectory, discretize, stack_samples
-from factories import tilted_plate
+from spcp._plumbing.errors import InputError
+from spcp.physics.deposition import deposition_rate_um_s, thickness_um
+from spcp.physics.guns import GAUSSIAN_CUT_SIGMAS, BetaGun, GaussianGun, gun_from_dict, gun_to_dict
+from spcp.physics.trajectory import Samples, Trajectory, discretize, stack_samples
 
 H = 0.15
 GUNS = {
@@ -253,7 +253,7 @@ def test_bad_gun_dicts_name_the_source(d, problem):
 
 
 def test_progress_bar_path_gives_the_same_result(monkeypatch):
-    import spcp.deposition as dep
+    import spcp.physics.deposition as dep
 
     gun = GUNS["beta2"]
     rng = np.random.default_rng(9)

@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 import pytest
-
-from spcp.deposition import (BetaGun, EllipticBetaGun, deposition_rate_um_s, gun_from_dict,
-                             gun_to_dict, pattern_frame, thickness_um)
-from spcp.errors import InputError
-from spcp.trajectory import Trajectory, discretize, stack_samples
 from factories import tilted_plate
+
+from spcp._plumbing.errors import InputError
+from spcp.physics.deposition import deposition_rate_um_s, thickness_um
+from spcp.physics.guns import BetaGun, EllipticBetaGun, gun_from_dict, gun_to_dict, pattern_frame
+from spcp.physics.trajectory import Trajectory, discretize, stack_samples
 
 H = 0.15
 ELL = EllipticBetaGun(rate_um_s=20.0, radius_m=0.06, radius_minor_m=0.035, roll_deg=25.0,
@@ -201,9 +201,9 @@ def test_consumers_accept_an_elliptic_gun(small_capture):
     # recalibration rescales the rate, a capture with the gun round-trips through its folder.
     from dataclasses import replace
 
-    from spcp.capture import load_capture
-    from spcp.coverage import calibrate_coverage
-    from spcp.recalibrate import scaled_gun
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.coverage import calibrate_coverage
+    from spcp.planning.recalibrate import scaled_gun
 
     cap = load_capture(small_capture(id="ell", radius_true_m=0.04, radius_meta_m=0.03, seed=2))
     ell = EllipticBetaGun(cap.meta.gun.rate_um_s, 0.03, 0.025, 30.0, cap.meta.gun.height_m)

@@ -96,10 +96,10 @@ def _axes_are_labelled(fig) -> None:
 @pytest.fixture(scope="module")
 def trained(small_capture):
     """Two small captures, their dataset and a quickly trained linear model."""
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset
-    from spcp.palette import load_palette
-    from spcp.train import train_model
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import build_dataset
+    from spcp.ingest.palette import load_palette
+    from spcp.models.train import train_model
 
     a = load_capture(small_capture(id="spot", kind="point", paint="red", n_points=2500))
     b = load_capture(small_capture(id="line", kind="line", paint="blue", n_points=2500, seed=1,
@@ -126,6 +126,7 @@ def test_section_bins_select_the_band():
 
 def test_linear_baseline_recovers_a_line():
     import pandas as pd
+
     from spcp.figures.cross_section import fit_linear, predict_linear
 
     t = np.linspace(0.5, 20, 200)
@@ -143,6 +144,7 @@ def test_linear_baseline_recovers_a_line():
 
 def test_paper_linear_baseline_runs_from_the_base_to_the_thickest_color():
     import pandas as pd
+
     from spcp.figures.cross_section import predict_linear
     from spcp.figures.linear_baseline import interpolation_coef
 
@@ -171,6 +173,7 @@ def test_paper_linear_baseline_runs_from_the_base_to_the_thickest_color():
 
 def test_fig11_panels_and_errors(trained, tmp_path):
     import matplotlib.pyplot as plt
+
     from spcp.figures import cross_section
 
     a, _, df, model = trained
@@ -194,7 +197,7 @@ def test_fig11_panels_and_errors(trained, tmp_path):
 
 
 def test_fig11_section_outside_the_cloud_is_input_error(trained):
-    from spcp.errors import InputError
+    from spcp._plumbing.errors import InputError
     from spcp.figures import cross_section
 
     a, _, df, model = trained
@@ -205,6 +208,7 @@ def test_fig11_section_outside_the_cloud_is_input_error(trained):
 
 def test_fig12_rows_and_shared_error_scale(trained):
     import matplotlib.pyplot as plt
+
     from spcp.figures import predicted_vs_actual
 
     a, b, df, model = trained
@@ -224,9 +228,10 @@ def test_fig12_rows_and_shared_error_scale(trained):
 
 def test_fig12_says_which_rows_and_scores_the_test_rows(trained):
     import matplotlib.pyplot as plt
+
     from spcp.figures import predicted_vs_actual
     from spcp.figures.predicted_vs_actual import post_splits, surface
-    from spcp.metrics import color_metrics
+    from spcp.models.metrics import color_metrics
 
     a, b, df, model = trained
     fig, info = predicted_vs_actual.fig12([a, b], model, dataset=df)
@@ -252,7 +257,7 @@ def test_fig12_says_which_rows_and_scores_the_test_rows(trained):
 
 
 def test_post_splits_refuses_rows_of_another_cloud(trained):
-    from spcp.errors import InputError
+    from spcp._plumbing.errors import InputError
     from spcp.figures.predicted_vs_actual import post_splits
 
     a, _, df, _ = trained
@@ -267,10 +272,10 @@ def test_post_splits_refuses_rows_of_another_cloud(trained):
 def lure_trained(tmp_path_factory):
     """A small booth lure capture and an SPCP-ANN trained two epochs on it."""
     from spcp.booth import write_group
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset
-    from spcp.palette import load_palette
-    from spcp.train import train_model
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import build_dataset
+    from spcp.ingest.palette import load_palette
+    from spcp.models.train import train_model
 
     folder = write_group("lure", tmp_path_factory.mktemp("lure"), seed=0, points=900)[0]
     cap = load_capture(folder)
@@ -281,6 +286,7 @@ def lure_trained(tmp_path_factory):
 
 def test_fig14_panels(lure_trained):
     import matplotlib.pyplot as plt
+
     from spcp.figures import lure
 
     cap, df, model = lure_trained
@@ -297,9 +303,10 @@ def test_fig14_panels(lure_trained):
 
 def test_fig15_metrics_match_the_metrics_module(lure_trained):
     import matplotlib.pyplot as plt
+
     from spcp.figures import lure
     from spcp.figures.predicted_vs_actual import post_splits, surface
-    from spcp.metrics import color_metrics
+    from spcp.models.metrics import color_metrics
 
     cap, df, model = lure_trained
     fig, info = lure.fig15(cap, model, dataset=df)

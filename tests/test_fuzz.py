@@ -32,6 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from capture_factory import make_capture  # noqa: E402
 from hostile_files import write_ascii_ply, write_binary_ply  # noqa: E402
 
+from spcp.ingest.clouds import Cloud, save_cloud  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 HEADER = "t,x,y,z,qw,qx,qy,qz,on\n"
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
@@ -47,11 +49,12 @@ def spcp(*argv, timeout=240, **kw) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def world(tmp_path_factory) -> Path:
     """Inputs every case copies: cap/, cap2/, ds.parquet, model/ (lr), work.ply, target.ply."""
-    from spcp.capture import Cloud, load_capture, save_cloud
-    from spcp.dataset import build_dataset, write_dataset
-    from spcp.model_gun import write_model_gun
-    from spcp.palette import load_palette
-    from spcp.train import train_model
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.clouds import Cloud, save_cloud
+    from spcp.ingest.dataset import build_dataset, write_dataset
+    from spcp.ingest.palette import load_palette
+    from spcp.models.gun import write_model_gun
+    from spcp.models.train import train_model
 
     w = tmp_path_factory.mktemp("fuzz-world")
     make_capture(w / "cap", n_points=900, radius_true_m=0.05)
@@ -444,9 +447,9 @@ CASES = [
     C("optimize speed bound inf", "bounds",
       lambda d: (opt(d, "--speed-bounds", "0.1", "inf"), "--speed-bounds", "finite")),
     C("optimize target 1 km from the workpiece", "bounds",
-      lambda d: (opt(d), (d / "target.ply").unlink() or __import__("spcp.capture").capture
-                 .save_cloud(d / "target.ply", __import__("spcp.capture").capture.Cloud(
-                     plate() + [1000.0, 0, 0], np.full((100, 3), 0.5))) or d / "target.ply",
+      lambda d: (opt(d), (d / "target.ply").unlink() or save_cloud(
+                 d / "target.ply", Cloud(plate() + [1000.0, 0, 0], np.full((100, 3), 0.5)))
+                 or d / "target.ply",
                  "from the workpiece")),
     C("optimize --gun with rate 1e300", "numbers",
       lambda d: (opt(d, "--gun", d / "gun.json"), ((d / "gun.json").write_text(
@@ -666,8 +669,8 @@ def test_ctrl_c_at_any_moment(world, tmp_path, moment):
 # --------------------------------------------------------------------------- whole folders
 def test_a_run_folder_holds_one_run(tmp_path):
     """replace_folder: stale files of an earlier run do not survive; a failure keeps it."""
-    from spcp.fileio import replace_folder
-    from spcp.validate import output_folder, run_kind
+    from spcp._plumbing.fileio import replace_folder
+    from spcp._plumbing.validate import output_folder, run_kind
 
     out = tmp_path / "run"
     with replace_folder(out, marker="optimize") as d:
@@ -691,7 +694,7 @@ def test_a_run_folder_holds_one_run(tmp_path):
 def test_replacing_a_model_folder_is_atomic(world, tmp_path, monkeypatch):
     """A failure between writing the weights and model.json keeps the previous model whole."""
     import spcp.models.base as base
-    from spcp.models import load_model
+    from spcp.models.registry import load_model
 
     folder = tmp_path / "model"
     shutil.copytree(world / "model", folder)

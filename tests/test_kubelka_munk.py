@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcp.kubelka_munk import ks_from_r_inf, layer_reflectance, r_inf_from_ks
+from spcp.physics.kubelka_munk import ks_from_r_inf, layer_reflectance, r_inf_from_ks
 
 # K and S in 1/um, a spread from weakly to strongly absorbing paints.
 K = np.array([0.001, 0.01, 0.05, 0.3, 2.0])

@@ -5,11 +5,11 @@ import functools
 
 import numpy as np
 import pytest
-
-from spcp.experiments.lure_cases import (PAINT_STREAM, lure_sample, paint_in_booth,
-                                         painted_scores, prepare_case)
-from spcp.score import score_colors
 from factories import km_model
+
+from spcp.experiments.lure_cases import (PAINT_STREAM, lure_sample, paint_in_booth, painted_scores,
+                                         prepare_case)
+from spcp.planning.score import score_colors
 
 
 @functools.lru_cache(maxsize=None)
@@ -43,7 +43,7 @@ def test_chosen_trajectory_is_painted_scored_and_shown(tmp_path):
     from PIL import Image
 
     from spcp.experiments.run_outputs import write_outputs
-    from spcp.search import solve
+    from spcp.planning.search import solve
 
     s = _sample("case1")
     case, _ = prepare_case(km_model(), s, show_progress=False)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcp.metrics import MRE_FLOOR, color_metrics, de2000, delta_e2000, mre, rmse
+from spcp.models.metrics import MRE_FLOOR, color_metrics, de2000, delta_e2000, mre, rmse
 
 
 def test_rmse_is_eq24_mean_over_all_points():

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from spcp.cli import main
-from spcp.deposition import gun_to_dict
+from spcp.physics.guns import gun_to_dict
 
 
 def _one_line(capsys) -> str:
@@ -24,8 +24,8 @@ def _optimize(model, cap, out, *extra):
 
 
 def test_gun_round_trip(small_capture, tmp_path, capsys):
-    from spcp.capture import load_capture
-    from spcp.model_gun import resolve_gun
+    from spcp.ingest.capture import load_capture
+    from spcp.models.gun import resolve_gun
 
     caps = [small_capture(id=f"g{i}", seed=i, n_points=900) for i in range(2)]
     data, model = tmp_path / "d.parquet", tmp_path / "m"
@@ -76,8 +76,8 @@ def test_model_without_gun_file_needs_gun(small_capture, tmp_path, capsys):
 
 @pytest.mark.parametrize("text", ["{", '{"format": "spcp-gun/1", "gun": null, "captures": {}}'])
 def test_bad_gun_file(tmp_path, text):
-    from spcp.errors import InputError
-    from spcp.model_gun import resolve_gun
+    from spcp._plumbing.errors import InputError
+    from spcp.models.gun import resolve_gun
 
     (tmp_path / "gun.json").write_text(text)
     with pytest.raises(InputError, match="gun"):
@@ -86,7 +86,7 @@ def test_bad_gun_file(tmp_path, text):
 
 def test_one_gun_at_two_heights_is_one_gun():
     from spcp.booth.protocols import nominal_gun
-    from spcp.model_gun import common_gun
+    from spcp.models.gun import common_gun
 
     g12, g16 = gun_to_dict(nominal_gun(0.12)), gun_to_dict(nominal_gun(0.16))
     assert g12 != g16
@@ -96,8 +96,8 @@ def test_one_gun_at_two_heights_is_one_gun():
 
 
 def test_elliptic_guns_at_two_heights_are_one_gun_and_have_a_consensus():
-    from spcp.deposition import EllipticBetaGun, gun_from_dict
-    from spcp.model_gun import common_gun, consensus_gun
+    from spcp.models.gun import common_gun, consensus_gun
+    from spcp.physics.guns import EllipticBetaGun, gun_from_dict
 
     def ell(h, roll=25.0, scale=1.0, beta=2.0):
         # The same cone at height h: A (0.16 / h)^2, radii 0.048 h / 0.16 and 0.0416 h / 0.16.

@@ -6,12 +6,14 @@ import json
 import numpy as np
 import pytest
 import torch
-
-from spcp.errors import InputError
-from spcp.models import MODEL_KINDS, features, load_model, make_model
-from spcp.models.features import split_arrays
-from spcp.models.networks import SPCPANNNet
 from factories import fit_every_kind, synthetic_dataset
+
+from spcp._plumbing.errors import InputError
+from spcp.models.features import features, split_arrays
+from spcp.models.networks import SPCPANNNet
+from spcp.models.protocol import MODEL_KINDS
+from spcp.models.registry import load_model, make_model
+
 
 @pytest.fixture(scope="module")
 def data():
@@ -126,8 +128,8 @@ def test_refuses_unfitted_and_foreign_folders(tmp_path):
 
 def test_one_list_of_kinds():
     from spcp.commands.train import KINDS
-    from spcp.models import REGISTRY
     from spcp.models.base import ColorModel, register
+    from spcp.models.registry import REGISTRY
 
     assert KINDS is MODEL_KINDS and sorted(REGISTRY) == sorted(MODEL_KINDS)
 

@@ -7,7 +7,6 @@ INFO logs, no stray traceback, tables rounded. Notebooks write outside ``results
 from __future__ import annotations
 
 import json
-import os
 import re
 from pathlib import Path
 
@@ -152,7 +151,7 @@ def _workdir_default(path: Path) -> str:
 def test_notebook_writes_then_reproduce_in_the_default_folder(path: Path, tmp_path: Path) -> None:
     """A notebook's writes, then `make reproduce` (``spcp reproduce --out results`` from the
     clone's root), then again: neither stops the other."""
-    from spcp.reproduce import reproduce
+    from spcp.experiments.reproduce import reproduce
 
     clone = tmp_path / "clone"
     (clone / "notebooks").mkdir(parents=True)

@@ -5,18 +5,18 @@ import json
 
 import numpy as np
 import pytest
-
-from spcp.cli import main
-from spcp.errors import InputError
-from spcp.objective import Bounds, prepare
-from spcp.experiments.lure_cases import painted_mask
-from spcp.metrics import region_iou
-from spcp.optimize import choose, dask_client, non_dominated, optimize
-from factories import OPT_BOUNDS as BOUNDS
 from factories import OPT_K as K
 from factories import dome_case as world
 from factories import km_model
 from factories import opt_gun as _gun
+
+from spcp._plumbing.errors import InputError
+from spcp.cli import main
+from spcp.experiments.lure_cases import painted_mask
+from spcp.ingest.coverage import region_iou
+from spcp.planning.objective import Bounds
+from spcp.planning.optimize import choose, dask_client, non_dominated, optimize
+
 
 def _population(obj, n: int, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
@@ -24,7 +24,7 @@ def _population(obj, n: int, seed: int = 0) -> np.ndarray:
 
 
 def test_deposition_table_matches_thickness_um():
-    from spcp.deposition import thickness_um
+    from spcp.physics.deposition import thickness_um
 
     case, _, _ = world()
     obj = case.objective
@@ -131,7 +131,7 @@ def test_optimization_recovers_the_painted_region():
 
 
 def test_choose_knee_and_budget():
-    from spcp.optimize import knee
+    from spcp.planning.optimize import knee
 
     f2 = np.linspace(0.0, 10.0, 11)
     F = np.column_stack([np.where(f2 < 3, 1.0 - 0.3 * f2, 0.1 - 0.005 * (f2 - 3)), f2])
@@ -154,7 +154,7 @@ def test_bad_bounds_raise():
 # ---------------------------------------------------------------------------------- CLI
 @pytest.fixture(scope="module")
 def cli_files(tmp_path_factory):
-    from spcp.capture import Cloud, save_cloud
+    from spcp.ingest.clouds import Cloud, save_cloud
 
     case, x_true, _ = world()
     obj = case.objective
@@ -179,8 +179,9 @@ def _cli(d, *extra, out="out"):
 
 
 def test_cli_writes_the_run(cli_files):
-    from spcp.trajectory import Trajectory
     import pandas as pd
+
+    from spcp.physics.trajectory import Trajectory
 
     d = cli_files
     assert _cli(d) == 0
@@ -252,7 +253,7 @@ def test_with_paint_is_the_same_problem_in_another_paint():
 
 
 def test_choose_color_first():
-    from spcp.optimize import F1_TOLERANCE
+    from spcp.planning.optimize import F1_TOLERANCE
 
     # a front from a near-zero spray to the lowest f1
     F = np.array([[0.60, 0.05], [0.30, 1.0], [0.102, 3.0], [0.1005, 4.0], [0.100, 6.0]])

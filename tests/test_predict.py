@@ -27,16 +27,16 @@ def calibrated(small_capture, tmp_path_factory):
 
 
 def _predicted(model, cap, out, *extra) -> np.ndarray:
-    from spcp.capture import load_cloud
+    from spcp.ingest.clouds import load_cloud
 
     assert main(["predict", str(model), str(cap), "--out", str(out), *extra]) == 0
     return load_cloud(out).colors
 
 
 def _expected(model_dir, cap, traj, gun=None) -> np.ndarray:
-    from spcp.dataset import simulate_thickness_um
-    from spcp.model_gun import resolve_gun
-    from spcp.models import load_model
+    from spcp.ingest.dataset import simulate_thickness_um
+    from spcp.models.gun import resolve_gun
+    from spcp.models.registry import load_model
 
     model = load_model(model_dir)
     t = simulate_thickness_um(cap.pre.points_m, gun or resolve_gun(model_dir), traj)
@@ -44,7 +44,7 @@ def _expected(model_dir, cap, traj, gun=None) -> np.ndarray:
 
 
 def test_gun_json_records_the_calibrated_shift(calibrated) -> None:
-    from spcp.dataset import read_dataset
+    from spcp.ingest.dataset import read_dataset
 
     _, data, model = calibrated
     df = read_dataset(data)[0]
@@ -55,9 +55,9 @@ def test_gun_json_records_the_calibrated_shift(calibrated) -> None:
 
 def test_predict_of_a_calibrated_capture_is_the_datasets_simulation(calibrated, tmp_path,
                                                                     capsys) -> None:
-    from spcp.capture import load_capture
-    from spcp.coverage import shift_trajectory
-    from spcp.dataset import dataset_simulation, read_dataset
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.coverage import shift_trajectory
+    from spcp.ingest.dataset import dataset_simulation, read_dataset
 
     cap_dir, data, model = calibrated
     cap = load_capture(cap_dir)
@@ -69,7 +69,7 @@ def test_predict_of_a_calibrated_capture_is_the_datasets_simulation(calibrated, 
     want = _expected(model, cap, traj_ds, gun_ds)
     np.testing.assert_allclose(got, want, atol=PLY_ATOL)
     # the dataset's own rows: the same simulation on its post cloud gives its thickness column
-    from spcp.dataset import simulate_thickness_um
+    from spcp.ingest.dataset import simulate_thickness_um
 
     t_post = simulate_thickness_um(cap.post.points_m, gun_ds, traj_ds)
     np.testing.assert_array_equal(t_post[t_post > 0], df["thickness_um"].to_numpy())
@@ -84,8 +84,8 @@ def test_predict_of_a_calibrated_capture_is_the_datasets_simulation(calibrated, 
 
 
 def test_a_new_trajectory_gets_no_shift(calibrated, tmp_path, capsys) -> None:
-    from spcp.capture import load_capture
-    from spcp.coverage import shift_trajectory
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.coverage import shift_trajectory
 
     cap_dir, _, model = calibrated
     cap = load_capture(cap_dir)
@@ -100,8 +100,8 @@ def test_a_new_trajectory_gets_no_shift(calibrated, tmp_path, capsys) -> None:
 
 def test_uncalibrated_model_and_old_gun_json_apply_no_shift(calibrated, small_capture,
                                                             tmp_path) -> None:
-    from spcp.capture import load_capture
-    from spcp.model_gun import capture_aim_shift
+    from spcp.ingest.capture import load_capture
+    from spcp.models.gun import capture_aim_shift
 
     cap_dir, _, model = calibrated
     cap = load_capture(cap_dir)

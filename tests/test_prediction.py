@@ -1,12 +1,13 @@
-"""The color table (spcp.prediction.Predictor) against the model's direct prediction."""
+"""The color table (spcp.planning.prediction.Predictor) against the model's direct prediction."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from spcp.errors import InputError
-from spcp.prediction import Predictor, adaptive_nodes, predict_colors, tabulate
 from factories import T_MAX_UM, km_model
+
+from spcp._plumbing.errors import InputError
+from spcp.planning.prediction import Predictor, adaptive_nodes, predict_colors, tabulate
+
 
 @pytest.fixture(scope="module")
 def model():
@@ -86,7 +87,7 @@ def test_shapes_and_layouts_agree(model):
 
 
 def test_coefficient_and_corner_layouts_agree(model, monkeypatch):
-    import spcp.prediction as prediction
+    import spcp.planning.prediction as prediction
 
     base = _bases(60)
     t = _films((2, 4, len(base)), np.random.default_rng(5))
@@ -103,7 +104,7 @@ def test_coefficient_and_corner_layouts_agree(model, monkeypatch):
 def test_blocked_threaded_look_up_is_the_plain_formula(model, monkeypatch):
     """The coefficient look-up in point blocks on several threads gives, bit for bit, the
     one-shot formula c0 + f1 c1 (+ f2 (c2 + f1 c3)) over all points."""
-    import spcp.prediction as prediction
+    import spcp.planning.prediction as prediction
 
     base = _bases(900)
     rng = np.random.default_rng(7)

@@ -1,4 +1,4 @@
-"""spcp.profile: the spray-profile calibration recovers a known gun from the color change."""
+"""spcp.ingest.profile: the spray-profile calibration recovers a known gun from the color change."""
 from __future__ import annotations
 
 import dataclasses
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from spcp.capture import load_capture
-from spcp.deposition import EllipticBetaGun
-from spcp.profile import ProfileFit, fit_profile, fit_profiles, paint_color
+from spcp.ingest.capture import load_capture
+from spcp.ingest.profile import ProfileFit, fit_profile, fit_profiles, paint_color
+from spcp.physics.guns import EllipticBetaGun
 
 
 def _in_plane(v: np.ndarray, axis=(0.0, 0.0, 1.0)) -> np.ndarray:
@@ -21,7 +21,7 @@ def _in_plane(v: np.ndarray, axis=(0.0, 0.0, 1.0)) -> np.ndarray:
 def test_paint_color_is_the_base_at_zero_and_the_masstone_when_thick():
     base = np.array([[0.2, 0.5, 0.8], [0.9, 0.1, 0.3]])
     r_inf, s = np.array([0.05, 0.6, 0.3]), np.array([0.2, 0.5, 1.0])
-    from spcp.profile import linear_to_srgb
+    from spcp.physics.color import linear_to_srgb
 
     np.testing.assert_allclose(paint_color(base, np.zeros(2), r_inf, s), linear_to_srgb(base),
                                atol=1e-12)
@@ -46,7 +46,7 @@ def _booth_spots(root, true_film) -> list:
     capture.json records the booth's nominal gun."""
     from spcp.booth import protocols
     from spcp.booth.deposition import Spraying
-    from spcp.booth.generate import Shot, _rng, surface_colors, write_shot
+    from spcp.booth.generate import Shot, step_rng, surface_colors, write_shot
     from spcp.booth.sensor import D435I, grid_step_px, raycasting_scene, scan, sense
 
     work = protocols.workpiece("A")
@@ -58,12 +58,12 @@ def _booth_spots(root, true_film) -> list:
         st = dataclasses.replace(step, id=cid, experiment=cid)
         traj = protocols.trajectory(st, work)
         this = Spraying(st.paint, traj, flow_factor=flow, offset_m=np.asarray(offset))
-        pre = scan(D435I, work, step_px, _rng(0, "pre", cid), scene)
-        post = scan(D435I, work, step_px, _rng(0, "post", cid), scene)
+        pre = scan(D435I, work, step_px, step_rng(0, "pre", cid), scene)
+        post = scan(D435I, work, step_px, step_rng(0, "post", cid), scene)
         pre_rgb = surface_colors(st.coat, [], np.zeros((len(pre.surface_m), 0)))
         thick = true_film(st, traj, flow, np.asarray(offset), post.surface_m, post.normals)
         painted = surface_colors(st.coat, [this], thick[:, None])
-        noise = _rng(0, "sense", cid)
+        noise = step_rng(0, "sense", cid)
         pre_pts, pre8 = sense(D435I, pre.surface_m, pre_rgb, noise)
         post_pts, post8 = sense(D435I, post.surface_m, painted, noise)
         truth = {"thickness_um": thick, "painted_rgb": painted,
@@ -74,7 +74,7 @@ def _booth_spots(root, true_film) -> list:
 
 
 def _spray_axis(cap) -> np.ndarray:
-    from spcp.trajectory import discretize
+    from spcp.physics.trajectory import discretize
 
     return discretize(cap.trajectory).direction[0]
 
@@ -91,9 +91,10 @@ ROUND_TAN, ROUND_BETA = 0.25, 3.0
 @pytest.fixture(scope="module")
 def round_spots(tmp_path_factory):
     """Booth dwells painted by a round beta cone (tan 0.25, beta 3; capture.json: tan 0.28,
-    beta 2) with known flows and offsets, simulated by spcp.deposition on the true surface."""
-    from spcp.deposition import BetaGun, thickness_um
-    from spcp.trajectory import discretize
+    beta 2) with known flows and offsets, simulated by spcp.physics.deposition on the true surface."""
+    from spcp.physics.deposition import thickness_um
+    from spcp.physics.guns import BetaGun
+    from spcp.physics.trajectory import discretize
 
     def film(st, traj, flow, offset, surface, normals):
         h = st.height_cm / 100.0
@@ -170,10 +171,10 @@ def _check_elliptic(fits, caps, flow_rel: float, roll_deg: float = TRUE_ROLL) ->
 
 @pytest.mark.parametrize("roll_deg", [TRUE_ROLL, 100.0])   # 100: far from the one roll start
 def test_elliptical_gun_is_recovered(tmp_path_factory, roll_deg):
-    """Booth dwells painted by an elliptical beta cone (spcp.deposition's, on the true
+    """Booth dwells painted by an elliptical beta cone (spcp.physics.deposition's, on the true
     surface): the fit finds its radii, roll, exponent, the aims and the relative flows."""
-    from spcp.deposition import thickness_um
-    from spcp.trajectory import discretize
+    from spcp.physics.deposition import thickness_um
+    from spcp.physics.trajectory import discretize
 
     def film(st, traj, flow, offset, surface, normals):
         h = st.height_cm / 100.0
@@ -199,7 +200,7 @@ def _booth_has_beta_profile() -> bool:
 def booth_spots(tmp_path_factory):
     """Booth dwells whose TRUE gun is the booth's elliptical beta cone with no distance loss
     (``profile_beta``), known flows and nozzle offsets and no tilt."""
-    from spcp.booth.deposition import SprayPattern, Spraying, true_thickness_um
+    from spcp.booth.deposition import Spraying, SprayPattern, true_thickness_um
 
     pattern = SprayPattern(tan_major=TRUE_TAN[0], tan_minor=TRUE_TAN[1], roll_deg=TRUE_ROLL,
                            profile_beta=TRUE_BETA, loss_length_m=math.inf)  # type: ignore
@@ -221,10 +222,10 @@ def test_booth_elliptical_beta_gun_is_recovered(booth_spots):
 # --------------------------------------------------------------------------- dataset, ingest
 def test_profile_dataset_records_fitted_and_pooled_guns(round_spots, tmp_path, capsys):
     from spcp import cli
-    from spcp.dataset import build_dataset, dataset_simulation, read_dataset, write_dataset
-    from spcp.deposition import gun_to_dict
-    from spcp.model_gun import resolve_gun, write_model_gun
-    from spcp.palette import load_palette
+    from spcp.ingest.dataset import build_dataset, dataset_simulation, read_dataset, write_dataset
+    from spcp.ingest.palette import load_palette
+    from spcp.models.gun import resolve_gun, write_model_gun
+    from spcp.physics.guns import gun_to_dict
 
     df, norm = build_dataset(round_spots, calibrate="profile")
     attrs = df.attrs["spcp"]
@@ -276,8 +277,8 @@ def test_gun_groups_pool_one_gun_across_calibration_heights():
     from types import SimpleNamespace
 
     from spcp.booth.protocols import nominal_gun
-    from spcp.deposition import BetaGun
-    from spcp.profile import gun_groups
+    from spcp.ingest.profile import gun_groups
+    from spcp.physics.guns import BetaGun
 
     def cap(gun):
         return SimpleNamespace(meta=SimpleNamespace(gun=gun))

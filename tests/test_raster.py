@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from factories import dome
 from scipy.spatial import cKDTree
 
-from spcp.errors import InputError
-from spcp.raster import ControlPath, hat_weights, path_from_trajectory, slice_cloud
-from factories import dome
+from spcp._plumbing.errors import InputError
+from spcp.planning.raster import ControlPath, hat_weights, path_from_trajectory, slice_cloud
 
 
 @pytest.fixture(scope="module")
@@ -133,15 +133,15 @@ def test_path_from_trajectory_recovers_heights(cloud):
     np.testing.assert_allclose(np.median(v), 0.1, rtol=0.05)
     assert on.all()
     far = traj.position_m + 0.5 * np.array([1.0, 0.0, 0.0])
-    from spcp.trajectory import Trajectory
+    from spcp.physics.trajectory import Trajectory
     away = Trajectory(traj.t_s, far, traj.quat_wxyz, traj.on)
     with pytest.raises(InputError, match="never meets"):
         path_from_trajectory(away, p)
 
 
 def test_point_spacing_and_pose_speeds_on_known_geometry():
-    from spcp.raster import pose_speeds_m_s
-    from spcp.spacing import point_spacing_m
+    from spcp.physics.spacing import point_spacing_m
+    from spcp.planning.raster import pose_speeds_m_s
 
     g = np.stack(np.meshgrid(np.arange(40), np.arange(30)), -1).reshape(-1, 2) * 0.002
     grid = np.column_stack([g, np.full(len(g), 0.3)])

@@ -1,9 +1,9 @@
-"""The reference SPCP-ANN shipped for fast mode (spcp.reference) loads and predicts well."""
+"""The reference SPCP-ANN shipped for fast mode (spcp.experiments.reference) loads and predicts well."""
 from __future__ import annotations
 
 from pathlib import Path
 
-from spcp import reference
+from spcp.experiments import reference
 
 
 def test_shipped_model_is_small_and_loads_without_code() -> None:
@@ -16,7 +16,7 @@ def test_shipped_model_is_small_and_loads_without_code() -> None:
     # editor of notebook 09 takes the lure capture's)
     import json
 
-    from spcp.model_gun import resolve_gun
+    from spcp.models.gun import resolve_gun
 
     doc = json.loads((reference.FOLDER / "gun.json").read_text(encoding="utf-8"))
     assert doc["format"] == "spcp-gun/1" and "L-1" in doc["captures"]
@@ -27,12 +27,12 @@ def test_beats_the_linear_baseline_on_a_fresh_booth_capture(tmp_path: Path) -> N
     """On captures of another seed than its own (fresh sensor noise and spray errors), the
     reference model is well below a linear regression fitted to those very captures."""
     from spcp.booth import write_group
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset
-    from spcp.evaluation import evaluate_model
-    from spcp.metrics import rmse
-    from spcp.palette import load_palette
-    from spcp.train import train_model
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import build_dataset
+    from spcp.ingest.palette import load_palette
+    from spcp.models.evaluation import evaluate_model
+    from spcp.models.metrics import rmse
+    from spcp.models.train import train_model
 
     palette = load_palette()
     folders = write_group("A", tmp_path / "A", seed=7, points=800, only=["1-9", "1-19"])

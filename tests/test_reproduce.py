@@ -6,11 +6,11 @@ import warnings
 from pathlib import Path
 
 import pytest
-
-from spcp.errors import InputError
-from spcp.reproduce import SIZES, reproduce
-from spcp.stages import Sizes, Stage, run_stages
 from fingerprint import fingerprint, machine_key, recorded
+
+from spcp._plumbing.errors import InputError
+from spcp.experiments.reproduce import SIZES, reproduce
+from spcp.experiments.stages import Sizes, Stage, run_stages
 
 
 def _toy(calls: list[str], *, fail: str | None = None):
@@ -168,8 +168,8 @@ def _untimed(d):
 
 
 def test_select_pulls_in_dependencies():
-    from spcp.reproduce import stages
-    from spcp.stages import select
+    from spcp.experiments.reproduce import stages
+    from spcp.experiments.stages import select
 
     chain = stages()
     assert [s.name for s in select(chain, ["fig11"])] == ["booth", "datasets", "compare-A",

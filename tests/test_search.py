@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from spcp.optimize import F1_TOLERANCE
-from spcp.search import desired_films, place_knots, refine, retarget, seed_population, solve
 from factories import dome_case as world
+
+from spcp.planning.optimize import F1_TOLERANCE
+from spcp.planning.search import (desired_films, place_knots, refine, retarget, seed_population,
+                                  solve)
 
 
 def fresh(paints=("green",), n=900):
@@ -93,7 +94,7 @@ def _plate(n_side=40, half_m=0.08):
 
 @pytest.mark.parametrize("angle_deg", [0.0, 30.0, 90.0, 125.0])
 def test_target_sweep_runs_along_a_stripe(angle_deg):
-    from spcp.objective import changed_region, target_sweep
+    from spcp.planning.case import changed_region, target_sweep
 
     pts, nrm = _plate()
     a = np.radians(angle_deg)
@@ -122,10 +123,11 @@ def test_target_sweep_runs_along_a_stripe(angle_deg):
 def test_solve_layouts_keeps_the_lowest_predicted_f1_and_polish_never_worsens():
     import functools
 
-    from spcp.errors import InputError
-    from spcp.objective import prepare
-    from spcp.search import solve_layouts
     from factories import OPT_BOUNDS, OPT_K, dome, km_model, opt_gun
+
+    from spcp._plumbing.errors import InputError
+    from spcp.planning.case import prepare
+    from spcp.planning.search import solve_layouts
 
     case, _, _ = fresh(n=600)
     obj = case.objective

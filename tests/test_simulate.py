@@ -3,7 +3,7 @@ the kd-tree of scipy.spatial.
 
 Issue 12 asks ``spcp simulate`` for 10x the dense loop (benchmarks/bench_simulate.py). Binary
 PLYs are read with numpy (no open3d import unless normals need it) and scipy.spatial's
-``__init__`` is deferred (:mod:`spcp.lazy_scipy`); both must leave every number as it was, so
+``__init__`` is deferred (:mod:`spcp._plumbing.lazy_scipy`); both must leave every number as it was, so
 each is checked against the path it replaced, bit for bit, on synthetic, booth and real
 RealSense clouds.
 """
@@ -17,10 +17,11 @@ import numpy as np
 import pytest
 from conftest import REALSENSE
 
-import spcp.capture as capture_mod
-from spcp.capture import Cloud, load_capture, load_cloud
-from spcp.dataset import capture_thickness_um
-from spcp.trajectory import Trajectory
+import spcp.ingest.clouds as capture_mod
+from spcp.ingest.capture import load_capture
+from spcp.ingest.clouds import Cloud, load_cloud
+from spcp.ingest.dataset import capture_thickness_um
+from spcp.physics.trajectory import Trajectory
 
 
 def _by_open3d(path: Path, monkeypatch) -> Cloud:
@@ -112,7 +113,7 @@ def test_real_ascii_ply_still_reads_through_open3d(monkeypatch):
 
 def test_reading_a_saved_capture_does_not_import_open3d(small_capture):
     folder = small_capture(n_points=400)
-    code = ("import sys; from spcp.capture import load_capture; "
+    code = ("import sys; from spcp.ingest.capture import load_capture; "
             f"c = load_capture({str(folder)!r}); "
             "print(len(c.post), 'open3d' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
@@ -173,7 +174,7 @@ def test_simulate_on_a_real_capture_is_unchanged(small_capture, tmp_path, monkey
 
 
 def test_simulate_takes_only_the_kd_tree_from_scipy_spatial(small_capture, tmp_path):
-    """`spcp simulate` loads scipy.spatial's kd-tree only (spcp.lazy_scipy) and no tqdm for a
+    """`spcp simulate` loads scipy.spatial's kd-tree only (spcp._plumbing.lazy_scipy) and no tqdm for a
     short run, and writes the thickness the library gives."""
     folder = small_capture(n_points=900)
     out = tmp_path / "t.npy"
@@ -192,7 +193,7 @@ def test_simulate_takes_only_the_kd_tree_from_scipy_spatial(small_capture, tmp_p
 def test_deferred_scipy_spatial_is_the_real_one_when_asked():
     code = """
 import sys
-from spcp.lazy_scipy import defer_spatial
+from spcp._plumbing.lazy_scipy import defer_spatial
 defer_spatial()
 from scipy.spatial import cKDTree
 import scipy.spatial as sp

@@ -6,11 +6,11 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from factories import synthetic_dataset
 
 from spcp.experiments import comparison
 from spcp.figures import tables
-from spcp.schema import MODEL_KINDS
-from factories import synthetic_dataset
+from spcp.models.protocol import MODEL_KINDS
 
 FAST = {"spcp-ann": {"width": 8, "hidden": 16, "blocks": 1}, "mlp": {"hidden": [16, 16]},
         "mlp-pso": {"hidden_range": [4, 16]}, "adaboost": {"n_estimators": 5},
@@ -34,7 +34,7 @@ def small_settings():
 
 @pytest.fixture(scope="module")
 def runs(small_settings, tmp_path_factory):
-    from spcp.dataset import write_dataset
+    from spcp.ingest.dataset import write_dataset
 
     out = {}
     for group, seed in (("A", 0), ("B", 1)):

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from spcp.models import MODEL_KINDS
-from spcp.models.base import THIN_FILM_UM
 from factories import fit_every_kind, synthetic_dataset
+
+from spcp.models.base import THIN_FILM_UM
+from spcp.models.protocol import MODEL_KINDS
 
 
 @pytest.fixture(scope="module")
@@ -20,7 +20,7 @@ def fitted():
     # thinnest prediction is strongly painted (the failure issue 14 measured)
     df, norm, pal = synthetic_dataset(n=1500, seed=1)
     df["thickness_um"] = df["thickness_um"] - df["thickness_um"].min() + 0.02
-    from spcp.dataset import Normalization
+    from spcp.ingest.dataset import Normalization
 
     norm = Normalization(float(df.thickness_um.min()), float(df.thickness_um.max()))
     df["thickness_norm"] = norm.normalize(df["thickness_um"].to_numpy())

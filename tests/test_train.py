@@ -6,14 +6,13 @@ import json
 import numpy as np
 import pytest
 import torch
+from factories import synthetic_dataset
 
 from spcp.cli import main
-from spcp.models import make_model
 from spcp.models.features import split_arrays
-from spcp.models.networks import SPCPANNNet
 from spcp.models.fit import evaluate_rmse, fit_network
-from spcp.train import train_model
-from factories import synthetic_dataset
+from spcp.models.networks import SPCPANNNet
+from spcp.models.train import train_model
 
 
 @pytest.fixture(scope="module")
@@ -128,9 +127,9 @@ def test_interrupt_keeps_best_so_far(synth):
 # -- noise floor -----------------------------------------------------------------------------
 @pytest.mark.parametrize("noise", [0.0, 0.02])
 def test_noise_floor_matches_sensor_noise(small_capture, noise):
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset
-    from spcp.evaluation import noise_floor
+    from spcp.booth.truth import noise_floor
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import build_dataset
 
     cap = small_capture(id=f"nf{int(noise * 100)}", noise=noise, seed=1)
     df, _ = build_dataset([load_capture(cap)], seed=0)
@@ -143,10 +142,10 @@ def test_noise_floor_matches_sensor_noise(small_capture, noise):
 
 
 def test_noise_floor_refuses_unmatched_rows(small_capture, tmp_path):
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset
-    from spcp.errors import InputError
-    from spcp.evaluation import noise_floor
+    from spcp._plumbing.errors import InputError
+    from spcp.booth.truth import noise_floor
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import build_dataset
 
     cap = small_capture(id="nf-move", seed=2)
     df, _ = build_dataset([load_capture(cap)], seed=0)
@@ -161,7 +160,7 @@ def test_noise_floor_refuses_unmatched_rows(small_capture, tmp_path):
 # -- commands --------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def dataset_file(synth, tmp_path_factory):
-    from spcp.dataset import write_dataset
+    from spcp.ingest.dataset import write_dataset
 
     df, norm, pal = synth
     path = tmp_path_factory.mktemp("ds") / "synthetic.parquet"
@@ -210,7 +209,7 @@ def test_corrupt_or_foreign_model_exits_2(dataset_file, tmp_path, capsys):
     (garbage / "model.json").write_text("{not json")
     cases["garbage"] = garbage
     # a consistent checksum but arrays of the wrong shape
-    from spcp.models.base import _sha256
+    from spcp.models.base import file_sha256
 
     wrong = tmp_path / "wrong"
     wrong.mkdir()
@@ -219,7 +218,7 @@ def test_corrupt_or_foreign_model_exits_2(dataset_file, tmp_path, capsys):
     save_file({"coef": np.zeros((2, 2)), "intercept": np.zeros(3)},
               str(wrong / "weights.safetensors"))
     meta = json.loads((good / "model.json").read_text())
-    meta["weights"]["sha256"] = _sha256(wrong / "weights.safetensors")
+    meta["weights"]["sha256"] = file_sha256(wrong / "weights.safetensors")
     (wrong / "model.json").write_text(json.dumps(meta))
     cases["wrong shapes"] = wrong
     cases["missing"] = tmp_path / "nothing-here"
@@ -230,8 +229,9 @@ def test_corrupt_or_foreign_model_exits_2(dataset_file, tmp_path, capsys):
 
 
 def test_predict_command(small_capture, dataset_file, tmp_path, capsys):
-    from spcp.capture import load_capture, load_cloud
-    from spcp.dataset import capture_thickness_um
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.clouds import load_cloud
+    from spcp.ingest.dataset import capture_thickness_um
 
     model = tmp_path / "rf"
     assert main(["train", str(dataset_file), "--model", "rf", "--out", str(model)]) == 0
@@ -256,9 +256,9 @@ def test_predict_command(small_capture, dataset_file, tmp_path, capsys):
 
 
 def test_with_true_thickness_replaces_the_simulated_one(small_capture):
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset
-    from spcp.evaluation import with_true_thickness
+    from spcp.booth.truth import with_true_thickness
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import build_dataset
 
     same = small_capture(id="tt-same", seed=4)
     wider = small_capture(id="tt-wider", seed=4, radius_meta_m=0.07)
@@ -275,8 +275,9 @@ def test_with_true_thickness_replaces_the_simulated_one(small_capture):
 def test_predict_follows_the_given_trajectory(small_capture, dataset_file, tmp_path, capsys):
     import dataclasses
 
-    from spcp.capture import load_capture, load_cloud
-    from spcp.trajectory import Trajectory
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.clouds import load_cloud
+    from spcp.physics.trajectory import Trajectory
 
     model = tmp_path / "lr"
     assert main(["train", str(dataset_file), "--model", "lr", "--out", str(model)]) == 0

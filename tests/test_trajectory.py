@@ -4,9 +4,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from spcp.errors import InputError
-from spcp.trajectory import (HEADER, Samples, Trajectory, axis_to_quat, discretize,
-                             quat_to_axis, slerp, stack_samples)
+from spcp._plumbing.errors import InputError
+from spcp.physics.trajectory import (HEADER, Samples, Trajectory, axis_to_quat, discretize,
+                                     quat_to_axis, slerp, stack_samples)
 
 DOWN = (0.0, 0.0, 1.0)
 

@@ -1,4 +1,4 @@
-"""The meshcat adapter (widgets/viewer.py) and the trajectory editor (widgets/state.py,
+"""The meshcat adapter (widgets/viewer.py, widgets/server.py) and the trajectory editor (widgets/state.py,
 widgets/scene.py, widgets/editor.py).
 
 Scene functions and callbacks run against a RecordingWindow (what would be sent, in order) or
@@ -8,7 +8,6 @@ which runs the same observe callbacks as a person dragging them.
 from __future__ import annotations
 
 import json
-import os
 import subprocess
 import sys
 import threading
@@ -17,14 +16,15 @@ import urllib.request
 
 import numpy as np
 import pytest
+from factories import linear_model
 
-from spcp.errors import InputError
+from spcp._plumbing.errors import InputError
 from widgets import viewer as V
 from widgets.editor import TrajectoryEditor
 from widgets.scene import draw_scene, gun_pose, view_colors
+from widgets.server import RecordingWindow
 from widgets.state import (EditorCase, EditState, History, controls_path, export_trajectory,
                            load_trajectory, set_control)
-from factories import linear_model
 
 
 # --------------------------------------------------------------------------------------------
@@ -33,9 +33,9 @@ from factories import linear_model
 @pytest.fixture(scope="module")
 def plate_case():
     from spcp.booth.workpieces import plate
-    from spcp.deposition import BetaGun
-    from spcp.objective import Bounds, ColorObjective, PaintPass
-    from spcp.raster import ControlPath, slice_cloud
+    from spcp.physics.guns import BetaGun
+    from spcp.planning.objective import Bounds, ColorObjective, PaintPass
+    from spcp.planning.raster import ControlPath, slice_cloud
 
     wp = plate(cells=24)
     pts, nrm = wp.points_m, wp.normals
@@ -54,7 +54,7 @@ def plate_case():
 
 @pytest.fixture
 def editor(plate_case, tmp_path):
-    ed = TrajectoryEditor(plate_case, viewer=V.Viewer(V.RecordingWindow()), workdir=tmp_path)
+    ed = TrajectoryEditor(plate_case, viewer=V.Viewer(RecordingWindow()), workdir=tmp_path)
     yield ed
     ed.close()
 
@@ -117,7 +117,7 @@ def test_dead_server_times_out_and_is_replaced(live) -> None:
 def test_point_cloud_is_cleared_first_and_packed_float32() -> None:
     import umsgpack
 
-    v = V.Viewer(V.RecordingWindow())
+    v = V.Viewer(RecordingWindow())
     n0 = len(v.window.commands)
     rng = np.random.default_rng(1)
     pts = rng.normal(size=(50, 3))
@@ -138,7 +138,7 @@ def test_point_cloud_is_cleared_first_and_packed_float32() -> None:
 
 
 def test_mesh_uses_vertex_colors_and_rejects_bad_input() -> None:
-    v = V.Viewer(V.RecordingWindow())
+    v = V.Viewer(RecordingWindow())
     verts = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], float)
     v.mesh("m", verts, [[0, 1, 2]], np.eye(3))
     cmd = v.window.commands[-1]
@@ -167,7 +167,7 @@ def test_pose_matrix_matches_meshcat_transformations() -> None:
 
 
 def test_cone_apex_at_origin_opening_along_z() -> None:
-    v = V.Viewer(V.RecordingWindow())
+    v = V.Viewer(RecordingWindow())
     v.cone("gun", length_m=0.2, radius_m=0.05)
     cyl = next(c for c in v.window.commands if c["type"] == "set_object"
                and c["path"].endswith("/cone"))["object"]["geometries"][0]
@@ -260,7 +260,7 @@ def test_evaluation_is_the_optimizers_objective(plate_case) -> None:
 
 
 def test_other_paint_matches_a_freshly_built_objective(plate_case) -> None:
-    from spcp.objective import ColorObjective, PaintPass
+    from spcp.planning.objective import ColorObjective, PaintPass
 
     obj = plate_case.objective
     fresh = ColorObjective(obj.model, obj.points_m, obj.normals, obj.base_rgb, obj.target_rgb,
@@ -284,7 +284,7 @@ def plate_model(tmp_path_factory):
     """A model folder whose gun.json records the plate's gun for captures c1 and c2, and the
     plate problem's inputs."""
     from spcp.booth.workpieces import plate
-    from spcp.model_gun import write_model_gun
+    from spcp.models.gun import write_model_gun
 
     folder = tmp_path_factory.mktemp("editor-model") / "model"
     linear_model().save(folder)
@@ -297,7 +297,7 @@ def plate_model(tmp_path_factory):
 
 
 def _model_case(folder, inputs, **kw):
-    from spcp.objective import Bounds
+    from spcp.planning.objective import Bounds
 
     return EditorCase.from_model(folder, *inputs, bounds=Bounds(height_m=(0.08, 0.25),
                                  speed_m_s=(0.05, 0.5)), n_control=4, spacing_m=0.04,
@@ -305,8 +305,8 @@ def _model_case(folder, inputs, **kw):
 
 
 def test_editor_gun_is_the_models_gun_json(plate_model) -> None:
-    from spcp.deposition import gun_to_dict
-    from spcp.model_gun import resolve_gun
+    from spcp.models.gun import resolve_gun
+    from spcp.physics.guns import gun_to_dict
 
     folder, inputs = plate_model
     case = _model_case(folder, inputs, start=lambda x: np.where(x > 0, x, 0.0))
@@ -314,7 +314,7 @@ def test_editor_gun_is_the_models_gun_json(plate_model) -> None:
     assert all(gun_to_dict(p.gun) == _GUN for p in case.objective.passes)
     assert case.gun_source.endswith("gun.json")
     # the evaluation sprays with that gun: a fresh objective with it agrees exactly
-    from spcp.objective import ColorObjective, PaintPass
+    from spcp.planning.objective import ColorObjective, PaintPass
 
     obj = case.objective
     fresh = ColorObjective(obj.model, obj.points_m, obj.normals, obj.base_rgb, obj.target_rgb,
@@ -324,7 +324,7 @@ def test_editor_gun_is_the_models_gun_json(plate_model) -> None:
 
 
 def test_editor_gun_override_wins(plate_model, tmp_path) -> None:
-    from spcp.deposition import gun_to_dict
+    from spcp.physics.guns import gun_to_dict
 
     folder, inputs = plate_model
     other = dict(_GUN, radius_m=0.05, rate_um_s=20.0)
@@ -337,7 +337,7 @@ def test_editor_gun_override_wins(plate_model, tmp_path) -> None:
 
 def test_editor_refuses_a_model_without_gun_json_or_with_mixed_guns(plate_model,
                                                                      tmp_path) -> None:
-    from spcp.model_gun import write_model_gun
+    from spcp.models.gun import write_model_gun
 
     _, inputs = plate_model
     bare = tmp_path / "bare"
@@ -373,7 +373,7 @@ def test_view_colors(plate_case) -> None:
 
 
 def test_draw_scene_sends_each_part_once_cleared(plate_case) -> None:
-    v = V.Viewer(V.RecordingWindow())
+    v = V.Viewer(RecordingWindow())
     ev = plate_case.evaluate(plate_case.initial_state())
     n0 = len(v.window.commands)
     draw_scene(v, plate_case, ev, "predicted", selected=2, create=True)
@@ -463,7 +463,7 @@ def test_gun_never_on_still_draws_but_does_not_export(editor, tmp_path) -> None:
 
 
 def test_export_and_load_round_trip(editor, plate_case, tmp_path) -> None:
-    from spcp.trajectory import Trajectory
+    from spcp.physics.trajectory import Trajectory
 
     editor.point.value = 4
     editor.height.value = 120.0
@@ -500,7 +500,7 @@ def test_export_refuses_a_capture_folder_and_load_reports_bad_files(editor, tmp_
     assert editor.load(tmp_path / "missing.csv") is None
     assert editor.state.same(state)
     # a trajectory of another part
-    from spcp.trajectory import Trajectory
+    from spcp.physics.trajectory import Trajectory
     far = Trajectory.from_axis([0.0, 1.0, 2.0], [[5, 5, 5], [5.1, 5, 5], [5.2, 5, 5]],
                                [[0, 0, 1]] * 3, [1, 1, 0])
     far.to_csv(tmp_path / "far.csv")
@@ -568,7 +568,7 @@ def test_close_stops_the_editors_own_server(plate_case) -> None:
 def test_first_draw_frames_the_workpiece_on_a_neutral_background_with_a_scale(plate_case):
     from widgets.scene import SCALE_BAR_M, VIEW_DIR
 
-    v = V.Viewer(V.RecordingWindow())
+    v = V.Viewer(RecordingWindow())
     ev = plate_case.evaluate(plate_case.initial_state())
     n0 = len(v.window.commands)
     draw_scene(v, plate_case, ev, "predicted", create=True)

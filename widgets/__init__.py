@@ -1,6 +1,6 @@
 """Interactive viewers and the trajectory editor (ipywidgets + meshcat).
 
-Names load on first use, so ``python -m widgets.viewer`` (the meshcat server) and headless
+Names load on first use, so ``python -m widgets.server`` (the meshcat server) and headless
 imports stay light.
 """
 from __future__ import annotations

@@ -5,7 +5,7 @@ The editor is three layers, the lower two plain functions that tests call direct
 * :mod:`widgets.state`: :class:`~widgets.state.EditState` (the decision vector
   ``x = [H_1..H_K, v_1..v_K, conf_1..conf_K]`` and the paint), ``set_control``, ``History``
   (undo, reset), the trajectory.csv files, and :class:`~widgets.state.EditorCase`, which
-  evaluates a state with the optimizer's own :class:`spcp.objective.ColorObjective`
+  evaluates a state with the optimizer's own :class:`spcp.planning.objective.ColorObjective`
   (f1 = color RMSE to the target, f2 = spray time, Eq. 26);
 * :mod:`widgets.scene`: ``draw_scene`` / ``move_gun`` send an evaluation to a
   :class:`widgets.viewer.Viewer`;
@@ -15,9 +15,8 @@ The editor is three layers, the lower two plain functions that tests call direct
 """
 from __future__ import annotations
 
-import html
-
 import functools
+import html
 import os
 import threading
 import traceback
@@ -26,12 +25,15 @@ from typing import Any
 
 import numpy as np
 
-from spcp.errors import InputError
-from spcp.objective import rms_color_error
+from spcp._plumbing.errors import InputError
+from spcp.planning.objective import rms_color_error
+from spcp.planning.optimize import choose
+from widgets import viewer as viewer_mod
 from widgets.scene import (HEAT_MAPS, KNOT_RGB, OFF_RGB, ON_RGB, SCALE_BAR_M, SELECTED_RGB, VIEWS,
                            draw_path, draw_scene, draw_workpiece, heat, move_gun)
 from widgets.state import (EditorCase, EditState, Evaluation, History, controls_path,
                            export_trajectory, load_trajectory, run_nsga2, set_control)
+from widgets.viewer import stop_viewer
 
 VIEW_HEIGHT_PX = 520           # the meshcat view
 CONTROLS_WIDTH_PX = 440        # the column of controls beside it
@@ -87,7 +89,6 @@ class TrajectoryEditor:
 
     def __init__(self, case: EditorCase, *, viewer=None, workdir: str | os.PathLike = ".",
                  optimizer=None, view: str = "predicted"):
-        from widgets import viewer as viewer_mod
         self.case = case
         self._lock = threading.RLock()
         self.last_error: str | None = None
@@ -384,8 +385,7 @@ class TrajectoryEditor:
     @_locked
     def optimize(self, generations: int, seed: int = 0) -> None:
         """Run a few NSGA-II generations from the current trajectory; list the front by f1
-        and preselect the color-first choice (:func:`spcp.optimize.choose`)."""
-        from spcp.optimize import choose
+        and preselect the color-first choice (:func:`spcp.planning.optimize.choose`)."""
         self.progress.clear_output()
         with self.progress:
             X, F = self.optimizer(self.case, self.state.x, self.state.paint, int(generations),
@@ -419,7 +419,6 @@ class TrajectoryEditor:
             self._plot_call.cancel()
         _close_tree(self.widget)
         if self._own_viewer:
-            from widgets.viewer import stop_viewer
             stop_viewer()
 
     def _ipython_display_(self) -> None:

@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from spcp.physics.trajectory import slerp
 from widgets.state import EditorCase, Evaluation
+from widgets.viewer import pose_matrix
 
 VIEWS = ("predicted", "base", "target", "error", "thickness")
 
@@ -89,13 +91,11 @@ def draw_path(viewer, case: EditorCase, ev: Evaluation, selected: int | None = N
 
 def gun_pose(traj, t_s: float) -> np.ndarray:
     """(4, 4) nozzle pose at time ``t_s`` (clamped to the pass), position and slerped axis."""
-    from spcp.trajectory import slerp
     t = float(np.clip(t_s, traj.t_s[0], traj.t_s[-1]))
     i = int(np.clip(np.searchsorted(traj.t_s, t, side="right") - 1, 0, len(traj) - 2))
     u = (t - traj.t_s[i]) / (traj.t_s[i + 1] - traj.t_s[i])
     p = (1 - u) * traj.position_m[i] + u * traj.position_m[i + 1]
     q = slerp(traj.quat_wxyz[i:i + 1], traj.quat_wxyz[i + 1:i + 2], np.array([u]))[0]
-    from widgets.viewer import pose_matrix
     return pose_matrix(p, q)
 
 

@@ -3,9 +3,9 @@
 * :class:`EditState` (the decision vector ``x = [H_1..H_K, v_1..v_K, conf_1..conf_K]`` of
   Eq. 26 and the paint), :func:`set_control` and :class:`History` (undo, reset);
 * :class:`EditorCase` evaluates a state with the optimizer's own
-  :class:`spcp.objective.ColorObjective` (f1 = color RMSE to the target, f2 = spray time,
+  :class:`spcp.planning.objective.ColorObjective` (f1 = color RMSE to the target, f2 = spray time,
   Eq. 26) into an :class:`Evaluation`; :meth:`EditorCase.from_model` sets one up from a model
-  folder with the model's own gun (``gun.json``, :func:`spcp.model_gun.resolve_gun`, with an
+  folder with the model's own gun (``gun.json``, :func:`spcp.models.gun.resolve_gun`, with an
   optional ``gun`` override as ``--gun`` on the CLI; never a default gun);
 * files: :func:`export_trajectory` / :func:`load_trajectory` of a trajectory.csv and its
   ``.controls.json`` sidecar (:func:`controls_path`), and :func:`run_nsga2`, a short NSGA-II
@@ -20,17 +20,21 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-
 from typing import Callable
 
 import numpy as np
 
-from spcp.errors import InputError
-from spcp.deposition import Gun
-from spcp.objective import ColorObjective, rms_color_error
-from spcp.raster import ControlPath, pose_speeds_m_s
-from spcp.spacing import point_spacing_m
-from spcp.trajectory import Trajectory
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import write_text
+from spcp.models.gun import GUN_FILE, resolve_gun
+from spcp.models.registry import load_model
+from spcp.physics.guns import Gun
+from spcp.physics.spacing import point_spacing_m
+from spcp.physics.trajectory import Trajectory
+from spcp.planning import optimize
+from spcp.planning.case import prepare
+from spcp.planning.objective import ColorObjective, rms_color_error
+from spcp.planning.raster import ControlPath, pose_speeds_m_s
 
 FIELDS = ("height", "speed", "confidence")
 CONTROLS_FORMAT = "spcp-controls/1"
@@ -146,7 +150,7 @@ class Evaluation:
         f1: color RMSE to the target (Eq. 26).
         f2_s: spray (gun-on) time, s (Eq. 26).
         motion: the nozzle's timed poses along the raster, as a
-            :class:`spcp.trajectory.Trajectory` with the gun on throughout (a valid
+            :class:`spcp.physics.trajectory.Trajectory` with the gun on throughout (a valid
             trajectory needs the gun on somewhere; the real gun states are ``on``).
         on: (M,) bool gun state from anchor i to i + 1.
     """
@@ -169,14 +173,14 @@ class EditorCase:
     """A workpiece, a trained model, a target and a control path, ready to edit.
 
     Args:
-        objective: the optimizer's single-pass :class:`spcp.objective.ColorObjective` (it holds
+        objective: the optimizer's single-pass :class:`spcp.planning.objective.ColorObjective` (it holds
             the points, normals, base and target colors, the path, the gun and the bounds).
         x0: (3K,) the initial decision vector (e.g. the slicing raster's).
         paints: paints offered by the selector (empty or None: the objective's paint only).
         faces: optional (F, 3) triangles over the points: the workpiece is drawn as a mesh.
         name: shown in the panel's title.
         point_size_m: size of the drawn points when there are no faces, m (0: 1.5 times
-            the cloud's point spacing, :func:`spcp.spacing.point_spacing_m`).
+            the cloud's point spacing, :func:`spcp.physics.spacing.point_spacing_m`).
         gun_source: where the gun came from (shown in the panel), set by :meth:`from_model`.
 
     An editor for a trained model is made with :meth:`from_model`, which takes the gun from
@@ -203,10 +207,10 @@ class EditorCase:
                    **prepare_kwargs) -> "EditorCase":
         """The editor's case for a model folder, sprayed with the model's own gun.
 
-        The gun is :func:`spcp.model_gun.resolve_gun` of the folder: its ``gun.json`` (the gun
+        The gun is :func:`spcp.models.gun.resolve_gun` of the folder: its ``gun.json`` (the gun
         the model's dataset simulated its captures with), or ``gun`` when given (as ``--gun``
         on the CLI: a gun JSON, a capture folder, one of the model's capture ids or
-        ``consensus``). The problem is :func:`spcp.objective.prepare`'s single-pass one.
+        ``consensus``). The problem is :func:`spcp.planning.case.prepare`'s single-pass one.
 
         Args:
             model_dir: trained model folder (``model.json``, ``gun.json``).
@@ -217,17 +221,13 @@ class EditorCase:
             start: optional function of the initial raster's decision vector (3K,) giving
                 the editor's starting one (default: the initial raster itself).
             paints, faces, name, point_size_m: as for :class:`EditorCase`.
-            **prepare_kwargs: passed to :func:`spcp.objective.prepare` (bounds, n_control,
+            **prepare_kwargs: passed to :func:`spcp.planning.case.prepare` (bounds, n_control,
                 spacing_m, step_m, trajectory, ...).
 
         Raises:
             InputError: the folder has no ``gun.json`` and no ``gun`` is given, its captures
                 used different guns, a bad override, or a bad model folder.
         """
-        from spcp.model_gun import GUN_FILE, resolve_gun
-        from spcp.models import load_model
-        from spcp.objective import prepare
-
         the_gun = resolve_gun(model_dir, gun)  # before the (slow) tables: refuse early
         model = load_model(model_dir)
         problem = prepare(model, points_m, normals, base_rgb, target_points_m, target_rgb,
@@ -261,7 +261,7 @@ class EditorCase:
 
     @property
     def path(self) -> ControlPath:
-        """The :class:`spcp.raster.ControlPath`."""
+        """The :class:`spcp.planning.raster.ControlPath`."""
         return self.objective.passes[0].path
 
     @property
@@ -317,7 +317,6 @@ def export_trajectory(case: EditorCase, state: EditState, target: str | os.PathL
     Raises:
         InputError: the target is inside a capture folder (never overwrite a capture).
     """
-    from spcp.fileio import write_text
     target = Path(target)
     if target.suffix.lower() != ".csv":
         raise InputError(target, "export to a .csv file")
@@ -387,10 +386,9 @@ def _fit_controls(case: EditorCase, traj, source: Path) -> np.ndarray:
 
 
 def run_nsga2(case: EditorCase, x: np.ndarray, paint: str, generations: int, seed: int = 0):
-    """A few NSGA-II generations of Eq. 26 seeded with ``x`` (see :mod:`spcp.optimize`).
+    """A few NSGA-II generations of Eq. 26 seeded with ``x`` (see :mod:`spcp.planning.optimize`).
 
     Returns:
         X (S, 3K) and F (S, 2) of the final non-dominated front.
     """
-    from spcp import optimize
     return optimize.run_from(case.for_paint(paint), x, generations=generations, seed=seed)

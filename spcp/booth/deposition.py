@@ -1,6 +1,6 @@
 """The booth's *true* film deposition: the paint that actually lands, unlike the nominal model.
 
-``capture.json`` records a nominal :class:`spcp.deposition.BetaGun` (the paper's Eq. 5, a
+``capture.json`` records a nominal :class:`spcp.physics.guns.BetaGun` (the paper's Eq. 5, a
 round cone with a parabolic profile). The booth's gun sprays something else, as a real one
 does, so that the simulated thickness of a capture never equals the actual one:
 
@@ -20,7 +20,7 @@ a point at distance L, angle theta off the axis and incidence gamma receives
 with rho the elliptical off-axis coordinate (1 at the cone's edge). On a plane square to the
 gun at h_ref this is A g(rho). For recovery tests a pattern may instead be a plain elliptical
 beta cone (``profile_beta``) without distance loss (``loss_length_m=math.inf``): then it is
-exactly :class:`spcp.deposition.EllipticBetaGun` (tests/test_booth_beta_truth.py). Film thickness is the sum of q dt over the trajectory's samples
+exactly :class:`spcp.physics.guns.EllipticBetaGun` (tests/test_booth_beta_truth.py). Film thickness is the sum of q dt over the trajectory's samples
 (Eq. 6), all points at once.
 """
 from __future__ import annotations
@@ -29,8 +29,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from spcp.deposition import pattern_frame
-from spcp.trajectory import Trajectory, discretize
+from spcp.physics.guns import pattern_frame
+from spcp.physics.trajectory import Trajectory, discretize
 
 #: Arc-length step of the true integration, m (finer than the simulator's default 1 mm).
 TRUE_STEP_M = 0.5e-3
@@ -56,7 +56,7 @@ class SprayPattern:
         tilt_sigma_deg: sigma of the spray axis error, deg.
         profile_beta: None (the default) for the three-Gaussian profile above; a number
             beta >= 1 for a plain beta cone instead, g(rho) = (1 - rho^2)^(beta - 1) with no
-            taper (the profile of :class:`spcp.deposition.EllipticBetaGun`; for recovery tests
+            taper (the profile of :class:`spcp.physics.guns.EllipticBetaGun`; for recovery tests
             whose true gun the nominal model family can express).
     """
 

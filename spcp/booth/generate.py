@@ -22,16 +22,17 @@ from pathlib import Path
 
 import numpy as np
 
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import atomic_path
+from spcp._plumbing.progress import pbar
 from spcp.booth import protocols, spectra
-from spcp.booth.deposition import SprayPattern, Spraying, realize, true_thickness_um
+from spcp.booth.deposition import Spraying, SprayPattern, realize, true_thickness_um
 from spcp.booth.paints import booth_paint
 from spcp.booth.render import render_srgb
-from spcp.booth.sensor import D435I, Camera, raycasting_scene, grid_step_px, scan, sense
+from spcp.booth.sensor import D435I, Camera, grid_step_px, raycasting_scene, scan, sense
 from spcp.booth.workpieces import Workpiece
-from spcp.errors import InputError
-from spcp.fileio import atomic_path
-from spcp.metrics import mre
-from spcp.progress import pbar
+from spcp.ingest.capture import CaptureMeta, write_capture
+from spcp.ingest.clouds import Cloud
 
 #: Default points per capture (about what the camera sees of the part at this pitch).
 DEFAULT_POINTS = {"A": 6000, "B": 6000, "lure": 8000}
@@ -42,7 +43,10 @@ PAINTED_EPS_UM = 0.01
 INDEX_COLUMNS = ("id", "base", "paint", "height_cm", "folder")
 
 
-def _rng(seed: int, what: str, step_id: str) -> np.random.Generator:
+def step_rng(seed: int, what: str, step_id: str) -> np.random.Generator:
+    """The random stream of one part (``what``: spray, pre, post, sense) of one protocol step:
+    independent of every other step and part, so a capture is the same whichever others are
+    written."""
     key = [int(seed), zlib.crc32(what.encode()), zlib.crc32(step_id.encode())]
     return np.random.default_rng(np.random.SeedSequence(key))
 
@@ -51,7 +55,7 @@ def spraying(step: protocols.Step, work: Workpiece, seed: int,
              pattern: SprayPattern | None = None) -> Spraying:
     """The realized (true) spraying of a protocol step (with ``pattern``, default the booth's
     own gun :class:`~spcp.booth.deposition.SprayPattern`)."""
-    return realize(step.paint, protocols.trajectory(step, work), _rng(seed, "spray", step.id),
+    return realize(step.paint, protocols.trajectory(step, work), step_rng(seed, "spray", step.id),
                    pattern)
 
 
@@ -121,14 +125,14 @@ def simulate_step(step: protocols.Step, work: Workpiece, step_px: float, *, seed
     by_id = {s.id: s for s in protocols.steps(step.group)}
     below = [spraying(by_id[i], work, seed, pattern) for i in step.below]
     this = spraying(step, work, seed, pattern)
-    pre = scan(camera, work, step_px, _rng(seed, "pre", step.id), scene)
-    post = scan(camera, work, step_px, _rng(seed, "post", step.id), scene)
+    pre = scan(camera, work, step_px, step_rng(seed, "pre", step.id), scene)
+    post = scan(camera, work, step_px, step_rng(seed, "post", step.id), scene)
     pre_rgb = surface_colors(step.coat, below,
                              layer_thickness_um(below, pre.surface_m, pre.normals))
     thick = layer_thickness_um(below + [this], post.surface_m, post.normals)
     base_rgb = surface_colors(step.coat, below, thick)
     painted_rgb = surface_colors(step.coat, below + [this], thick)
-    noise = _rng(seed, "sense", step.id)
+    noise = step_rng(seed, "sense", step.id)
     pre_pts, pre8 = sense(camera, pre.surface_m, pre_rgb, noise)
     post_pts, post8 = sense(camera, post.surface_m, painted_rgb, noise)
     truth = {"thickness_um": thick[:, -1], "painted_rgb": painted_rgb, "base_rgb": base_rgb,
@@ -159,7 +163,8 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buf.getvalue()
 
 
-def _camera_json(camera: Camera) -> dict:
+def camera_json(camera: Camera) -> dict:
+    """capture.json's ``"camera"`` entry (model name and pinhole intrinsics)."""
     return {"model": "virtual D435i (spcp booth)", "width": camera.width,
             "height": camera.height, "fx": camera.fx, "fy": camera.fy, "cx": camera.cx,
             "cy": camera.cy}
@@ -167,17 +172,15 @@ def _camera_json(camera: Camera) -> dict:
 
 def write_shot(shot: Shot, folder: Path, *, seed: int, camera: Camera = D435I) -> Path:
     """Write a simulated capture as a ``spcp-capture/1`` folder with ``truth.npz``."""
-    from spcp.capture import CaptureMeta, Cloud, write_capture
-
     st = shot.step
-    extra: dict = {"camera": _camera_json(camera),
+    extra: dict = {"camera": camera_json(camera),
                    "booth": {"group": st.group, "experiment": st.experiment,
                              "height_cm": st.height_cm, "coat": st.coat,
                              "below": list(st.below), "seed": int(seed),
                              "truth": "truth.npz"}}
     if st.below:
         # what any rig knows: which of its sprayings lie under this one (Fig. 7's gradient);
-        # the dataset keeps only the overlap from it (spcp.dataset.layers_below)
+        # the dataset keeps only the overlap from it (spcp.ingest.dataset.layers_below)
         extra["layers_below"] = list(st.below)
     meta = CaptureMeta(id=st.id, paint=st.paint, base=st.base,
                        gun=protocols.nominal_gun(st.height_cm / 100.0), extra=extra)
@@ -185,39 +188,6 @@ def write_shot(shot: Shot, folder: Path, *, seed: int, camera: Camera = D435I) -
     post = Cloud(shot.post_points_m, shot.post_rgb8 / 255.0)
     return write_capture(folder, meta, pre, post, shot.spraying.trajectory,
                          extra_files={"truth.npz": npz_bytes(shot.truth)})
-
-
-def noise_floor(folder: str | os.PathLike) -> dict:
-    """How well a perfect predictor could do on a booth capture (its noise floor).
-
-    Compares the noiseless painted color in ``truth.npz`` with the captured post colors over
-    the truly painted points (thickness > :data:`PAINTED_EPS_UM`).
-
-    Returns:
-        ``{"rmse": ..., "mre": ..., "points": n}``: RMSE with the Eq. 24 norm (the mean over
-        points of the squared RGB distance, rooted), colors in [0, 1], and MRE (Eq. 25) in
-        percent, the captured color in the denominator (:func:`spcp.metrics.mre` with the
-        truth as the prediction, as :func:`spcp.evaluation.noise_floor` scores it).
-    Raises:
-        InputError: the folder has no readable ``truth.npz`` (not a booth capture).
-    """
-    from spcp.capture import load_cloud
-
-    folder = Path(folder)
-    path = folder / "truth.npz"
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            thick, truth = z["thickness_um"], z["painted_rgb"]
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
-        raise InputError(path, "no readable booth truth (thickness_um, painted_rgb)") from None
-    post = load_cloud(folder / "post.ply")
-    if len(post) != len(thick):
-        raise InputError(path, f"{len(thick)} truth rows for {len(post)} post points")
-    painted = thick > PAINTED_EPS_UM
-    err = np.linalg.norm(post.colors[painted] - truth[painted], axis=1)
-    return {"rmse": float(np.sqrt(np.mean(err ** 2))),                       # Eq. 24
-            "mre": mre(truth[painted], post.colors[painted]),                   # Eq. 25, %
-            "points": int(painted.sum())}
 
 
 def _select(group: str, only) -> list[protocols.Step]:

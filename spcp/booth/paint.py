@@ -26,7 +26,15 @@ from pathlib import Path
 
 import numpy as np
 
-from spcp.errors import InputError
+from spcp._plumbing.errors import InputError
+from spcp.booth import protocols
+from spcp.booth.deposition import realize
+from spcp.booth.generate import (camera_json, layer_thickness_um, npz_bytes, spraying, step_rng,
+                                 surface_colors)
+from spcp.booth.paints import booth_paint
+from spcp.booth.sensor import D435I, sense
+from spcp.ingest.capture import CaptureMeta, load_capture, write_capture
+from spcp.ingest.clouds import Cloud
 
 
 def _truth(folder: Path) -> dict:
@@ -52,7 +60,7 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
 
     Args:
         capture_dir: a booth capture folder (``spcp booth``; needs its ``truth.npz``).
-        trajectories: the :class:`spcp.trajectory.Trajectory` of each pass, in order.
+        trajectories: the :class:`spcp.physics.trajectory.Trajectory` of each pass, in order.
         paints: the paint of each pass (palette names the booth knows).
         out_dir: the new capture folder (must not exist or be empty).
         capture_id: the new capture's id (default ``<id>+painted``).
@@ -66,14 +74,6 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
         InputError: not a booth capture, unknown paint, trajectory/paint counts differ, an
             existing output folder.
     """
-    from spcp.booth import protocols
-    from spcp.booth.generate import (_camera_json, _rng, layer_thickness_um, npz_bytes,
-                                     spraying, surface_colors)
-    from spcp.booth.deposition import realize
-    from spcp.booth.paints import booth_paint
-    from spcp.booth.sensor import D435I, sense
-    from spcp.capture import CaptureMeta, Cloud, load_capture, write_capture
-
     folder = Path(capture_dir)
     out = Path(out_dir)
     if len(trajectories) != len(paints) or not paints:
@@ -96,14 +96,14 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
     step = by_id[cap.meta.id]
     work = protocols.workpiece(step.group)
     below = [spraying(by_id[i], work, seed) for i in step.below]
-    new = [realize(p, tr, _rng(seed, "spray", step.id if j == 0 else f"{step.id}/pass{j + 1}"))
+    new = [realize(p, tr, step_rng(seed, "spray", step.id if j == 0 else f"{step.id}/pass{j + 1}"))
            for j, (p, tr) in enumerate(zip(paints, trajectories))]
     pre_s, post_s, post_n = truth["pre_surface_m"], truth["surface_m"], truth["normals"]
     pre_rgb = truth["pre_rgb"]  # the workpiece before painting: unchanged
     thick = layer_thickness_um(below + new, post_s, post_n)
     base_rgb = surface_colors(step.coat, below, thick)
     painted_rgb = surface_colors(step.coat, below + new, thick)
-    noise = _rng(seed, "sense", step.id)
+    noise = step_rng(seed, "sense", step.id)
     pre_pts, pre8 = sense(D435I, pre_s, pre_rgb, noise)
     post_pts, post8 = sense(D435I, post_s, painted_rgb, noise)
     layers = thick[:, len(below):]
@@ -117,7 +117,7 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
         extra_files[f"trajectory_pass{j}.csv"] = _csv_bytes(tr)
     meta = CaptureMeta(id=capture_id or f"{cap.meta.id}+painted", paint=paints[-1],
                        base=cap.meta.base, gun=cap.meta.gun,
-                       extra={"camera": _camera_json(D435I),
+                       extra={"camera": camera_json(D435I),
                               "booth": {**booth, "truth": "truth.npz",
                                         "painted_from": cap.meta.id, "paints": list(paints),
                                         "passes": len(paints)}})

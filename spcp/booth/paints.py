@@ -28,10 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq
 
+from spcp._plumbing.errors import InputError
 from spcp.booth import spectra
 from spcp.booth.render import layered_reflectance, to_internal
-from spcp.errors import InputError
-from spcp.kubelka_munk import ks_from_r_inf
+from spcp.physics.kubelka_munk import ks_from_r_inf
 
 #: ISO 6504-1 hiding: the film whose contrast ratio over black and white reaches this.
 HIDING_CONTRAST = 0.98

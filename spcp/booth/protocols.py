@@ -22,8 +22,8 @@ import numpy as np
 import pandas as pd
 
 from spcp.booth.workpieces import Workpiece, lure, plate
-from spcp.deposition import BetaGun
-from spcp.trajectory import Trajectory
+from spcp.physics.guns import BetaGun
+from spcp.physics.trajectory import Trajectory
 
 GROUPS = ("A", "B", "lure")
 
@@ -142,8 +142,8 @@ def nominal_gun(height_m: float):
                    beta=NOMINAL_BETA)
 
 
-def _path(points: list[np.ndarray], speed_m_s: float, on: list[bool], axis: np.ndarray
-          ) -> Trajectory:
+def polyline(points: list[np.ndarray], speed_m_s: float, on: list[bool], axis: np.ndarray
+             ) -> Trajectory:
     """A polyline at constant speed; ``on[i]`` is the gun state along segment i."""
     p = np.asarray(points, dtype=float)
     seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
@@ -163,7 +163,7 @@ def gradient_line(work: Workpiece, height_m: float, speed_m_s: float = GRADIENT_
     """One straight pass along the plate's u axis through its center (Fig. 4 e)."""
     u, n = work.axes[:, 0], work.axes[:, 2]
     c = work.center_m + height_m * n
-    return _path([c - LINE_HALF_M * u, c + LINE_HALF_M * u], speed_m_s, [True], -n)
+    return polyline([c - LINE_HALF_M * u, c + LINE_HALF_M * u], speed_m_s, [True], -n)
 
 
 def crossed_lines(work: Workpiece, height_m: float, speed_m_s: float = CROSS_SPEED_M_S
@@ -177,7 +177,7 @@ def crossed_lines(work: Workpiece, height_m: float, speed_m_s: float = CROSS_SPE
     d1, d2 = (u + v) / np.sqrt(2), (u - v) / np.sqrt(2)
     pts = [c - LINE_HALF_M * d1, c + LINE_HALF_M * d1, c - LINE_HALF_M * d2,
            c + LINE_HALF_M * d2]
-    return _path(pts, speed_m_s, [True, False, True], -n)
+    return polyline(pts, speed_m_s, [True, False, True], -n)
 
 
 def lure_raster(work: Workpiece, *, height_m: float = LURE_HEIGHT_M,
@@ -204,7 +204,7 @@ def lure_raster(work: Workpiece, *, height_m: float = LURE_HEIGHT_M,
         xs = x_range_m if i % 2 == 0 else x_range_m[::-1]
         pts += [off + xs[0] * ax + d * up, off + xs[1] * ax + d * up]
         on += [True, False]
-    return _path(pts, speed_m_s, on[:-1], lat)
+    return polyline(pts, speed_m_s, on[:-1], lat)
 
 
 def trajectory(step: Step, work: Workpiece) -> Trajectory:
@@ -227,7 +227,7 @@ class LureCase:
         normals: (V, 3) unit outward normals of ``points_m``.
         trajectory: the raster the booth sprays (:func:`lure_raster`).
         coat: base coat name; paint: sprayed paint name.
-        gun: the nominal gun for the raster's height (``spcp.deposition.BetaGun``).
+        gun: the nominal gun for the raster's height (``spcp.physics.guns.BetaGun``).
     """
 
     workpiece: Workpiece

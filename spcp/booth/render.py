@@ -6,7 +6,7 @@ with its own film thickness there. Per wavelength (380-730 nm, :mod:`spcp.booth.
 1. the base coat's measured reflectance is turned into the reflectance just under the paint
    surface (Saunderson's correction run backwards);
 2. each layer, in spraying order, is Kubelka-Munk's finite layer over what lies beneath it
-   (Eq. 1 with coth, :func:`spcp.kubelka_munk.layer_reflectance`); layers touch without an air
+   (Eq. 1 with coth, :func:`spcp.physics.kubelka_munk.layer_reflectance`); layers touch without an air
    gap, so no surface correction sits between them (the paper's assumption 3: dried layers,
    no chemistry);
 3. Saunderson's correction at the top air interface gives the reflectance a camera sees;
@@ -30,7 +30,7 @@ from typing import Iterable, Protocol
 import numpy as np
 
 from spcp.booth.spectra import reflectance_to_srgb
-from spcp.kubelka_munk import layer_reflectance
+from spcp.physics.kubelka_munk import layer_reflectance
 
 #: Saunderson k1: external (specular) reflectance at the air-paint interface, n = 1.5.
 K1 = 0.04

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from spcp._plumbing.lazy_open3d import import_open3d
 from spcp.booth.workpieces import Workpiece
-from spcp.lazy_open3d import import_open3d
 
 
 @dataclass(frozen=True)

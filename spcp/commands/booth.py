@@ -42,13 +42,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from spcp.errors import InputError
-    from spcp.validate import outside_captures
+    from spcp._plumbing.errors import InputError
+    from spcp._plumbing.validate import outside_captures
 
     outside_captures(args.out)
     if args.group == "paint":
         from spcp.booth.paint import paint_capture
-        from spcp.trajectory import Trajectory
+        from spcp.physics.trajectory import Trajectory
 
         if not args.workpiece:
             raise InputError("booth paint", "give the WORKPIECE_CAPTURE folder")

@@ -18,9 +18,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from spcp.dataset import read_dataset
-    from spcp.evaluation import evaluate_model
-    from spcp.models import load_model
+    from spcp.ingest.dataset import read_dataset
+    from spcp.models.evaluation import evaluate_model
+    from spcp.models.registry import load_model
 
     model = load_model(args.model)
     df, _, _ = read_dataset(args.dataset)

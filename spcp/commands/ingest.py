@@ -3,12 +3,12 @@
 Loads the captures, simulates thickness on each post cloud, keeps the painted points, pairs
 them with the nearest pre points, normalizes thickness over all captures, splits
 0.9 / 0.05 / 0.05 with ``--seed`` and writes one Parquet file. By default (``--calibrate``,
-``--calibrate profile``) it first fits the spray profile to the color change (``spcp.profile``:
+``--calibrate profile``) it first fits the spray profile to the color change (``spcp.ingest.profile``:
 aim, relative flow, the footprint's radii and roll, beta; pooled per gun) and prints per
 capture what was fitted, the IoU and the color residual before and after: on booth group A it
 brings SPCP-ANN from about 6x the sensor's noise floor to about 1.2x (README).
 ``--calibrate coverage`` fits only each capture's aim shift and spray radius to the region whose
-color changed (step b as the paper does it, ``spcp.coverage``); ``--calibrate none`` simulates
+color changed (step b as the paper does it, ``spcp.ingest.coverage``); ``--calibrate none`` simulates
 with capture.json's gun and trajectory as recorded.
 """
 from __future__ import annotations
@@ -46,8 +46,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _calibrate_mode(args: argparse.Namespace) -> tuple[str, list[str]]:
     """The calibration mode and the capture folders: a bare ``--calibrate`` before the
     folders took the first folder as its value, which is a folder and not a mode."""
-    from spcp.dataset import CALIBRATE_MODES
-    from spcp.errors import InputError
+    from spcp._plumbing.errors import InputError
+    from spcp.ingest.dataset import CALIBRATE_MODES
 
     mode, folders = args.calibrate, list(args.captures)
     if mode not in CALIBRATE_MODES:
@@ -61,9 +61,9 @@ def _calibrate_mode(args: argparse.Namespace) -> tuple[str, list[str]]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from spcp.capture import load_capture
-    from spcp.dataset import SPLITS, build_dataset, write_dataset
-    from spcp.palette import load_palette
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import SPLITS, build_dataset, write_dataset
+    from spcp.ingest.palette import load_palette
 
     mode, folders = _calibrate_mode(args)
     out = Path(args.out)

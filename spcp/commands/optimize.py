@@ -17,7 +17,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from spcp.errors import InputError
+from spcp._plumbing.errors import InputError
+
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model_dir", metavar="MODEL_DIR", help="trained model folder")
@@ -57,11 +58,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--search", choices=("full", "seeded", "nsga"), default="full",
                    help="full (default): a population seeded from the target, knots at its "
                         "edges and a local refinement after NSGA-II; seeded: without the "
-                        "refinement; nsga: NSGA-II alone (spcp.search)")
+                        "refinement; nsga: NSGA-II alone (spcp.planning.search)")
     p.add_argument("--layouts", nargs="+", metavar="NAME", default=None,
                    help="initial paths to search from, the lowest predicted f1 wins: raster "
                         "(the slicing raster), along-target (run along the target's "
-                        "stripes), fine (3/4 pitch); default raster fine (spcp.search)")
+                        "stripes), fine (3/4 pitch); default raster fine (spcp.planning.search)")
     p.add_argument("--polish", type=int, default=0, metavar="N",
                    help="further refinement iterations of the chosen solution, with "
                         "--search full (default 0)")
@@ -70,8 +71,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_gun(arg: str | None, model_dir: Path):
     """The gun of ``--gun``, else the model folder's ``gun.json``
-    (:func:`spcp.model_gun.resolve_gun`; no silent default)."""
-    from spcp.model_gun import resolve_gun
+    (:func:`spcp.models.gun.resolve_gun`; no silent default)."""
+    from spcp.models.gun import resolve_gun
 
     return resolve_gun(model_dir, arg)
 
@@ -93,16 +94,17 @@ def check_target_near(work_m, target_m, source: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from spcp.capture import estimate_normals, load_cloud
-    from spcp.models import load_model
-    from spcp.objective import Bounds, prepare
+    from spcp._plumbing.fileio import replace_folder
+    from spcp._plumbing.validate import number, output_folder
     from spcp.experiments.run_outputs import write_outputs
-    from spcp.optimize import dask_client
-    from spcp.search import check_layouts, polish, solve, solve_layouts
-    from spcp.trajectory import Trajectory
-
-    from spcp.fileio import replace_folder
-    from spcp.validate import number, output_folder
+    from spcp.ingest.clouds import load_cloud
+    from spcp.ingest.normals import estimate_normals
+    from spcp.models.registry import load_model
+    from spcp.physics.trajectory import Trajectory
+    from spcp.planning.case import prepare
+    from spcp.planning.objective import Bounds
+    from spcp.planning.optimize import dask_client
+    from spcp.planning.search import check_layouts, polish, solve, solve_layouts
 
     model_dir = Path(args.model_dir)
     output_folder(args.out, "optimize", recognise=("summary.json", "pareto.csv"))

@@ -2,12 +2,12 @@
 
 Simulates the film thickness that the trajectory (default: the capture's own) leaves on the
 capture's pre-spray cloud (Eq. 3-6) with the model's gun (``gun.json`` in the model folder,
-the gun its dataset was simulated with; ``--gun`` overrides it; see :mod:`spcp.model_gun`),
+the gun its dataset was simulated with; ``--gun`` overrides it; see :mod:`spcp.models.gun`),
 then recolors every point with the model's predicted painted color for the capture's paint.
 When the capture is one of the model's own captures that its dataset coverage-calibrated
 (``spcp ingest --calibrate``), and the trajectory is the capture's own (no ``--trajectory``,
 or the same rows), the trajectory is shifted by the aim shift the calibration found, exactly
-as the dataset simulated it (recorded in ``gun.json``, :func:`spcp.model_gun.capture_aim_shift`);
+as the dataset simulated it (recorded in ``gun.json``, :func:`spcp.models.gun.capture_aim_shift`);
 captures are matched by id. A new trajectory gets no shift. Thickness is normalized with
 the model's own dataset normalization (Eq. 11); thicker films than the model was trained on
 are clipped to 1, and points the spray does not reach keep their color.
@@ -34,16 +34,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import numpy as np
 
-    from spcp.capture import Cloud, load_capture, save_cloud
+    from spcp._plumbing.errors import InputError
     from spcp.commands.simulate import check_output
-    from spcp.coverage import shift_trajectory
-    from spcp.dataset import capture_thickness_um
-    from spcp.errors import InputError
-    from spcp.model_gun import capture_aim_shift, resolve_gun
-    from spcp.models import load_model
-    from spcp.trajectory import Trajectory
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.clouds import Cloud, save_cloud
+    from spcp.ingest.coverage import shift_trajectory
+    from spcp.ingest.dataset import capture_thickness_um
+    from spcp.models.gun import capture_aim_shift, resolve_gun
+    from spcp.models.registry import load_model
+    from spcp.physics.trajectory import Trajectory
 
     out = Path(args.out)
     check_output(out, [Path(args.capture)])

@@ -17,9 +17,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from spcp.reproduce import reproduce
-
-    from spcp.validate import outside_captures
+    from spcp._plumbing.validate import outside_captures
+    from spcp.experiments.reproduce import reproduce
 
     outside_captures(args.out)
     t0 = time.perf_counter()

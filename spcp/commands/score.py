@@ -1,7 +1,7 @@
 """``spcp score CAPTURE --target CLOUD [--json]``: f1 (Eq. 26) and painted-region IoU.
 
 Scores any capture (booth or real) against a target cloud with the optimizer's own f1
-(:mod:`spcp.score`): the capture's post colors against the target matched by nearest
+(:mod:`spcp.planning.score`): the capture's post colors against the target matched by nearest
 neighbour. A target may be another capture folder (its post cloud is used).
 """
 from __future__ import annotations
@@ -22,9 +22,10 @@ def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from spcp.capture import load_capture, load_cloud
-    from spcp.errors import InputError
-    from spcp.score import PAINTED_DELTA, score_capture
+    from spcp._plumbing.errors import InputError
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.clouds import load_cloud
+    from spcp.planning.score import PAINTED_DELTA, score_capture
 
     delta = PAINTED_DELTA if args.delta is None else args.delta
     if not 0 < delta < 2:

@@ -9,9 +9,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from spcp.errors import InputError
-from spcp.fileio import atomic_path
-from spcp.validate import finite_array
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import atomic_path
+from spcp._plumbing.validate import finite_array
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -31,9 +31,9 @@ def check_output(out: Path, captures: list[Path]) -> None:
 
     ``captures`` (the command's input captures) are refused as destinations even before
     they hold capture.json; every other capture folder is found by its capture.json
-    (:func:`spcp.validate.output_file`).
+    (:func:`spcp._plumbing.validate.output_file`).
     """
-    from spcp.validate import output_file
+    from spcp._plumbing.validate import output_file
 
     for cap in captures:
         try:
@@ -46,15 +46,15 @@ def check_output(out: Path, captures: list[Path]) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from spcp.lazy_scipy import defer_spatial
+    from spcp._plumbing.lazy_scipy import defer_spatial
 
     defer_spatial()  # the kd-tree is all this command takes from scipy.spatial (issue 12)
     import numpy as np
 
-    from spcp.capture import load_capture
-    from spcp.dataset import capture_thickness_um
-    from spcp.palette import load_palette
-    from spcp.trajectory import Trajectory
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import capture_thickness_um
+    from spcp.ingest.palette import load_palette
+    from spcp.physics.trajectory import Trajectory
 
     out = Path(args.out)
     check_output(out, [Path(args.capture)])

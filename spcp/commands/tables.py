@@ -25,10 +25,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp._plumbing.validate import outside_captures
     from spcp.experiments.comparison import N_SEEDS, run_comparison
     from spcp.figures.tables import table4, table6, to_markdown
-
-    from spcp.validate import outside_captures
 
     outside_captures(args.out)
     res = run_comparison(args.group, args.out, dataset_path=args.dataset, quick=args.quick,

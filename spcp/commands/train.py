@@ -2,16 +2,16 @@
 
 Trains on the dataset's ``train`` split, keeps the epoch with the lowest validation RMSE
 (Eq. 24) and writes the model folder (``model.json`` + ``weights.safetensors``; no pickle) with ``gun.json``, the gun the
-dataset simulated each capture with (:mod:`spcp.model_gun`).
+dataset simulated each capture with (:mod:`spcp.models.gun`).
 Ctrl-C during network training stops it and saves the best epoch so far (exit code 130).
 """
 from __future__ import annotations
 
 import argparse
 
-from spcp.schema import MODEL_KINDS
+from spcp.models.protocol import MODEL_KINDS
 
-#: the model kinds, from the torch-free spcp.schema so that building the parser stays cheap
+#: the model kinds, from the torch-free spcp.ingest.schema so that building the parser stays cheap
 KINDS = MODEL_KINDS
 
 
@@ -28,12 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from spcp.dataset import read_dataset
-    from spcp.errors import InputError
-    from spcp.model_gun import write_model_gun
-    from spcp.train import train_model
-
-    from spcp.validate import output_folder
+    from spcp._plumbing.errors import InputError
+    from spcp._plumbing.validate import output_folder
+    from spcp.ingest.dataset import read_dataset
+    from spcp.models.gun import write_model_gun
+    from spcp.models.train import train_model
 
     if args.epochs is not None and not 1 <= args.epochs <= 100_000:
         raise InputError("--epochs", f"must be in [1, 100000], got {args.epochs}")

@@ -10,5 +10,5 @@ figures together.
 - :mod:`spcp.experiments.run_outputs`: the files of one optimization run (``spcp optimize``).
 
 The core (capture ... optimize) never imports this package, :mod:`spcp.booth` or
-:mod:`spcp.figures`; :mod:`spcp.reproduce` only orders these experiments' stages.
+:mod:`spcp.figures`; :mod:`spcp.experiments.reproduce` only orders these experiments' stages.
 """

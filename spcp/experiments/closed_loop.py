@@ -5,7 +5,7 @@ when a gun really sprays it. This experiment checks it end to end on a case the 
 never saw: the booth paints a target of its own on a plate (a partial raster, one paint, or
 two paints), the optimizer starts from a full raster of the plate, and the chosen trajectory
 is sprayed in the booth with its true physics (:mod:`spcp.booth.paint`) and scored with the
-optimizer's own f1 (:mod:`spcp.score`) beside spraying nothing and the initial raster.
+optimizer's own f1 (:mod:`spcp.planning.score`) beside spraying nothing and the initial raster.
 
 Wiring only (booth, core, scoring); an experiment in the sense of docs/ARCHITECTURE.md.
 The model is trained on booth groups A and B (never on the target); the target painting is a
@@ -20,8 +20,26 @@ from pathlib import Path
 
 import numpy as np
 
-from spcp.errors import InputError
-from spcp.fileio import write_text
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import write_text
+from spcp.booth import protocols
+from spcp.booth.generate import write_group
+from spcp.booth.paint import paint_capture
+from spcp.booth.protocols import polyline
+from spcp.ingest.capture import load_capture
+from spcp.ingest.clouds import Cloud, save_cloud
+from spcp.ingest.coverage import nearest_pre_index
+from spcp.ingest.dataset import build_dataset, calibrate_mode, simulate_thickness_um
+from spcp.ingest.normals import estimate_normals
+from spcp.ingest.palette import load_palette
+from spcp.models.gun import resolve_gun, write_model_gun
+from spcp.models.registry import load_model
+from spcp.models.train import train_model
+from spcp.planning.case import prepare
+from spcp.planning.objective import Bounds, match_target
+from spcp.planning.recalibrate import fit_film_scale, scaled_gun
+from spcp.planning.score import score_capture, score_colors
+from spcp.planning.search import check_layouts, solve_layouts
 
 #: the workpiece: group B's first capture, a bare white 16 cm plate in its pre state
 WORKPIECE_ID = "2-1a"
@@ -29,8 +47,6 @@ WORKPIECE_ID = "2-1a"
 
 def _plate_path(work, rows_v_m, u_range_m, height_m: float, speed_m_s: float):
     """A serpentine over the plate in its (u, v) frame: one row per ``rows_v_m``."""
-    from spcp.booth.protocols import _path
-
     u, v, n = work.axes[:, 0], work.axes[:, 1], work.axes[:, 2]
     c = work.center_m + height_m * n
     pts, on = [], []
@@ -38,7 +54,7 @@ def _plate_path(work, rows_v_m, u_range_m, height_m: float, speed_m_s: float):
         a, b = (u_range_m if i % 2 == 0 else u_range_m[::-1])
         pts += [c + a * u + rv * v, c + b * u + rv * v]
         on += [True, False]
-    return _path(pts, speed_m_s, on[:-1], -n)
+    return polyline(pts, speed_m_s, on[:-1], -n)
 
 
 def target_passes(case: str) -> list[tuple[str, object]]:
@@ -53,8 +69,6 @@ def target_passes(case: str) -> list[tuple[str, object]]:
     fixed after those had been measured, before the search was changed in response to them,
     and measured only after that change.
     """
-    from spcp.booth import protocols
-
     work = protocols.workpiece("B")
     red = ("red", _plate_path(work, (-0.035, -0.010), (-0.075, 0.025), 0.12, 0.08))
     if case == "one":
@@ -83,17 +97,9 @@ def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "s
                 epochs: int | None = None, seed: int = 0, groups=("A", "B"),
                 calibrate: bool | str = "profile", show_progress: bool = False) -> Path:
     """Booth captures of ``groups``, their dataset (profile-calibrated by default,
-    ``spcp.dataset.build_dataset``'s ``calibrate``) and a model folder with its ``gun.json``;
+    ``spcp.ingest.dataset.build_dataset``'s ``calibrate``) and a model folder with its ``gun.json``;
     reused when already there. Returns the model folder."""
-    from spcp.booth.generate import write_group
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset
-    from spcp.model_gun import write_model_gun
-    from spcp.palette import load_palette
-    from spcp.train import train_model
-
     folder = Path(folder)
-    from spcp.dataset import calibrate_mode
 
     model_dir = folder / f"model-{kind}-{calibrate_mode(calibrate)}"
     if (model_dir / "gun.json").is_file():
@@ -127,30 +133,22 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
             pass: on the development cases ``one`` and ``two`` they painted f1 0.120 and 0.181
             against 0.189 and 0.255 with 24).
         strategy: ``nsga`` (NSGA-II alone) or ``full`` (seeded population + local
-            refinement, :mod:`spcp.search`).
-        gun: ``--gun`` for :func:`spcp.model_gun.resolve_gun` (``"consensus"`` for a model
+            refinement, :mod:`spcp.planning.search`).
+        gun: ``--gun`` for :func:`spcp.models.gun.resolve_gun` (``"consensus"`` for a model
             whose calibrated captures' guns differ).
         rounds: optimize-and-paint rounds; after each but the last, the gun's rate is
-            rescaled from the painting's measured colors (:mod:`spcp.recalibrate`) and the
+            rescaled from the painting's measured colors (:mod:`spcp.planning.recalibrate`) and the
             optimization runs again; the last round's choice is the result.
-        refine_iter: iterations of the refinement (``spcp.search.solve``'s default if None).
-        layouts: the initial paths to search from (names of ``spcp.search.LAYOUTS``; default
-            ``spcp.search.DEFAULT_LAYOUTS``); the lowest predicted f1 wins
-            (:func:`spcp.search.solve_layouts`). "Initial raster" is the first one's.
+        refine_iter: iterations of the refinement (``spcp.planning.search.solve``'s default if None).
+        layouts: the initial paths to search from (names of ``spcp.planning.search.LAYOUTS``; default
+            ``spcp.planning.search.DEFAULT_LAYOUTS``); the lowest predicted f1 wins
+            (:func:`spcp.planning.search.solve_layouts`). "Initial raster" is the first one's.
         polish_iter: further refinement iterations of the winner (``solve_layouts``).
 
     Returns:
         The summary (also ``out_dir/closed_loop.json``): f1 and IoU of spraying nothing, the
         initial raster and the chosen trajectory, predicted and painted.
     """
-    from spcp.booth.paint import paint_capture
-    from spcp.capture import estimate_normals, load_capture
-    from spcp.model_gun import resolve_gun
-    from spcp.models import load_model
-    from spcp.objective import Bounds, prepare
-    from spcp.score import score_capture, score_colors
-    from spcp.search import check_layouts, solve_layouts
-
     layouts = check_layouts(layouts, "layouts")  # before anything is painted
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -169,10 +167,6 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     model_gun = resolve_gun(model_dir, gun)
     pts = work.pre.points_m
     nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
-    from spcp.capture import Cloud, save_cloud
-    from spcp.coverage import nearest_pre_index
-    from spcp.dataset import simulate_thickness_um
-    from spcp.recalibrate import fit_film_scale, scaled_gun
 
     bounds = Bounds((0.06, 0.25), (0.03, 0.5))
     nothing = score_colors(work.pre.colors, work.pre.colors,
@@ -262,7 +256,6 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
 
 
 def _matched(points_m, target_points_m, target_rgb):
-    from spcp.objective import match_target
 
     return match_target(points_m, target_points_m, target_rgb)[0]
 

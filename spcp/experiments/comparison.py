@@ -4,7 +4,7 @@
 test metrics and the noise floor -> tables and figure) and writes everything under one folder;
 :func:`write_combined` puts groups A and B side by side as the paper prints them. The tables
 and the figure are drawn by :mod:`spcp.figures.tables`. Booth captures made here are reused
-through the stage stamps of :mod:`spcp.stages`, the same scheme as ``spcp reproduce``.
+through the stage stamps of :mod:`spcp.experiments.stages`, the same scheme as ``spcp reproduce``.
 """
 from __future__ import annotations
 
@@ -15,50 +15,38 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from spcp.errors import InputError
-from spcp.fileio import write_text
-from spcp.figures import render
-from spcp.figures.tables import (CLASSICAL, LABELS, NETWORKS, dataset_note, fig13, table3,
-                                 table4, table6, write_table)
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import write_text
+from spcp._plumbing.jsonable import jsonable
+from spcp._plumbing.progress import pbar
+from spcp.booth import write_group
+from spcp.booth.truth import noise_floor
+from spcp.experiments.data import capture_dirs
+from spcp.experiments.settings import GROUP_CALIBRATION, comparison_settings
 from spcp.experiments.spread import ranking_sentence, summarize
-from spcp.jsonable import jsonable
-from spcp.progress import pbar
-from spcp.schema import MODEL_KINDS, SPLITS
-from spcp.stages import Context, Sizes, Stage, run_stages
+from spcp.experiments.stages import Context, Sizes, Stage, run_stages
+from spcp.figures import render
+from spcp.figures.tables import (CLASSICAL, LABELS, NETWORKS, dataset_note, fig13, table3, table4,
+                                 table6, write_table)
+from spcp.ingest.capture import load_capture
+from spcp.ingest.coverage import calibration_summary
+from spcp.ingest.dataset import build_dataset, read_dataset, split_labels, write_dataset
+from spcp.ingest.palette import load_palette
+from spcp.ingest.schema import SPLITS
+from spcp.models.evaluation import evaluate_model
+from spcp.models.protocol import MODEL_KINDS
+from spcp.models.train import train_model
 
-
-#: the test metrics every run reports (spcp.metrics.color_metrics)
+#: the test metrics every run reports (spcp.models.metrics.color_metrics)
 METRICS = ("rmse", "mre", "de2000")
-
-
-def comparison_settings(quick: bool = False, epochs: int | None = None) -> dict[str, dict]:
-    """Hyperparameter overrides per model kind for the comparison (full or quick).
-
-    Full mode trains the networks 40 epochs (Fig. 13 runs past the paper's epoch 30) and gives
-    PSO 8 particles x 6 generations of 4-epoch runs on 20k rows; quick mode is a smoke run.
-    The scikit-learn kinds keep the Table 5 settings in both modes.
-    """
-    n = epochs if epochs is not None else (4 if quick else 40)
-    pso = ({"pso_pop": 4, "pso_generations": 2, "pso_epochs": 1, "pso_max_train": 4000}
-           if quick else {"pso_pop": 8, "pso_generations": 6, "pso_epochs": 4,
-                          "pso_max_train": 20000})
-    return {"spcp-ann": {"epochs": n}, "mlp": {"epochs": n}, "mlp-pso": {"epochs": n, **pso},
-            "lr": {}, "adaboost": {}, "rf": {}, "svr": {}}
-
-
-def network_epochs(sizes: Sizes) -> int:
-    """SPCP-ANN's epochs in the comparison at these sizes."""
-    return int(comparison_settings(sizes.quick, sizes.epochs)["spcp-ann"]["epochs"])
 
 
 def _booth_captures(group: str, out: Path, seed: int, points: int | None) -> list[Path]:
     """The group's booth captures in ``out/captures`` (reused when made with the same options).
 
-    The captures are a :mod:`spcp.stages` stage of ``out``, so a rerun with the same options
+    The captures are a :mod:`spcp.experiments.stages` stage of ``out``, so a rerun with the same options
     reuses them and another seed or size writes them again.
     """
-    from spcp.booth import write_group
-
     def booth(ctx: Context) -> dict:
         dirs = write_group(group, ctx.fresh("captures"), seed=ctx.seed, points=points)
         return {"captures": [Path(d).name for d in dirs]}
@@ -83,7 +71,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
 
     Seed ``seed + i`` sets run i's train/val/test split (run 0 keeps the dataset's own split,
     which is ``seed``'s when the dataset is generated here) and its training (weights, batch
-    order, subsamples, ensembles). Each run is a :mod:`spcp.stages` stage of ``out_dir``
+    order, subsamples, ensembles). Each run is a :mod:`spcp.experiments.stages` stage of ``out_dir``
     (``runs/seed<s>/``), reused on a rerun with the same dataset bytes, settings and kinds.
 
     Args:
@@ -106,7 +94,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
     Returns:
         The JSON-able result, also written to ``comparison.json``: ``group``, ``dataset``,
         ``seeds``, ``captures`` (folders, when known), ``calibration`` (the dataset's step b,
-        :func:`spcp.coverage.calibration_summary`, or None), ``models`` (per kind, the first
+        :func:`spcp.ingest.coverage.calibration_summary`, or None), ``models`` (per kind, the first
         seed's: folder, n_parameters, lr, hyperparameters, history, seconds), ``runs`` (per
         seed: seed, split_seed, metrics, models, noise floors), ``metrics`` (per kind: the mean
         over the seeds of rmse, mre, de2000, and n, on the test split), ``spread`` (per kind
@@ -115,12 +103,6 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
         ``ranking`` (kinds by mean test RMSE), ``ranking_sentence`` (what the spread lets one
         say, :func:`spcp.experiments.spread.ranking_sentence`), ``files``.
     """
-    from spcp.capture import load_capture
-    from spcp.coverage import calibration_summary
-    from spcp.dataset import build_dataset, read_dataset, write_dataset
-    from spcp.experiments.data import GROUP_CALIBRATION
-    from spcp.palette import load_palette
-
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
         raise InputError("--seeds", f"must be a positive integer, got {n_seeds!r}")
     out = Path(out_dir)
@@ -129,7 +111,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
         capture_dirs = list(_booth_captures(group, out, seed, 1500 if quick else None))
         palette = load_palette()
         # Sec. 2.3 step b, taken further (GROUP_CALIBRATION): each capture's simulated film is
-        # fitted to its color change (spcp.profile: aim, flow, footprint, beta) before the
+        # fitted to its color change (spcp.ingest.profile: aim, flow, footprint, beta) before the
         # rows are taken.
         # Group B keeps only the crossed sprays' points over the gradient (Fig. 7 g).
         df, norm = build_dataset([load_capture(d, palette) for d in capture_dirs], seed=seed,
@@ -179,9 +161,6 @@ def _seed_run(group: str, df, norm, palette, settings: dict, kinds: tuple[str, .
               ) -> Callable[[Context], dict]:
     """The stage body of run i: split with its seed, train and test every kind, save them."""
     def run(ctx: Context) -> dict:
-        from spcp.dataset import split_labels
-        from spcp.evaluation import evaluate_model, noise_floor
-        from spcp.train import train_model
 
         folder = ctx.fresh(f"runs/seed{seed}")
         models_dir = ctx.fresh("models") if i == 0 else folder / "models"
@@ -287,7 +266,6 @@ def write_combined(results: dict[str, dict], out_dir: str | os.PathLike) -> list
 def comparison_stage(group: str) -> Callable[[Context], dict]:
     """The ``compare-<group>`` stage: :func:`run_comparison` on the chain's dataset."""
     def run(ctx: Context) -> dict:
-        from spcp.experiments.data import capture_dirs
 
         folder = ctx.fresh(f"comparison/{group}")
         dataset = ctx.out / "datasets" / f"{group}.parquet"

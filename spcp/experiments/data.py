@@ -1,5 +1,5 @@
 """The paper's data: booth captures of groups A, B and the lure, their datasets, and SPCP-ANN
-trained on them. Each is a stage body of the ``spcp reproduce`` chain (:mod:`spcp.stages`)."""
+trained on them. Each is a stage body of the ``spcp reproduce`` chain (:mod:`spcp.experiments.stages`)."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -7,17 +7,14 @@ from typing import Callable
 
 import numpy as np
 
-from spcp.stages import Context
-
-#: How the group datasets (and the model comparison's) calibrate the simulation before their
-#: rows are taken (``spcp.dataset.build_dataset(calibrate=...)``): "coverage" (Sec. 2.3 step b,
-#: aim shift and R) or "profile" (``spcp.profile``: aim, flow, elliptical footprint, beta).
-GROUP_CALIBRATION = "profile"
-
-GROUPS = ("A", "B", "lure")
-
-#: training rows a `model*` stage's SPCP-ANN sees in all (epochs x rows), at most
-MODEL_ROWS = 2_000_000
+from spcp.booth import write_group
+from spcp.experiments.settings import GROUP_CALIBRATION, GROUPS, MODEL_ROWS, network_epochs
+from spcp.experiments.stages import Context
+from spcp.ingest.capture import load_capture
+from spcp.ingest.dataset import build_dataset, read_dataset, write_dataset
+from spcp.ingest.palette import load_palette
+from spcp.models.evaluation import evaluate_model
+from spcp.models.train import train_model
 
 
 def capture_dirs(ctx: Context, group: str) -> list[Path]:
@@ -31,8 +28,6 @@ def _ids(only: tuple[str, ...] | None) -> list[str] | None:
 
 def booth_stage(ctx: Context) -> dict:
     """The ``booth`` stage: every group's captures under ``captures/<group>/``."""
-    from spcp.booth import write_group
-
     root = ctx.fresh("captures")
     captures = {}
     for g in GROUPS:
@@ -44,10 +39,6 @@ def booth_stage(ctx: Context) -> dict:
 
 def datasets_stage(ctx: Context) -> dict:
     """The ``datasets`` stage: one dataset per group and one over every capture."""
-    from spcp.capture import load_capture
-    from spcp.dataset import build_dataset, write_dataset
-    from spcp.palette import load_palette
-
     root = ctx.fresh("datasets")
     palette = load_palette()
     caps = {g: [load_capture(d, palette) for d in capture_dirs(ctx, g)] for g in GROUPS}
@@ -78,10 +69,6 @@ def datasets_stage(ctx: Context) -> dict:
 def spcp_ann_stage(dataset: str, rel: str) -> Callable[[Context], dict]:
     """A stage training SPCP-ANN on ``datasets/<dataset>.parquet`` into ``out/<rel>``."""
     def run(ctx: Context) -> dict:
-        from spcp.dataset import read_dataset
-        from spcp.evaluation import evaluate_model
-        from spcp.experiments.comparison import network_epochs
-        from spcp.train import train_model
 
         folder = ctx.fresh(rel)
         df, norm, palette = read_dataset(ctx.out / "datasets" / f"{dataset}.parquet")

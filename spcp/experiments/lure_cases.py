@@ -1,5 +1,5 @@
 """The lure optimization cases of Figs. 16-18: the booth paints a sample on the lure, NSGA-II
-(:mod:`spcp.optimize`) searches Eq. 26 for trajectories that reproduce it.
+(:mod:`spcp.planning.optimize`) searches Eq. 26 for trajectories that reproduce it.
 
 :func:`lure_sample` is the booth's lure as the camera sees it before and after a case's sample
 spraying; :func:`paint_in_booth` sprays any trajectories on it with the booth's true physics
@@ -17,19 +17,28 @@ from typing import Sequence
 
 import numpy as np
 
-from spcp.errors import InputError
+from spcp._plumbing import progress
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import atomic_path, write_text
+from spcp.booth import protocols
+from spcp.booth.deposition import realize
+from spcp.booth.generate import layer_thickness_um, surface_colors
+from spcp.booth.sensor import D435I, grid_step_px, scan, sense
+from spcp.booth.workpieces import lure
 from spcp.experiments.run_outputs import write_outputs
-from spcp.fileio import atomic_path, write_text
+from spcp.experiments.stages import Context
 from spcp.figures import optimization as figs
 from spcp.figures import render
-from spcp.metrics import region_iou
-from spcp.models import ColorModel
-from spcp.objective import Bounds, OptimizationCase, prepare
-from spcp.optimize import OptimizationResult
-from spcp.score import PAINTED_DELTA, painted_mask
-from spcp.search import solve
-from spcp.stages import Context
-from spcp.trajectory import Trajectory
+from spcp.ingest.coverage import region_iou
+from spcp.ingest.normals import estimate_normals
+from spcp.models.base import ColorModel
+from spcp.models.registry import load_model
+from spcp.physics.trajectory import Trajectory
+from spcp.planning.case import OptimizationCase, prepare
+from spcp.planning.objective import Bounds
+from spcp.planning.optimize import OptimizationResult
+from spcp.planning.score import PAINTED_DELTA, painted_mask, score_colors
+from spcp.planning.search import solve
 
 #: The lure cases of Figs. 17-18: each is the sample's paint passes, every pass a booth lure
 #: raster (keywords of ``spcp.booth.protocols.lure_raster``).
@@ -61,11 +70,6 @@ def lure_sample(case: str, *, n_points: int = 20000, seed: int = 0) -> dict:
         never the optimizer's) ``surface_m`` / ``normals`` (N, 3) the true surface points
         and normals, ``case`` and ``seed``.
     """
-    from spcp.booth import protocols
-    from spcp.booth.generate import surface_colors
-    from spcp.booth.sensor import D435I, grid_step_px, scan, sense
-    from spcp.booth.workpieces import lure
-
     if case not in LURE_CASES:
         raise InputError("case", f"unknown lure case {case!r} (use {', '.join(LURE_CASES)})")
     work = lure()
@@ -95,7 +99,7 @@ def paint_in_booth(sample: dict, trajectories: Sequence[Trajectory | None],
 
     Args:
         sample: :func:`lure_sample`'s dict (its true surface, case and seed are used).
-        trajectories: per pass, a :class:`spcp.trajectory.Trajectory` in the camera frame, or
+        trajectories: per pass, a :class:`spcp.physics.trajectory.Trajectory` in the camera frame, or
             None for a pass whose gun never opens (not sprayed; the others keep their streams).
         paints: the paint of each pass.
         stream: names the random streams of the sprayings and of the sensor. ``""`` is the
@@ -107,11 +111,6 @@ def paint_in_booth(sample: dict, trajectories: Sequence[Trajectory | None],
         ``(rgb, thickness_um)``: (N, 3) measured colors (8-bit levels / 255) at the sample's
         points, and (N, L) the true film of each sprayed pass.
     """
-    from spcp.booth import protocols
-    from spcp.booth.deposition import realize
-    from spcp.booth.generate import layer_thickness_um, surface_colors
-    from spcp.booth.sensor import D435I, sense
-
     if len(trajectories) != len(paints):
         raise InputError("paints", f"give one paint per trajectory ({len(trajectories)} "
                                    f"trajectories, {len(paints)} paints)")
@@ -128,8 +127,6 @@ def prepare_case(model: ColorModel, sample: dict, *,
                  show_progress: bool = True) -> tuple[OptimizationCase, float]:
     """The optimization case of a lure sample, from the slicing raster of the whole visible
     flank with the gun on everywhere; and the seconds the set-up took."""
-    from spcp.capture import estimate_normals
-
     pts = sample["points_m"]
     nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
     t0 = time.perf_counter()
@@ -165,7 +162,7 @@ def painted_scores(case: OptimizationCase, res: OptimizationResult,
                    sample: dict) -> tuple[dict, np.ndarray]:
     """Spray the initial raster, the chosen solution and the sample's own trajectories in the
     booth (:func:`paint_in_booth`, repeat streams) and score each painted result against the
-    sample with the optimizer's f1 and the painted-region IoU (:func:`spcp.score.score_colors`).
+    sample with the optimizer's f1 and the painted-region IoU (:func:`spcp.planning.score.score_colors`).
 
     Returns:
         ``(scores, chosen_rgb)``: scores ``{"initial" | "chosen": {"predicted_f1",
@@ -175,8 +172,6 @@ def painted_scores(case: OptimizationCase, res: OptimizationResult,
         ``painted_f1_sample_streams``, the chosen solution sprayed on the sample's own
         streams), and (N, 3) the chosen solution's painted colors (repeat streams).
     """
-    from spcp.score import score_colors
-
     obj = case.objective
     if len(obj.points_m) != len(sample["points_m"]):
         raise InputError("sample", "the optimization case's points are not the sample's")
@@ -213,7 +208,7 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
 
     For each case the booth paints a sample on the lure (:func:`lure_sample`); the
     optimizer starts from the slicing raster of the whole visible flank, gun on everywhere
-    (which does not match the sample's painted area), and :func:`spcp.search.solve` (NSGA-II
+    (which does not match the sample's painted area), and :func:`spcp.planning.search.solve` (NSGA-II
     seeded from the sample, then refined) searches Eq. 26. The chosen
     solution is the lowest f1 that sprays no longer than the initial raster. The painted
     region (color more than ``PAINTED_DELTA`` from the base) of the prediction is compared
@@ -233,8 +228,6 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
     Returns:
         ``{"cases": {case: summary}, "figures": [paths]}``.
     """
-    from spcp.models import load_model
-
     model = load_model(model_dir)
     pop = pop_size or (32 if quick else 100)
     gens = n_gen or (12 if quick else 100)
@@ -245,7 +238,7 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
         sample = lure_sample(name, n_points=npts, seed=seed)
         case, setup_s = prepare_case(model, sample, show_progress=show_progress)
         f0 = case.objective.evaluate(case.x_initial[None])[0]
-        # the search of spcp.search (seeded from the sample, knots at its edges, refined), so
+        # the search of spcp.planning.search (seeded from the sample, knots at its edges, refined), so
         # that every pass the sample needs is used
         res, search_info = solve(case, pop_size=pop, n_gen=gens, seed=seed,
                                  time_budget_s=float(f0[1]), show_progress=show_progress)
@@ -281,8 +274,6 @@ def _copy(src: Path, dst: Path) -> Path:
 
 def optimize_stage(ctx: Context) -> dict:
     """The ``optimize`` stage of ``spcp reproduce``: :func:`run_lure_case` and its entries."""
-    from spcp import progress
-
     folder = ctx.fresh("optimize")
     res = run_lure_case(folder, model_dir=ctx.out / "models" / "spcp-ann",
                         quick=ctx.sizes.quick, seed=ctx.seed, show_progress=progress.enabled(),

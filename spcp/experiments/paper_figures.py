@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 from spcp.experiments.data import capture_dirs
-from spcp.stages import Context
+from spcp.experiments.stages import Context
+from spcp.figures import cross_section, lure, predicted_vs_actual, render
+from spcp.ingest.dataset import read_dataset
 
 #: Fig. 12's captures (Table 1: green base + red paint, red + blue, white + green; 12 cm)
 FIG12_IDS = ("1-9", "1-19", "1-17")
@@ -12,8 +14,6 @@ FIG11_ID = "1-9"
 
 
 def fig11_stage(ctx: Context) -> dict:
-    from spcp.dataset import read_dataset
-    from spcp.figures import cross_section, render
 
     folder = ctx.fresh("figures/fig11")
     fig, info = cross_section.fig11(
@@ -34,8 +34,6 @@ def fig11_stage(ctx: Context) -> dict:
 
 
 def fig12_stage(ctx: Context) -> dict:
-    from spcp.dataset import read_dataset
-    from spcp.figures import predicted_vs_actual, render
 
     folder = ctx.fresh("figures/fig12")
     df = read_dataset(ctx.out / "datasets" / "A.parquet")[0]
@@ -74,8 +72,6 @@ def _rows_sentence(rows: list[dict]) -> str:
 
 
 def fig14_15_stage(ctx: Context) -> dict:
-    from spcp.dataset import read_dataset
-    from spcp.figures import lure, render
 
     folder = ctx.fresh("figures/lure")
     df = read_dataset(ctx.out / "datasets" / "lure.parquet")[0]

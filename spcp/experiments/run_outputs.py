@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spcp.errors import InputError
-from spcp.fileio import atomic_path, write_text
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import atomic_path, write_text
 from spcp.figures import optimization as figs
 from spcp.figures import render
-from spcp.objective import OptimizationCase
-from spcp.optimize import OptimizationResult
+from spcp.planning.case import OptimizationCase
+from spcp.planning.optimize import OptimizationResult
 
 
 def _pareto_frame(case: OptimizationCase, res: OptimizationResult) -> pd.DataFrame:

@@ -17,7 +17,11 @@ import numpy as np
 import pandas as pd
 
 from spcp.booth import paints, protocols, spectra
+from spcp.booth.generate import PAINTED_EPS_UM
+from spcp.booth.render import render_srgb
 from spcp.figures import render as rnd
+from spcp.ingest.capture import load_capture
+from spcp.ingest.normals import estimate_normals
 
 
 def _plt():
@@ -99,8 +103,6 @@ def color_ramps(pairs: list[tuple[str, str]] | None = None, *, max_um: float = 8
     Returns:
         matplotlib Figure: one strip per pair, film thickness along x.
     """
-    from spcp.booth.render import render_srgb
-
     plt = _plt()
     if pairs is None:
         pairs = list(dict.fromkeys((b, p) for b, p, _ in protocols.TABLE_1))
@@ -139,8 +141,6 @@ def capture_views(folder: str | os.PathLike, *, azimuth_deg: float = 35.0,
     Returns:
         matplotlib Figure.
     """
-    from spcp.capture import estimate_normals, load_capture
-
     plt = _plt()
     cap = load_capture(folder)
     truth = _truth(Path(folder))
@@ -217,7 +217,6 @@ def lure_views(case: "protocols.LureCase | None" = None, folder: str | os.PathLi
         ax.plot(uv[i:i + 2, 0] * 1e3, uv[i:i + 2, 1] * 1e3, color="k" if on else "0.5",
                 ls="-" if on else ":", lw=1.5)
     if folder is not None:
-        from spcp.capture import estimate_normals, load_capture
 
         cap = load_capture(folder)
         v2 = rnd.fit_view(cap.pre.points_m, cap.post.points_m)
@@ -242,8 +241,6 @@ def experiments_table(group: str, out_dir: str | os.PathLike | None = None) -> p
         DataFrame: capture, experiment, base, paint, height_cm, coat, trajectory
         [, points, painted_points].
     """
-    from spcp.booth.generate import PAINTED_EPS_UM
-
     rows = []
     for st in protocols.steps(group):
         kind = {"A": "fixed point", "lure": "raster"}.get(

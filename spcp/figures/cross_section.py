@@ -23,11 +23,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spcp.capture import Capture, load_capture
-from spcp.errors import InputError
+from spcp._plumbing.errors import InputError
 from spcp.figures import render
 from spcp.figures.linear_baseline import interpolation_coef
 from spcp.figures.predicted_vs_actual import Surface, surface
+from spcp.ingest.capture import Capture, load_capture
+from spcp.ingest.dataset import read_dataset
+from spcp.models.metrics import rmse
 
 CHANNELS = ("r", "g", "b")
 _LINE = {"r": "tab:red", "g": "tab:green", "b": "tab:blue"}
@@ -210,8 +212,6 @@ def profile(surf: Surface, section: Section, coef: np.ndarray, *, bin_m: float |
         coef: the linear baseline (:func:`fit_linear`).
         bin_m: bin length along the line, m; None: :func:`default_bin_m`.
     """
-    from spcp.metrics import rmse
-
     pts = surf.capture.post.points_m
     idx, centres = section_bins(pts, section, bin_m or default_bin_m(pts, section.width_m))
     if not (idx >= 0).any():
@@ -333,8 +333,6 @@ def fig11(capture: Capture | str | os.PathLike, model, dataset, *,
     Returns:
         (figure, info): the Figure and a dict with the section and both RMSEs.
     """
-    from spcp.dataset import read_dataset
-
     df = read_dataset(dataset)[0] if isinstance(dataset, (str, os.PathLike)) else dataset[0]
     cap = capture if isinstance(capture, Capture) else load_capture(capture)
     surf = surface(cap, model, dataset_attrs=df.attrs.get("spcp"))

@@ -13,10 +13,10 @@ import pandas as pd
 from matplotlib.patches import Patch
 from scipy.spatial import cKDTree
 
-from spcp.capture import Capture
-from spcp.coverage import Calibration, color_change, nearest_pre_index
 from spcp.figures import render as rd
-from spcp.trajectory import Trajectory, discretize
+from spcp.ingest.capture import Capture
+from spcp.ingest.coverage import Calibration, color_change, nearest_pre_index
+from spcp.physics.trajectory import Trajectory, discretize
 
 _BOTH, _CHANGED, _SIMULATED, _NEITHER = (0.15, 0.6, 0.25), (0.85, 0.3, 0.2), \
     (0.2, 0.4, 0.85), (0.88, 0.88, 0.88)
@@ -74,7 +74,7 @@ def calibration(capture: Capture, calib: Calibration, thickness_before_um: np.nd
 
     Args:
         capture: the capture.
-        calib: :func:`spcp.coverage.calibrate_coverage`'s result.
+        calib: :func:`spcp.ingest.coverage.calibrate_coverage`'s result.
         thickness_before_um, thickness_after_um: (N',) post-cloud thickness with the gun and
             trajectory of the capture as recorded, and with the fitted gun and the shifted
             trajectory (``calib.apply(capture.trajectory)``), um.

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from spcp.errors import InputError
+from spcp._plumbing.errors import InputError
 
 #: share of a capture's thickest training rows whose mean color is the color at t_max
 TOP_FRACTION = 0.02
@@ -31,7 +31,7 @@ def interpolation_coef(df: pd.DataFrame, capture_id: str) -> np.ndarray:
     """The paper's linear baseline for one capture, from its training rows.
 
     Args:
-        df: dataset rows (``spcp.dataset.COLUMNS``).
+        df: dataset rows (``spcp.ingest.dataset.COLUMNS``).
         capture_id: the capture whose rows define the line.
     Returns:
         (2, 3) float64: row 0 the base color (the intercept at t = 0), row 1 the slope per um,

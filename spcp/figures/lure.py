@@ -14,10 +14,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from spcp.capture import Capture, estimate_normals
 from spcp.figures import render
 from spcp.figures.predicted_vs_actual import (MIN_ERROR_SCALE, load_captures, load_model_arg,
                                               post_splits, rows_said, split_metrics, surface)
+from spcp.ingest.capture import Capture
+from spcp.ingest.normals import estimate_normals
+from spcp.models.metrics import delta_e2000
 
 #: the 3D views' viewpoint: from above the lure's back and a little from its head
 ORBIT: dict[str, float] = {"azimuth_deg": 25.0, "elevation_deg": 35.0}
@@ -138,7 +140,6 @@ def fig15(capture, model, *, dataset_attrs: dict | None = None, dataset=None):
         ``train_share``.
     """
     import matplotlib.pyplot as plt
-    from spcp.metrics import delta_e2000
 
     cap = _one(capture)
     model = load_model_arg(model)

@@ -25,7 +25,7 @@ def pareto_front(results: Sequence, titles: Sequence[str]):
     """Fig. 16: one panel per case, f1 against f2, initial and chosen solutions marked.
 
     Args:
-        results: :class:`spcp.optimize.OptimizationResult` per case.
+        results: :class:`spcp.planning.optimize.OptimizationResult` per case.
         titles: a panel title per case.
 
     Returns:

@@ -17,9 +17,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from spcp.capture import Capture, load_capture
-from spcp.errors import InputError
+from spcp._plumbing.errors import InputError
 from spcp.figures import render
+from spcp.ingest.capture import Capture, load_capture
+from spcp.ingest.coverage import nearest_pre_index
+from spcp.ingest.dataset import capture_thickness_um, dataset_simulation
+from spcp.models.metrics import color_metrics, delta_e2000
+from spcp.models.registry import load_model
 
 #: error map color limit when nothing larger is seen: CIEDE2000 of about 2 is just noticeable
 MIN_ERROR_SCALE = 5.0
@@ -47,7 +51,6 @@ class Surface:
 def load_model_arg(model):
     """A fitted model, or a model folder loaded with ``spcp.models.load_model``."""
     if isinstance(model, (str, os.PathLike)):
-        from spcp.models import load_model
 
         return load_model(model)
     return model
@@ -61,14 +64,11 @@ def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict 
         capture: a loaded capture or its folder.
         model: a fitted model or its folder; ``model.predict_painted`` does Eq. 11 and 14.
         dataset_attrs: ``df.attrs["spcp"]`` of the dataset the model was trained on, for the
-            gun and path shift it used per capture (``spcp.dataset.dataset_simulation``); None:
+            gun and path shift it used per capture (``spcp.ingest.dataset.dataset_simulation``); None:
             capture.json's gun and the capture's trajectory.
     Returns:
         The :class:`Surface`.
     """
-    from spcp.coverage import nearest_pre_index
-    from spcp.dataset import capture_thickness_um, dataset_simulation
-
     cap = capture if isinstance(capture, Capture) else load_capture(capture)
     model = load_model_arg(model)
     gun, traj = dataset_simulation(cap, dataset_attrs)
@@ -102,8 +102,6 @@ def load_captures(captures) -> list[Capture]:
 
 def row_metrics(surf: Surface) -> dict:
     """Eq. 24-25 and mean CIEDE2000 of the prediction over the painted points (thickness > 0)."""
-    from spcp.metrics import color_metrics
-
     wet = surf.thickness_um > 0
     m = color_metrics(surf.predicted_rgb[wet], surf.capture.post.colors[wet])
     return {"capture": surf.capture.meta.id, "paint": surf.capture.meta.paint,
@@ -115,7 +113,7 @@ def post_splits(capture: Capture, dataset) -> np.ndarray:
 
     Args:
         capture: a loaded capture.
-        dataset: the model's training dataset (``spcp.dataset.read_dataset``'s frame); its
+        dataset: the model's training dataset (``spcp.ingest.dataset.read_dataset``'s frame); its
             rows of this capture are matched to post points by their coordinates.
     Returns:
         (N,) str: ``"train"``, ``"val"`` or ``"test"``, or ``""`` where the point is no row
@@ -145,8 +143,6 @@ def split_metrics(surf: Surface, splits: np.ndarray | None) -> dict:
         ``"unknown"`` (no dataset given), ``"test"``: the metrics over the test rows (or
         None), and ``"train_share"``: the fraction of painted points that are training rows.
     """
-    from spcp.metrics import color_metrics
-
     m = row_metrics(surf)
     if splits is None:
         return {**m, "rows": "unknown", "test": None, "train_share": None}
@@ -193,7 +189,6 @@ def fig12(captures, model, *, dataset_attrs: dict | None = None, dataset=None):
         (figure, info): the Figure and ``{"rows": [split_metrics per capture]}``.
     """
     import matplotlib.pyplot as plt
-    from spcp.metrics import delta_e2000
 
     caps = load_captures(captures)
     if not caps:

@@ -20,6 +20,8 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from spcp._plumbing.fileio import atomic_path
+
 #: Background of empty pixels in shown images (RGB, [0, 1]).
 BACKGROUND = (0.93, 0.93, 0.93)
 
@@ -262,7 +264,6 @@ def save(fig, path: str | os.PathLike, *, svg: bool = True, dpi: int = 150,
     """
     import matplotlib.pyplot as plt
 
-    from spcp.fileio import atomic_path
 
     path = Path(path)
     written = []

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from spcp.fileio import atomic_path, write_text
+from spcp._plumbing.fileio import atomic_path, write_text
 
 LABELS = {"spcp-ann": "Ours (SPCP-ANN)", "mlp": "Multi-hidden-layer MLP",
           "mlp-pso": "Single-hidden-layer MLP with PSO", "lr": "LR", "adaboost": "AdaBoost",
@@ -149,6 +149,9 @@ def dataset_note(results: dict[str, dict]) -> str:
     for group, res in results.items():
         c = res.get("calibration")
         if c and c.get("mode") == "profile":
+            # "spcp.profile" is the module's name before the layer packages (now
+            # spcp.ingest.profile); kept until the tables change for other reasons, so that
+            # the restructure leaves every reproduced file as it was
             lines.append(f"Group {group}: thickness simulated after the spray-profile "
                          f"calibration (spcp.profile) of {c['calibrated']} of {c['captures']} "
                          f"captures: aim shift (mean {c['shift_mm_mean']:.1f} mm, max "

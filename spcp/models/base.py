@@ -9,7 +9,7 @@ A model folder has two files:
   of the weights file, so a truncated or swapped weights file is refused.
 
 Each model kind turns its fitted state into arrays (``_to_arrays``) and back
-(``_from_arrays``, which validates names and shapes); saving and loading are shared here.
+(``load_arrays``, which validates names and shapes); saving and loading are shared here.
 """
 from __future__ import annotations
 
@@ -22,13 +22,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from spcp.errors import InputError
-from spcp.fileio import atomic_path, replace_folder, write_text
-from spcp.jsonable import jsonable
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import atomic_path, replace_folder, write_text
+from spcp._plumbing.jsonable import jsonable
+from spcp._plumbing.validate import output_folder
+from spcp.ingest.palette import Palette
+from spcp.ingest.schema import Normalization
 from spcp.models.features import features
-from spcp.palette import Palette, checked_paints
-from spcp.schema import MODEL_KINDS, Normalization
-from spcp.validate import clean, read_json
+from spcp.models.protocol import MODEL_KINDS
 
 #: Sane upper limits of size hyperparameters, checked in model.json before anything is built
 #: (a model.json asking for a million residual blocks would allocate gigabytes first).
@@ -52,14 +53,14 @@ META = "model.json"
 #: datasets' rows are, get the model's own color.
 THIN_FILM_UM = 0.5
 
-#: kind -> class, filled by ``register`` (the kinds are listed once, in spcp.schema.MODEL_KINDS)
+#: kind -> class, filled by ``register`` (the kinds are listed once, in spcp.models.protocol.MODEL_KINDS)
 REGISTRY: dict[str, type["ColorModel"]] = {}
 
 
 def register(cls: type["ColorModel"]) -> type["ColorModel"]:
     """Class decorator: make ``cls`` the model of kind ``cls.name`` (one of ``MODEL_KINDS``)."""
     if cls.name not in MODEL_KINDS:
-        raise ValueError(f"model kind {cls.name!r} is not in spcp.schema.MODEL_KINDS")
+        raise ValueError(f"model kind {cls.name!r} is not in spcp.models.protocol.MODEL_KINDS")
     REGISTRY[cls.name] = cls
     return cls
 
@@ -69,7 +70,7 @@ class ColorModel:
 
     Args:
         n_classes: one-hot width of the paint class (the palette's ``n_classes``).
-        normalization: the dataset's :class:`spcp.schema.Normalization` (thickness min/max, um),
+        normalization: the dataset's :class:`spcp.ingest.schema.Normalization` (thickness min/max, um),
             stored with the model so prediction from raw thickness needs only the model folder.
         palette: the dataset's paint palette.
         **hyperparameters: kind-specific settings (see each class's ``DEFAULTS``).
@@ -111,14 +112,13 @@ class ColorModel:
         """Write the model folder (``weights.safetensors`` and ``model.json``) as one unit.
 
         Both files are written into a new folder beside ``folder`` that replaces it at the
-        end (:func:`spcp.fileio.replace_folder`), so a failure midway keeps the previous model
+        end (:func:`spcp._plumbing.fileio.replace_folder`), so a failure midway keeps the previous model
         whole. Refuses (InputError) a non-empty folder that is not a model folder, or one
         inside a capture, so a capture or other data is never overwritten; non-finite weights
         or normalization are refused before anything is written.
         """
         from safetensors.numpy import save_file
 
-        from spcp.validate import output_folder
 
         if not self.fitted:
             raise ValueError(f"{self.name}: fit the model before saving it")
@@ -132,7 +132,7 @@ class ColorModel:
                 raise InputError(folder, f"weights {k} are not finite (training diverged); "
                                          f"nothing written")
         if self.normalization is not None:
-            _check_norm(self.normalization.to_dict(), folder)
+            check_normalization(self.normalization.to_dict(), folder)
         with replace_folder(folder) as staging:
             self._save_into(staging, arrays, save_file)
 
@@ -146,7 +146,7 @@ class ColorModel:
                     raise
                 code = int(m.group(1))
                 raise OSError(code, os.strerror(code), str(tmp)) from None
-            digest = _sha256(tmp)
+            digest = file_sha256(tmp)
         meta = {
             "format": FORMAT,
             "kind": self.name,
@@ -221,7 +221,7 @@ class ColorModel:
     def _to_arrays(self) -> dict[str, np.ndarray]:
         raise NotImplementedError
 
-    def _from_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+    def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
         """Restore the fitted state; raise ValueError/KeyError if the arrays do not fit."""
         raise NotImplementedError
 
@@ -241,88 +241,7 @@ def thin_film_weight(thickness_um: np.ndarray, scale_um: float) -> np.ndarray:
     return np.clip(t / float(scale_um), 0.0, 1.0)
 
 
-def make_model(kind: str, n_classes: int, *, normalization: Normalization | None = None,
-               palette: Palette | None = None, **hyperparameters: Any) -> ColorModel:
-    """A new, unfitted model of ``kind`` (one of ``REGISTRY``: spcp-ann, mlp, mlp-pso, lr,
-    adaboost, rf, svr)."""
-    if kind not in REGISTRY:
-        raise InputError("--model", f"unknown model '{kind}' (known: {', '.join(MODEL_KINDS)})")
-    return REGISTRY[kind](n_classes, normalization=normalization, palette=palette,
-                          **hyperparameters)
-
-
-def load_model(folder: str | os.PathLike) -> ColorModel:
-    """Load a model folder written by ``ColorModel.save``; no code is executed.
-
-    Raises:
-        InputError: missing, foreign, truncated or corrupt folder.
-    """
-    from safetensors.numpy import load_file
-
-    folder = Path(folder)
-    meta_path = folder / META
-    if not folder.is_dir():
-        raise InputError(folder, "no such model folder" if not folder.exists() else
-                         "not a model folder (a file)")
-    if not meta_path.exists():
-        raise InputError(folder, f"not a model folder (no {META})")
-    meta = read_json(meta_path, what=f"a {FORMAT} model file", allow_nan=True)
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise InputError(meta_path, f"not a {FORMAT} model file")
-    kind = meta.get("kind")
-    if kind not in REGISTRY:
-        raise InputError(meta_path, f"unknown model kind {kind!r}")
-    n_classes = meta.get("n_classes")
-    if isinstance(n_classes, bool) or not isinstance(n_classes, int) \
-            or not 1 <= n_classes <= MAX_CLASSES:
-        raise InputError(meta_path, f"n_classes must be an integer in [1, {MAX_CLASSES}], "
-                                    f"got {n_classes!r}")
-    hp = meta.get("hyperparameters")
-    if not isinstance(hp, dict):
-        raise InputError(meta_path, "hyperparameters must be an object")
-    _check_hyperparameters(kind, hp, n_classes, meta_path)
-    norm = meta.get("normalization")
-    if norm is not None:
-        _check_norm(norm, meta_path)
-    paints = meta.get("palette", {}).get("paints") if isinstance(meta.get("palette"), dict) \
-        else None
-    paints = checked_paints(paints, meta_path)
-    if max(paints.values()) + 1 > n_classes:
-        raise InputError(meta_path, f"palette codes reach {max(paints.values())}, beyond "
-                                    f"n_classes {n_classes}")
-    weights = folder / WEIGHTS
-    if not weights.is_file():
-        raise InputError(weights, "missing")
-    expected = meta.get("weights", {}).get("sha256") if isinstance(meta.get("weights"), dict) \
-        else None
-    if not isinstance(expected, str):
-        raise InputError(meta_path, "no weights checksum")
-    try:
-        digest = _sha256(weights)
-    except OSError as e:
-        raise InputError(weights, f"cannot read ({e.strerror or type(e).__name__})") from None
-    if digest != expected:
-        raise InputError(weights, "checksum mismatch (truncated, corrupt or from another model)")
-    try:
-        arrays = load_file(str(weights))
-    except Exception as e:
-        raise InputError(weights, f"not a safetensors file ({clean(str(e))[:80]})") from None
-    for name, a in arrays.items():
-        if a.dtype.kind in "fc" and not np.isfinite(a).all():
-            raise InputError(weights, f"array {name} holds NaN or infinite values")
-    try:
-        model = REGISTRY[kind](n_classes, normalization=_norm_from_dict(norm),
-                               palette=Palette(paints), **hp)
-        model._from_arrays(arrays)
-    except Exception as e:  # any inconsistency in a foreign file is bad input, not a crash
-        first = clean(str(e).strip().splitlines()[0] if str(e).strip() else "")[:160]
-        raise InputError(folder, f"corrupt model ({type(e).__name__}: {first})") from None
-    model.history = meta.get("history") or {}
-    model.fitted = True
-    return model
-
-
-def _check_norm(d: object, source: Path) -> None:
+def check_normalization(d: object, source: Path) -> None:
     """A finite, ordered thickness normalization, else InputError naming ``source``."""
     if not isinstance(d, dict):
         raise InputError(source, "normalization must be an object")
@@ -338,59 +257,12 @@ def _check_norm(d: object, source: Path) -> None:
                                  f"thickness_min_um {vals[0]:g}")
 
 
-def _check_hyperparameters(kind: str, hp: dict, n_classes: int, source: Path) -> None:
-    """Refuse unknown keys, non-finite numbers and sizes beyond :data:`HP_LIMITS`."""
-    cls = REGISTRY[kind]
-    unknown = sorted(set(hp) - set(cls.DEFAULTS))
-    if unknown:
-        raise InputError(source, f"unknown hyperparameters for {kind}: {', '.join(unknown)}")
-
-    def check(key: str, v: object) -> None:
-        if isinstance(v, bool) or v is None or isinstance(v, str):
-            return
-        if isinstance(v, (int, float)):
-            if not np.isfinite(v):
-                raise InputError(source, f"hyperparameter {key} is not finite")
-            lim = HP_LIMITS.get(key)
-            if lim is not None and not 0 <= v <= lim:
-                raise InputError(source, f"hyperparameter {key} = {v!r} is outside [0, {lim:g}]")
-        elif isinstance(v, list):
-            if len(v) > 64:
-                raise InputError(source, f"hyperparameter {key} has {len(v)} entries (limit 64)")
-            for x in v:
-                check(key, x)
-        elif isinstance(v, dict):
-            for k2, x in v.items():
-                check(f"{key}.{k2}", x)
-        else:
-            raise InputError(source, f"hyperparameter {key} has type {type(v).__name__}")
-
-    for key, v in hp.items():
-        check(key, v)
-    merged = {**cls.DEFAULTS, **hp}
-    est = 0.0
-    if kind == "spcp-ann":  # Eq. 15-21 layer sizes
-        w, h = float(merged["width"]), float(merged["hidden"])
-        est = 3 * merged["branch_layers"] * w * w + (2 * w + n_classes) * h \
-            + merged["blocks"] * merged["block_layers"] * h * h
-    elif isinstance(merged.get("hidden"), list):
-        sizes = [4.0 + n_classes] + [float(x) for x in merged["hidden"]] + [3.0]
-        est = sum(a * b for a, b in zip(sizes, sizes[1:]))
-    if est > MAX_NETWORK_PARAMETERS:
-        raise InputError(source, f"hyperparameters ask for about {est:.3g} network weights "
-                                 f"(limit {MAX_NETWORK_PARAMETERS:g})")
-
-
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
-
-
-def _norm_from_dict(d: dict | None) -> Normalization | None:
-    return None if d is None else Normalization.from_dict(d)
 
 
 def expect(arrays: dict[str, np.ndarray], name: str, shape: tuple | None = None,

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from spcp.models.base import ColorModel, expect, register
+from spcp.models.metrics import rmse
 
 CHUNK = 16384
 
@@ -33,7 +34,6 @@ def _n_jobs() -> int:
 
 
 def _val_rmse(model: ColorModel, X_val, Y_val) -> float:
-    from spcp.metrics import rmse
 
     return rmse(model.predict(X_val), Y_val)
 
@@ -86,7 +86,7 @@ class LinearModel(SklearnColorModel):
     def _to_arrays(self):
         return {"coef": self.coef, "intercept": self.intercept}
 
-    def _from_arrays(self, a):
+    def load_arrays(self, a):
         self.coef = expect(a, "coef", (3, self.n_features), np.float64)
         self.intercept = expect(a, "intercept", (3,), np.float64)
 
@@ -187,7 +187,7 @@ class RandomForest(SklearnColorModel):
     def _to_arrays(self):
         return dict(self.trees)
 
-    def _from_arrays(self, a):
+    def load_arrays(self, a):
         self.trees = check_trees(a, "", self.n_features, 3)
 
 
@@ -239,7 +239,7 @@ class AdaBoost(SklearnColorModel):
     def _to_arrays(self):
         return {f"c{i}/{k}": v for i, ch in enumerate(self.channels) for k, v in ch.items()}
 
-    def _from_arrays(self, a):
+    def load_arrays(self, a):
         self.channels = []
         for i in range(3):
             ch = check_trees(a, f"c{i}/", self.n_features, 1)
@@ -283,7 +283,7 @@ class SupportVector(SklearnColorModel):
     def _to_arrays(self):
         return {f"c{i}/{k}": v for i, ch in enumerate(self.channels) for k, v in ch.items()}
 
-    def _from_arrays(self, a):
+    def load_arrays(self, a):
         self.channels = []
         for i in range(3):
             sv = expect(a, f"c{i}/support_vectors", (None, self.n_features), np.float64)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from spcp.schema import SPLITS
+from spcp.ingest.schema import SPLITS
 
 BASE_COLUMNS = ["base_r", "base_g", "base_b"]
 PAINTED_COLUMNS = ["painted_r", "painted_g", "painted_b"]
@@ -47,7 +47,7 @@ def features(base_rgb: np.ndarray, thickness_norm: np.ndarray, paint_class: np.n
 
 
 def dataset_features(df: pd.DataFrame, n_classes: int) -> tuple[np.ndarray, np.ndarray]:
-    """Features and targets of dataset rows (columns of ``spcp.dataset.COLUMNS``).
+    """Features and targets of dataset rows (columns of ``spcp.ingest.dataset.COLUMNS``).
 
     Returns:
         X: (N, 4 + n_classes) float32; Y: (N, 3) float32 painted color in [0, 1] (Eq. 13).

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import torch
 
-from spcp.progress import pbar
+from spcp._plumbing.progress import pbar
 
 
 @dataclass

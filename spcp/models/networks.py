@@ -95,7 +95,7 @@ class TorchColorModel(ColorModel):
     def _to_arrays(self) -> dict[str, np.ndarray]:
         return {k: v.detach().cpu().numpy() for k, v in self.net.state_dict().items()}
 
-    def _from_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+    def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
         self.net = self.build()
         # strict: names and shapes must match this architecture exactly
         self.net.load_state_dict({k: torch.from_numpy(np.ascontiguousarray(v, np.float32))

@@ -12,14 +12,14 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
-from torch import nn
 from pymoo.algorithms.soo.nonconvex.pso import PSO
 from pymoo.core.callback import Callback
 from pymoo.core.problem import Problem
 from pymoo.optimize import minimize
+from torch import nn
 
+from spcp._plumbing.progress import pbar
 from spcp.models.fit import fit_network
-from spcp.progress import pbar
 
 #: what the search trains: hidden size -> a fresh network mapping (B, F) features to (B, 3)
 Build = Callable[[int], nn.Module]

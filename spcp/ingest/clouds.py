@@ -1,0 +1,315 @@
+"""Colored point clouds: :class:`Cloud` and the readers and writer of every format a capture may
+hold (binary PLY read by numpy; ASCII PLY, PCD, XYZRGB, PTS by open3d; RealSense ``.bag`` by
+open3d's librealsense reader), each checked before anything is allocated
+(:func:`spcp._plumbing.validate.check_ply`) and refused with one :class:`InputError` line.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import io
+import os
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import atomic_path
+from spcp._plumbing.lazy_open3d import import_open3d
+from spcp._plumbing.validate import check_ply, clean, describe_os_error, finite_array, input_stat
+
+#: cloud file suffixes accepted under the stems ``pre`` and ``post`` (lower case)
+CLOUD_SUFFIXES = (".ply", ".pcd", ".xyzrgb", ".pts", ".bag")
+
+
+@dataclass(frozen=True)
+class Cloud:
+    """A colored point cloud.
+
+    Attributes:
+        points_m: (N, 3) float64, metres, camera frame (x right, y down, z forward).
+        colors: (N, 3) float64 RGB in [0, 1] (8-bit sources divided by 255).
+    """
+
+    points_m: np.ndarray
+    colors: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.points_m)
+
+
+# --------------------------------------------------------------------------- native output
+@contextlib.contextmanager
+def _native_output() -> Iterator[list[str]]:
+    """Capture what open3d and its C readers print on fds 1 and 2.
+
+    Their warnings ("RPly: Wrong magic number", "[Open3D INFO] File ... opened") would
+    otherwise reach the terminal beside our one-line error; the captured text is yielded
+    (filled in on exit) so that an error can quote it.
+    """
+    lines: list[str] = []
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    try:
+        saved = [os.dup(1), os.dup(2)]
+    except OSError:  # no usable fds (embedded interpreter): let the output through
+        yield lines
+        return
+    libc = None
+    with contextlib.suppress(OSError):
+        libc = ctypes.CDLL(None)
+    # open3d's Python logger prints through Python's sys.stdout; its C parts write to fds.
+    py_sink = io.StringIO()
+    with tempfile.TemporaryFile() as sink, contextlib.redirect_stdout(py_sink), \
+            contextlib.redirect_stderr(py_sink):
+        try:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            yield lines
+        finally:
+            if libc is not None:
+                libc.fflush(None)
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            sink.seek(0)
+            text = sink.read().decode("utf-8", "replace") + py_sink.getvalue()
+            # strip ANSI color codes and open3d's level tags
+            for raw in text.splitlines():
+                line = raw
+                while "\x1b[" in line:
+                    start = line.index("\x1b[")
+                    end = line.find("m", start)
+                    line = line[:start] + (line[end + 1:] if end >= 0 else "")
+                line = line.replace("[Open3D WARNING]", "").replace("[Open3D INFO]", "")
+                line = line.replace("[Open3D ERROR]", "").strip()
+                if line:
+                    lines.append(line)
+
+
+def _quote(lines: list[str]) -> str:
+    said = [clean(line) for line in lines[-2:]]
+    said = [line for line in said if line]
+    return f" ({'; '.join(said)})" if said else ""
+
+
+# --------------------------------------------------------------------------- clouds
+def _validated(path: Path, points: np.ndarray, colors: np.ndarray | None) -> Cloud:
+    if len(points) == 0:
+        raise InputError(path, "empty cloud (no points)")
+    if colors is None or len(colors) != len(points):
+        raise InputError(path, "cloud has no colors (need RGB per point)")
+    bad = ~np.isfinite(points).all(axis=1)
+    if bad.any():
+        raise InputError(path, f"{int(bad.sum())} of {len(points)} points have NaN or "
+                               f"infinite coordinates")
+    if not np.isfinite(colors).all() or colors.min() < 0.0 or colors.max() > 1.0:
+        raise InputError(path, "colors outside [0, 1] (or not finite)")
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    colors = np.ascontiguousarray(colors, dtype=np.float64)
+    return Cloud(points, colors)
+
+
+def _colors_unit(raw: np.ndarray) -> np.ndarray:
+    """Colors as float64 in [0, 1]: 8-bit by /255 (Eq. 12-13), 16-bit by /65535."""
+    if raw.dtype == np.uint8:
+        return raw.astype(np.float64) / 255.0
+    if raw.dtype == np.uint16:
+        return raw.astype(np.float64) / 65535.0
+    return raw.astype(np.float64)
+
+
+#: numpy dtypes of the PLY scalar types the direct reader takes (others go to open3d)
+_PLY_NUMPY = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2",
+              "int16": "i2", "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4",
+              "uint": "u4", "uint32": "u4", "float": "f4", "float32": "f4", "double": "f8",
+              "float64": "f8"}
+
+
+def _read_binary_ply(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """Points and 8-bit colors of the common binary PLY, read with numpy; None otherwise.
+
+    Taken here: binary (either byte order), the vertex element first, every vertex property a
+    scalar, float or double ``x y z`` and uchar ``red green blue`` (what ``save_cloud``, the
+    booth and librealsense write). These files need no open3d at all, which costs ~0.4 s to
+    import; every other layout returns None and open3d reads it. Call after ``check_ply``,
+    which has checked the header against the file size.
+    """
+    with open(path, "rb") as f:
+        head = f.read(1 << 16)
+        end = head.find(b"end_header")
+        nl = head.find(b"\n", end) if end >= 0 else -1
+        if not head.startswith(b"ply") or nl < 0:
+            return None
+        order, count, fields = "", -1, []
+        for line in head[:end].decode("ascii", "replace").splitlines()[1:]:
+            tok = line.split()
+            if not tok or tok[0] in ("comment", "obj_info"):
+                continue
+            if tok[0] == "format" and len(tok) >= 2:
+                order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(tok[1], "")
+            elif tok[0] == "element" and len(tok) == 3 and tok[2].isdigit():
+                if count >= 0:
+                    break                        # elements after the vertices: not needed
+                if tok[1] != "vertex":
+                    return None
+                count = int(tok[2])
+            elif (tok[0] == "property" and count >= 0 and len(tok) == 3
+                  and tok[1] in _PLY_NUMPY):
+                fields.append((tok[2], tok[1]))
+            else:
+                return None
+        names = [name for name, _ in fields]
+        types = dict(fields)
+        if (not order or count <= 0 or len(set(names)) != len(names)
+                or any(types.get(k) not in ("float", "float32", "double", "float64")
+                       for k in "xyz")
+                or any(types.get(k) not in ("uchar", "uint8") for k in ("red", "green", "blue"))):
+            return None
+        dtype = np.dtype([(name, order + _PLY_NUMPY[t]) for name, t in fields])
+        f.seek(nl + 1)
+        data = f.read(count * dtype.itemsize)
+    if len(data) < count * dtype.itemsize:
+        return None                              # check_ply has said so already
+    rows = np.frombuffer(data, dtype=dtype, count=count)
+    points = np.column_stack([rows[k].astype(np.float64) for k in "xyz"])
+    colors = np.column_stack([rows[k] for k in ("red", "green", "blue")])
+    return points, colors
+
+
+def _read_open3d(path: Path) -> Cloud:
+    if path.suffix.lower() == ".ply":
+        check_ply(path)  # header against body and file size, before open3d allocates
+        direct = _read_binary_ply(path)
+        if direct is not None:
+            return _from_file(path, direct[0], _colors_unit(direct[1]))
+    o3d = import_open3d()
+
+    with _native_output() as said:
+        try:
+            pc = o3d.t.io.read_point_cloud(str(path))
+        except RuntimeError as e:  # open3d raises for some unreadable files
+            said.append(str(e).strip().splitlines()[-1] if str(e).strip() else "")
+            pc = None
+    if pc is None:
+        raise InputError(path, f"not a readable point cloud{_quote(said)}")
+    if "positions" not in pc.point or pc.point.positions.shape[0] == 0:
+        if said:
+            raise InputError(path, f"not a readable point cloud{_quote(said)}")
+        raise InputError(path, "empty cloud (no points)")
+    points = pc.point.positions.numpy().astype(np.float64)
+    colors = _colors_unit(pc.point.colors.numpy()) if "colors" in pc.point else None
+    if colors is not None and colors.ndim == 2 and colors.shape[1] > 3:  # RGBA
+        colors = colors[:, :3]
+    return _from_file(path, points, colors)
+
+
+def _from_file(path: Path, points: np.ndarray, colors: np.ndarray | None) -> Cloud:
+    """A cloud as read from ``path``, in the camera frame and validated."""
+    finite = np.isfinite(points).all(axis=1)
+    if path.suffix.lower() == ".ply" and finite.any() and np.median(points[finite, 2]) < 0:
+        # librealsense >= 2.19 exports (x, -y, -z): OpenGL's x right, y up, looking down -z.
+        # Rotating 180 deg about x brings it back to the camera frame (x right, y down,
+        # z forward) and keeps the frame right-handed.
+        points = points * np.array([1.0, -1.0, -1.0])
+    return _validated(path, points, colors)
+
+
+def _read_bag(path: Path) -> Cloud:
+    """First frame of a RealSense bag, back-projected with the recorded intrinsics.
+
+    open3d's RSBagReader aligns depth to the color stream (rs2::align to color), so the
+    intrinsics it reports are the color camera's and both images share its pixel grid.
+    """
+    o3d = import_open3d()
+
+    reader = o3d.t.io.RSBagReader()
+    with _native_output() as said:
+        try:
+            opened = reader.open(str(path))
+        except RuntimeError:
+            opened = False
+    if not opened:
+        raise InputError(path, f"not a readable RealSense bag{_quote(said)}")
+    try:
+        with _native_output() as said:
+            meta = reader.metadata
+            frame = reader.next_frame()
+            depth = np.asarray(frame.depth) if not frame.is_empty() else np.zeros((0, 0))
+            color = np.asarray(frame.color) if not frame.is_empty() else np.zeros((0, 0, 3))
+    except RuntimeError:
+        raise InputError(path, f"not a readable RealSense bag{_quote(said)}") from None
+    finally:
+        with _native_output():
+            reader.close()
+    depth = depth.reshape(depth.shape[0], depth.shape[1]) if depth.size else depth
+    if depth.size == 0:
+        raise InputError(path, "bag holds no depth frame")
+    if color.ndim != 3 or color.shape[:2] != depth.shape:
+        raise InputError(path, "bag holds no color frame aligned to its depth frame")
+    k = np.asarray(meta.intrinsics.intrinsic_matrix, dtype=np.float64)
+    fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
+    v, u = np.nonzero(depth)  # zero depth = no measurement: dropped
+    z = depth[v, u].astype(np.float64) / float(meta.depth_scale)  # depth units per metre
+    points = np.column_stack([(u - cx) * z / fx, (v - cy) * z / fy, z])
+    colors = _colors_unit(color[v, u, :3])
+    return _validated(path, points, colors)
+
+
+def load_cloud(path: str | os.PathLike) -> Cloud:
+    """Load a colored point cloud.
+
+    Args:
+        path: ``.ply`` / ``.pcd`` / ``.xyzrgb`` / ``.pts`` (read by open3d) or a RealSense
+            ``.bag`` (first frame, zero-depth pixels dropped).
+
+    Returns:
+        The cloud: ``points_m`` (N, 3) float64 metres in the camera frame, ``colors`` (N, 3)
+        float64 in [0, 1].
+
+    Raises:
+        InputError: missing file, unreadable or empty cloud, no colors, NaN/inf coordinates.
+    """
+    p = Path(path)
+    st = input_stat(p, "a point cloud")
+    if p.suffix.lower() not in CLOUD_SUFFIXES:
+        raise InputError(p, f"unsupported cloud format '{p.suffix}' "
+                            f"(use {', '.join(CLOUD_SUFFIXES)})")
+    if st.st_size == 0:
+        raise InputError(p, "empty file")
+    try:
+        with open(p, "rb") as f:
+            f.read(1)
+    except OSError as e:
+        raise InputError(p, f"cannot read ({describe_os_error(e)})") from None
+    return _read_bag(p) if p.suffix.lower() == ".bag" else _read_open3d(p)
+
+
+def save_cloud(path: str | os.PathLike, cloud: Cloud) -> None:
+    """Write a cloud atomically as binary PLY: double x, y, z and uchar red, green, blue.
+
+    Colors are rounded to 8 bits, as a camera delivers them; ``load_cloud`` divides by 255.
+    """
+    o3d = import_open3d()
+
+    points = np.asarray(cloud.points_m, dtype=np.float64)
+    colors = np.asarray(cloud.colors, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3 or colors.shape != points.shape:
+        raise ValueError(f"cloud arrays must both be (N, 3); got {points.shape}, {colors.shape}")
+    finite_array(points, "cloud points", path)
+    finite_array(colors, "cloud colors", path)
+    pc = o3d.t.geometry.PointCloud()
+    pc.point.positions = o3d.core.Tensor(np.ascontiguousarray(points))
+    rgb8 = np.clip(np.rint(colors * 255.0), 0, 255).astype(np.uint8)
+    pc.point.colors = o3d.core.Tensor(np.ascontiguousarray(rgb8))
+    with atomic_path(path) as tmp:
+        with _native_output() as said:
+            ok = o3d.t.io.write_point_cloud(str(tmp), pc, write_ascii=False)
+        if not ok:
+            raise OSError(f"{path}: open3d could not write the cloud{_quote(said)}")

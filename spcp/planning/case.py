@@ -1,0 +1,205 @@
+"""An optimization case: Eq. 26's objective assembled for a workpiece cloud, a target sample and
+a list of paints, with the initial trajectory's decision vector (:func:`prepare`).
+
+The initial path is the slicing raster of the workpiece (or a given trajectory); its sweep
+direction may follow the target's stripes (:func:`target_sweep`, from the region where the
+target differs from the base, :func:`changed_region`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from spcp._plumbing.errors import InputError
+from spcp.models.protocol import ColorModel
+from spcp.physics.guns import Gun
+from spcp.physics.trajectory import Trajectory
+from spcp.planning.objective import SAMPLE_STEP, Bounds, ColorObjective, PaintPass, match_target
+from spcp.planning.raster import ControlPath, path_from_trajectory, slice_cloud
+
+
+@dataclass
+class OptimizationCase:
+    """Everything a run needs: the objective and the initial trajectory's decision vector.
+
+    Attributes:
+        objective: the :class:`ColorObjective`.
+        x_initial: (n_var,) the initial trajectory (all passes), clipped to the bounds.
+        target_distance_m: (N,) distance of each workpiece point to its matched sample point.
+    """
+
+    objective: ColorObjective
+    x_initial: np.ndarray
+    target_distance_m: np.ndarray
+
+    def trajectories(self, x: np.ndarray) -> list:
+        """One :class:`spcp.physics.trajectory.Trajectory` per pass for a decision vector (None for a
+        pass whose gun never opens)."""
+        out = []
+        for p, xb in zip(self.objective.passes, self.objective.split(x)):
+            _, _, on = p.path.at_anchors(xb)
+            out.append(p.path.trajectory(xb[0]) if on[0, :-1].any() else None)
+        return out
+
+
+    def aim_paths(self, x: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per pass, the anchors (M, 3) the spray axis aims at and the gun state (M,) there."""
+        out = []
+        for p, xb in zip(self.objective.passes, self.objective.split(x)):
+            _, _, on = p.path.at_anchors(xb)
+            out.append((p.path.raster.anchor_m, on[0]))
+        return out
+
+
+def initial_decision(path: ControlPath, height_m, speed_m_s, confidence) -> np.ndarray:
+    """The (3K,) decision vector sampling anchor-wise heights, speeds and gun states (or
+    scalars) at the path's control points."""
+    vals = []
+    for v in (height_m, speed_m_s, confidence):
+        v = np.asarray(v, dtype=np.float64)
+        vals.append(np.full(path.n_control, float(v)) if v.ndim == 0 else
+                    np.interp(path.knots_m, path.raster.s_m, v))
+    return np.concatenate(vals)
+
+
+#: color distance (RGB, 0..1) above which a target point counts as changed from its base
+CHANGED_RGB = 0.1
+
+
+#: sweep directions :func:`target_sweep` compares (every 5 degrees)
+SWEEP_DIRECTIONS = 36
+
+
+#: neighbours of the majority vote that smooths the changed-region mask against noise
+CHANGED_K = 12
+
+
+def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray,
+                   tree=None) -> np.ndarray:
+    """(N,) bool: the points whose target color differs from their base by more than
+    :data:`CHANGED_RGB`, by a majority of their :data:`CHANGED_K` nearest neighbours
+    (``tree``: a kd-tree of ``points_m`` to reuse)."""
+    from scipy.spatial import cKDTree
+
+    raw = np.linalg.norm(np.asarray(target_rgb) - np.asarray(base_rgb), axis=1) > CHANGED_RGB
+    k = min(CHANGED_K, len(points_m))
+    tree = cKDTree(points_m) if tree is None else tree
+    nb = tree.query(points_m, k=k)[1].reshape(len(points_m), -1)
+    return raw[nb].mean(axis=1) > 0.5
+
+
+def target_sweep(points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
+                 target_rgb: np.ndarray, *, spacing_m: float, step_m: float,
+                 lever_m: float) -> np.ndarray:
+    """(3,) the sweep direction, of :data:`SWEEP_DIRECTIONS` in the cloud's plane (from its
+    longest principal axis), whose raster crosses the target's changed region
+    (:func:`changed_region`) the fewest times: a painter runs the gun along a stripe, not
+    across it. The count is the total variation along the path of the region's share among
+    each anchor's :data:`CHANGED_K` nearest points (a smooth edge count); ties keep the
+    direction nearest the longest axis."""
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(points_m)
+    changed = changed_region(points_m, base_rgb, target_rgb, tree)
+    centre = points_m.mean(axis=0)
+    a1, a2 = np.linalg.svd(points_m - centre, full_matrices=False)[2][:2]
+    ang = np.pi * np.arange(SWEEP_DIRECTIONS) / SWEEP_DIRECTIONS
+    order = np.argsort(np.minimum(ang, np.pi - ang), kind="stable")  # nearest a1 first
+    axes = [np.cos(ang[i]) * a1 + np.sin(ang[i]) * a2 for i in order]
+    edges = []
+    for ax in axes:
+        r = slice_cloud(points_m, normals, spacing_m=spacing_m, step_m=step_m,
+                        lever_m=lever_m, sweep=ax)
+        share = changed[tree.query(r.anchor_m, k=min(CHANGED_K, len(points_m)))[1]]
+        edges.append(float(np.abs(np.diff(share.reshape(len(share), -1).mean(axis=1))).sum()))
+    best = axes[int(np.argmin(edges))]  # argmin keeps the first (longest) on a tie
+    # the slicing raster's sign convention: the same cloud and target give the same raster
+    return -best if best[np.argmax(np.abs(best))] < 0 else best
+
+
+def prepare(model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
+            target_points_m: np.ndarray, target_rgb: np.ndarray, paints: Sequence[str], gun: Gun,
+            *, bounds: Bounds | None = None, n_control: int = 24,
+            trajectory: Trajectory | None = None,
+            spacing_m: float | None = None, step_m: float | None = None,
+            initial_height_m: float | None = None, initial_speed_m_s: float | None = None,
+            pass_guns: Sequence | None = None, sweep: str | np.ndarray | None = None,
+            **objective_kwargs) -> OptimizationCase:
+    """Set up Eq. 26 for a workpiece cloud, a target sample and a list of paints.
+
+    Without ``trajectory`` the initial path is the slicing raster of the cloud
+    (:func:`spcp.planning.raster.slice_cloud`, pitch ``spacing_m``, default the gun's cone radius),
+    gun on everywhere at ``initial_height_m`` (default the gun's calibration height) and
+    ``initial_speed_m_s`` (default the geometric mean of the speed bounds). With one, its own
+    path, heights, speeds and gun states are used (:func:`spcp.planning.raster.path_from_trajectory`).
+    Every pass follows the same path and starts from the same decision vector.
+
+    Args:
+        model: fitted color model; points_m, normals, base_rgb: (N, 3) the workpiece;
+        target_points_m, target_rgb: (N', 3) the sample (matched by nearest neighbour).
+        paints: one paint name per pass, in spraying order.
+        gun: the spray gun (``spcp.physics.guns.BetaGun`` / ``GaussianGun``).
+        bounds: box constraints (default :class:`Bounds`).
+        n_control: K control points per pass.
+        trajectory: optional initial :class:`spcp.physics.trajectory.Trajectory`.
+        spacing_m: raster pitch, metres.
+        step_m: path sampling, metres of ``|d anchor| + H_min |d normal|``; default
+            ``SAMPLE_STEP`` of the cone radius at the lowest height, so that the nozzle moves
+            at most that share of the spray footprint from one sample to the next at any
+            height (finer where the surface turns).
+        pass_guns: optional gun per pass (e.g. rescaled from a test painting,
+            :mod:`spcp.planning.recalibrate`); default ``gun`` for every pass. Equal guns share one
+            deposition table.
+        **objective_kwargs: passed to :class:`ColorObjective` (levels, chunk, progress).
+
+    Raises:
+        InputError: empty clouds, unknown paints, bad bounds or a trajectory that misses the
+            workpiece.
+    """
+
+    bounds = bounds or Bounds()
+    # Samples every SAMPLE_STEP of the cone's radius: the footprint radius is
+    # tan(half angle) * H, the nozzle's step |d anchor| + H |d normal|, so the lowest
+    # height binds for the first term and the angular step for any height.
+    h_min = bounds.height_m[0]
+    if step_m is None:
+        step_m = SAMPLE_STEP * gun.tan_half_angle * h_min
+    if not paints:
+        raise InputError("--paint", "no paint given")
+    for p in paints:
+        model.palette.code(p, source="--paint")
+    target_rgb, dist = match_target(points_m, target_points_m, target_rgb)
+    # per anchor, or one value for all: heights (m), speeds (m/s), gun-on confidences
+    h_anchor: float | np.ndarray
+    v_anchor: float | np.ndarray
+    c_anchor: float | np.ndarray
+    if trajectory is None:
+        pitch = spacing_m or gun.radius_m
+        if isinstance(sweep, str):
+            if sweep != "target":
+                raise InputError("sweep", f"unknown sweep {sweep!r} (target or a direction)")
+            sweep = target_sweep(points_m, normals, base_rgb, target_rgb, spacing_m=pitch,
+                                 step_m=step_m, lever_m=h_min)
+        raster = slice_cloud(points_m, normals, spacing_m=pitch, step_m=step_m, lever_m=h_min,
+                             sweep=sweep)
+        h = gun.height_m if initial_height_m is None else initial_height_m
+        v = (float(np.sqrt(bounds.speed_m_s[0] * bounds.speed_m_s[1]))
+             if initial_speed_m_s is None else initial_speed_m_s)
+        h_anchor, v_anchor, c_anchor = h, v, 1.0
+    else:
+        raster, h_anchor, v_anchor, on = path_from_trajectory(trajectory, points_m,
+                                                              step_m=step_m)
+        c_anchor = on.astype(np.float64)
+    path = ControlPath(raster, n_control)
+    x_pass = initial_decision(path, h_anchor, v_anchor, c_anchor)
+    guns = list(pass_guns) if pass_guns is not None else [gun] * len(paints)
+    if len(guns) != len(paints):
+        raise InputError("pass_guns", f"{len(guns)} guns for {len(paints)} passes")
+    guns = [next(g0 for g0 in guns if g0 == g) for g in guns]  # equal guns: one object
+    passes = [PaintPass(p, path, g) for p, g in zip(paints, guns)]
+    obj = ColorObjective(model, points_m, normals, base_rgb, target_rgb, passes, bounds,
+                         **objective_kwargs)
+    x0 = np.clip(np.tile(x_pass, len(passes)), obj.xl, obj.xu)
+    return OptimizationCase(obj, x0, dist)

@@ -1,0 +1,382 @@
+"""Eq. 26's objectives for a population of control vectors: color error f1 and spray time f2.
+
+``f1(x) = sqrt(mean_j ||color_hat(j) - color_sample(j)||^2)`` over the workpiece's points, the
+predicted color coming from the trained model applied to (base color, simulated thickness under
+``x``, paint); ``f2(x) = sum_k dt_k``, the gun-on time. Several paint passes are optimized
+jointly: each pass has its own control vector (the decision vector is their concatenation), its
+predicted color is the next pass's base, and f2 adds up all passes.
+
+Speed comes from two tables built once per optimization, both checked against the direct path:
+
+- :class:`DepositionTable`: the deposition rate of every path sample onto every point at a few
+  nozzle heights (via :func:`spcp.physics.deposition.thickness_um`, one unit-time sample at a time); a
+  population's thickness is then one matrix product with the samples' residence times,
+  linearly interpolated in height (only heights, speeds and on/off change between individuals).
+- :class:`spcp.planning.prediction.Predictor`: the model's color as a function of thickness per point.
+
+:meth:`ColorObjective.evaluate_reference` is the straightforward per-individual evaluation
+(trajectory -> :func:`spcp.physics.trajectory.discretize` -> :func:`spcp.physics.deposition.thickness_um` ->
+model) that the fast path is tested and benchmarked against.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from spcp._plumbing.errors import InputError
+from spcp.models.protocol import ColorModel
+from spcp.physics.deposition import thickness_um
+from spcp.physics.guns import Gun
+from spcp.physics.trajectory import Samples, discretize
+from spcp.planning.prediction import Predictor, predict_colors
+from spcp.planning.raster import ControlPath, PathSamples
+
+#: default number of nozzle heights tabulated between the height bounds
+HEIGHT_LEVELS = 9
+
+
+#: path samples per cone radius: the nozzle moves at most this share of the footprint's
+#: radius from one sample to the next
+SAMPLE_STEP = 0.15
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """Box constraints of Eq. 26 (the confidence is always 0..1).
+
+    Attributes:
+        height_m: (H_min, H_max) nozzle height above the surface, metres.
+        speed_m_s: (v_min, v_max) nozzle speed, m/s.
+    """
+
+    height_m: tuple[float, float] = (0.08, 0.25)
+    speed_m_s: tuple[float, float] = (0.05, 0.5)
+
+    def __post_init__(self) -> None:
+        for name, (lo, hi) in (("height-bounds", self.height_m),
+                               ("speed-bounds", self.speed_m_s)):
+            if not (np.isfinite(lo) and np.isfinite(hi)):
+                raise InputError(name, f"bounds must be finite, got {lo} {hi}")
+            if not 0 < lo < hi:
+                raise InputError(name, f"need 0 < MIN < MAX, got {lo} {hi}")
+        object.__setattr__(self, "height_m", (float(self.height_m[0]), float(self.height_m[1])))
+        object.__setattr__(self, "speed_m_s", (float(self.speed_m_s[0]),
+                                               float(self.speed_m_s[1])))
+
+    def box(self, n_control: int) -> tuple[np.ndarray, np.ndarray]:
+        """(xl, xu), each (3K,): ``[H_1..H_K, v_1..v_K, conf_1..conf_K]``."""
+        k = int(n_control)
+        xl = np.concatenate([np.full(k, self.height_m[0]), np.full(k, self.speed_m_s[0]),
+                             np.zeros(k)])
+        xu = np.concatenate([np.full(k, self.height_m[1]), np.full(k, self.speed_m_s[1]),
+                             np.ones(k)])
+        return xl, xu
+
+
+@dataclass(frozen=True)
+class PaintPass:
+    """One spray pass: the paint, the path it follows and the gun that sprays it."""
+
+    paint: str
+    path: ControlPath
+    gun: Gun
+
+
+class DepositionTable:
+    """Deposition rate of each path sample onto each point, at a ladder of nozzle heights.
+
+    Args:
+        gun: the spray gun (BetaGun or GaussianGun).
+        points_m: (N, 3) surface points, metres; normals: (N, 3) unit.
+        path: the control path whose per-segment samples are tabulated.
+        height_bounds_m: (H_min, H_max); the table spans them with ``levels`` heights,
+            equally spaced in 1/H.
+        levels: number of tabulated heights (>= 2).
+
+    ``rates_t`` is (N, levels * S) float32, um/s, level-major columns (S = path samples).
+    """
+
+    def __init__(self, gun: Gun, points_m: np.ndarray, normals: np.ndarray, path: ControlPath,
+                 height_bounds_m: tuple[float, float], levels: int = HEIGHT_LEVELS):
+        if levels < 2:
+            raise InputError("levels", f"need at least 2 height levels, got {levels}")
+        # Levels uniform in 1/H, interpolated linearly in 1/H: the on-axis rate goes as
+        # (H0/H)^2 and the footprint as H, so 1/H is much closer to linear than H (measured:
+        # half the error of uniform-in-H levels at equal cost, see docs/optimization.md).
+        self.inv_heights = np.linspace(1.0 / height_bounds_m[0], 1.0 / height_bounds_m[1],
+                                       int(levels))
+        self.heights_m = 1.0 / self.inv_heights
+        self.n_samples = path.n_samples
+        blocks = []
+        for h in self.heights_m:
+            pos, axis = path.sample_poses(np.full(self.n_samples, h))
+            # each sample as its own one-sample "trajectory" of unit time: its rate field
+            unit = Samples(pos[:, None, :], axis[:, None, :], np.ones((self.n_samples, 1)))
+            blocks.append(thickness_um(gun, points_m, normals, unit).astype(np.float32))
+        # points-major (N, L * S): the product below then yields (N, P), the layout the
+        # color table is fastest in
+        self.rates_t = np.ascontiguousarray(np.concatenate(blocks, axis=0).T)
+
+    def weights(self, samples: PathSamples) -> np.ndarray:
+        """(P, L * S) float32: residence time split between the two nearest heights
+        (linear in 1/H)."""
+        q = np.clip(1.0 / samples.height_m, self.inv_heights[-1], self.inv_heights[0])
+        n_lev = len(self.heights_m)
+        u = (q - self.inv_heights[0]) / (self.inv_heights[-1] - self.inv_heights[0]) * (n_lev - 1)
+        lev = np.clip(np.floor(u).astype(np.int64), 0, n_lev - 2)
+        frac = u - lev
+        p, s = samples.dt_s.shape
+        A = np.zeros((p, n_lev * s), dtype=np.float32)
+        rows = np.arange(p)[:, None]
+        col = lev * s + np.arange(s)[None, :]
+        A[rows, col] = (1.0 - frac) * samples.dt_s
+        A[rows, col + s] += frac * samples.dt_s
+        return A
+
+    def thickness_um(self, samples: PathSamples) -> np.ndarray:
+        """(P, N) float32 film thickness (Eq. 6) of a population's samples, um."""
+        return self.thickness_points_first(samples).T
+
+    def thickness_points_first(self, samples: PathSamples) -> np.ndarray:
+        """(N, P) float32 film thickness, points-major (C-contiguous), um."""
+        return self.rates_t @ self.weights(samples).T
+
+    def max_thickness_um(self, path: ControlPath, height_bounds_m, speed_min_m_s) -> float:
+        """An upper bound of any point's thickness within the bounds: every sample on, at the
+        slowest speed, at its worst height."""
+        a, n = path.raster.anchor_m, path.raster.normal
+        seg = (np.linalg.norm(np.diff(a, axis=0), axis=1)
+               + height_bounds_m[1] * np.linalg.norm(np.diff(n, axis=0), axis=1))
+        dt_max = seg / speed_min_m_s
+        peak = self.rates_t.reshape(-1, len(self.heights_m), self.n_samples).max(axis=1)
+        return float((peak @ dt_max.astype(np.float32)).max())
+
+
+def _distinct_rows(X: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """(distinct rows in order of first appearance, (P,) index of each row among them), or
+    (X, None) when every row is distinct."""
+    if len(X) < 2:
+        return X, None
+    _, first, inverse = np.unique(X, axis=0, return_index=True, return_inverse=True)
+    if len(first) == len(X):
+        return X, None
+    order = np.argsort(first)
+    rank = np.empty(len(order), dtype=np.int64)
+    rank[order] = np.arange(len(order))
+    return X[first[order]], rank[inverse.reshape(-1)]
+
+
+def rms_color_error(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """f1 of Eq. 26: sqrt(mean_j ||pred_j - target_j||^2).
+
+    Args:
+        pred: (..., N, 3) predicted colors; target: (N, 3) sample colors, both in [0, 1].
+
+    Returns:
+        (...) float64 RMS color distance.
+    """
+    pred = np.asarray(pred)
+    d = pred - np.asarray(target, dtype=pred.dtype)
+    sq = np.einsum("...nc,...nc->...", d, d, dtype=np.float64)
+    return np.sqrt(sq / d.shape[-2])
+
+
+def match_target(points_m: np.ndarray, target_points_m: np.ndarray,
+                 target_rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The sample's color at each workpiece point, by nearest neighbour.
+
+    Args:
+        points_m: (N, 3) workpiece points; target_points_m: (N', 3) sample points, metres.
+        target_rgb: (N', 3) sample colors in [0, 1].
+
+    Returns:
+        (N, 3) matched colors and (N,) distances to the matched sample point, metres.
+    """
+    from scipy.spatial import cKDTree
+
+    if len(target_points_m) == 0:
+        raise InputError("target", "the target cloud is empty")
+    d, i = cKDTree(np.asarray(target_points_m)).query(np.asarray(points_m), k=1)
+    return np.asarray(target_rgb, dtype=np.float64)[i], d
+
+
+class ColorObjective:
+    """f1 (color RMS) and f2 (spray time) of Eq. 26 for a workpiece, a sample and paint passes.
+
+    Args:
+        model: fitted ``spcp.models`` model (see :func:`spcp.planning.prediction.predict_colors`).
+        points_m: (N, 3) workpiece points, metres; normals: (N, 3) unit outward normals.
+        base_rgb: (N, 3) workpiece colors before painting, in [0, 1].
+        target_rgb: (N, 3) sample colors matched to the points (:func:`match_target`).
+        passes: the paint passes, sprayed in order.
+        bounds: box constraints.
+        height_levels: heights tabulated by :class:`DepositionTable`.
+        color_levels: thickness nodes of the :class:`Predictor` per pass (None: its default).
+        thickness_cap_um: films thicker than this predict the color at this thickness
+            (default: the model's dataset maximum, ``model.normalization.thickness_max_um``).
+        chunk: individuals per batched evaluation; fixed so that any split of a population
+            (local or on a Dask cluster) runs identical arithmetic and gives identical F.
+        show_progress: progress bars while tabulating.
+    """
+
+    def __init__(self, model: ColorModel, points_m: np.ndarray, normals: np.ndarray,
+                 base_rgb: np.ndarray, target_rgb: np.ndarray, passes: Sequence[PaintPass],
+                 bounds: Bounds, *,
+                 height_levels: int = HEIGHT_LEVELS, color_levels: int | None = None,
+                 thickness_cap_um: float | None = None, chunk: int = 100,
+                 show_progress: bool = True):
+        self.points_m = np.asarray(points_m, dtype=np.float64)
+        self.normals = np.asarray(normals, dtype=np.float64)
+        self.base_rgb = np.asarray(base_rgb, dtype=np.float64)
+        self.target_rgb = np.asarray(target_rgb, dtype=np.float64)
+        n = len(self.points_m)
+        if n == 0:
+            raise InputError("workpiece", "the workpiece cloud is empty")
+        for name, arr in (("normals", self.normals), ("base_rgb", self.base_rgb),
+                          ("target", self.target_rgb)):
+            if arr.shape != (n, 3):
+                raise InputError(name, f"expected ({n}, 3), got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise InputError(name, "contains non-finite values")
+        if not passes:
+            raise InputError("passes", "no paint pass given")
+        self._target32 = self.target_rgb.astype(np.float32)
+        self.model = model
+        self.passes = list(passes)
+        self.bounds = bounds
+        self.chunk = int(chunk)
+        # one deposition table per distinct (path, gun): passes over the same raster share it
+        self._tables: dict[tuple[int, int], DepositionTable] = {}
+        for p in self.passes:
+            key = (id(p.path), id(p.gun))
+            if key not in self._tables:
+                self._tables[key] = DepositionTable(p.gun, self.points_m, self.normals, p.path,
+                                                    bounds.height_m, height_levels)
+        self.tables = [self._tables[(id(p.path), id(p.gun))] for p in self.passes]
+        # The model is not trusted beyond its training range: thicker films are taken to
+        # show the color at the dataset's largest thickness (the datasets spray to full
+        # hiding, where the color has saturated). Below the cap the table spans what the
+        # bounds can deposit at most.
+        if thickness_cap_um is None:
+            norm = getattr(model, "normalization", None)
+            thickness_cap_um = (float(norm.thickness_max_um) if norm is not None
+                                and norm.thickness_max_um > 0 else np.inf)
+        if not thickness_cap_um > 0:
+            raise InputError("thickness_cap_um", f"must be > 0, got {thickness_cap_um}")
+        self.thickness_cap_um = float(thickness_cap_um)
+        t_max = [max(1e-6, min(self.thickness_cap_um,
+                               tab.max_thickness_um(p.path, bounds.height_m,
+                                                    bounds.speed_m_s[0])))
+                 for tab, p in zip(self.tables, self.passes)]
+        paints = self.passes[0].paint if len(self.passes) == 1 else [p.paint for p in
+                                                                      self.passes]
+        self.predictor = Predictor(model, self.base_rgb, paints, thickness_max_um=t_max,
+                                   levels=color_levels, show_progress=show_progress)
+        bx = [bounds.box(p.path.n_control) for p in self.passes]
+        self.xl = np.concatenate([b[0] for b in bx])
+        self.xu = np.concatenate([b[1] for b in bx])
+        self._offsets = np.cumsum([0] + [p.path.n_var for p in self.passes])
+
+    @property
+    def n_var(self) -> int:
+        return int(self._offsets[-1])
+
+    def with_paint(self, paint: str) -> "ColorObjective":
+        """The same single-pass problem sprayed with another paint.
+
+        The points, colors, path, gun, bounds and deposition table (the expensive part) are
+        shared; only the pass and the color table (:class:`Predictor`, same thickness range
+        and levels, built now) are the new paint's.
+
+        Raises:
+            InputError: the objective has several passes, or the model does not know the paint.
+        """
+        if len(self.passes) != 1:
+            raise InputError("passes", f"with_paint needs one paint pass, got {len(self.passes)}")
+        p = self.passes[0]
+        other = copy.copy(self)
+        other.passes = [PaintPass(paint, p.path, p.gun)]
+        other.predictor = Predictor(self.model, self.base_rgb, paint,
+                                    thickness_max_um=self.predictor.nodes_um[0][-1],
+                                    levels=self.predictor.levels)
+        return other
+
+    @property
+    def confidence_index(self) -> np.ndarray:
+        """Indices of the confidence variables of all passes in the decision vector."""
+        return np.concatenate([np.arange(a + 2 * p.path.n_control, b) for p, a, b in
+                               zip(self.passes, self._offsets[:-1], self._offsets[1:])])
+
+    def split(self, X: np.ndarray) -> list[np.ndarray]:
+        """(P, n_var) -> one (P, 3K_j) block per pass."""
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        if X.shape[1] != self.n_var:
+            raise ValueError(f"expected {self.n_var} variables, got {X.shape[1]}")
+        return [X[:, a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:])]
+
+    def _simulate_points_first(self, X: np.ndarray):
+        blocks = self.split(X)
+        n = len(blocks[0])
+        weights, time_s = [], np.zeros(n)
+        expand: list[np.ndarray | None] = []
+        for p, tab, xb in zip(self.passes, self.tables, blocks):
+            # A pass's film is simulated once per distinct control block: in a local search
+            # (spcp.planning.search.refine) most candidates change one pass and leave the others'
+            # blocks as they were.
+            xb, inverse = _distinct_rows(xb)
+            ps = p.path.samples(xb)
+            weights.append(tab.weights(ps))
+            time_s += ps.spray_time_s if inverse is None else ps.spray_time_s[inverse]
+            expand.append(inverse)
+        t = np.empty((len(self.passes), len(self.points_m), n), dtype=np.float32)
+        # passes over the same table share one matrix product (wider is faster in BLAS)
+        for tab in {id(tb): tb for tb in self.tables}.values():
+            js = [j for j, tb in enumerate(self.tables) if tb is tab]
+            prod = tab.rates_t @ np.vstack([weights[j] for j in js]).T  # Eq. 6
+            col = 0
+            for j in js:
+                m, inverse = len(weights[j]), expand[j]
+                t[j] = prod[:, col:col + m] if inverse is None else prod[:, col + inverse]
+                col += m
+        return t, self.predictor.colors_points_first(t), time_s
+
+    def simulate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Thickness (L, P, N) um, colors (P, N, 3) and spray time (P,) s, one batch."""
+        t, colors, time_s = self._simulate_points_first(X)
+        return t.transpose(0, 2, 1), colors.transpose(1, 0, 2), time_s
+
+    def evaluate_chunk(self, X: np.ndarray) -> np.ndarray:
+        _, d, time_s = self._simulate_points_first(X)  # colors (N, P, 3)
+        d -= self._target32[:, None, :]  # in place: the colors are not needed after
+        f1 = np.sqrt(np.einsum("npc,npc->p", d, d, dtype=np.float64) / len(d))  # Eq. 26
+        return np.column_stack([f1, time_s])
+
+    def chunks(self, X: np.ndarray) -> list[np.ndarray]:
+        """The fixed-size batches a population is evaluated in."""
+        X = np.atleast_2d(np.asarray(X, dtype=np.float64))
+        return [X[i:i + self.chunk] for i in range(0, len(X), self.chunk)]
+
+    def evaluate(self, X: np.ndarray) -> np.ndarray:
+        """(P, 2) objectives [f1, f2] of a population (P, n_var), vectorized per chunk."""
+        return np.vstack([self.evaluate_chunk(c) for c in self.chunks(X)])
+
+    def evaluate_reference(self, x: np.ndarray, *, step_m: float = 1e-3) -> np.ndarray:
+        """[f1, f2] of one individual the straightforward way: its trajectories, Eq. 4
+        samples, :func:`spcp.physics.deposition.thickness_um` and the model itself (no tables)."""
+
+        colors = self.base_rgb
+        time_s = 0.0
+        for p, xb in zip(self.passes, self.split(x)):
+            _, _, on = p.path.at_anchors(xb)
+            if on[0, :-1].any():
+                traj = p.path.trajectory(xb[0])
+                t = thickness_um(p.gun, self.points_m, self.normals, discretize(traj, step_m))
+                time_s += traj.on_time_s()
+            else:  # the gun never opens: no trajectory to build, no paint
+                t = np.zeros(len(self.points_m))
+            colors = predict_colors(self.model, colors, np.minimum(t, self.thickness_cap_um),
+                                    p.paint)
+        return np.array([float(rms_color_error(colors, self.target_rgb)), time_s])

@@ -1,0 +1,455 @@
+"""A search that reaches the target: seeding from the target, knots at its edges, and a local
+refinement after NSGA-II (issue 14).
+
+NSGA-II from a uniform population spends most of its budget finding *where* to spray. The
+target already says so: where its color differs from the base, and how deep. Three pieces,
+each measured against NSGA-II alone at the same wall time (docs/optimization.md):
+
+- :func:`desired_films`: per point and pass, the film the model says reproduces the target
+  best (a grid search in thickness through the objective's own color table, then a median
+  over each point's neighbours against sensor noise).
+- :func:`place_knots`: the control points re-placed along the path so that every on/off
+  edge the desired films ask for gets a knot on each side, the rest spread evenly.
+- :func:`seed_population`: individuals with the gun on where the passes' desired films are,
+  speeds from the film depth they need (residence time ~ film), at a few heights and
+  thresholds.
+- :func:`refine`: a vectorized compass (pattern) search on f1 from the chosen solution: every
+  variable's +/- step evaluated in one population call, the best move (or the sum of all
+  improving moves, when better) taken, steps halved when nothing improves.
+
+:func:`solve` chains them: ``strategy="nsga"`` is NSGA-II alone, ``"seeded"`` adds the seeds
+and knots, ``"full"`` adds the refinement.
+"""
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+import numpy as np
+
+from spcp._plumbing.errors import InputError
+from spcp.planning.case import OptimizationCase
+from spcp.planning.objective import ColorObjective
+from spcp.planning.optimize import choose, non_dominated, optimize, target_coverage
+from spcp.planning.raster import ON_THRESHOLD, hat_weights
+
+#: thickness grid of :func:`desired_films`, per pass (log-spaced up to the table's maximum)
+FILM_LEVELS = 14
+#: neighbours of the median that smooths the desired film against sensor noise
+SMOOTH_K = 12
+
+
+def _sample_s(path) -> np.ndarray:
+    s = path.raster.s_m
+    return 0.5 * (s[1:] + s[:-1])
+
+
+def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.ndarray:
+    """(L, N) film thickness per pass and point that best reproduces the target, um.
+
+    Every combination of per-pass films on a grid (0 and ``levels - 1`` log-spaced films up
+    to each pass's tabulated maximum) is looked up in the objective's color table; each
+    point takes the combination nearest its target color, then the median over its
+    :data:`SMOOTH_K` nearest neighbours.
+    """
+    from scipy.spatial import cKDTree
+
+    pred = objective.predictor
+    n_pass, n = len(objective.passes), len(objective.points_m)
+    grids = []
+    for nodes in pred.nodes_um:
+        top = float(nodes[-1])
+        grids.append(np.concatenate([[0.0], np.geomspace(top / 200.0, top, levels - 1)]))
+    mesh = np.stack(np.meshgrid(*grids, indexing="ij"), axis=0).reshape(n_pass, -1)  # (L, C)
+    best_err = np.full(n, np.inf)
+    best = np.zeros((n_pass, n))
+    for lo in range(0, mesh.shape[1], 32):
+        combo = mesh[:, lo:lo + 32]
+        t = np.broadcast_to(combo[:, :, None], (n_pass, combo.shape[1], n)).astype(np.float32)
+        colors = pred(t if n_pass > 1 else t[0])  # (C, N, 3)
+        err = np.linalg.norm(colors - objective.target_rgb[None].astype(np.float32), axis=2)
+        i = np.argmin(err, axis=0)
+        e = err[i, np.arange(n)]
+        better = e < best_err
+        best_err[better] = e[better]
+        best[:, better] = combo[:, i[better]]
+    nb = cKDTree(objective.points_m).query(objective.points_m, k=min(SMOOTH_K, n))[1]
+    return np.median(best[:, nb.reshape(n, -1)], axis=2)
+
+
+def _sample_rates(objective: ColorObjective, j: int, height_m: float) -> np.ndarray:
+    """(N, S) deposition rate of pass j's samples at the tabulated height nearest height_m."""
+    tab = objective.tables[j]
+    lev = int(np.argmin(np.abs(tab.heights_m - height_m)))
+    s = tab.n_samples
+    return tab.rates_t[:, lev * s:(lev + 1) * s]
+
+
+def sample_wishes(objective: ColorObjective, films: np.ndarray, x_ref: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Per pass and path sample: the share of its spray that lands where that pass's film is
+    wanted (L, S), and the speed factor that would deposit the wanted depth there (L, S):
+    >1 means faster than ``x_ref`` (thinner film), <1 slower.
+
+    Args:
+        films: (L, N) desired films (:func:`desired_films`), um.
+        x_ref: (n_var,) a reference decision vector (gun on everywhere) whose film the
+            factors are relative to.
+    """
+    t_ref, _, _ = objective.simulate(x_ref[None])  # (L, 1, N)
+    wish, factor = [], []
+    for j, (p, xb) in enumerate(zip(objective.passes, objective.split(x_ref))):
+        H, _, _ = p.path.split(xb)
+        R = _sample_rates(objective, j, float(np.median(H)))  # (N, S)
+        want = films[j] > 0
+        total = R.sum(axis=0) + 1e-12
+        wish.append((R[want].sum(axis=0)) / total)
+        # wanted over reference film, weighted by where each sample sprays (wanted points)
+        num = (R[want] * films[j][want, None]).sum(axis=0)
+        den = (R[want] * np.maximum(t_ref[j, 0][want, None], 1e-6)).sum(axis=0)
+        ratio = np.where(den > 0, num / np.maximum(den, 1e-12), 1.0)
+        factor.append(1.0 / np.clip(ratio, 1e-3, 1e3))
+    return np.array(wish), np.array(factor)
+
+
+def place_knots(path, on_samples: np.ndarray, n_control: int, *, guard_m: float) -> np.ndarray:
+    """(K,) knot arc lengths: two knots (``guard_m`` either side) at each on/off edge of the
+    wanted gun state (any pass), as many as K allows, the rest evenly in between.
+
+    Args:
+        path: the :class:`spcp.planning.raster.ControlPath`.
+        on_samples: (L, S) bool wanted gun state per pass and sample.
+        n_control: K.
+        guard_m: distance of the two knots from an edge, metres.
+    """
+    s = _sample_s(path)
+    length = path.raster.length_m
+    found: list[float] = []
+    for on in np.atleast_2d(on_samples):
+        flips = np.flatnonzero(np.diff(on.astype(np.int8)) != 0)
+        found += list(0.5 * (s[flips] + s[flips + 1]))
+    edges = np.unique(np.round(np.asarray(found, dtype=np.float64), 6))
+    room = max(0, (n_control - 2) // 2 - 1)
+    if len(edges) > room:  # keep edges spread over the path
+        edges = edges[np.unique(np.linspace(0, len(edges) - 1, room).round().astype(int))]
+    pairs = np.concatenate([edges - guard_m, edges + guard_m]) if len(edges) else np.zeros(0)
+    pairs = np.clip(pairs, 0.0, length)
+    knots = np.unique(np.concatenate([[0.0, length], pairs]))
+    while len(knots) < n_control:  # fill the widest gaps
+        g = int(np.argmax(np.diff(knots)))
+        knots = np.insert(knots, g + 1, 0.5 * (knots[g] + knots[g + 1]))
+    if len(knots) > n_control:
+        keep = np.unique(np.linspace(0, len(knots) - 1, n_control).round().astype(int))
+        knots = knots[keep]
+    return knots
+
+
+def _set_knots(path, knots_m: np.ndarray) -> None:
+    """Move a ControlPath's knots in place (the deposition tables depend only on its samples,
+    not on its knots, so an objective built on it stays valid)."""
+    path.knots_m = np.asarray(knots_m, dtype=np.float64)
+    path.weights = hat_weights(path.raster.s_m, path.knots_m)
+
+
+def _at_knots(path, values_per_sample: np.ndarray) -> np.ndarray:
+    """(K,) hat-weighted means of per-sample values at the knots."""
+    W = hat_weights(_sample_s(path), path.knots_m)  # (S, K)
+    return (W.T @ values_per_sample) / np.maximum(W.sum(axis=0), 1e-12)
+
+
+def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict:
+    """Re-place the knots of the case's path at the target's edges; returns the wishes.
+
+    The initial decision vector is re-sampled at the new knots (its anchor values kept).
+
+    Returns:
+        ``{"films", "wish", "factor", "knots_m"}`` for :func:`seed_population`.
+    """
+    obj = case.objective
+    films = desired_films(obj)
+    wish, factor = sample_wishes(obj, films, case.x_initial)
+    path = obj.passes[0].path
+    same_path = all(p.path is path for p in obj.passes)
+    out = {"films": films, "wish": wish, "factor": factor, "knots_m": path.knots_m}
+    if not same_path:
+        return out
+    gun = obj.passes[0].gun
+    H0 = float(np.median(path.split(obj.split(case.x_initial)[0])[0]))
+    guard = guard_share * float(gun.tan_half_angle) * H0
+    old = [p.path.at_anchors(xb) for p, xb in zip(obj.passes, obj.split(case.x_initial))]
+    knots = place_knots(path, wish >= 0.5, path.n_control, guard_m=guard)
+    _set_knots(path, knots)
+    xs = []
+    for (H, v, on) in old:
+        s = path.raster.s_m
+        xs.append(np.concatenate([np.interp(knots, s, H[0]), np.interp(knots, s, v[0]),
+                                  np.interp(knots, s, on[0].astype(float))]))
+    case.x_initial = np.clip(np.concatenate(xs), obj.xl, obj.xu)
+    out["knots_m"] = knots
+    return out
+
+
+def seed_population(case: OptimizationCase, wishes: dict, n: int, seed: int = 0
+                    ) -> np.ndarray:
+    """(n, n_var) individuals built from the target: gun on where a pass's spray lands on
+    wanted film (share above a threshold), speed scaled by the wanted depth, at the initial
+    height and a few others; thresholds, speed scales and heights vary over the seeds."""
+    obj = case.objective
+    rng = np.random.default_rng(seed)
+    lo_h, hi_h = obj.bounds.height_m
+    lo_v, hi_v = obj.bounds.speed_m_s
+    blocks0 = obj.split(case.x_initial)
+    out = []
+    for i in range(n):
+        thr = (0.5, 0.35, 0.65)[i % 3] + (0.0 if i < 3 else rng.uniform(-0.1, 0.1))
+        vscale = 1.0 if i < 3 else float(np.exp(rng.normal(0.0, 0.3)))
+        xs = []
+        for j, (p, xb) in enumerate(zip(obj.passes, blocks0)):
+            H, v, _ = p.path.split(xb)
+            h = H[0] if i < 6 else np.full_like(H[0], rng.uniform(lo_h, hi_h))
+            conf = _at_knots(p.path, (wishes["wish"][j] >= thr).astype(float))
+            conf = np.where(conf >= 0.5, 0.5 + 0.5 * conf, 0.5 * conf)
+            logf = _at_knots(p.path, np.log(wishes["factor"][j]))
+            speed = np.clip(v[0] * np.exp(logf) * vscale, lo_v, hi_v)
+            xs.append(np.concatenate([np.clip(h, lo_h, hi_h), speed, conf]))
+        out.append(np.concatenate(xs))
+    return np.clip(np.array(out), obj.xl, obj.xu)
+
+
+def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
+           time_s: float | None = None, time_weight: float = 1e-4,
+           time_budget_s: float | None = None) -> tuple[np.ndarray, dict]:
+    """Vectorized compass search on ``f1 + time_weight * f2`` from ``x``.
+
+    Each iteration evaluates, in one population call, every height and speed moved by
+    +/- its step and every control point's gun state flipped (its confidence mirrored to
+    0.25 or 0.75 on the other side of the threshold). It takes the sum of all improving
+    moves when that is better than the best single one, else the best single one; with no
+    improvement the height and speed steps halve (flips stay), and it stops when they are
+    below 0.1 % of their ranges. Candidates already scored (a move clipped back onto x, and
+    the flips again after an iteration without improvement) are not evaluated again, which
+    leaves the search's path as it was (the scores are the same). ``time_s`` bounds its own
+    wall time; with
+    ``time_budget_s`` moves that spray longer than the budget count as no improvement.
+
+    Returns:
+        (refined x, {"iterations", "evaluations", "wall_s", "f_start", "f_end"}).
+    """
+    t0 = time.perf_counter()
+    x = np.clip(np.asarray(x, dtype=np.float64), objective.xl, objective.xu)
+    span = objective.xu - objective.xl
+    conf = objective.confidence_index
+    cont = np.setdiff1d(np.arange(len(x)), conf)
+    step = 0.15 * span
+
+    def score(X):
+        F = objective.evaluate(X)
+        f = F[:, 0] + time_weight * F[:, 1]
+        if time_budget_s is not None:
+            f = np.where(F[:, 1] <= time_budget_s, f, np.inf)
+        return f
+
+    f = float(score(x[None])[0])
+    f_start, n_eval, it = f, 1, 0
+    nc = len(cont)
+    flips = 2 * nc + np.arange(len(conf))
+    flip_f: np.ndarray | None = None  # the flips' scores while x stays where it is
+    for it in range(1, max_iter + 1):
+        if time_s is not None and time.perf_counter() - t0 > time_s:
+            break
+        moves = np.zeros((2 * nc + len(conf), len(x)))
+        moves[np.arange(nc), cont] = step[cont]
+        moves[nc + np.arange(nc), cont] = -step[cont]
+        on = x[conf] >= ON_THRESHOLD
+        moves[flips, conf] = np.where(on, 0.25, 0.75) - x[conf]
+        cand = np.clip(x[None] + moves, objective.xl, objective.xu)
+        # Only the candidates that are new are evaluated: a move clipped back onto x (a
+        # variable at its bound) scores f (gain 0, never taken), and after an iteration
+        # without improvement x and so the flips are unchanged (only the steps halved).
+        fc = np.full(len(cand), f)
+        todo = ~np.all(cand == x[None], axis=1)
+        if flip_f is not None:
+            fc[flips] = flip_f
+            todo[flips] = False
+        if todo.any():
+            fc[todo] = score(cand[todo])
+        n_eval += int(todo.sum())
+        gain = f - fc
+        if gain.max() <= 1e-7:
+            flip_f = fc[flips]
+            step[cont] *= 0.5
+            if np.all(step[cont] < 1e-3 * span[cont]):
+                break
+            continue
+        flip_f = None
+        best = int(np.argmax(gain))
+        # the sum of every variable's best improving move
+        d = np.zeros(len(x))
+        var = np.argmax(np.abs(moves), axis=1)
+        order = np.argsort(gain)
+        for r in order[gain[order] > 1e-7]:  # ascending: a variable keeps its best move
+            d[var[r]] = moves[r, var[r]]
+        combo = np.clip(x + d, objective.xl, objective.xu)
+        f_combo = float(score(combo[None])[0])
+        n_eval += 1
+        if f_combo < fc[best]:
+            x, f = combo, f_combo
+        else:
+            x, f = cand[best], float(fc[best])
+    return x, {"iterations": it, "evaluations": n_eval, "wall_s": time.perf_counter() - t0,
+               "f_start": f_start, "f_end": f}
+
+
+def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
+          strategy: str = "full", n_seeds: int | None = None, refine_iter: int = 40,
+          client=None, time_budget_s: float | None = None, show_progress: bool = False):
+    """NSGA-II on the case, optionally seeded from the target and refined afterwards.
+
+    Args:
+        strategy: ``"nsga"`` (NSGA-II alone), ``"seeded"`` (knots at the target's edges and
+            a seeded population) or ``"full"`` (seeded, then :func:`refine` of the chosen
+            solution, which joins the front before the final choice).
+        n_seeds: seeded individuals (default a quarter of the population).
+        client, time_budget_s: as for :func:`spcp.planning.optimize.optimize` (with a budget the
+            refinement keeps to it: solutions over the budget are not refined into).
+
+    Returns:
+        (:class:`spcp.planning.optimize.OptimizationResult`, info dict with the stages' wall times).
+    """
+    if strategy not in ("nsga", "seeded", "full"):
+        raise ValueError(f"unknown strategy {strategy!r}")
+    info: dict = {"strategy": strategy}
+    extra = None
+    t0 = time.perf_counter()
+    if strategy != "nsga":
+        wishes = retarget(case)
+        extra = seed_population(case, wishes, n_seeds or max(2, pop_size // 4), seed)
+    info["seed_s"] = time.perf_counter() - t0
+    obj = case.objective
+    res = optimize(obj, case.x_initial, pop_size=pop_size, n_gen=n_gen, seed=seed,
+                   show_progress=show_progress, extra_initial=extra, client=client,
+                   time_budget_s=time_budget_s)
+    info["nsga_s"] = res.wall_s
+    info["nsga_chosen_f1"] = float(res.F_chosen[0])
+    if strategy == "full":
+        res, info["refine"] = refine_chosen(obj, res, max_iter=refine_iter,
+                                            time_budget_s=time_budget_s)
+    info["total_s"] = time.perf_counter() - t0
+    return res, info
+
+
+def refine_chosen(objective: ColorObjective, res, *, max_iter: int = 40,
+                  time_budget_s: float | None = None):
+    """:func:`refine` from a result's chosen solution; the refined solution joins the front
+    and the choice is made again. Returns (the new result, the refinement's info)."""
+    from dataclasses import replace
+
+
+    x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter, time_budget_s=time_budget_s)
+    X = np.vstack([res.X, x_ref[None]])
+    F = np.vstack([res.F, objective.evaluate(x_ref[None])])
+    keep = non_dominated(F)
+    X, F = X[keep], F[keep]
+    order = np.lexsort((F[:, 0], F[:, 1]))
+    X, F = X[order], F[order]
+    chosen = choose(F, time_budget_s=time_budget_s,
+                    coverage=None if time_budget_s is not None
+                    else target_coverage(objective, X))
+    return replace(res, X=X, F=F, chosen=chosen,
+                   n_evaluations=res.n_evaluations + r["evaluations"]), r
+
+
+#: The initial paths :func:`solve_layouts` can try: ``(name, sweep, pitch as a share of the
+#: base pitch)``: the slicing raster (along the cloud's longest axis), the raster run along
+#: the target (:func:`spcp.planning.case.target_sweep`) and one at 3/4 pitch. Which one paints a
+#: target best depends on how its rows fall on the target's edges, and the search's predicted
+#: f1 tells: on the development plate cases the layout with the lowest predicted f1 also
+#: painted best (docs/optimization.md).
+LAYOUTS: tuple[tuple[str, str | None, float], ...] = (
+    ("raster", None, 1.0), ("along-target", "target", 1.0), ("fine", None, 0.75))
+#: the layouts tried by default: on the development cases "raster" won one and "fine" the
+#: other; "along-target" won neither (docs/optimization.md)
+DEFAULT_LAYOUTS = ("raster", "fine")
+
+
+def layout_names() -> list[str]:
+    return [name for name, _, _ in LAYOUTS]
+
+
+def check_layouts(layouts: Sequence[str] | None, source: str = "--layouts") -> list[str]:
+    """The layout names to try, in order, each once (default :data:`DEFAULT_LAYOUTS`).
+
+    Raises:
+        InputError: none given, or a name not in :data:`LAYOUTS` (named by ``source``).
+    """
+    names = list(dict.fromkeys(layouts if layouts is not None else DEFAULT_LAYOUTS))
+    known = layout_names()
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise InputError(source, f"unknown layout {repr(unknown[0]) if unknown else '(none)'}"
+                                 f" (one or more of {', '.join(known)})")
+    return names
+
+
+def polish(objective: ColorObjective, res, info: dict, polish_iter: int,
+           time_budget_s: float | None = None):
+    """``polish_iter`` further :func:`refine_chosen` iterations of a full search's result;
+    the info gains ``"polish"`` and the time in ``"total_s"``. Returns the new result."""
+    if polish_iter <= 0:
+        return res
+    t0 = time.perf_counter()
+    res, info["polish"] = refine_chosen(objective, res, max_iter=int(polish_iter),
+                                        time_budget_s=time_budget_s)
+    info["total_s"] += time.perf_counter() - t0
+    return res
+
+
+def _rank(f_chosen: np.ndarray, budget_s: float | None) -> tuple[bool, float]:
+    """Sort key of a layout's chosen (f1, f2): within the time budget first, then f1."""
+    return (budget_s is not None and float(f_chosen[1]) > budget_s, float(f_chosen[0]))
+
+
+def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None = None,
+                  polish_iter: int = 0, **solve_kw):
+    """:func:`solve` from each initial path of ``layouts`` (names of :data:`LAYOUTS`, default
+    :data:`DEFAULT_LAYOUTS`); the result whose chosen solution has the lowest predicted f1
+    wins (with a ``time_budget_s``, a choice within the budget beats any over it).
+
+    Args:
+        make_case: ``make_case(sweep=..., spacing_m=...)`` -> a fresh
+            :class:`spcp.planning.case.OptimizationCase` (``spcp.planning.case.prepare`` with the
+            rest of its arguments bound).
+        radius_m: the base pitch the layouts' pitches are shares of (the slicing raster's,
+            by default the gun's cone radius), metres.
+        polish_iter: with the ``full`` strategy, further :func:`refine` iterations of the
+            winner's chosen solution (:func:`refine_chosen`); its info under ``"polish"``.
+        **solve_kw: passed to :func:`solve`.
+
+    Returns:
+        (the winning case, its :class:`spcp.planning.optimize.OptimizationResult`, info): info is the
+        winner's :func:`solve` info with ``"layout"`` (its name) and ``"layouts"`` (per
+        layout: set-up and search seconds, the chosen solution's predicted f1 and f2).
+    """
+    names = check_layouts(layouts)
+    table = {name: (sweep, share) for name, sweep, share in LAYOUTS}
+    budget = solve_kw.get("time_budget_s")
+    best = None
+    tried = {}
+    for name in names:
+        sweep, share = table[name]
+        t0 = time.perf_counter()
+        case = make_case(sweep=sweep, spacing_m=share * float(radius_m))
+        setup_s = time.perf_counter() - t0
+        res, info = solve(case, **solve_kw)
+        f = res.F_chosen
+        tried[name] = {"setup_s": setup_s, "search_s": info["total_s"],
+                       "samples": int(case.objective.passes[0].path.n_samples),
+                       "predicted_f1": float(f[0]), "f2_s": float(f[1])}
+        if best is None or _rank(f, budget) < _rank(best[1].F_chosen, budget):
+            best = (case, res, {**info, "layout": name})
+    assert best is not None
+    case, res, info = best
+    info["layouts"] = tried
+    if solve_kw.get("strategy", "full") == "full":
+        res = polish(case.objective, res, info, polish_iter, budget)
+    return case, res, info
