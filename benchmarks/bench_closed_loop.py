@@ -35,7 +35,9 @@ def main() -> None:
     ap.add_argument("--polish-iter", type=int, default=0)
     ap.add_argument("--calibrate", default="profile", help="profile, coverage or none")
     a = ap.parse_args()
-    from spcp.experiments.closed_loop import build_model, format_summary, run_case
+    from dataclasses import replace
+
+    from spcp.experiments.closed_loop import LOOP_OPTIONS, build_model, format_summary, run_case
 
     root = Path(a.root)
     t = time.perf_counter()
@@ -51,24 +53,25 @@ def main() -> None:
         name += f"-ri{a.refine_iter}" if a.refine_iter is not None else ""
         name += f"-L{a.layouts.replace(',', '+')}" if a.layouts else ""
         name += (f"-s{a.seed}" if a.seed else "") + (f"-p{a.polish_iter}" if a.polish_iter else "")
-        s = run_case(root / name, model, a.case,
-                     pop_size=a.pop, n_gen=gens, strategy=strat, rounds=a.rounds,
-                     refine_iter=a.refine_iter, seed=a.seed,
-                     layouts=a.layouts.split(",") if a.layouts else None,
-                     polish_iter=a.polish_iter)
-        first = s["rounds"][0]["search"]
-        if strat == "full":
-            budget = first["refine"]["evaluations"]
-        rows.append((strat, gens, first.get("search_s", first["total_s"]), s))
+        options = replace(LOOP_OPTIONS, pop_size=a.pop, n_gen=gens, strategy=strat,
+                          seed=a.seed, polish_iter=a.polish_iter,
+                          layouts=tuple(a.layouts.split(",")) if a.layouts else None,
+                          **({"refine_iter": a.refine_iter} if a.refine_iter is not None
+                             else {}))
+        s = run_case(root / name, model, a.case, options, rounds=a.rounds)
+        first = s.rounds[0]
+        if strat == "full" and first.search.refine is not None:
+            budget = first.search.refine.evaluations
+        rows.append((strat, gens, first.search_s, s))
         print(format_summary(s), flush=True)
     print(f"\n{'strategy':8s} {'gens':>5s} {'search s':>9s} {'pred f1':>8s} {'painted f1':>10s} "
           f"{'IoU':>5s} {'f2 s':>6s}  (case {a.case}, pop {a.pop}, {os.cpu_count()} cpus)")
     for strat, gens, wall, s in rows:
-        c = s["chosen"]
-        print(f"{strat:8s} {gens:5d} {wall:9.1f} {c['predicted_f1']:8.3f} {c['painted_f1']:10.3f} "
-              f"{c['painted_iou']:5.2f} {c['f2_s']:6.1f}")
-    print(json.dumps({"nothing_f1": rows[0][3]["nothing"]["f1"],
-                      "initial_painted_f1": rows[0][3]["initial"]["painted_f1"]}))
+        c = s.chosen.scores
+        print(f"{strat:8s} {gens:5d} {wall:9.1f} {c.predicted_f1:8.3f} {c.painted_f1:10.3f} "
+              f"{c.painted_iou:5.2f} {c.f2_s:6.1f}")
+    print(json.dumps({"nothing_f1": rows[0][3].nothing_f1,
+                      "initial_painted_f1": rows[0][3].initial.painted_f1}))
 
 
 if __name__ == "__main__":

@@ -51,7 +51,8 @@ def _linear_model():
 def build_case(n_points: int, n_samples: int):
     from spcp.experiments.lure_cases import LURE_BOUNDS, lure_sample
     from spcp.ingest.normals import estimate_normals
-    from spcp.planning.case import prepare
+    from spcp.ingest.clouds import Cloud
+    from spcp.planning.case import Part, PathOptions, make_case
     from spcp.planning.raster import slice_cloud
     from widgets.editor import EditorCase
 
@@ -59,7 +60,7 @@ def build_case(n_points: int, n_samples: int):
     pts = sample["points_m"]
     nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
     spacing = 0.010
-    # the path step that gives n_samples segments, measured as prepare() measures it
+    # the path step that gives n_samples segments, measured as make_case() measures it
     # (|d anchor| + H_min |d normal|; binning depends a little on the step)
     lever = LURE_BOUNDS.height_m[0]
     step = 1e-3
@@ -68,9 +69,11 @@ def build_case(n_points: int, n_samples: int):
         if got == n_samples:
             break
         step *= got / n_samples
-    problem = prepare(_linear_model(), pts, nrm, sample["base_rgb"], pts, sample["target_rgb"],
-                      ["green"], sample["gun"], bounds=LURE_BOUNDS, n_control=24,
-                      spacing_m=spacing, step_m=step, show_progress=False)
+    problem = make_case(_linear_model(), Part(pts, nrm, sample["base_rgb"]),
+                        Cloud(pts, sample["target_rgb"]), ["green"], sample["gun"],
+                        bounds=LURE_BOUNDS,
+                        path=PathOptions(n_control=24, spacing_m=spacing, step_m=step),
+                        show_progress=False)
     return EditorCase(problem.objective, problem.x_initial, name="lure (benchmark)")
 
 

@@ -5,7 +5,7 @@ The goal (issue 14): the two-paint lure case (case 2, green then blue), populati
 100 generations on 20k points, within 60 s on a 2-core machine (moonshot 15 s), with the
 refinement's cost reported separately. The case is set up and searched exactly as
 :func:`spcp.experiments.lure_cases.run_lure_cases` does (:func:`prepare_case`, then
-:func:`spcp.planning.search.solve` with the ``full`` strategy and the initial raster's spray time as
+:func:`spcp.planning.plan.plan_on` with the ``full`` strategy and the initial raster's spray time as
 the budget). Printed side by side, measured in one run:
 
 - the stages: set-up (deposition table over heights, color table), seeding from the target,
@@ -91,7 +91,7 @@ def main() -> None:
 
     from spcp.experiments.lure_cases import lure_sample, prepare_case
     from spcp.models.registry import load_model
-    from spcp.planning.search import solve
+    from spcp.planning.plan import PlanOptions, plan_on
 
     if args.model:
         model = load_model(args.model)
@@ -107,12 +107,14 @@ def main() -> None:
     case, setup_s = prepare_case(model, sample, show_progress=False)
     obj = case.objective
     f0 = obj.evaluate(case.x_initial[None])[0]
-    res, info = solve(case, pop_size=args.pop, n_gen=args.gens, seed=args.seed,
-                      strategy=args.strategy, time_budget_s=float(f0[1]))
+    found = plan_on(case, PlanOptions(pop_size=args.pop, n_gen=args.gens, seed=args.seed,
+                                      strategy=args.strategy, time_budget_s=float(f0[1])))
+    res, info = found.result, found.info
     total_s = time.perf_counter() - t0
     total_cpu_s = time.process_time() - c0
     process_s = time.perf_counter() - _PROCESS_T0
-    ref = info.get("refine") or {"wall_s": 0.0, "evaluations": 0, "iterations": 0}
+    ref = (info.refine.to_dict() if info.refine is not None
+           else {"wall_s": 0.0, "evaluations": 0, "iterations": 0})
     if args.save:
         np.savez(args.save, X=res.X, F=res.F, x_chosen=res.x_chosen, F_chosen=res.F_chosen)
 
@@ -131,7 +133,7 @@ def main() -> None:
           f"{n_samples} trajectory samples per pass, {obj.n_var} variables, "
           f"model {model.name}")
     print(f"  set-up (deposition + color tables)  {setup_s:8.1f} s")
-    print(f"  seeding from the target             {info['seed_s']:8.1f} s")
+    print(f"  seeding from the target             {info.seed_s:8.1f} s")
     print(f"  NSGA-II pop {args.pop} x {args.gens} gens       {res.wall_s:8.1f} s  "
           f"({res.n_evaluations - ref['evaluations']} evaluations, "
           f"{res.evaluation_s:.1f} s evaluating)")

@@ -106,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     global _IN_MAIN
     _IN_MAIN = True
     name = "spcp"
+    flags: dict[str, str] = {}
     argv = sys.argv[1:] if argv is None else list(argv)
     try:
         parser, mods = build_parser(argv)
@@ -117,9 +118,11 @@ def main(argv: list[str] | None = None) -> int:
         from spcp._plumbing import progress
 
         progress.set_enabled(sys.stderr.isatty())
+        flags = getattr(mods[args.command], "FLAGS", {})
         rc = mods[args.command].run(args)
     except InputError as e:
-        print(f"{name}: {_one_line(str(e))}", file=sys.stderr)
+        # the library names its parameters; the command's FLAGS table names their flags
+        print(f"{name}: {_one_line(str(e.naming(flags)))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{name}: interrupted", file=sys.stderr)

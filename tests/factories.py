@@ -13,7 +13,8 @@ import pandas as pd
 
 from spcp.ingest.palette import Palette
 from spcp.ingest.schema import Normalization
-from spcp.planning.case import prepare
+from spcp.ingest.clouds import Cloud
+from spcp.planning.case import Part, PathOptions, make_case
 from spcp.planning.objective import Bounds
 
 #: masstone sRGB of the first paints of the default palette (white, red, yellow, blue, green)
@@ -204,11 +205,14 @@ def dome_case(paints: tuple[str, ...] = ("green",), n: int = 1500):
     p, nrm = dome(n)
     base = _dome_base(n)
     model = km_model()
-    kw = dict(bounds=OPT_BOUNDS, n_control=OPT_K, spacing_m=0.012, show_progress=False)
-    blank = prepare(model, p, nrm, base, p, base, list(paints), opt_gun(), **kw)
+    kw = dict(bounds=OPT_BOUNDS, path=PathOptions(n_control=OPT_K, spacing_m=0.012),
+              show_progress=False)
+    part = Part(p, nrm, base)
+    blank = make_case(model, part, Cloud(p, base), list(paints), opt_gun(), **kw)
     x_true = _dome_x_true(blank.objective)
     t_true, c_true, _ = blank.objective.simulate(x_true[None])
-    case = prepare(model, p, nrm, base, p, c_true[0].astype(float), list(paints), opt_gun(), **kw)
+    case = make_case(model, part, Cloud(p, c_true[0].astype(float)), list(paints), opt_gun(),
+                     **kw)
     return case, x_true, t_true[:, 0].sum(axis=0)
 
 

@@ -64,8 +64,8 @@ def test_refine_never_worsens_and_improves():
     x, info = refine(obj, x0, max_iter=15)
     f = obj.evaluate(x[None])[0, 0]
     assert np.all(x >= obj.xl) and np.all(x <= obj.xu)
-    assert info["f_end"] <= info["f_start"] and f < 0.7 * f0
-    assert info["evaluations"] > 15
+    assert info.f_end <= info.f_start and f < 0.7 * f0
+    assert info.evaluations > 15
 
 
 @pytest.mark.parametrize("paints", [("green",), ("green", "blue")])
@@ -75,8 +75,8 @@ def test_solve_full_beats_nsga_alone_and_uses_every_pass(paints):
     case_f, _, _ = fresh(paints)
     res_f, info_f = solve(case_f, pop_size=16, n_gen=6, seed=1, strategy="full",
                           refine_iter=10)
-    print(f"{paints}: nsga f1 {res_n.F_chosen[0]:.4f} ({info_n['total_s']:.1f} s), full "
-          f"{res_f.F_chosen[0]:.4f} ({info_f['total_s']:.1f} s)")
+    print(f"{paints}: nsga f1 {res_n.F_chosen[0]:.4f} ({info_n.total_s:.1f} s), full "
+          f"{res_f.F_chosen[0]:.4f} ({info_f.total_s:.1f} s)")
     assert res_f.F_chosen[0] < res_n.F_chosen[0]
     # the refined solution joined the front and the color-first rule picked from it
     assert res_f.F_chosen[0] <= res_f.F[:, 0].min() + F1_TOLERANCE
@@ -126,41 +126,47 @@ def test_solve_layouts_keeps_the_lowest_predicted_f1_and_polish_never_worsens():
     from factories import OPT_BOUNDS, OPT_K, dome, km_model, opt_gun
 
     from spcp._plumbing.errors import InputError
-    from spcp.planning.case import prepare
+    from spcp.ingest.clouds import Cloud
+    from spcp.planning.case import Part, PathOptions, make_case
     from spcp.planning.search import solve_layouts
 
     case, _, _ = fresh(n=600)
     obj = case.objective
     pts, nrm = dome(600)
-    make = functools.partial(prepare, km_model(), pts, nrm, obj.base_rgb, pts, obj.target_rgb,
-                             ["green"], opt_gun(), bounds=OPT_BOUNDS, n_control=OPT_K,
-                             show_progress=False)
+
+    def make(sweep, spacing_m):
+        return make_case(km_model(), Part(pts, nrm, obj.base_rgb), Cloud(pts, obj.target_rgb),
+                         ["green"], opt_gun(), bounds=OPT_BOUNDS,
+                         path=PathOptions(n_control=OPT_K, spacing_m=spacing_m, sweep=sweep),
+                         show_progress=False)
+
     kw = dict(pop_size=12, n_gen=3, seed=0, refine_iter=4)
-    won, res, info = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"], **kw)
-    f = {k: v["predicted_f1"] for k, v in info["layouts"].items()}
-    assert set(f) == {"raster", "fine"} and info["layout"] == min(f, key=f.get)
+    won, res, info, _ = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
+                                      **kw)
+    f = {k: v.predicted_f1 for k, v in info.layouts.items()}
+    assert set(f) == {"raster", "fine"} and info.layout == min(f, key=f.get)
     assert res.F_chosen[0] == pytest.approx(min(f.values()))
     # the fine layout's path has more rows than the raster's
-    n_samples = {n: v["samples"] for n, v in info["layouts"].items()}
+    n_samples = {n: v.samples for n, v in info.layouts.items()}
     assert n_samples["fine"] > n_samples["raster"]
-    _, res_p, info_p = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
-                                     polish_iter=6, **kw)
+    _, res_p, info_p, _ = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
+                                        polish_iter=6, **kw)
     # the polished solution joins the front: its lowest f1 never rises, and the color-first
     # rule still picks within its tolerance of it
-    assert info_p["layout"] == info["layout"]
+    assert info_p.layout == info.layout
     assert res_p.F[:, 0].min() <= res.F[:, 0].min() + 1e-12
     assert res_p.F_chosen[0] <= res_p.F[:, 0].min() + F1_TOLERANCE
-    assert info_p["polish"]["f_end"] <= info_p["polish"]["f_start"]
+    assert info_p.polish is not None and info_p.polish.f_end <= info_p.polish.f_start
     # with a time budget that only the slower layout's choice breaks, the other one wins
-    slow = max(info["layouts"], key=lambda k: info["layouts"][k]["f2_s"])
-    fast = min(info["layouts"], key=lambda k: info["layouts"][k]["f2_s"])
+    slow = max(info.layouts, key=lambda k: info.layouts[k].f2_s)
+    fast = min(info.layouts, key=lambda k: info.layouts[k].f2_s)
     # the f1 winner is the slower one, so the budget must overturn the ranking
-    assert slow == info["layout"]
-    assert info["layouts"][slow]["f2_s"] > info["layouts"][fast]["f2_s"]
-    budget = 0.5 * (info["layouts"][slow]["f2_s"] + info["layouts"][fast]["f2_s"])
-    _, res_b, info_b = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
-                                     time_budget_s=budget, **kw)
-    fits = {k for k, v in info_b["layouts"].items() if v["f2_s"] <= budget}
-    assert fits and info_b["layout"] in fits and res_b.F_chosen[1] <= budget
+    assert slow == info.layout
+    assert info.layouts[slow].f2_s > info.layouts[fast].f2_s
+    budget = 0.5 * (info.layouts[slow].f2_s + info.layouts[fast].f2_s)
+    _, res_b, info_b, _ = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
+                                        time_budget_s=budget, **kw)
+    fits = {k for k, v in info_b.layouts.items() if v.f2_s <= budget}
+    assert fits and info_b.layout in fits and res_b.F_chosen[1] <= budget
     with pytest.raises(InputError, match="unknown layout"):
         solve_layouts(make, opt_gun().radius_m, layouts=["diagonal"], **kw)

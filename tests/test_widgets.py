@@ -19,6 +19,8 @@ import pytest
 from factories import linear_model
 
 from spcp._plumbing.errors import InputError
+from spcp.ingest.clouds import Cloud
+from spcp.planning.case import Part, PathOptions
 from widgets import viewer as V
 from widgets.editor import TrajectoryEditor
 from widgets.scene import draw_scene, gun_pose, view_colors
@@ -293,15 +295,16 @@ def plate_model(tmp_path_factory):
     base = np.full((len(wp.points_m), 3), 0.85)
     target = np.where(((wp.points_m - wp.center_m) @ wp.axes[:, 0] < 0)[:, None],
                       [0.8, 0.1, 0.1], base)
-    return folder, (wp.points_m, wp.normals, base, wp.points_m, target, "red")
+    return folder, (Part(wp.points_m, wp.normals, base), Cloud(wp.points_m, target), "red")
 
 
 def _model_case(folder, inputs, **kw):
     from spcp.planning.objective import Bounds
 
     return EditorCase.from_model(folder, *inputs, bounds=Bounds(height_m=(0.08, 0.25),
-                                 speed_m_s=(0.05, 0.5)), n_control=4, spacing_m=0.04,
-                                 step_m=0.006, show_progress=False, **kw)
+                                 speed_m_s=(0.05, 0.5)),
+                                 path=PathOptions(n_control=4, spacing_m=0.04, step_m=0.006),
+                                 show_progress=False, **kw)
 
 
 def test_editor_gun_is_the_models_gun_json(plate_model) -> None:
@@ -309,7 +312,7 @@ def test_editor_gun_is_the_models_gun_json(plate_model) -> None:
     from spcp.physics.guns import gun_to_dict
 
     folder, inputs = plate_model
-    case = _model_case(folder, inputs, start=lambda x: np.where(x > 0, x, 0.0))
+    case = _model_case(folder, inputs, start=lambda path, x: np.where(x > 0, x, 0.0))
     assert gun_to_dict(case.gun) == gun_to_dict(resolve_gun(folder)) == _GUN
     assert all(gun_to_dict(p.gun) == _GUN for p in case.objective.passes)
     assert case.gun_source.endswith("gun.json")
@@ -331,7 +334,7 @@ def test_editor_gun_override_wins(plate_model, tmp_path) -> None:
     (tmp_path / "g.json").write_text(json.dumps({"gun": other}))
     case = _model_case(folder, inputs, gun=str(tmp_path / "g.json"))
     assert gun_to_dict(case.gun) == other
-    assert case.gun_source == f"--gun {tmp_path / 'g.json'}"
+    assert case.gun_source == f"the gun named {tmp_path / 'g.json'}"
     assert gun_to_dict(_model_case(folder, inputs, gun="c2").gun) == _GUN  # a capture id
 
 
@@ -344,15 +347,16 @@ def test_editor_refuses_a_model_without_gun_json_or_with_mixed_guns(plate_model,
     linear_model().save(bare)
     with pytest.raises(InputError) as e:
         _model_case(bare, inputs)
-    assert "has no gun.json" in str(e.value) and "--gun" in str(e.value)
+    # the library names its parameter (the CLI maps it to --gun: tests/test_model_gun.py)
+    assert "has no gun.json" in str(e.value) and e.value.path == "gun"
     mixed = tmp_path / "mixed"
     linear_model().save(mixed)
     write_model_gun(mixed, {"captures": {"a": {"gun": _GUN},
                                          "b": {"gun": dict(_GUN, radius_m=0.06)}}})
     with pytest.raises(InputError) as e:
         _model_case(mixed, inputs)
-    assert "different guns" in str(e.value) and "--gun" in str(e.value)
-    assert _model_case(mixed, inputs, gun="b").gun.radius_m == 0.06  # --gun resolves it
+    assert "different guns" in str(e.value) and e.value.path == "gun"
+    assert _model_case(mixed, inputs, gun="b").gun.radius_m == 0.06  # naming one resolves it
 
 
 def test_view_colors(plate_case) -> None:

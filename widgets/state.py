@@ -26,14 +26,15 @@ import numpy as np
 
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import write_text
+from spcp.ingest.clouds import Cloud
 from spcp.models.gun import GUN_FILE, resolve_gun
 from spcp.models.registry import load_model
 from spcp.physics.guns import Gun
 from spcp.physics.spacing import point_spacing_m
 from spcp.physics.trajectory import Trajectory
-from spcp.planning import optimize
-from spcp.planning.case import prepare
-from spcp.planning.objective import ColorObjective, rms_color_error
+from spcp.planning.case import OptimizationCase, Part, PathOptions, make_case
+from spcp.planning.objective import Bounds, ColorObjective, rms_color_error
+from spcp.planning.plan import PlanOptions, plan_on
 from spcp.planning.raster import ControlPath, pose_speeds_m_s
 
 FIELDS = ("height", "speed", "confidence")
@@ -195,34 +196,35 @@ class EditorCase:
     name: str = "workpiece"
     point_size_m: float = 0.0
     gun_source: str = ""
+    target_distance_m: np.ndarray | None = None
     _by_paint: dict = field(default_factory=dict, repr=False)
 
     @classmethod
-    def from_model(cls, model_dir: str | os.PathLike, points_m: np.ndarray,
-                   normals: np.ndarray, base_rgb: np.ndarray, target_points_m: np.ndarray,
-                   target_rgb: np.ndarray, paint: str, *, gun: str | None = None,
-                   start: Callable[[np.ndarray], np.ndarray] | None = None,
+    def from_model(cls, model_dir: str | os.PathLike, part: Part, target: Cloud, paint: str, *,
+                   gun: str | None = None,
+                   start: Callable[[ControlPath, np.ndarray], np.ndarray] | None = None,
                    paints: list[str] | None = None, faces: np.ndarray | None = None,
                    name: str = "workpiece", point_size_m: float = 0.0,
-                   **prepare_kwargs) -> "EditorCase":
+                   bounds: Bounds | None = None, path: PathOptions | None = None,
+                   show_progress: bool = True) -> "EditorCase":
         """The editor's case for a model folder, sprayed with the model's own gun.
 
         The gun is :func:`spcp.models.gun.resolve_gun` of the folder: its ``gun.json`` (the gun
-        the model's dataset simulated its captures with), or ``gun`` when given (as ``--gun``
-        on the CLI: a gun JSON, a capture folder, one of the model's capture ids or
-        ``consensus``). The problem is :func:`spcp.planning.case.prepare`'s single-pass one.
+        the model's dataset simulated its captures with), or ``gun`` when given (a gun JSON,
+        a capture folder, one of the model's capture ids or ``consensus``). The problem is
+        :func:`spcp.planning.case.make_case`'s single-pass one.
 
         Args:
             model_dir: trained model folder (``model.json``, ``gun.json``).
-            points_m, normals, base_rgb: (N, 3) the workpiece (m, unit normals, RGB 0..1).
-            target_points_m, target_rgb: (N', 3) the target sample.
+            part: the workpiece (points, normals, base colors).
+            target: the target sample (a colored cloud on the part).
             paint: the sprayed paint.
             gun: optional override of the model's gun.
-            start: optional function of the initial raster's decision vector (3K,) giving
-                the editor's starting one (default: the initial raster itself).
+            start: optional ``start(path, x)`` of the control path and the initial raster's
+                decision vector (3K,), giving the editor's starting one (default: the
+                initial raster itself); ``path.split`` / ``path.pack`` read and build it.
             paints, faces, name, point_size_m: as for :class:`EditorCase`.
-            **prepare_kwargs: passed to :func:`spcp.planning.case.prepare` (bounds, n_control,
-                spacing_m, step_m, trajectory, ...).
+            bounds, path, show_progress: as for :func:`spcp.planning.case.make_case`.
 
         Raises:
             InputError: the folder has no ``gun.json`` and no ``gun`` is given, its captures
@@ -230,12 +232,14 @@ class EditorCase:
         """
         the_gun = resolve_gun(model_dir, gun)  # before the (slow) tables: refuse early
         model = load_model(model_dir)
-        problem = prepare(model, points_m, normals, base_rgb, target_points_m, target_rgb,
-                          [paint], the_gun, **prepare_kwargs)
-        x0 = problem.x_initial if start is None else start(problem.x_initial.copy())
-        source = f"--gun {gun}" if gun is not None else str(Path(model_dir) / GUN_FILE)
+        problem = make_case(model, part, target, [paint], the_gun, bounds=bounds, path=path,
+                            show_progress=show_progress)
+        path0 = problem.objective.passes[0].path
+        x0 = problem.x_initial if start is None else start(path0, problem.x_initial.copy())
+        source = f"the gun named {gun}" if gun is not None else str(Path(model_dir) / GUN_FILE)
         return cls(problem.objective, x0, paints=list(paints or []), faces=faces, name=name,
-                   point_size_m=point_size_m, gun_source=source)
+                   point_size_m=point_size_m, gun_source=source,
+                   target_distance_m=problem.target_distance_m)
 
     def __post_init__(self) -> None:
         obj = self.objective
@@ -385,10 +389,18 @@ def _fit_controls(case: EditorCase, traj, source: Path) -> np.ndarray:
     return np.clip(np.concatenate(vals), obj.xl, obj.xu)
 
 
-def run_nsga2(case: EditorCase, x: np.ndarray, paint: str, generations: int, seed: int = 0):
-    """A few NSGA-II generations of Eq. 26 seeded with ``x`` (see :mod:`spcp.planning.optimize`).
+def run_nsga2(case: EditorCase, x: np.ndarray, paint: str, generations: int,
+              seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A few NSGA-II generations of Eq. 26 from ``x`` (:func:`spcp.planning.plan.plan_on`,
+    NSGA-II alone, population 40).
 
     Returns:
         X (S, 3K) and F (S, 2) of the final non-dominated front.
     """
-    return optimize.run_from(case.for_paint(paint), x, generations=generations, seed=seed)
+    obj = case.for_paint(paint)
+    dist = case.target_distance_m if case.target_distance_m is not None \
+        else np.zeros(len(obj.points_m))
+    found = plan_on(OptimizationCase(obj, np.asarray(x, dtype=np.float64), dist),
+                    PlanOptions(strategy="nsga", n_gen=int(generations), pop_size=40,
+                                seed=int(seed), show_progress=True))
+    return found.result.X, found.result.F

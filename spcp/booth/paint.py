@@ -77,7 +77,7 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
     folder = Path(capture_dir)
     out = Path(out_dir)
     if len(trajectories) != len(paints) or not paints:
-        raise InputError("--paint", f"give one paint per trajectory ({len(trajectories)} "
+        raise InputError("paints", f"give one paint per trajectory ({len(trajectories)} "
                                     f"trajectories, {len(paints)} paints)")
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise InputError(out, "already exists; a capture is never overwritten")

@@ -41,6 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="(paint) the paint of each trajectory")
 
 
+#: the library's parameter names and the flags they come from (errors name the flag)
+FLAGS = {"paints": "--paint"}
+
+
 def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.errors import InputError
     from spcp._plumbing.validate import outside_captures

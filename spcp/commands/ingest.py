@@ -60,6 +60,10 @@ def _calibrate_mode(args: argparse.Namespace) -> tuple[str, list[str]]:
     return mode, folders
 
 
+#: the library's parameter names and the flags they come from (errors name the flag)
+FLAGS = {"calibrate": "--calibrate"}
+
+
 def run(args: argparse.Namespace) -> int:
     from spcp.ingest.capture import load_capture
     from spcp.ingest.dataset import SPLITS, build_dataset, write_dataset

@@ -69,14 +69,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
 
 
-def load_gun(arg: str | None, model_dir: Path):
-    """The gun of ``--gun``, else the model folder's ``gun.json``
-    (:func:`spcp.models.gun.resolve_gun`; no silent default)."""
-    from spcp.models.gun import resolve_gun
-
-    return resolve_gun(model_dir, arg)
-
-
 def check_target_near(work_m, target_m, source: str) -> None:
     """Refuse a target cloud that does not lie on the workpiece (most points farther than a
     quarter of the workpiece's size, at least 2 cm, from every workpiece point)."""
@@ -93,18 +85,27 @@ def check_target_near(work_m, target_m, source: str) -> None:
                                  f"beyond {tol:.3g} m: not a sample of this workpiece")
 
 
+#: the library's parameter names and the flags they come from (errors name the flag)
+FLAGS = {"paints": "--paint", "pop_size": "--pop", "n_gen": "--gens", "seed": "--seed",
+         "layouts": "--layouts", "polish_iter": "--polish", "time_budget_s": "--time-budget",
+         "n_control": "--control-points", "chunk": "--chunk", "spacing_m": "--raster-spacing",
+         "height_bounds": "--height-bounds", "speed_bounds": "--speed-bounds", "gun": "--gun",
+         "strategy": "--search", "scheduler": "--scheduler", "workers": "--workers",
+         "workpiece": "--workpiece", "target": "--target", "trajectory": "--trajectory"}
+
+
 def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.fileio import replace_folder
     from spcp._plumbing.validate import number, output_folder
     from spcp.experiments.run_outputs import write_outputs
     from spcp.ingest.clouds import load_cloud
-    from spcp.ingest.normals import estimate_normals
+    from spcp.models.gun import resolve_gun
     from spcp.models.registry import load_model
     from spcp.physics.trajectory import Trajectory
-    from spcp.planning.case import prepare
+    from spcp.planning.case import Part, PathOptions
     from spcp.planning.objective import Bounds
     from spcp.planning.optimize import dask_client
-    from spcp.planning.search import check_layouts, polish, solve, solve_layouts
+    from spcp.planning.plan import PlanOptions, plan
 
     model_dir = Path(args.model_dir)
     output_folder(args.out, "optimize", recognise=("summary.json", "pareto.csv"))
@@ -114,35 +115,25 @@ def run(args: argparse.Namespace) -> int:
         number(hi, f"{name} MAX", name, lo=vmin, hi=vmax)
         if not lo < hi:
             raise InputError(name, f"MIN must be below MAX, got {lo:g} {hi:g}")
-    bounds = Bounds(tuple(args.height_bounds), tuple(args.speed_bounds))
-    if not 2 <= args.control_points <= 1000:
-        raise InputError("--control-points", f"need 2 to 1000, got {args.control_points}")
-    if not 1 <= args.chunk <= 100_000:
-        raise InputError("--chunk", f"need 1 to 100000, got {args.chunk}")
-    if not 2 <= args.pop <= 100_000:
-        raise InputError("--pop", f"need 2 to 100000, got {args.pop}")
-    if not 1 <= args.gens <= 1_000_000:
-        raise InputError("--gens", f"need 1 to 1000000, got {args.gens}")
     if args.raster_spacing is not None:
         # A raster line costs work per point: below 1 mm the path has no more detail to give.
         number(args.raster_spacing, "spacing", "--raster-spacing", lo=1e-3, hi=10.0, unit="m")
-    if args.layouts is not None:
-        if args.trajectory:
-            raise InputError("--layouts", "comes with the slicing raster; --trajectory gives "
-                                          "the path itself")
-        check_layouts(args.layouts)
-    if not 0 <= args.polish <= 100_000:
-        raise InputError("--polish", f"need 0 to 100000, got {args.polish}")
-    if args.polish > 0 and args.search != "full":
-        raise InputError("--polish", f"refines the full search's choice; --search "
-                                     f"{args.search} has no refinement")
     if args.time_budget is not None:
         number(args.time_budget, "time budget", "--time-budget", positive=True, hi=1e6,
                unit="s")
+    if args.layouts is not None and args.trajectory:
+        raise InputError("--layouts", "comes with the slicing raster; --trajectory gives "
+                                      "the path itself")
+    options = PlanOptions(
+        bounds=Bounds(tuple(args.height_bounds), tuple(args.speed_bounds)),
+        path=PathOptions(n_control=args.control_points, spacing_m=args.raster_spacing),
+        strategy=args.search, layouts=tuple(args.layouts) if args.layouts else None,
+        pop_size=args.pop, n_gen=args.gens, seed=args.seed, polish_iter=args.polish,
+        time_budget_s=args.time_budget, chunk=args.chunk, show_progress=True)
     model = load_model(model_dir)
     for paint in args.paint:
         model.palette.code(paint, source="--paint")
-    gun = load_gun(args.gun, model_dir)
+    gun = resolve_gun(model_dir, args.gun)
     work = load_cloud(args.workpiece)
     target = load_cloud(args.target)
     if len(work.points_m) < 3:
@@ -151,33 +142,18 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(args.target, "the target cloud is empty")
     check_target_near(work.points_m, target.points_m, args.target)
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
-    normals = estimate_normals(work.points_m, toward=(0.0, 0.0, 0.0))
-    def make_case(**layout):
-        return prepare(model, work.points_m, normals, work.colors, target.points_m,
-                       target.colors, args.paint, gun, bounds=bounds,
-                       n_control=args.control_points, trajectory=traj, chunk=args.chunk,
-                       **layout)
-
     with dask_client(args.scheduler, args.workers) as client:
-        kw = dict(pop_size=args.pop, n_gen=args.gens, seed=args.seed, strategy=args.search,
-                  client=client, time_budget_s=args.time_budget, show_progress=True)
-        if traj is not None:  # the user's path: no layouts to compare
-            case = make_case(spacing_m=args.raster_spacing)
-            res, info = solve(case, **kw)
-            res = polish(case.objective, res, info, args.polish, args.time_budget)
-        else:
-            case, res, info = solve_layouts(make_case, args.raster_spacing or gun.radius_m,
-                                            layouts=args.layouts, polish_iter=args.polish,
-                                            **kw)
+        result = plan(model, Part.from_cloud(work), target, args.paint, gun, options,
+                      trajectory=traj, client=client)
     # The run goes into a new folder that replaces --out whole: no stale file of an earlier
     # run (best_trajectory_pass2.csv of a two-paint run) survives beside the new results.
     with replace_folder(args.out, marker="optimize") as staging:
-        summary = write_outputs(staging, case, res,
+        summary = write_outputs(staging, result.case, result.result,
                                 title=f"{Path(args.target).name} ({' then '.join(args.paint)})",
-                                extra={"search": info})
-    tried = info.get("layouts", {})
-    where = (f"from the {info['layout']} path (predicted f1 "
-             + ", ".join(f"{k} {v['predicted_f1']:.4f}" for k, v in tried.items()) + "): "
+                                extra={"search": result.info.to_dict()})
+    tried = result.info.layouts
+    where = (f"from the {result.info.layout} path (predicted f1 "
+             + ", ".join(f"{k} {v.predicted_f1:.4f}" for k, v in tried.items()) + "): "
              if len(tried) > 1 else "")
     print(f"{where}f1 {summary['initial']['f1']:.4f} -> {summary['chosen']['f1']:.4f}, "
           f"f2 {summary['initial']['f2']:.2f} s -> {summary['chosen']['f2']:.2f} s; "

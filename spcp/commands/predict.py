@@ -33,6 +33,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="output cloud (.ply): pre points, predicted colors")
 
 
+#: the library's parameter names and the flags they come from (errors name the flag)
+FLAGS = {"gun": "--gun"}
+
+
 def run(args: argparse.Namespace) -> int:
 
     from spcp._plumbing.errors import InputError

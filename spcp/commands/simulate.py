@@ -45,6 +45,10 @@ def check_output(out: Path, captures: list[Path]) -> None:
     output_file(out)
 
 
+#: the library's parameter names and the flags they come from (errors name the flag)
+FLAGS = {"cloud": "--cloud"}
+
+
 def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.lazy_scipy import defer_spatial
 

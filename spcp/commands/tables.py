@@ -24,6 +24,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "training; the tables show mean, std and range (default 3)")
 
 
+#: the library's parameter names and the flags they come from (errors name the flag)
+FLAGS = {"n_seeds": "--seeds"}
+
+
 def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.validate import outside_captures
     from spcp.experiments.comparison import N_SEEDS, run_comparison

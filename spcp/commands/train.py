@@ -27,6 +27,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
 
 
+#: the library's parameter names and the flags they come from (errors name the flag)
+FLAGS = {"kind": "--model"}
+
+
 def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.errors import InputError
     from spcp._plumbing.validate import output_folder

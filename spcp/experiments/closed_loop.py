@@ -15,37 +15,42 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
+from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any, Sequence
 
 import numpy as np
 
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import write_text
 from spcp.booth import protocols
-from spcp.booth.generate import write_group
 from spcp.booth.paint import paint_capture
 from spcp.booth.protocols import polyline
+from spcp.booth.workpieces import Workpiece
+from spcp.experiments.booth_model import booth_captures, build_booth_model
 from spcp.ingest.capture import load_capture
 from spcp.ingest.clouds import Cloud, save_cloud
 from spcp.ingest.coverage import nearest_pre_index
-from spcp.ingest.dataset import build_dataset, calibrate_mode, simulate_thickness_um
+from spcp.ingest.dataset import calibrate_mode, simulate_thickness_um
 from spcp.ingest.normals import estimate_normals
-from spcp.ingest.palette import load_palette
-from spcp.models.gun import resolve_gun, write_model_gun
+from spcp.models.gun import resolve_gun
 from spcp.models.registry import load_model
-from spcp.models.train import train_model
-from spcp.planning.case import prepare
+from spcp.physics.trajectory import Trajectory
+from spcp.planning.case import OptimizationCase, Part, PathOptions
 from spcp.planning.objective import Bounds, match_target
+from spcp.planning.plan import PlanOptions, plan
 from spcp.planning.recalibrate import fit_film_scale, scaled_gun
 from spcp.planning.score import score_capture, score_colors
-from spcp.planning.search import check_layouts, solve_layouts
+from spcp.planning.search import SolveInfo
 
 #: the workpiece: group B's first capture, a bare white 16 cm plate in its pre state
 WORKPIECE_ID = "2-1a"
 
 
-def _plate_path(work, rows_v_m, u_range_m, height_m: float, speed_m_s: float):
+def _plate_path(work: Workpiece, rows_v_m: Sequence[float],
+                u_range_m: tuple[float, float], height_m: float, speed_m_s: float) -> Trajectory:
     """A serpentine over the plate in its (u, v) frame: one row per ``rows_v_m``."""
     u, v, n = work.axes[:, 0], work.axes[:, 1], work.axes[:, 2]
     c = work.center_m + height_m * n
@@ -57,7 +62,7 @@ def _plate_path(work, rows_v_m, u_range_m, height_m: float, speed_m_s: float):
     return polyline(pts, speed_m_s, on[:-1], -n)
 
 
-def target_passes(case: str) -> list[tuple[str, object]]:
+def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     """The target's (paint, trajectory) passes on the plate (our own design, not tuned).
 
     ``one``: red over the lower-left part of the plate, two rows. ``two``: the same red,
@@ -94,62 +99,155 @@ def target_passes(case: str) -> list[tuple[str, object]]:
 
 
 def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "spcp-ann",
-                epochs: int | None = None, seed: int = 0, groups=("A", "B"),
-                calibrate: bool | str = "profile", show_progress: bool = False) -> Path:
-    """Booth captures of ``groups``, their dataset (profile-calibrated by default,
-    ``spcp.ingest.dataset.build_dataset``'s ``calibrate``) and a model folder with its ``gun.json``;
-    reused when already there. Returns the model folder."""
+                epochs: int | None = None, seed: int = 0, groups: Sequence[str] = ("A", "B"),
+                calibrate: bool | str = "profile") -> Path:
+    """The closed loop's model: booth captures of ``groups`` (``folder/booth/``), their dataset
+    (profile-calibrated by default) and a model folder with its ``gun.json``
+    (:func:`spcp.experiments.booth_model.build_booth_model`); reused when already there.
+    Returns the model folder."""
     folder = Path(folder)
-
     model_dir = folder / f"model-{kind}-{calibrate_mode(calibrate)}"
     if (model_dir / "gun.json").is_file():
         return model_dir
-    caps = []
-    for g in groups:
-        d = folder / "booth" / g
-        if not (d / "index.csv").is_file():
-            write_group(g, d, seed=seed, points=points)
-        caps += sorted(p for p in d.iterdir() if (p / "capture.json").is_file())
-    captures = [load_capture(c) for c in caps]
-    df, norm = build_dataset(captures, seed=seed, calibrate=calibrate)
-    model, _ = train_model(kind, df, norm, load_palette(), epochs=epochs, seed=seed)
-    model.save(model_dir)
-    write_model_gun(model_dir, df.attrs.get("spcp"))
+    caps = [c for g in groups
+            for c in sorted(booth_captures(folder / "booth", {g: None}, points=points,
+                                           seed=seed))]
+    build_booth_model(model_dir, caps, kind=kind, seed=seed, calibrate=calibrate,
+                      epochs=epochs)
     return model_dir
 
 
-def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str, *,
-             pop_size: int = 100, n_gen: int = 100, seed: int = 0, n_control: int = 36,
-             strategy: str = "full", gun: str | None = None, rounds: int = 1,
-             refine_iter: int | None = None, layouts=None, polish_iter: int = 0,
-             show_progress: bool = False) -> dict:
+#: the closed loop's search settings (bounds, 36 control points per pass: on the development
+#: cases ``one`` and ``two`` they painted f1 0.120 and 0.181 against 0.189 and 0.255 with 24)
+LOOP_OPTIONS = PlanOptions(bounds=Bounds((0.06, 0.25), (0.03, 0.5)),
+                           path=PathOptions(n_control=36))
+
+
+@dataclass(frozen=True)
+class Painted:
+    """A coloring scored against the target: predicted and (when sprayed) painted.
+
+    Attributes:
+        predicted_f1, predicted_iou: of the model's prediction (Eq. 26's f1, region IoU).
+        painted_f1, painted_iou: of the booth's painting.
+        f2_s: its spray time, s.
+    """
+
+    predicted_f1: float
+    painted_f1: float
+    predicted_iou: float
+    painted_iou: float
+    f2_s: float
+
+
+@dataclass(frozen=True)
+class LoopRound:
+    """One optimize-and-paint round of :func:`run_case`.
+
+    Attributes:
+        round: 1, 2, ...
+        film_scale: the per-pass film scale the round's guns had (1 in the first round).
+        setup_s, search_s: seconds building the cases and searching (all layouts, polish).
+        search: how the search went.
+        scores: the chosen solution, predicted and painted.
+        passes_used: per pass, whether the chosen solution opens the gun.
+        film_scale_fit: the test painting's rescale for the next round
+            (:func:`spcp.planning.recalibrate.fit_film_scale`), None in the last round.
+    """
+
+    round: int
+    film_scale: tuple[float, ...]
+    setup_s: float
+    search_s: float
+    search: SolveInfo
+    scores: Painted
+    passes_used: tuple[bool, ...]
+    film_scale_fit: dict[str, Any] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        search = {**self.search.to_dict(), "search_s": self.search_s}
+        out: dict[str, Any] = {"round": self.round, "film_scale": list(self.film_scale),
+                               "setup_s": self.setup_s, "search": search,
+                               **{k: getattr(self.scores, k) for k in (
+                                   "predicted_f1", "painted_f1", "predicted_iou",
+                                   "painted_iou", "f2_s")},
+                               "passes_used": list(self.passes_used)}
+        if self.film_scale_fit is not None:
+            out["film_scale_fit"] = self.film_scale_fit
+        return out
+
+
+@dataclass(frozen=True)
+class LoopSummary:
+    """The outcome of one closed-loop case (``closed_loop.json``, :meth:`to_dict`).
+
+    Attributes:
+        case, paints, strategy, pop_size, n_gen, seed, n_points: what ran.
+        nothing_f1, nothing_iou: spraying nothing, against the target.
+        initial: the initial raster (the first layout's, gun on everywhere).
+        rounds: every round; the last one's choice is the result.
+    """
+
+    case: str
+    paints: tuple[str, ...]
+    strategy: str
+    pop_size: int
+    n_gen: int
+    seed: int
+    n_points: int
+    nothing_f1: float
+    nothing_iou: float
+    initial: Painted
+    rounds: tuple[LoopRound, ...]
+
+    @property
+    def chosen(self) -> LoopRound:
+        return self.rounds[-1]
+
+    @property
+    def ratio_to_best_baseline(self) -> float:
+        """The painted f1 over the better of spraying nothing and the initial raster."""
+        ref = min(self.nothing_f1, self.initial.painted_f1)
+        return self.chosen.scores.painted_f1 / ref if ref > 0 else float("inf")
+
+    @property
+    def done(self) -> bool:
+        """The goal: at most 0.3 of the best baseline and a painted IoU of 0.7 or more."""
+        c = self.chosen.scores
+        return bool(self.ratio_to_best_baseline <= 0.3 and c.painted_iou >= 0.7)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"case": self.case, "paints": list(self.paints), "strategy": self.strategy,
+                "pop_size": self.pop_size, "n_gen": self.n_gen, "seed": self.seed,
+                "n_points": self.n_points,
+                "nothing": {"f1": self.nothing_f1, "iou": self.nothing_iou},
+                "initial": asdict(self.initial),
+                "rounds": [r.to_dict() for r in self.rounds],
+                "chosen": self.chosen.to_dict(),
+                "ratio_to_best_baseline": self.ratio_to_best_baseline, "done": self.done}
+
+
+def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str,
+             options: PlanOptions = LOOP_OPTIONS, *, gun: str | None = None,
+             rounds: int = 1) -> LoopSummary:
     """One closed-loop case: target, optimize, paint the choice in the booth, score.
 
     Args:
         out_dir: folder for the target capture, the run and the painted capture.
         model_dir: model folder with ``gun.json`` (:func:`build_model`).
-        case: ``one`` or ``two`` (:func:`target_passes`).
-        pop_size, n_gen, seed, n_control: the optimizer's settings (36 control points per
-            pass: on the development cases ``one`` and ``two`` they painted f1 0.120 and 0.181
-            against 0.189 and 0.255 with 24).
-        strategy: ``nsga`` (NSGA-II alone) or ``full`` (seeded population + local
-            refinement, :mod:`spcp.planning.search`).
-        gun: ``--gun`` for :func:`spcp.models.gun.resolve_gun` (``"consensus"`` for a model
-            whose calibrated captures' guns differ).
+        case: a case of :func:`target_passes`.
+        options: the search (default :data:`LOOP_OPTIONS`; its ``layouts``, default
+            ``spcp.planning.search.DEFAULT_LAYOUTS``: the lowest predicted f1 wins, and
+            "initial raster" is the first one's).
+        gun: the gun to plan with (``spcp.models.gun.resolve_gun``'s override, e.g.
+            ``"consensus"`` for a model whose calibrated captures' guns differ).
         rounds: optimize-and-paint rounds; after each but the last, the gun's rate is
-            rescaled from the painting's measured colors (:mod:`spcp.planning.recalibrate`) and the
-            optimization runs again; the last round's choice is the result.
-        refine_iter: iterations of the refinement (``spcp.planning.search.solve``'s default if None).
-        layouts: the initial paths to search from (names of ``spcp.planning.search.LAYOUTS``; default
-            ``spcp.planning.search.DEFAULT_LAYOUTS``); the lowest predicted f1 wins
-            (:func:`spcp.planning.search.solve_layouts`). "Initial raster" is the first one's.
-        polish_iter: further refinement iterations of the winner (``solve_layouts``).
+            rescaled from the painting's measured colors (:mod:`spcp.planning.recalibrate`)
+            and the optimization runs again; the last round's choice is the result.
 
     Returns:
-        The summary (also ``out_dir/closed_loop.json``): f1 and IoU of spraying nothing, the
-        initial raster and the chosen trajectory, predicted and painted.
+        The :class:`LoopSummary` (also ``out_dir/closed_loop.json``).
     """
-    layouts = check_layouts(layouts, "layouts")  # before anything is painted
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     workpiece = out.parent / "booth" / "B" / WORKPIECE_ID
@@ -161,114 +259,84 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     if not target_dir.exists():
         paint_capture(workpiece, [t for _, t in passes], paints, target_dir,
                       capture_id=f"target-{case}")
-    target = load_capture(target_dir)
+    target = load_capture(target_dir).post
     work = load_capture(workpiece)
     model = load_model(model_dir)
     model_gun = resolve_gun(model_dir, gun)
-    pts = work.pre.points_m
-    nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
+    part = Part(work.pre.points_m, estimate_normals(work.pre.points_m, toward=(0.0, 0.0, 0.0)),
+                work.pre.colors)
+    nothing = score_colors(part.base_rgb, part.base_rgb,
+                           match_target(part.points_m, target.points_m, target.colors)[0])
 
-    bounds = Bounds((0.06, 0.25), (0.03, 0.5))
-    nothing = score_colors(work.pre.colors, work.pre.colors,
-                           _matched(pts, target.post.points_m, target.post.colors))
-
-    def painted(oc, x, name):
-        trajs = oc.trajectories(x)
-        use = [(t, p) for t, p in zip(trajs, paints) if t is not None]
+    def painted(oc: OptimizationCase, x: np.ndarray, name: str
+                ) -> tuple[dict[str, float], Path | None]:
+        use = [(t, p) for t, p in zip(oc.trajectories(x), paints) if t is not None]
         folder = out / name
         if folder.exists():
-            import shutil
             shutil.rmtree(folder)
         if not use:  # the gun never opens: the workpiece as it is
             return dict(nothing), None
         paint_capture(workpiece, [t for t, _ in use], [p for _, p in use], folder,
                       capture_id=f"{case}-{name}")
-        return score_capture(folder, target.post.points_m, target.post.colors), folder
+        return score_capture(folder, target.points_m, target.colors), folder
 
-    rounds_out: list[dict] = []
-    init: dict | None = None
+    done: list[LoopRound] = []
+    initial: Painted | None = None
     scale = np.ones(len(paints))
     for r in range(int(rounds)):
-        built: list = []
-
-        def make_case(**layout):
-            c = prepare(model, pts, nrm, work.pre.colors, target.post.points_m,
-                        target.post.colors, paints, model_gun, bounds=bounds,
-                        n_control=n_control, show_progress=show_progress,
-                        pass_guns=[scaled_gun(model_gun, float(sc)) for sc in scale], **layout)
-            built.append(c)
-            return c
-
-        kw = {} if refine_iter is None else {"refine_iter": int(refine_iter)}
         t0 = time.perf_counter()
-        oc, res, info = solve_layouts(make_case, model_gun.radius_m, layouts=layouts,
-                                      pop_size=pop_size, n_gen=n_gen, seed=seed,
-                                      strategy=strategy, show_progress=show_progress,
-                                      polish_iter=polish_iter, **kw)
-        setup_s = sum(v["setup_s"] for v in info["layouts"].values())
-        info["search_s"] = time.perf_counter() - t0 - setup_s  # all layouts and the polish
-        obj = oc.objective
+        found = plan(model, part, target, paints, model_gun, options,
+                     pass_guns=[scaled_gun(model_gun, float(sc)) for sc in scale])
+        setup_s = sum(v.setup_s for v in found.info.layouts.values())
+        search_s = time.perf_counter() - t0 - setup_s  # all layouts and the polish
+        obj, res = found.objective, found.result
         _, c_pred, _ = obj.simulate(np.vstack([res.x_initial, res.x_chosen]))
         save_cloud(out / f"predicted-chosen-{r + 1}.ply",
-                   Cloud(pts, np.clip(c_pred[1], 0.0, 1.0)))
-        if init is None:  # the first layout's initial path (the gun on everywhere)
-            first = built[0]
+                   Cloud(part.points_m, np.clip(c_pred[1], 0.0, 1.0)))
+        if initial is None:  # the first layout's initial path (the gun on everywhere)
+            first = found.initial_case
             init_scores, _ = painted(first, first.x_initial, "painted-initial")
             _, c_first, _ = first.objective.simulate(first.x_initial[None])
             pred_init = score_colors(c_first[0], obj.base_rgb, obj.target_rgb)
-            init = {"predicted_f1": pred_init["f1"], "painted_f1": init_scores["f1"],
-                    "predicted_iou": pred_init["iou"], "painted_iou": init_scores["iou"],
-                    "f2_s": float(first.objective.evaluate(first.x_initial[None])[0, 1])}
-        chosen, folder = painted(oc, res.x_chosen, f"painted-chosen-{r + 1}")
+            initial = Painted(pred_init["f1"], init_scores["f1"], pred_init["iou"],
+                              init_scores["iou"],
+                              float(first.objective.evaluate(first.x_initial[None])[0, 1]))
+        chosen, folder = painted(found.case, res.x_chosen, f"painted-chosen-{r + 1}")
         pred = score_colors(c_pred[1], obj.base_rgb, obj.target_rgb)
-        rec = {"round": r + 1, "film_scale": scale.tolist(), "setup_s": setup_s,
-               "search": info,
-               "predicted_f1": pred["f1"], "painted_f1": chosen["f1"],
-               "predicted_iou": pred["iou"], "painted_iou": chosen["iou"],
-               "f2_s": float(res.F_chosen[1]),
-               "passes_used": [t is not None for t in oc.trajectories(res.x_chosen)]}
+        fit = None
         if folder is not None and r + 1 < int(rounds):
             # the next round's gun: rescaled so the model predicts this painting's measured
             # colors (a test spray; the capture's colors, not the booth's truth)
             cap = load_capture(folder)
-            trajs = [t for t in oc.trajectories(res.x_chosen)]
             t_sim = np.array([simulate_thickness_um(cap.post.points_m, p.gun, t)
                               if t is not None else np.zeros(len(cap.post.points_m))
-                              for p, t in zip(oc.objective.passes, trajs)])
+                              for p, t in zip(obj.passes, found.trajectories())])
             base = cap.pre.colors[nearest_pre_index(cap.pre, cap.post.points_m)]
-            s_fit, fit = fit_film_scale(model, base, t_sim, paints, cap.post.colors)
-            rec["film_scale_fit"] = {"scale": s_fit.tolist(), **fit}
-            scale *= s_fit
-        rounds_out.append(rec)
-    last = rounds_out[-1]
-    assert init is not None  # set in the first round
-    ref = min(nothing["f1"], init["painted_f1"])
-    summary = {
-        "case": case, "paints": paints, "strategy": strategy, "pop_size": pop_size,
-        "n_gen": n_gen, "seed": seed, "n_points": int(len(pts)),
-        "nothing": {"f1": nothing["f1"], "iou": nothing["iou"]},
-        "initial": init, "rounds": rounds_out, "chosen": last,
-        "ratio_to_best_baseline": last["painted_f1"] / ref if ref > 0 else float("inf"),
-        "done": bool(last["painted_f1"] <= 0.3 * ref and last["painted_iou"] >= 0.7),
-    }
-    write_text(out / "closed_loop.json", json.dumps(summary, indent=1) + "\n")
+            s_fit, fit_info = fit_film_scale(model, base, t_sim, paints, cap.post.colors)
+            fit = {"scale": s_fit.tolist(), **fit_info}
+        done.append(LoopRound(r + 1, tuple(float(v) for v in scale), setup_s, search_s,
+                              found.info,
+                              Painted(pred["f1"], chosen["f1"], pred["iou"], chosen["iou"],
+                                      float(res.F_chosen[1])),
+                              tuple(t is not None for t in found.trajectories()), fit))
+        if fit is not None:
+            scale = scale * np.asarray(fit["scale"])
+    assert initial is not None  # set in the first round
+    summary = LoopSummary(case, tuple(paints), options.strategy, options.pop_size,
+                          options.n_gen, options.seed, len(part), nothing["f1"],
+                          nothing["iou"], initial, tuple(done))
+    write_text(out / "closed_loop.json", json.dumps(summary.to_dict(), indent=1) + "\n")
     return summary
 
 
-def _matched(points_m, target_points_m, target_rgb):
-
-    return match_target(points_m, target_points_m, target_rgb)[0]
-
-
-def format_summary(s: dict) -> str:
+def format_summary(s: LoopSummary) -> str:
     """One line per result: f1 predicted beside painted, IoU, spray time."""
-    c, i = s["chosen"], s["initial"]
-    return (f"case {s['case']} ({' then '.join(s['paints'])}, {s['strategy']}, round "
-            f"{c['round']}, film scale {'/'.join(f'{x:.2f}' for x in c['film_scale'])}): "
-            f"nothing f1 "
-            f"{s['nothing']['f1']:.3f}; initial raster f1 {i['painted_f1']:.3f} painted "
-            f"(pred. {i['predicted_f1']:.3f}), IoU {i['painted_iou']:.2f}, {i['f2_s']:.1f} s; "
-            f"chosen f1 {c['painted_f1']:.3f} painted (pred. {c['predicted_f1']:.3f}), IoU "
-            f"{c['painted_iou']:.2f} (pred. {c['predicted_iou']:.2f}), {c['f2_s']:.1f} s, "
-            f"passes used {c['passes_used']}; painted/best baseline "
-            f"{s['ratio_to_best_baseline']:.2f} -> {'DONE' if s['done'] else 'not done'}")
+    c, i = s.chosen, s.initial
+    return (f"case {s.case} ({' then '.join(s.paints)}, {s.strategy}, round {c.round}, "
+            f"film scale {'/'.join(f'{x:.2f}' for x in c.film_scale)}): nothing f1 "
+            f"{s.nothing_f1:.3f}; initial raster f1 {i.painted_f1:.3f} painted "
+            f"(pred. {i.predicted_f1:.3f}), IoU {i.painted_iou:.2f}, {i.f2_s:.1f} s; "
+            f"chosen f1 {c.scores.painted_f1:.3f} painted (pred. {c.scores.predicted_f1:.3f}), "
+            f"IoU {c.scores.painted_iou:.2f} (pred. {c.scores.predicted_iou:.2f}), "
+            f"{c.scores.f2_s:.1f} s, passes used {list(c.passes_used)}; painted/best baseline "
+            f"{s.ratio_to_best_baseline:.2f} -> {'DONE' if s.done else 'not done'}")

@@ -104,7 +104,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
         say, :func:`spcp.experiments.spread.ranking_sentence`), ``files``.
     """
     if isinstance(n_seeds, bool) or not isinstance(n_seeds, int) or n_seeds < 1:
-        raise InputError("--seeds", f"must be a positive integer, got {n_seeds!r}")
+        raise InputError("n_seeds", f"must be a positive integer, got {n_seeds!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if dataset_path is None:

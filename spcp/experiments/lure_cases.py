@@ -29,16 +29,17 @@ from spcp.experiments.run_outputs import write_outputs
 from spcp.experiments.stages import Context
 from spcp.figures import optimization as figs
 from spcp.figures import render
+from spcp.ingest.clouds import Cloud
 from spcp.ingest.coverage import region_iou
 from spcp.ingest.normals import estimate_normals
 from spcp.models.base import ColorModel
 from spcp.models.registry import load_model
 from spcp.physics.trajectory import Trajectory
-from spcp.planning.case import OptimizationCase, prepare
+from spcp.planning.case import OptimizationCase, Part, PathOptions, make_case
 from spcp.planning.objective import Bounds
 from spcp.planning.optimize import OptimizationResult
+from spcp.planning.plan import PlanOptions, plan_on
 from spcp.planning.score import PAINTED_DELTA, painted_mask, score_colors
-from spcp.planning.search import solve
 
 #: The lure cases of Figs. 17-18: each is the sample's paint passes, every pass a booth lure
 #: raster (keywords of ``spcp.booth.protocols.lure_raster``).
@@ -128,11 +129,12 @@ def prepare_case(model: ColorModel, sample: dict, *,
     """The optimization case of a lure sample, from the slicing raster of the whole visible
     flank with the gun on everywhere; and the seconds the set-up took."""
     pts = sample["points_m"]
-    nrm = estimate_normals(pts, toward=(0.0, 0.0, 0.0))
+    part = Part(pts, estimate_normals(pts, toward=(0.0, 0.0, 0.0)), sample["base_rgb"])
     t0 = time.perf_counter()
-    case = prepare(model, pts, nrm, sample["base_rgb"], pts, sample["target_rgb"],
-                   sample["paints"], sample["gun"], bounds=LURE_BOUNDS, n_control=24,
-                   spacing_m=0.010, show_progress=show_progress)
+    case = make_case(model, part, Cloud(pts, sample["target_rgb"]), sample["paints"],
+                     sample["gun"], bounds=LURE_BOUNDS,
+                     path=PathOptions(n_control=24, spacing_m=0.010),
+                     show_progress=show_progress)
     return case, time.perf_counter() - t0
 
 
@@ -240,8 +242,10 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
         f0 = case.objective.evaluate(case.x_initial[None])[0]
         # the search of spcp.planning.search (seeded from the sample, knots at its edges, refined), so
         # that every pass the sample needs is used
-        res, search_info = solve(case, pop_size=pop, n_gen=gens, seed=seed,
-                                 time_budget_s=float(f0[1]), show_progress=show_progress)
+        found = plan_on(case, PlanOptions(pop_size=pop, n_gen=gens, seed=seed,
+                                          time_budget_s=float(f0[1]),
+                                          show_progress=show_progress))
+        res, search_info = found.result, found.info.to_dict()
         t0 = time.perf_counter()
         booth, painted_rgb = painted_scores(case, res, sample)
         booth["paint_wall_s"] = time.perf_counter() - t0

@@ -27,10 +27,9 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from spcp.booth import write_group
+from spcp.experiments.booth_model import booth_captures, build_booth_model
 from spcp.ingest.capture import load_capture
 from spcp.ingest.dataset import build_dataset
-from spcp.ingest.palette import load_palette
 from spcp.models.evaluation import evaluate_model
 from spcp.models.gun import write_model_gun
 from spcp.models.registry import load_model
@@ -55,19 +54,13 @@ def reference_model():
     return load_model(FOLDER)
 
 
-def _dataset(seed: int, points: dict[str, int] | None, say: Callable[[str], None]):
-    """The calibrated dataset the reference model is trained on (booth captures written to a
-    temporary folder)."""
+def _captures(where: Path, seed: int, points: dict[str, int] | None,
+              say: Callable[[str], None]) -> list[Path]:
+    """The booth captures the reference model is trained on, written into ``where``."""
     points = points or POINTS
-    palette = load_palette()
-    with tempfile.TemporaryDirectory(prefix="spcp-reference-") as tmp:
-        folders = []
-        for group, ids in CAPTURES.items():
-            say(f"booth {group}: {', '.join(ids) if ids else 'all'}")
-            folders += write_group(group, Path(tmp) / group, seed=seed, points=points[group],
-                                   only=list(ids) if ids else None)
-        captures = [load_capture(f, palette) for f in folders]
-        return build_dataset(captures, seed=seed, calibrate=True, palette=palette)
+    for group, ids in CAPTURES.items():
+        say(f"booth {group}: {', '.join(ids) if ids else 'all'}")
+    return booth_captures(where, CAPTURES, points=points, seed=seed)
 
 
 def write_gun(out: str | Path = FOLDER, *, seed: int = SEED,
@@ -79,7 +72,9 @@ def write_gun(out: str | Path = FOLDER, *, seed: int = SEED,
     Returns:
         The written :mod:`spcp.models.gun` document.
     """
-    df, _ = _dataset(seed, points, log or (lambda line: None))
+    with tempfile.TemporaryDirectory(prefix="spcp-reference-") as tmp:
+        caps = _captures(Path(tmp), seed, points, log or (lambda line: None))
+        df, _ = build_dataset([load_capture(c) for c in caps], seed=seed, calibrate=True)
     return write_model_gun(out, df.attrs.get("spcp"))
 
 
@@ -87,30 +82,30 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
           points: dict[str, int] | None = None,
           log: Callable[[str], None] | None = None) -> dict:
     """Write the booth captures to a temporary folder, build the calibrated dataset, train
-    SPCP-ANN and save it to ``out`` (replaced).
+    SPCP-ANN and save it to ``out`` (replaced;
+    :func:`spcp.experiments.booth_model.build_booth_model`).
 
     Returns:
         ``{"rows", "epochs", "test_rmse", "lr_test_rmse", "seconds"}``: the model's test RMSE
         (Eq. 24) on its dataset's test split beside the linear regression baseline's.
     """
-
     say = log or (lambda line: None)
     t0 = time.perf_counter()
-    palette = load_palette()
-    df, norm = _dataset(seed, points, say)
-    say(f"dataset: {len(df)} rows from {len(df.attrs['spcp']['captures'])} captures; "
-        f"training SPCP-ANN")
-    model, history = train_model("spcp-ann", df, norm, palette, epochs=epochs, seed=seed)
-    lr, _ = train_model("lr", df, norm, palette, seed=seed)
     out = Path(out)
     staging = out.with_name(out.name + ".new")
     shutil.rmtree(staging, ignore_errors=True)
-    model.save(staging)
-    write_model_gun(staging, df.attrs.get("spcp"))
+    with tempfile.TemporaryDirectory(prefix="spcp-reference-") as tmp:
+        caps = _captures(Path(tmp), seed, points, say)
+        say("training SPCP-ANN")
+        made = build_booth_model(staging, caps, kind="spcp-ann", seed=seed, calibrate=True,
+                                 epochs=epochs)
+    df = made.dataset
+    say(f"dataset: {len(df)} rows from {len(df.attrs['spcp']['captures'])} captures")
+    lr, _ = train_model("lr", df, made.normalization, made.model.palette, seed=seed)
     shutil.rmtree(out, ignore_errors=True)
     staging.rename(out)
-    return {"rows": int(len(df)), "epochs": len(history["val_rmse"]),
-            "test_rmse": evaluate_model(model, df, "test")["rmse"],
+    return {"rows": int(len(df)), "epochs": len(made.history["val_rmse"]),
+            "test_rmse": evaluate_model(made.model, df, "test")["rmse"],
             "lr_test_rmse": evaluate_model(lr, df, "test")["rmse"],
             "seconds": time.perf_counter() - t0}
 

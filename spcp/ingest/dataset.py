@@ -87,7 +87,7 @@ def capture_thickness_um(capture: Capture, *, cloud: str = "post",
         InputError: the spray misses the cloud (thickness zero at every point).
     """
     if cloud not in ("post", "pre"):
-        raise InputError("--cloud", f"must be 'post' or 'pre', got {cloud!r}")
+        raise InputError("cloud", f"must be 'post' or 'pre', got {cloud!r}")
     pts = (capture.post if cloud == "post" else capture.pre).points_m
     traj = trajectory if trajectory is not None else capture.trajectory
     t = simulate_thickness_um(pts, gun or capture.meta.gun, traj, normals=normals)
@@ -136,7 +136,7 @@ def calibrate_mode(calibrate: bool | str | None) -> str:
     if calibrate is True:
         return "coverage"
     if calibrate not in CALIBRATE_MODES:
-        raise InputError("--calibrate", f"must be one of {', '.join(CALIBRATE_MODES)}, got "
+        raise InputError("calibrate", f"must be one of {', '.join(CALIBRATE_MODES)}, got "
                                         f"{calibrate!r}")
     return str(calibrate)
 

@@ -162,9 +162,9 @@ def load_gun_file(arg: str | os.PathLike) -> Gun:
 def _mixed_problem(doc: dict) -> str:
     caps = doc.get("captures") or {}
     if not caps:
-        return "records no gun; pass --gun"
-    return (f"the model's {len(caps)} captures were simulated with different guns; pass "
-            f"--gun (a gun JSON, a capture folder, 'consensus' for their median cone, or "
+        return "records no gun; name one"
+    return (f"the model's {len(caps)} captures were simulated with different guns; name "
+            f"one (a gun JSON, a capture folder, 'consensus' for their median cone, or "
             f"one of the capture ids: "
             f"{', '.join(sorted(caps)[:6])}{', ...' if len(caps) > 6 else ''})")
 
@@ -195,13 +195,13 @@ def resolve_gun(model_dir: str | os.PathLike, override: str | None = None
                 return gun_from_dict(doc["consensus"], source=f"{path} (consensus)")
         return load_gun_file(override)
     if not path.is_file():
-        raise InputError(model_dir, f"has no {GUN_FILE} (the gun its dataset was simulated "
-                                    f"with; retrain with spcp train) - pass --gun")
+        raise InputError("gun", f"{model_dir} has no {GUN_FILE} (the gun its dataset was "
+                                f"simulated with; retrain with spcp train): name a gun")
     doc = _read_json(path)
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise InputError(path, f"not a {FORMAT} file")
     if doc.get("gun") is None:
-        raise InputError(path, _mixed_problem(doc))
+        raise InputError("gun", f"{path}: {_mixed_problem(doc)}")
     return gun_from_dict(doc["gun"], source=path)
 
 

@@ -28,7 +28,7 @@ def make_model(kind: str, n_classes: int, *, normalization: Normalization | None
     """A new, unfitted model of ``kind`` (one of ``REGISTRY``: spcp-ann, mlp, mlp-pso, lr,
     adaboost, rf, svr)."""
     if kind not in REGISTRY:
-        raise InputError("--model", f"unknown model '{kind}' (known: {', '.join(MODEL_KINDS)})")
+        raise InputError("kind", f"unknown model '{kind}' (known: {', '.join(MODEL_KINDS)})")
     return REGISTRY[kind](n_classes, normalization=normalization, palette=palette,
                           **hyperparameters)
 

@@ -1,5 +1,7 @@
 """An optimization case: Eq. 26's objective assembled for a workpiece cloud, a target sample and
-a list of paints, with the initial trajectory's decision vector (:func:`prepare`).
+a list of paints, with the initial trajectory's decision vector (:func:`make_case`): a :class:`Part` (points,
+normals, base colors), a target :class:`~spcp.ingest.clouds.Cloud`, the paints and the gun;
+the initial path's layout in :class:`PathOptions`.
 
 The initial path is the slicing raster of the workpiece (or a given trajectory); its sweep
 direction may follow the target's stripes (:func:`target_sweep`, from the region where the
@@ -15,6 +17,8 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 from spcp.models.protocol import ColorModel
 from spcp.physics.guns import Gun
+from spcp.ingest.clouds import Cloud
+from spcp.ingest.normals import estimate_normals
 from spcp.physics.trajectory import Trajectory
 from spcp.planning.objective import SAMPLE_STEP, Bounds, ColorObjective, PaintPass, match_target
 from spcp.planning.raster import ControlPath, path_from_trajectory, slice_cloud
@@ -119,87 +123,150 @@ def target_sweep(points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray
     return -best if best[np.argmax(np.abs(best))] < 0 else best
 
 
-def prepare(model: ColorModel, points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
-            target_points_m: np.ndarray, target_rgb: np.ndarray, paints: Sequence[str], gun: Gun,
-            *, bounds: Bounds | None = None, n_control: int = 24,
-            trajectory: Trajectory | None = None,
-            spacing_m: float | None = None, step_m: float | None = None,
-            initial_height_m: float | None = None, initial_speed_m_s: float | None = None,
-            pass_guns: Sequence | None = None, sweep: str | np.ndarray | None = None,
-            **objective_kwargs) -> OptimizationCase:
-    """Set up Eq. 26 for a workpiece cloud, a target sample and a list of paints.
+@dataclass(frozen=True)
+class Part:
+    """The workpiece as the planner sees it: its surface points, their outward normals and
+    their color before painting.
 
-    Without ``trajectory`` the initial path is the slicing raster of the cloud
-    (:func:`spcp.planning.raster.slice_cloud`, pitch ``spacing_m``, default the gun's cone radius),
-    gun on everywhere at ``initial_height_m`` (default the gun's calibration height) and
-    ``initial_speed_m_s`` (default the geometric mean of the speed bounds). With one, its own
-    path, heights, speeds and gun states are used (:func:`spcp.planning.raster.path_from_trajectory`).
-    Every pass follows the same path and starts from the same decision vector.
+    Attributes:
+        points_m: (N, 3) float, metres, camera frame.
+        normals: (N, 3) unit outward normals (toward the gun's side).
+        base_rgb: (N, 3) colors in [0, 1].
+    """
 
-    Args:
-        model: fitted color model; points_m, normals, base_rgb: (N, 3) the workpiece;
-        target_points_m, target_rgb: (N', 3) the sample (matched by nearest neighbour).
-        paints: one paint name per pass, in spraying order.
-        gun: the spray gun (``spcp.physics.guns.BetaGun`` / ``GaussianGun``).
-        bounds: box constraints (default :class:`Bounds`).
-        n_control: K control points per pass.
-        trajectory: optional initial :class:`spcp.physics.trajectory.Trajectory`.
-        spacing_m: raster pitch, metres.
-        step_m: path sampling, metres of ``|d anchor| + H_min |d normal|``; default
+    points_m: np.ndarray
+    normals: np.ndarray
+    base_rgb: np.ndarray
+
+    def __post_init__(self) -> None:
+        pts = np.asarray(self.points_m, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) == 0:
+            raise InputError("workpiece", f"expected (N, 3) points, got {pts.shape}")
+        for name in ("normals", "base_rgb"):
+            arr = np.asarray(getattr(self, name), dtype=np.float64)
+            if arr.shape != pts.shape:
+                raise InputError("workpiece", f"{name} must be {pts.shape}, got {arr.shape}")
+            object.__setattr__(self, name, arr)
+        object.__setattr__(self, "points_m", pts)
+
+    @classmethod
+    def from_cloud(cls, cloud: Cloud, *,
+                   toward: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> "Part":
+        """A part from a colored cloud (its colors are the base), normals estimated toward
+        ``toward`` (default the camera at the origin; :func:`spcp.ingest.normals.estimate_normals`)."""
+        return cls(cloud.points_m, estimate_normals(cloud.points_m, toward=toward),
+                   cloud.colors)
+
+    def __len__(self) -> int:
+        return len(self.points_m)
+
+
+@dataclass(frozen=True)
+class PathOptions:
+    """The initial path's layout and parametrization.
+
+    Attributes:
+        n_control: K control points per pass (36: on the closed-loop development plate
+            cases they painted closer to the target than 24).
+        spacing_m: the slicing raster's pitch, metres (None: the gun's cone radius).
+        step_m: path sampling, metres of ``|d anchor| + H_min |d normal|`` (None:
             ``SAMPLE_STEP`` of the cone radius at the lowest height, so that the nozzle moves
             at most that share of the spray footprint from one sample to the next at any
-            height (finer where the surface turns).
+            height, finer where the surface turns).
+        sweep: the raster's sweep direction: None (the cloud's longest principal axis),
+            ``"target"`` (along the target's stripes, :func:`target_sweep`) or a (3,) vector.
+    """
+
+    n_control: int = 36
+    spacing_m: float | None = None
+    step_m: float | None = None
+    sweep: str | tuple[float, float, float] | None = None
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n_control, bool) or not 2 <= int(self.n_control) <= 1000 \
+                or int(self.n_control) != self.n_control:
+            raise InputError("n_control", f"need an integer in 2 to 1000, got {self.n_control}")
+        for name in ("spacing_m", "step_m"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and 0 < v <= 10.0):
+                raise InputError(name, f"must be in (0, 10] m, got {v}")
+        if isinstance(self.sweep, str) and self.sweep != "target":
+            raise InputError("sweep", f"unknown sweep {self.sweep!r} (target or a direction)")
+
+
+def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gun: Gun,
+              *, bounds: Bounds | None = None, path: PathOptions | None = None,
+              trajectory: Trajectory | None = None, pass_guns: Sequence[Gun] | None = None,
+              chunk: int = 100, show_progress: bool = True) -> OptimizationCase:
+    """Set up Eq. 26 for a part, a target sample and a list of paints.
+
+    Without ``trajectory`` the initial path is the slicing raster of the part
+    (:func:`spcp.planning.raster.slice_cloud`, laid out by ``path``), gun on everywhere at the
+    gun's calibration height and the geometric mean of the speed bounds. With one, its own
+    path, heights, speeds and gun states are used
+    (:func:`spcp.planning.raster.path_from_trajectory`). Every pass follows the same path and
+    starts from the same decision vector.
+
+    Args:
+        model: fitted color model.
+        part: the workpiece.
+        target: the sample (points and colors, matched to the part by nearest neighbour).
+        paints: one paint name per pass, in spraying order.
+        gun: the spray gun (:mod:`spcp.physics.guns`).
+        bounds: box constraints (default :class:`Bounds`).
+        path: the initial path's layout (default :class:`PathOptions`).
+        trajectory: optional initial :class:`spcp.physics.trajectory.Trajectory`.
         pass_guns: optional gun per pass (e.g. rescaled from a test painting,
-            :mod:`spcp.planning.recalibrate`); default ``gun`` for every pass. Equal guns share one
-            deposition table.
-        **objective_kwargs: passed to :class:`ColorObjective` (levels, chunk, progress).
+            :mod:`spcp.planning.recalibrate`); default ``gun`` for every pass. Equal guns
+            share one deposition table.
+        chunk, show_progress: as for :class:`ColorObjective`.
 
     Raises:
         InputError: empty clouds, unknown paints, bad bounds or a trajectory that misses the
             workpiece.
     """
-
     bounds = bounds or Bounds()
+    path = path or PathOptions()
     # Samples every SAMPLE_STEP of the cone's radius: the footprint radius is
     # tan(half angle) * H, the nozzle's step |d anchor| + H |d normal|, so the lowest
     # height binds for the first term and the angular step for any height.
     h_min = bounds.height_m[0]
-    if step_m is None:
-        step_m = SAMPLE_STEP * gun.tan_half_angle * h_min
+    step_m = path.step_m if path.step_m is not None else SAMPLE_STEP * gun.tan_half_angle * h_min
     if not paints:
-        raise InputError("--paint", "no paint given")
+        raise InputError("paints", "no paint given")
     for p in paints:
-        model.palette.code(p, source="--paint")
-    target_rgb, dist = match_target(points_m, target_points_m, target_rgb)
+        model.palette.code(p, source="paints")
+    points_m, normals, base_rgb = part.points_m, part.normals, part.base_rgb
+    target_rgb, dist = match_target(points_m, target.points_m, target.colors)
     # per anchor, or one value for all: heights (m), speeds (m/s), gun-on confidences
     h_anchor: float | np.ndarray
     v_anchor: float | np.ndarray
     c_anchor: float | np.ndarray
     if trajectory is None:
-        pitch = spacing_m or gun.radius_m
-        if isinstance(sweep, str):
-            if sweep != "target":
-                raise InputError("sweep", f"unknown sweep {sweep!r} (target or a direction)")
+        pitch = path.spacing_m or gun.radius_m
+        sweep: np.ndarray | None = None
+        if isinstance(path.sweep, str):
             sweep = target_sweep(points_m, normals, base_rgb, target_rgb, spacing_m=pitch,
                                  step_m=step_m, lever_m=h_min)
+        elif path.sweep is not None:
+            sweep = np.asarray(path.sweep, dtype=np.float64)
         raster = slice_cloud(points_m, normals, spacing_m=pitch, step_m=step_m, lever_m=h_min,
                              sweep=sweep)
-        h = gun.height_m if initial_height_m is None else initial_height_m
-        v = (float(np.sqrt(bounds.speed_m_s[0] * bounds.speed_m_s[1]))
-             if initial_speed_m_s is None else initial_speed_m_s)
-        h_anchor, v_anchor, c_anchor = h, v, 1.0
+        h_anchor = gun.height_m
+        v_anchor = float(np.sqrt(bounds.speed_m_s[0] * bounds.speed_m_s[1]))
+        c_anchor = 1.0
     else:
         raster, h_anchor, v_anchor, on = path_from_trajectory(trajectory, points_m,
                                                               step_m=step_m)
         c_anchor = on.astype(np.float64)
-    path = ControlPath(raster, n_control)
-    x_pass = initial_decision(path, h_anchor, v_anchor, c_anchor)
+    control = ControlPath(raster, path.n_control)
+    x_pass = initial_decision(control, h_anchor, v_anchor, c_anchor)
     guns = list(pass_guns) if pass_guns is not None else [gun] * len(paints)
     if len(guns) != len(paints):
         raise InputError("pass_guns", f"{len(guns)} guns for {len(paints)} passes")
     guns = [next(g0 for g0 in guns if g0 == g) for g in guns]  # equal guns: one object
-    passes = [PaintPass(p, path, g) for p, g in zip(paints, guns)]
+    passes = [PaintPass(p, control, g) for p, g in zip(paints, guns)]
     obj = ColorObjective(model, points_m, normals, base_rgb, target_rgb, passes, bounds,
-                         **objective_kwargs)
+                         chunk=chunk, show_progress=show_progress)
     x0 = np.clip(np.tile(x_pass, len(passes)), obj.xl, obj.xu)
     return OptimizationCase(obj, x0, dist)

@@ -56,8 +56,8 @@ class Bounds:
     speed_m_s: tuple[float, float] = (0.05, 0.5)
 
     def __post_init__(self) -> None:
-        for name, (lo, hi) in (("height-bounds", self.height_m),
-                               ("speed-bounds", self.speed_m_s)):
+        for name, (lo, hi) in (("height_bounds", self.height_m),
+                               ("speed_bounds", self.speed_m_s)):
             if not (np.isfinite(lo) and np.isfinite(hi)):
                 raise InputError(name, f"bounds must be finite, got {lo} {hi}")
             if not 0 < lo < hi:

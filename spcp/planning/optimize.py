@@ -234,9 +234,9 @@ class OptimizationResult:
 
 def _check_run_args(pop_size: int, n_gen: int) -> None:
     if isinstance(pop_size, bool) or int(pop_size) != pop_size or pop_size < 4:
-        raise InputError("--pop", f"population must be an integer >= 4, got {pop_size}")
+        raise InputError("pop_size", f"population must be an integer >= 4, got {pop_size}")
     if isinstance(n_gen, bool) or int(n_gen) != n_gen or n_gen < 1:
-        raise InputError("--gens", f"generations must be an integer >= 1, got {n_gen}")
+        raise InputError("n_gen", f"generations must be an integer >= 1, got {n_gen}")
 
 
 def initial_population(objective: ColorObjective, x0: np.ndarray, pop_size: int,
@@ -324,18 +324,6 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
                               callback.records, int(seed))
 
 
-def run_from(objective: ColorObjective, x: np.ndarray, *, generations: int = 10,
-             seed: int = 0, pop_size: int = 40) -> tuple[np.ndarray, np.ndarray]:
-    """A short NSGA-II run seeded with ``x`` (for the editor's "optimize" button).
-
-    Returns:
-        X (S, n_var) and F (S, 2) of the final non-dominated front.
-    """
-    res = optimize(objective, x, pop_size=pop_size, n_gen=generations, seed=seed,
-                   show_progress=True)
-    return res.X, res.F
-
-
 @contextlib.contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None,
                 *, processes: bool = True) -> Iterator[Any]:
@@ -350,7 +338,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
         A ``dask.distributed.Client``, or None when neither is given.
     """
     if scheduler and workers:
-        raise InputError("--scheduler", "give either --scheduler or --workers, not both")
+        raise InputError("scheduler", "give either a scheduler or workers, not both")
     if not scheduler and not workers:
         yield None
         return
@@ -360,7 +348,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
         try:
             client = Client(scheduler, timeout="10s")
         except (OSError, TimeoutError, ValueError) as e:
-            raise InputError("--scheduler", f"cannot reach Dask scheduler {scheduler} "
+            raise InputError("scheduler", f"cannot reach Dask scheduler {scheduler} "
                                             f"({e.__class__.__name__})") from None
         try:
             yield client
@@ -369,7 +357,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
         return
     assert workers is not None
     if int(workers) < 1:
-        raise InputError("--workers", f"need at least 1 worker, got {workers}")
+        raise InputError("workers", f"need at least 1 worker, got {workers}")
     with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
                       dashboard_address=None) as cluster, Client(cluster) as client:
         yield client

@@ -23,15 +23,99 @@ and knots, ``"full"`` adds the refinement.
 from __future__ import annotations
 
 import time
-from typing import Sequence
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from spcp._plumbing.errors import InputError
 from spcp.planning.case import OptimizationCase
 from spcp.planning.objective import ColorObjective
-from spcp.planning.optimize import choose, non_dominated, optimize, target_coverage
+from spcp.planning.optimize import (OptimizationResult, choose, non_dominated, optimize,
+                                    target_coverage)
 from spcp.planning.raster import ON_THRESHOLD, hat_weights
+
+@dataclass(frozen=True)
+class RefineInfo:
+    """What a :func:`refine` run did.
+
+    Attributes:
+        iterations: compass iterations run.
+        evaluations: individuals evaluated.
+        wall_s: seconds.
+        f_start, f_end: the score ``f1 + time_weight * f2`` before and after.
+    """
+
+    iterations: int
+    evaluations: int
+    wall_s: float
+    f_start: float
+    f_end: float
+
+    def to_dict(self) -> dict[str, float | int]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class LayoutTrial:
+    """One initial path :func:`solve_layouts` searched from.
+
+    Attributes:
+        setup_s: seconds to build its case (tables); search_s: seconds of its search.
+        samples: path samples of its first pass.
+        predicted_f1, f2_s: its chosen solution's predicted f1 and spray time (s).
+    """
+
+    setup_s: float
+    search_s: float
+    samples: int
+    predicted_f1: float
+    f2_s: float
+
+    def to_dict(self) -> dict[str, float | int]:
+        return asdict(self)
+
+
+@dataclass
+class SolveInfo:
+    """How a search went: the stages' wall times and, from several layouts, which won.
+
+    Attributes:
+        strategy: ``"nsga"``, ``"seeded"`` or ``"full"``.
+        seed_s: seconds seeding from the target (0 for ``nsga``).
+        nsga_s: seconds of NSGA-II; nsga_chosen_f1: its choice's f1 before refinement.
+        total_s: seconds of the whole search (polish included).
+        refine: the refinement of the ``full`` strategy (None otherwise).
+        layout: the winning initial path's name (None when one path was given).
+        layouts: per initial path searched, its :class:`LayoutTrial`.
+        polish: the further refinement of the winner (None without ``polish_iter``).
+    """
+
+    strategy: str
+    seed_s: float = 0.0
+    nsga_s: float = 0.0
+    nsga_chosen_f1: float = float("nan")
+    total_s: float = 0.0
+    refine: RefineInfo | None = None
+    layout: str | None = None
+    layouts: dict[str, LayoutTrial] = field(default_factory=dict)
+    polish: RefineInfo | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The JSON form (``summary.json``'s ``"search"``): absent parts left out."""
+        out: dict[str, Any] = {"strategy": self.strategy, "seed_s": self.seed_s,
+                               "nsga_s": self.nsga_s, "nsga_chosen_f1": self.nsga_chosen_f1}
+        if self.refine is not None:
+            out["refine"] = self.refine.to_dict()
+        out["total_s"] = self.total_s
+        if self.layout is not None:
+            out["layout"] = self.layout
+        if self.layouts:
+            out["layouts"] = {k: v.to_dict() for k, v in self.layouts.items()}
+        if self.polish is not None:
+            out["polish"] = self.polish.to_dict()
+        return out
+
 
 #: thickness grid of :func:`desired_films`, per pass (log-spaced up to the table's maximum)
 FILM_LEVELS = 14
@@ -218,7 +302,7 @@ def seed_population(case: OptimizationCase, wishes: dict, n: int, seed: int = 0
 
 def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
            time_s: float | None = None, time_weight: float = 1e-4,
-           time_budget_s: float | None = None) -> tuple[np.ndarray, dict]:
+           time_budget_s: float | None = None) -> tuple[np.ndarray, RefineInfo]:
     """Vectorized compass search on ``f1 + time_weight * f2`` from ``x``.
 
     Each iteration evaluates, in one population call, every height and speed moved by
@@ -233,7 +317,7 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     ``time_budget_s`` moves that spray longer than the budget count as no improvement.
 
     Returns:
-        (refined x, {"iterations", "evaluations", "wall_s", "f_start", "f_end"}).
+        (refined x, :class:`RefineInfo`).
     """
     t0 = time.perf_counter()
     x = np.clip(np.asarray(x, dtype=np.float64), objective.xl, objective.xu)
@@ -296,13 +380,13 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
             x, f = combo, f_combo
         else:
             x, f = cand[best], float(fc[best])
-    return x, {"iterations": it, "evaluations": n_eval, "wall_s": time.perf_counter() - t0,
-               "f_start": f_start, "f_end": f}
+    return x, RefineInfo(it, n_eval, time.perf_counter() - t0, f_start, f)
 
 
 def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
           strategy: str = "full", n_seeds: int | None = None, refine_iter: int = 40,
-          client=None, time_budget_s: float | None = None, show_progress: bool = False):
+          client: Any = None, time_budget_s: float | None = None,
+          show_progress: bool = False) -> tuple[OptimizationResult, SolveInfo]:
     """NSGA-II on the case, optionally seeded from the target and refined afterwards.
 
     Args:
@@ -310,41 +394,40 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
             a seeded population) or ``"full"`` (seeded, then :func:`refine` of the chosen
             solution, which joins the front before the final choice).
         n_seeds: seeded individuals (default a quarter of the population).
-        client, time_budget_s: as for :func:`spcp.planning.optimize.optimize` (with a budget the
-            refinement keeps to it: solutions over the budget are not refined into).
+        client, time_budget_s: as for :func:`spcp.planning.optimize.optimize` (with a budget
+            the refinement keeps to it: solutions over the budget are not refined into).
 
     Returns:
-        (:class:`spcp.planning.optimize.OptimizationResult`, info dict with the stages' wall times).
+        (:class:`spcp.planning.optimize.OptimizationResult`, :class:`SolveInfo`).
     """
-    if strategy not in ("nsga", "seeded", "full"):
-        raise ValueError(f"unknown strategy {strategy!r}")
-    info: dict = {"strategy": strategy}
+    if strategy not in STRATEGIES:
+        raise InputError("strategy", f"unknown strategy {strategy!r} "
+                                     f"(one of {', '.join(STRATEGIES)})")
+    info = SolveInfo(strategy)
     extra = None
     t0 = time.perf_counter()
     if strategy != "nsga":
         wishes = retarget(case)
         extra = seed_population(case, wishes, n_seeds or max(2, pop_size // 4), seed)
-    info["seed_s"] = time.perf_counter() - t0
+    info.seed_s = time.perf_counter() - t0
     obj = case.objective
     res = optimize(obj, case.x_initial, pop_size=pop_size, n_gen=n_gen, seed=seed,
                    show_progress=show_progress, extra_initial=extra, client=client,
                    time_budget_s=time_budget_s)
-    info["nsga_s"] = res.wall_s
-    info["nsga_chosen_f1"] = float(res.F_chosen[0])
+    info.nsga_s = res.wall_s
+    info.nsga_chosen_f1 = float(res.F_chosen[0])
     if strategy == "full":
-        res, info["refine"] = refine_chosen(obj, res, max_iter=refine_iter,
-                                            time_budget_s=time_budget_s)
-    info["total_s"] = time.perf_counter() - t0
+        res, info.refine = refine_chosen(obj, res, max_iter=refine_iter,
+                                         time_budget_s=time_budget_s)
+    info.total_s = time.perf_counter() - t0
     return res, info
 
 
-def refine_chosen(objective: ColorObjective, res, *, max_iter: int = 40,
-                  time_budget_s: float | None = None):
+def refine_chosen(objective: ColorObjective, res: OptimizationResult, *, max_iter: int = 40,
+                  time_budget_s: float | None = None
+                  ) -> tuple[OptimizationResult, RefineInfo]:
     """:func:`refine` from a result's chosen solution; the refined solution joins the front
     and the choice is made again. Returns (the new result, the refinement's info)."""
-    from dataclasses import replace
-
-
     x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter, time_budget_s=time_budget_s)
     X = np.vstack([res.X, x_ref[None]])
     F = np.vstack([res.F, objective.evaluate(x_ref[None])])
@@ -356,8 +439,11 @@ def refine_chosen(objective: ColorObjective, res, *, max_iter: int = 40,
                     coverage=None if time_budget_s is not None
                     else target_coverage(objective, X))
     return replace(res, X=X, F=F, chosen=chosen,
-                   n_evaluations=res.n_evaluations + r["evaluations"]), r
+                   n_evaluations=res.n_evaluations + r.evaluations), r
 
+
+#: the search strategies of :func:`solve`, from NSGA-II alone to the full search
+STRATEGIES = ("full", "seeded", "nsga")
 
 #: The initial paths :func:`solve_layouts` can try: ``(name, sweep, pitch as a share of the
 #: base pitch)``: the slicing raster (along the cloud's longest axis), the raster run along
@@ -376,7 +462,7 @@ def layout_names() -> list[str]:
     return [name for name, _, _ in LAYOUTS]
 
 
-def check_layouts(layouts: Sequence[str] | None, source: str = "--layouts") -> list[str]:
+def check_layouts(layouts: Sequence[str] | None, source: str = "layouts") -> list[str]:
     """The layout names to try, in order, each once (default :data:`DEFAULT_LAYOUTS`).
 
     Raises:
@@ -391,16 +477,16 @@ def check_layouts(layouts: Sequence[str] | None, source: str = "--layouts") -> l
     return names
 
 
-def polish(objective: ColorObjective, res, info: dict, polish_iter: int,
-           time_budget_s: float | None = None):
+def polish(objective: ColorObjective, res: OptimizationResult, info: SolveInfo,
+           polish_iter: int, time_budget_s: float | None = None) -> OptimizationResult:
     """``polish_iter`` further :func:`refine_chosen` iterations of a full search's result;
-    the info gains ``"polish"`` and the time in ``"total_s"``. Returns the new result."""
+    the info gains ``polish`` and the time in ``total_s``. Returns the new result."""
     if polish_iter <= 0:
         return res
     t0 = time.perf_counter()
-    res, info["polish"] = refine_chosen(objective, res, max_iter=int(polish_iter),
-                                        time_budget_s=time_budget_s)
-    info["total_s"] += time.perf_counter() - t0
+    res, info.polish = refine_chosen(objective, res, max_iter=int(polish_iter),
+                                     time_budget_s=time_budget_s)
+    info.total_s += time.perf_counter() - t0
     return res
 
 
@@ -409,47 +495,55 @@ def _rank(f_chosen: np.ndarray, budget_s: float | None) -> tuple[bool, float]:
     return (budget_s is not None and float(f_chosen[1]) > budget_s, float(f_chosen[0]))
 
 
-def solve_layouts(make_case, radius_m: float, *, layouts: Sequence[str] | None = None,
-                  polish_iter: int = 0, **solve_kw):
+#: builds a layout's case: (sweep, raster pitch in metres) -> a fresh case
+CaseBuilder = Callable[[str | None, float], OptimizationCase]
+
+
+def solve_layouts(build: CaseBuilder, radius_m: float, *, layouts: Sequence[str] | None = None,
+                  polish_iter: int = 0, **solve_kw: Any
+                  ) -> tuple[OptimizationCase, OptimizationResult, SolveInfo, OptimizationCase]:
     """:func:`solve` from each initial path of ``layouts`` (names of :data:`LAYOUTS`, default
     :data:`DEFAULT_LAYOUTS`); the result whose chosen solution has the lowest predicted f1
     wins (with a ``time_budget_s``, a choice within the budget beats any over it).
 
     Args:
-        make_case: ``make_case(sweep=..., spacing_m=...)`` -> a fresh
-            :class:`spcp.planning.case.OptimizationCase` (``spcp.planning.case.prepare`` with the
-            rest of its arguments bound).
+        build: ``build(sweep, spacing_m)`` -> a fresh
+            :class:`spcp.planning.case.OptimizationCase` of that layout
+            (:func:`spcp.planning.case.make_case` with the rest of its arguments bound).
         radius_m: the base pitch the layouts' pitches are shares of (the slicing raster's,
             by default the gun's cone radius), metres.
         polish_iter: with the ``full`` strategy, further :func:`refine` iterations of the
-            winner's chosen solution (:func:`refine_chosen`); its info under ``"polish"``.
+            winner's chosen solution (:func:`refine_chosen`); its info as ``polish``.
         **solve_kw: passed to :func:`solve`.
 
     Returns:
-        (the winning case, its :class:`spcp.planning.optimize.OptimizationResult`, info): info is the
-        winner's :func:`solve` info with ``"layout"`` (its name) and ``"layouts"`` (per
-        layout: set-up and search seconds, the chosen solution's predicted f1 and f2).
+        (the winning case, its :class:`spcp.planning.optimize.OptimizationResult`, the
+        winner's :class:`SolveInfo` with ``layout`` and every layout's :class:`LayoutTrial`,
+        the first layout's case: its initial decision vector is "the initial raster").
     """
     names = check_layouts(layouts)
     table = {name: (sweep, share) for name, sweep, share in LAYOUTS}
     budget = solve_kw.get("time_budget_s")
-    best = None
-    tried = {}
+    best: tuple[OptimizationCase, OptimizationResult, SolveInfo] | None = None
+    first: OptimizationCase | None = None
+    tried: dict[str, LayoutTrial] = {}
     for name in names:
         sweep, share = table[name]
         t0 = time.perf_counter()
-        case = make_case(sweep=sweep, spacing_m=share * float(radius_m))
+        case = build(sweep, share * float(radius_m))
+        first = case if first is None else first
         setup_s = time.perf_counter() - t0
         res, info = solve(case, **solve_kw)
         f = res.F_chosen
-        tried[name] = {"setup_s": setup_s, "search_s": info["total_s"],
-                       "samples": int(case.objective.passes[0].path.n_samples),
-                       "predicted_f1": float(f[0]), "f2_s": float(f[1])}
+        tried[name] = LayoutTrial(setup_s, info.total_s,
+                                  int(case.objective.passes[0].path.n_samples), float(f[0]),
+                                  float(f[1]))
         if best is None or _rank(f, budget) < _rank(best[1].F_chosen, budget):
-            best = (case, res, {**info, "layout": name})
-    assert best is not None
+            info.layout = name
+            best = (case, res, info)
+    assert best is not None and first is not None  # check_layouts gives at least one
     case, res, info = best
-    info["layouts"] = tried
+    info.layouts = tried
     if solve_kw.get("strategy", "full") == "full":
         res = polish(case.objective, res, info, polish_iter, budget)
-    return case, res, info
+    return case, res, info, first
