@@ -5,7 +5,7 @@ neither the booth's default (three Gaussians) nor in the family the profile cali
 (an elliptical beta cone, :class:`spcp.physics.guns.EllipticBetaGun`): a single tapered Gaussian
 on another footprint, :data:`HELD_OUT` (chosen before any result was seen, not tuned after).
 Builds the dataset with ``calibrate="coverage"`` and ``calibrate="profile"``, trains the
-comparison's full settings (:func:`spcp.experiments.comparison.comparison_settings`) of each
+comparison's full settings (:func:`spcp.experiments.settings.comparison_settings`) of each
 model kind on each seed (seed s draws the split and seeds the training, as the comparison's
 runs do) and reports test RMSE, mean and min-max over the seeds, against the booth's noise
 floor on the same rows. The control is the same models given the booth's TRUE thickness
@@ -91,10 +91,11 @@ def main(argv=None) -> int:
 
     from spcp._plumbing.progress import pbar
     from spcp.booth.truth import noise_floor, with_true_thickness
-    from spcp.experiments.comparison import comparison_settings
+    from spcp.experiments.settings import comparison_settings
     from spcp.ingest.capture import load_capture
     from spcp.ingest.dataset import split_labels
     from spcp.ingest.palette import load_palette
+    from spcp.ingest.record import DatasetRecord
     from spcp.models.evaluation import evaluate_model
     from spcp.models.train import train_model
 
@@ -118,7 +119,7 @@ def main(argv=None) -> int:
     for mode in MODES:
         df, norm, seconds = _dataset(out, mode, caps, palette, seeds[0])
         frames[mode] = (df, norm)
-        cals = [i["calibration"] for i in df.attrs["spcp"]["captures"].values()]
+        cals = DatasetRecord.of(df.attrs["spcp"]).calibrations()
         res: dict = {"rows": len(df), "dataset_s_per_capture": seconds / len(caps),
                      "iou_before": float(np.mean([c["iou_before"] for c in cals])),
                      "iou_after": float(np.mean([c["iou_after"] for c in cals])),

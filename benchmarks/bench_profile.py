@@ -46,10 +46,11 @@ def main(argv=None) -> int:
 
     from spcp.booth import write_group
     from spcp.booth.truth import noise_floor, with_true_thickness
-    from spcp.experiments.comparison import comparison_settings
+    from spcp.experiments.settings import comparison_settings
     from spcp.ingest.capture import load_capture
     from spcp.ingest.dataset import build_dataset, read_dataset, write_dataset
     from spcp.ingest.palette import load_palette
+    from spcp.ingest.record import DatasetRecord
     from spcp.models.evaluation import evaluate_model
     from spcp.models.train import train_model
 
@@ -80,7 +81,7 @@ def main(argv=None) -> int:
             df.attrs["spcp"]["bench_seconds"] = seconds
             write_dataset(path, df, norm, palette)
         frames[mode] = (df, norm)
-        cals = [i["calibration"] for i in df.attrs["spcp"]["captures"].values()]
+        cals = DatasetRecord.of(df.attrs["spcp"]).calibrations()
         res: dict = {"dataset_s": seconds, "dataset_s_per_capture": seconds / len(caps),
                      "rows": len(df), "iou_after": float(np.mean([c["iou_after"]
                                                                   for c in cals])),

@@ -41,7 +41,7 @@ def dataloader_epoch_samples_per_s(net, X, Y, batch_size: int, lr: float = 1e-3)
 
 def main(argv=None) -> int:
     from spcp.booth.truth import noise_floor
-    from spcp.experiments.comparison import comparison_settings
+    from spcp.experiments.settings import comparison_settings
     from spcp.figures.tables import LABELS
     from spcp.ingest.dataset import read_dataset
     from spcp.models.evaluation import evaluate_model

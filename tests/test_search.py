@@ -121,7 +121,6 @@ def test_target_sweep_runs_along_a_stripe(angle_deg):
 
 
 def test_solve_layouts_keeps_the_lowest_predicted_f1_and_polish_never_worsens():
-    import functools
 
     from factories import OPT_BOUNDS, OPT_K, dome, km_model, opt_gun
 

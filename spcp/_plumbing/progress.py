@@ -9,6 +9,8 @@ shows the outermost step's bar only, not one per inner loop.
 from __future__ import annotations
 
 import sys
+from collections.abc import Iterable
+from typing import Any
 
 _enabled: bool | None = None
 
@@ -31,7 +33,8 @@ def _open_bars() -> int:
     return sum(1 for b in list(std.tqdm._instances) if not getattr(b, "disable", True))
 
 
-def pbar(iterable=None, *, total=None, desc=None, **kwargs):
+def pbar(iterable: Iterable[Any] | None = None, *, total: float | None = None,
+         desc: str | None = None, **kwargs: Any) -> Any:
     """A tqdm.auto bar, disabled when progress is switched off or another bar is open.
 
     tqdm.auto (with asyncio, 30-70 ms) is imported at the first bar, not with this module:

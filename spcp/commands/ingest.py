@@ -68,6 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from spcp.ingest.capture import load_capture
     from spcp.ingest.dataset import SPLITS, build_dataset, write_dataset
     from spcp.ingest.palette import load_palette
+    from spcp.ingest.record import DatasetRecord
 
     mode, folders = _calibrate_mode(args)
     out = Path(args.out)
@@ -82,8 +83,8 @@ def run(args: argparse.Namespace) -> int:
     print("rows per split: " + ", ".join(f"{s} {int(counts.get(s, 0))}" for s in SPLITS))
     print(f"thickness normalization (Eq. 11): min {norm.thickness_min_um:.4g} um, "
           f"max {norm.thickness_max_um:.4g} um")
-    for cid, info in df.attrs["spcp"]["captures"].items():
-        c = info["calibration"]
+    for cid, record in DatasetRecord.of(df.attrs["spcp"]).captures.items():
+        c = record.calibration
         if c is None:
             continue
         if c.get("mode") == "profile":

@@ -13,6 +13,7 @@ from spcp.experiments.stages import Context
 from spcp.ingest.capture import load_capture
 from spcp.ingest.dataset import build_dataset, read_dataset, write_dataset
 from spcp.ingest.palette import load_palette
+from spcp.ingest.record import DatasetRecord
 from spcp.models.evaluation import evaluate_model
 from spcp.models.train import train_model
 
@@ -62,7 +63,7 @@ def datasets_stage(ctx: Context) -> dict:
                       "thickness_max_um": norm.thickness_max_um}
         if calibrate:
             info[name]["calibration_iou_min"] = float(min(
-                c["calibration"]["iou_after"] for c in df.attrs["spcp"]["captures"].values()))
+                c["iou_after"] for c in DatasetRecord.of(df.attrs["spcp"]).calibrations()))
     return info
 
 

@@ -30,6 +30,7 @@ from typing import Callable
 from spcp.experiments.booth_model import booth_captures, build_booth_model
 from spcp.ingest.capture import load_capture
 from spcp.ingest.dataset import build_dataset
+from spcp.ingest.record import DatasetRecord
 from spcp.models.evaluation import evaluate_model
 from spcp.models.gun import write_model_gun
 from spcp.models.registry import load_model
@@ -100,7 +101,8 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
         made = build_booth_model(staging, caps, kind="spcp-ann", seed=seed, calibrate=True,
                                  epochs=epochs)
     df = made.dataset
-    say(f"dataset: {len(df)} rows from {len(df.attrs['spcp']['captures'])} captures")
+    say(f"dataset: {len(df)} rows from {len(DatasetRecord.of(df.attrs['spcp']).captures)} "
+        f"captures")
     lr, _ = train_model("lr", df, made.normalization, made.model.palette, seed=seed)
     shutil.rmtree(out, ignore_errors=True)
     staging.rename(out)

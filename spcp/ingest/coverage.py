@@ -22,6 +22,7 @@ from spcp._plumbing.progress import pbar
 from spcp.ingest.capture import Capture
 from spcp.ingest.clouds import Cloud
 from spcp.ingest.normals import estimate_normals
+from spcp.ingest.record import DatasetRecord
 from spcp.physics.deposition import thickness_um
 from spcp.physics.guns import EllipticBetaGun, GaussianGun, Gun
 from spcp.physics.spacing import point_spacing_m
@@ -521,11 +522,12 @@ def _fit_film(fit: _CoverageFit, shift: np.ndarray, fit_rate: bool
 
 
 # --------------------------------------------------------------------------- over a dataset
-def calibration_summary(dataset_attrs: dict | None) -> dict | None:
+def calibration_summary(dataset_attrs: DatasetRecord | dict | None) -> dict | None:
     """Step b over a dataset's captures, for notes and captions.
 
     Args:
-        dataset_attrs: ``df.attrs["spcp"]`` of a dataset frame, or None.
+        dataset_attrs: a dataset's :class:`~spcp.ingest.record.DatasetRecord` (or its
+            ``df.attrs["spcp"]``), or None.
     Returns:
         ``{"captures", "calibrated", "mode", "iou_before", "iou_after", "shift_mm_mean",
         "shift_mm_max"}`` (IoU means over the calibrated captures; |shift| in mm; mode
@@ -533,12 +535,12 @@ def calibration_summary(dataset_attrs: dict | None) -> dict | None:
         ``residual_after`` (mean color RMS of its Kubelka-Munk fit, nominal gun and fitted) and
         ``flow_min`` / ``flow_max`` (relative flows); or None when no capture was calibrated.
     """
-    infos = ((dataset_attrs or {}).get("captures") or {}).values()
-    cals = [i["calibration"] for i in infos if i.get("calibration")]
+    rec = DatasetRecord.of(dataset_attrs)
+    cals = rec.calibrations()
     if not cals:
         return None
     shift_mm = [1e3 * float(np.linalg.norm(c.get("shift_m", (0.0, 0.0, 0.0)))) for c in cals]
-    out = {"captures": len(infos), "calibrated": len(cals),
+    out = {"captures": len(rec.captures), "calibrated": len(cals),
            "mode": str(cals[0].get("mode", "coverage")),
            "iou_before": float(np.mean([c["iou_before"] for c in cals])),
            "iou_after": float(np.mean([c["iou_after"] for c in cals])),

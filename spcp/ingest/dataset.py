@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -32,9 +33,10 @@ from spcp.ingest.coverage import (STEP_M, Calibration, calibrate_coverage, neare
 from spcp.ingest.normals import estimate_normals
 from spcp.ingest.palette import Palette, checked_paints, load_palette
 from spcp.ingest.profile import ProfileFit, fit_profiles
+from spcp.ingest.record import CaptureRecord, DatasetRecord
 from spcp.ingest.schema import SPLITS, Normalization
 from spcp.physics.deposition import thickness_um
-from spcp.physics.guns import Gun, gun_from_dict, gun_to_dict
+from spcp.physics.guns import Gun, gun_to_dict
 from spcp.physics.trajectory import Trajectory, discretize
 
 if TYPE_CHECKING:  # pandas is imported where a DataFrame is made or read: `spcp simulate`
@@ -157,7 +159,7 @@ def _simulation(capture: Capture, mode: str, normals: np.ndarray
 def _capture_rows(capture: Capture, palette: Palette, gun: Gun,
                   traj: Trajectory, normals: np.ndarray,
                   overlap: list[tuple[str, Gun, Trajectory]]
-                  ) -> tuple[dict, dict]:
+                  ) -> tuple[dict, CaptureRecord]:
     post = capture.post
     t = capture_thickness_um(capture, gun=gun, trajectory=traj, normals=normals)
     keep = t > 0                                                        # Eq. 7-9
@@ -181,15 +183,15 @@ def _capture_rows(capture: Capture, palette: Palette, gun: Gun,
                                                    source=capture.path / "capture.json"),
                                    dtype=np.int64),
             "painted_r": painted[:, 0], "painted_g": painted[:, 1], "painted_b": painted[:, 2]}
-    info = {"path": str(capture.path), "post_points": len(post), "painted_points": n,
-            "gun": gun_to_dict(gun)}
-    if overlap:
-        info["overlap"] = {"layers_below": [o[0] for o in overlap],
-                           "sprayed_points": int((t > 0).sum()), "kept_points": n}
+    info = CaptureRecord(path=str(capture.path), post_points=len(post), painted_points=n,
+                         gun=gun_to_dict(gun),
+                         overlap={"layers_below": [o[0] for o in overlap],
+                                  "sprayed_points": int((t > 0).sum()), "kept_points": n}
+                         if overlap else None)
     return cols, info
 
 
-def dataset_simulation(capture: Capture, dataset_attrs: dict | None
+def dataset_simulation(capture: Capture, dataset_attrs: DatasetRecord | dict | None
                        ) -> tuple[Gun, Trajectory]:
     """The gun and trajectory a dataset simulated this capture with (step b applied, if it
     was calibrated); capture.json's gun and the recorded trajectory when the dataset does not
@@ -197,15 +199,12 @@ def dataset_simulation(capture: Capture, dataset_attrs: dict | None
 
     Args:
         capture: a loaded capture.
-        dataset_attrs: ``df.attrs["spcp"]`` of a :func:`build_dataset` / :func:`read_dataset`
-            frame, or None.
+        dataset_attrs: the :class:`~spcp.ingest.record.DatasetRecord` (or ``df.attrs["spcp"]``)
+            of a :func:`build_dataset` / :func:`read_dataset` frame, or None.
     """
-    info = ((dataset_attrs or {}).get("captures") or {}).get(capture.meta.id) or {}
-    gun = capture.meta.gun
-    if info.get("gun"):
-        gun = gun_from_dict(info["gun"], source=f"dataset gun of {capture.meta.id}")
-    calib = info.get("calibration") or {}
-    return gun, shift_trajectory(capture.trajectory, calib.get("shift_m", (0.0, 0.0, 0.0)))
+    rec = DatasetRecord.of(dataset_attrs).captures.get(capture.meta.id) or CaptureRecord()
+    gun = rec.simulated_gun(f"dataset gun of {capture.meta.id}") or capture.meta.gun
+    return gun, shift_trajectory(capture.trajectory, rec.shift_m or (0.0, 0.0, 0.0))
 
 
 def split_labels(n: int, seed: int) -> np.ndarray:
@@ -282,21 +281,23 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     if mode == "profile":
         fits = fit_profiles(list(by_id.values()), normals=[normals[c] for c in by_id])
         sims = {cid: (f.gun, f.apply(by_id[cid].trajectory), f) for cid, f in fits.items()}
-    parts, infos = [], {}
+    parts: list[dict] = []
+    infos: dict[str, CaptureRecord] = {}
     for cid, cap in by_id.items():
         gun, traj, calib = sims[cid]
         if cid in bases:
             # a gradient base (2-Na): single-base data, not a row of a layered dataset
-            infos[cid] = {"path": str(cap.path), "post_points": len(cap.post),
-                          "painted_points": 0, "gun": gun_to_dict(gun),
-                          "base_of": sorted(c for c, ids in below.items() if cid in ids)}
+            infos[cid] = CaptureRecord(path=str(cap.path), post_points=len(cap.post),
+                                       gun=gun_to_dict(gun), base_of=tuple(
+                                           sorted(c for c, ids in below.items() if cid in ids)))
         else:
             overlap = [(i, sims[i][0], sims[i][1]) for i in below[cid]]
             cols, infos[cid] = _capture_rows(cap, palette, gun, traj, normals[cid], overlap)
             parts.append(cols)
-        infos[cid]["calibration"] = calib.to_dict() if calib is not None else None
-        if isinstance(calib, ProfileFit):
-            infos[cid]["pooled_gun"] = gun_to_dict(calib.pooled_gun)
+        infos[cid] = replace(infos[cid],
+                             calibration=calib.to_dict() if calib is not None else None,
+                             pooled_gun=gun_to_dict(calib.pooled_gun)
+                             if isinstance(calib, ProfileFit) else None)
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     if len(merged["thickness_um"]) == 0:
         raise InputError(None, "no painted points to make rows of (every spray misses its "
@@ -308,11 +309,11 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     df = pd.DataFrame({c: merged[c] for c in COLUMNS})
     for c in ("capture", "paint", "split"):
         df[c] = df[c].astype(str)
-    df.attrs["spcp"] = {"seed": int(seed), "captures": infos}
-    if mode == "profile":   # (the other modes' datasets stay byte for byte what they were)
-        df.attrs["spcp"]["calibrate"] = mode
-    if bases:
-        df.attrs["spcp"]["overlap_only"] = True
+    # (only the profile mode is recorded: the other modes' datasets stay byte for byte what
+    # they were)
+    df.attrs["spcp"] = DatasetRecord(int(seed), infos,
+                                     calibrate=mode if mode == "profile" else None,
+                                     overlap_only=bool(bases)).to_attrs()
     return df, norm
 
 

@@ -38,6 +38,7 @@ import numpy as np
 
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import write_text
+from spcp.ingest.record import DatasetRecord
 from spcp.physics.guns import (BetaGun, EllipticBetaGun, GaussianGun, Gun, gun_from_dict,
                                gun_to_dict, same_gun_entry)
 
@@ -45,30 +46,24 @@ GUN_FILE = "gun.json"
 FORMAT = "spcp-gun/1"
 
 
-def dataset_guns(dataset_attrs: dict | None) -> dict[str, dict]:
-    """Capture id -> gun entry, as a dataset recorded them (``df.attrs["spcp"]``)."""
-    caps = (dataset_attrs or {}).get("captures") or {}
-    return {cid: dict(info["gun"]) for cid, info in caps.items() if info.get("gun")}
+def dataset_guns(dataset_attrs: DatasetRecord | dict | None) -> dict[str, dict]:
+    """Capture id -> gun entry, as a dataset recorded them
+    (:class:`~spcp.ingest.record.DatasetRecord`, or ``df.attrs["spcp"]``)."""
+    caps = DatasetRecord.of(dataset_attrs).captures
+    return {cid: dict(c.gun) for cid, c in caps.items() if c.gun}
 
 
-def dataset_shifts(dataset_attrs: dict | None) -> dict[str, list[float]]:
-    """Capture id -> aim shift (3,) m of the captures the dataset calibrated
-    (``df.attrs["spcp"]["captures"][id]["calibration"]["shift_m"]``)."""
-    caps = (dataset_attrs or {}).get("captures") or {}
-    out = {}
-    for cid, info in caps.items():
-        shift = (info.get("calibration") or {}).get("shift_m")
-        if shift is not None:
-            out[cid] = [float(v) for v in shift]
-    return out
+def dataset_shifts(dataset_attrs: DatasetRecord | dict | None) -> dict[str, list[float]]:
+    """Capture id -> aim shift (3,) m of the captures the dataset calibrated."""
+    caps = DatasetRecord.of(dataset_attrs).captures
+    return {cid: list(c.shift_m) for cid, c in caps.items() if c.shift_m is not None}
 
 
-def pooled_guns(dataset_attrs: dict | None) -> dict[str, dict]:
+def pooled_guns(dataset_attrs: DatasetRecord | dict | None) -> dict[str, dict]:
     """Capture id -> the pooled gun a profile-calibrated dataset recorded (``pooled_gun``:
     the shape shared by the captures of one gun, at capture.json's rate); empty otherwise."""
-    caps = (dataset_attrs or {}).get("captures") or {}
-    return {cid: dict(info["pooled_gun"]) for cid, info in caps.items()
-            if info.get("pooled_gun")}
+    caps = DatasetRecord.of(dataset_attrs).captures
+    return {cid: dict(c.pooled_gun) for cid, c in caps.items() if c.pooled_gun}
 
 
 def common_gun(guns: dict[str, dict]) -> dict | None:

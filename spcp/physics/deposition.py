@@ -21,6 +21,7 @@ import math
 from typing import Iterable
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from spcp._plumbing.progress import pbar
@@ -39,7 +40,7 @@ _TILE_ELEMENTS = 1 << 15    # (points x samples) per tile: small enough to stay 
 _PBAR_ELEMENTS = 2e8        # show a progress bar above this much work (a few seconds)
 
 
-def _as_cloud(points_m, normals) -> tuple[np.ndarray, np.ndarray]:
+def _as_cloud(points_m: ArrayLike, normals: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     p = np.asarray(points_m, dtype=float)
     n = np.asarray(normals, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3 or n.shape != p.shape:
@@ -118,7 +119,8 @@ def _spheres(p: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     return centre, np.sqrt(np.maximum.reduceat(d2, starts[:-1]))
 
 
-def _cone_hits(centre, radius, nozzle, axis, na, nn, tan_half):
+def _cone_hits(centre: np.ndarray, radius: np.ndarray, nozzle: np.ndarray, axis: np.ndarray,
+               na: np.ndarray, nn: np.ndarray, tan_half: float) -> np.ndarray:
     """(K, C) True where a sample's cone may meet a cell's bounding sphere (conservative).
 
     ``na``, ``nn``: (K,) nozzle . axis and nozzle . nozzle.
@@ -133,10 +135,11 @@ def _cone_hits(centre, radius, nozzle, axis, na, nn, tan_half):
     beyond_apex = s * cos_a + perp * sin_a <= 0.0
     gap = np.where(beyond_apex, np.sqrt(dist2), np.maximum(perp * cos_a - s * sin_a, 0.0))
     # The margin covers rounding in the expansions above (about 1e-8 m near the apex).
-    return gap <= radius[None, :] * (1.0 + 1e-9) + 1e-7
+    return np.asarray(gap <= radius[None, :] * (1.0 + 1e-9) + 1e-7)
 
 
-def _tile_rate(gun, cell_p, cell_n, samp_sl, samp_w):
+def _tile_rate(gun: Gun, cell_p: np.ndarray, cell_n: np.ndarray, samp_sl: np.ndarray,
+               samp_w: np.ndarray) -> np.ndarray:
     """Eq. 5 for a tile of m samples x B points, without the constant A H^2; (m, B).
 
     With ray = point - nozzle, s = ray . axis = L cos(theta) and w = -ray . normal =

@@ -13,6 +13,7 @@ import math
 import numbers
 import os
 from dataclasses import MISSING, dataclass, fields
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -28,7 +29,7 @@ GUN_LIMITS = {"rate_um_s": (1e-6, 1e6, "um/s"), "radius_m": (1e-5, 10.0, "m"),
               "height_m": (1e-4, 100.0, "m"), "beta": (1.0, 1000.0, "")}
 
 
-def _check_positive(label, **values) -> None:
+def _check_positive(label: str | os.PathLike[str], **values: object) -> None:
     for name, v in values.items():
         if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v) \
                 or v <= 0:
@@ -272,7 +273,7 @@ _MODELS: dict[str, type[Gun]] = {"beta": BetaGun, "gaussian": GaussianGun,
                                  "elliptic-beta": EllipticBetaGun}
 
 
-def gun_from_dict(d: dict, source: str | os.PathLike | None = None) -> Gun:
+def gun_from_dict(d: Mapping[str, Any], source: str | os.PathLike[str] | None = None) -> Gun:
     """The gun of a capture.json ``"gun"`` entry, e.g.
     ``{"model": "beta", "rate_um_s": 20, "radius_m": 0.06, "height_m": 0.15, "beta": 2}``.
 
@@ -304,7 +305,7 @@ def gun_from_dict(d: dict, source: str | os.PathLike | None = None) -> Gun:
         raise InputError(label, e.problem) from None
 
 
-def gun_to_dict(gun: Gun) -> dict:
+def gun_to_dict(gun: Gun) -> dict[str, Any]:
     """The capture.json ``"gun"`` entry of a gun (inverse of :func:`gun_from_dict`)."""
     model = {cls: name for name, cls in _MODELS.items()}[type(gun)]
     return {"model": model, **{f.name: float(getattr(gun, f.name)) for f in fields(gun)}}
@@ -315,7 +316,7 @@ def gun_to_dict(gun: Gun) -> dict:
 SAME_GUN_RTOL = 1e-3
 
 
-def gun_entry_key(g: dict) -> tuple:
+def gun_entry_key(g: Mapping[str, Any]) -> tuple[Any, ...]:
     """A gun entry made independent of its calibration height: Eq. 5 carries the profile
     along the rays, so a gun calibrated at H with rate A and radius R is the same gun as one
     at H' with A (H / H')^2 and R H' / H."""
@@ -330,7 +331,7 @@ def gun_entry_key(g: dict) -> tuple:
     return ("gaussian", gun.rate_um_s * h * h, gun.sigma_m / h)
 
 
-def same_gun_entry(a: dict, b: dict) -> bool:
+def same_gun_entry(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
     """Whether two capture.json gun entries describe the same cone (:func:`gun_entry_key`),
     within :data:`SAME_GUN_RTOL`."""
     ca, cb = gun_entry_key(a), gun_entry_key(b)

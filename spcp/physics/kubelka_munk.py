@@ -6,21 +6,23 @@ Units: K and S in 1/um and X in um (any consistent length unit works).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def ks_from_r_inf(r_inf):
+def ks_from_r_inf(r_inf: ArrayLike) -> np.ndarray:
     """Single-constant K/S of an opaque layer from its masstone reflectance (Kubelka-Munk)."""
     r_inf = np.asarray(r_inf, dtype=float)
-    return (1.0 - r_inf) ** 2 / (2.0 * r_inf)
+    return np.asarray((1.0 - r_inf) ** 2 / (2.0 * r_inf))
 
 
-def r_inf_from_ks(ks):
+def r_inf_from_ks(ks: ArrayLike) -> np.ndarray:
     """Masstone reflectance R_inf = a - b of an infinitely thick layer with K/S = ``ks``."""
     a = 1.0 + np.asarray(ks, dtype=float)
-    return a - np.sqrt(a * a - 1.0)
+    return np.asarray(a - np.sqrt(a * a - 1.0))
 
 
-def layer_reflectance(k, s, thickness, r_g):
+def layer_reflectance(k: ArrayLike, s: ArrayLike, thickness: ArrayLike, r_g: ArrayLike
+                      ) -> np.ndarray:
     """Reflectance of a layer of thickness X over a background of reflectance Rg (Eq. 1).
 
     Eq. 1 as printed uses cosh(bSX); Kubelka's finite-layer formula has coth(bSX), which is
@@ -45,4 +47,4 @@ def layer_reflectance(k, s, thickness, r_g):
     th = np.tanh(bsx)
     num = th * (1.0 - r_g * a) + r_g * b
     den = th * (a - r_g) + b
-    return num / den
+    return np.asarray(num / den)

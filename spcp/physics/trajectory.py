@@ -14,8 +14,10 @@ import csv
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import atomic_path
@@ -63,7 +65,7 @@ def axis_to_quat(direction: np.ndarray) -> np.ndarray:
     q = np.stack([1.0 + d[..., 2], -d[..., 1], d[..., 0], np.zeros_like(d[..., 0])], axis=-1)
     flip = q[..., 0] < 1e-12
     q[flip] = (0.0, 1.0, 0.0, 0.0)
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.asarray(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -88,10 +90,11 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: np.ndarray) -> np.ndarray:
     w0 = np.where(near, 1.0 - u, np.sin((1.0 - u) * omega) / safe)
     w1 = np.where(near, u, np.sin(u * omega) / safe)
     q = w0 * q0 + w1 * q1
-    return q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.asarray(q / np.linalg.norm(q, axis=-1, keepdims=True))
 
 
-def _validate(t, pos, quat, on, source, where):
+def _validate(t: np.ndarray, pos: np.ndarray, quat: np.ndarray, on: np.ndarray,
+              source: str | os.PathLike[str] | None, where: Callable[[int], str]) -> None:
     """Check trajectory arrays; raise InputError(source, problem) naming the row."""
     m = t.shape[0]
     if t.ndim != 1 or pos.shape != (m, 3) or quat.shape != (m, 4) or on.shape != (m,):
@@ -153,7 +156,8 @@ class Trajectory:
     def __post_init__(self) -> None:
         self._check("trajectory", lambda i: f"row {i}")
 
-    def _check(self, source, where) -> None:
+    def _check(self, source: str | os.PathLike[str] | None, where: Callable[[int], str]
+               ) -> None:
         try:
             t = np.array(self.t_s, dtype=float)
             pos = np.array(self.position_m, dtype=float)
@@ -183,7 +187,8 @@ class Trajectory:
         return float(np.sum(np.diff(self.t_s)[self.on[:-1]]))
 
     @classmethod
-    def from_axis(cls, t_s, position_m, direction, on) -> "Trajectory":
+    def from_axis(cls, t_s: ArrayLike, position_m: ArrayLike, direction: ArrayLike,
+                  on: ArrayLike) -> "Trajectory":
         """Build a trajectory from spray axes instead of quaternions.
 
         Args:
@@ -202,10 +207,10 @@ class Trajectory:
         if not (np.isfinite(n).all() and (n > 0).all()):
             i = int(np.argmax(~(np.isfinite(n) & (n > 0))))
             raise InputError("trajectory", f"row {i}: direction is zero or not finite")
-        return cls(t_s, position_m, axis_to_quat(d), on)
+        return cls(np.asarray(t_s), np.asarray(position_m), axis_to_quat(d), np.asarray(on))
 
     @classmethod
-    def from_csv(cls, path: str | os.PathLike) -> "Trajectory":
+    def from_csv(cls, path: str | os.PathLike[str]) -> "Trajectory":
         """Read and validate ``trajectory.csv`` (header ``t,x,y,z,qw,qx,qy,qz,on``).
 
         Raises:
@@ -242,7 +247,7 @@ class Trajectory:
         traj._check(path, lambda i: f"line {lines[i]}" if i < len(lines) else "file")
         return traj
 
-    def to_csv(self, path: str | os.PathLike) -> None:
+    def to_csv(self, path: str | os.PathLike[str]) -> None:
         """Write ``trajectory.csv`` atomically, with full float precision."""
         self._check(path, lambda i: f"row {i}")
         with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:

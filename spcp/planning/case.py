@@ -10,7 +10,7 @@ target differs from the base, :func:`changed_region`).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -38,15 +38,14 @@ class OptimizationCase:
     x_initial: np.ndarray
     target_distance_m: np.ndarray
 
-    def trajectories(self, x: np.ndarray) -> list:
-        """One :class:`spcp.physics.trajectory.Trajectory` per pass for a decision vector (None for a
-        pass whose gun never opens)."""
-        out = []
+    def trajectories(self, x: np.ndarray) -> list[Trajectory | None]:
+        """One :class:`spcp.physics.trajectory.Trajectory` per pass for a decision vector (None
+        for a pass whose gun never opens)."""
+        out: list[Trajectory | None] = []
         for p, xb in zip(self.objective.passes, self.objective.split(x)):
             _, _, on = p.path.at_anchors(xb)
             out.append(p.path.trajectory(xb[0]) if on[0, :-1].any() else None)
         return out
-
 
     def aim_paths(self, x: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
         """Per pass, the anchors (M, 3) the spray axis aims at and the gun state (M,) there."""
@@ -57,7 +56,8 @@ class OptimizationCase:
         return out
 
 
-def initial_decision(path: ControlPath, height_m, speed_m_s, confidence) -> np.ndarray:
+def initial_decision(path: ControlPath, height_m: float | np.ndarray,
+                     speed_m_s: float | np.ndarray, confidence: float | np.ndarray) -> np.ndarray:
     """The (3K,) decision vector sampling anchor-wise heights, speeds and gun states (or
     scalars) at the path's control points."""
     vals = []
@@ -81,7 +81,7 @@ CHANGED_K = 12
 
 
 def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray,
-                   tree=None) -> np.ndarray:
+                   tree: Any = None) -> np.ndarray:
     """(N,) bool: the points whose target color differs from their base by more than
     :data:`CHANGED_RGB`, by a majority of their :data:`CHANGED_K` nearest neighbours
     (``tree``: a kd-tree of ``points_m`` to reuse)."""
@@ -91,7 +91,7 @@ def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.nd
     k = min(CHANGED_K, len(points_m))
     tree = cKDTree(points_m) if tree is None else tree
     nb = tree.query(points_m, k=k)[1].reshape(len(points_m), -1)
-    return raw[nb].mean(axis=1) > 0.5
+    return np.asarray(raw[nb].mean(axis=1) > 0.5)
 
 
 def target_sweep(points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
@@ -120,7 +120,7 @@ def target_sweep(points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray
         edges.append(float(np.abs(np.diff(share.reshape(len(share), -1).mean(axis=1))).sum()))
     best = axes[int(np.argmin(edges))]  # argmin keeps the first (longest) on a tie
     # the slicing raster's sign convention: the same cloud and target give the same raster
-    return -best if best[np.argmax(np.abs(best))] < 0 else best
+    return np.asarray(-best if best[np.argmax(np.abs(best))] < 0 else best)
 
 
 @dataclass(frozen=True)

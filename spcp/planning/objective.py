@@ -142,9 +142,10 @@ class DepositionTable:
 
     def thickness_points_first(self, samples: PathSamples) -> np.ndarray:
         """(N, P) float32 film thickness, points-major (C-contiguous), um."""
-        return self.rates_t @ self.weights(samples).T
+        return np.asarray(self.rates_t @ self.weights(samples).T)
 
-    def max_thickness_um(self, path: ControlPath, height_bounds_m, speed_min_m_s) -> float:
+    def max_thickness_um(self, path: ControlPath, height_bounds_m: tuple[float, float],
+                         speed_min_m_s: float) -> float:
         """An upper bound of any point's thickness within the bounds: every sample on, at the
         slowest speed, at its worst height."""
         a, n = path.raster.anchor_m, path.raster.normal
@@ -181,7 +182,7 @@ def rms_color_error(pred: np.ndarray, target: np.ndarray) -> np.ndarray:
     pred = np.asarray(pred)
     d = pred - np.asarray(target, dtype=pred.dtype)
     sq = np.einsum("...nc,...nc->...", d, d, dtype=np.float64)
-    return np.sqrt(sq / d.shape[-2])
+    return np.asarray(np.sqrt(sq / d.shape[-2]))
 
 
 def match_target(points_m: np.ndarray, target_points_m: np.ndarray,
@@ -317,7 +318,8 @@ class ColorObjective:
             raise ValueError(f"expected {self.n_var} variables, got {X.shape[1]}")
         return [X[:, a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:])]
 
-    def _simulate_points_first(self, X: np.ndarray):
+    def _simulate_points_first(self, X: np.ndarray
+                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         blocks = self.split(X)
         n = len(blocks[0])
         weights, time_s = [], np.zeros(n)

@@ -37,13 +37,13 @@ def non_dominated(F: np.ndarray) -> np.ndarray:
     le = np.all(F[:, None, :] <= F[None, :, :], axis=2)
     lt = np.any(F[:, None, :] < F[None, :, :], axis=2)
     dominated = np.any(le & lt, axis=0)  # [i, j]: i dominates j
-    return ~dominated
+    return np.asarray(~dominated)
 
 
 class _ChunkRunner:
     """Evaluates a population chunk by chunk, locally or on a Dask cluster."""
 
-    def __init__(self, objective: ColorObjective, client=None):
+    def __init__(self, objective: ColorObjective, client: Any = None):
         self.objective = objective
         self.client = client
         self._remote = None
@@ -73,20 +73,20 @@ class TrajectoryProblem(Problem):
             its workers (the same chunks, hence the same F, as locally).
     """
 
-    def __init__(self, objective: ColorObjective, client=None):
+    def __init__(self, objective: ColorObjective, client: Any = None):
         super().__init__(n_var=objective.n_var, n_obj=2, xl=objective.xl, xu=objective.xu)
         self.runner = _ChunkRunner(objective, client)
         self.n_evaluations = 0
         self.evaluation_s = 0.0
 
-    def _evaluate(self, X, out, *args, **kwargs):
+    def _evaluate(self, X: np.ndarray, out: dict[str, Any], *args: Any, **kwargs: Any) -> None:
         t0 = time.perf_counter()
         out["F"] = self.runner(np.asarray(X, dtype=np.float64))
         self.evaluation_s += time.perf_counter() - t0
         self.n_evaluations += len(X)
 
-    def __getstate__(self):  # pymoo may copy the problem; a Dask client does not travel
-        state = super().__getstate__()
+    def __getstate__(self) -> dict[str, Any]:  # pymoo may copy the problem; no Dask client
+        state: dict[str, Any] = super().__getstate__()
         state["runner"] = _ChunkRunner(self.runner.objective)
         return state
 
@@ -100,10 +100,10 @@ class ProgressCallback(Callback):
 
     def __init__(self, n_gen: int, show: bool = True):
         super().__init__()
-        self.records: list[dict] = []
+        self.records: list[dict[str, float | int]] = []
         self.bar = pbar(total=n_gen, desc="NSGA-II", unit="gen") if show else None
 
-    def notify(self, algorithm) -> None:
+    def notify(self, algorithm: Any) -> None:
         F = algorithm.pop.get("F")
         i = int(np.argmin(F[:, 0]))
         self.records.append({"gen": int(algorithm.n_gen),
@@ -174,7 +174,8 @@ def knee(F: np.ndarray) -> int:
         return int(np.argmin(F[:, 0]))
 
     def side(p: np.ndarray) -> np.ndarray:  # signed distance from the chord a -> b
-        return (d[0] * (p[..., 1] - a[1]) - d[1] * (p[..., 0] - a[0])) / np.linalg.norm(d)
+        return np.asarray((d[0] * (p[..., 1] - a[1]) - d[1] * (p[..., 0] - a[0]))
+                          / np.linalg.norm(d))
 
     toward_ideal = np.sign(side(np.zeros(2))) or 1.0
     return int(np.argmax(toward_ideal * side(G)))
@@ -216,16 +217,16 @@ class OptimizationResult:
     n_evaluations: int
     wall_s: float
     evaluation_s: float
-    history: list = field(default_factory=list)
+    history: list[dict[str, float | int]] = field(default_factory=list)
     seed: int = 0
 
     @property
     def x_chosen(self) -> np.ndarray:
-        return self.X[self.chosen]
+        return np.asarray(self.X[self.chosen])
 
     @property
     def F_chosen(self) -> np.ndarray:
-        return self.F[self.chosen]
+        return np.asarray(self.F[self.chosen])
 
     @property
     def evaluations_per_s(self) -> float:
@@ -259,7 +260,8 @@ def initial_population(objective: ColorObjective, x0: np.ndarray, pop_size: int,
 
 
 def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int = 100,
-             n_gen: int = 100, seed: int = 0, client=None, time_budget_s: float | None = None,
+             n_gen: int = 100, seed: int = 0, client: Any = None,
+             time_budget_s: float | None = None,
              show_progress: bool = True, extra_initial: np.ndarray | None = None
              ) -> OptimizationResult:
     """Solve Eq. 26 with NSGA-II, starting from an initial trajectory.
@@ -342,11 +344,13 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     if not scheduler and not workers:
         yield None
         return
-    from distributed import Client, LocalCluster
+    import distributed
+
+    dask: Any = distributed  # its constructors carry no type hints
 
     if scheduler:
         try:
-            client = Client(scheduler, timeout="10s")
+            client = dask.Client(scheduler, timeout="10s")
         except (OSError, TimeoutError, ValueError) as e:
             raise InputError("scheduler", f"cannot reach Dask scheduler {scheduler} "
                                             f"({e.__class__.__name__})") from None
@@ -358,6 +362,6 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     assert workers is not None
     if int(workers) < 1:
         raise InputError("workers", f"need at least 1 worker, got {workers}")
-    with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    with dask.LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
+                           dashboard_address=None) as cluster, dask.Client(cluster) as client:
         yield client

@@ -25,7 +25,7 @@ from __future__ import annotations
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -112,8 +112,8 @@ def predict_colors(model: ColorModel, base_rgb: np.ndarray, thickness_um: np.nda
     return np.asarray(model.predict_painted(base, t, code), dtype=np.float64)
 
 
-def _predict_rows(model: ColorModel, base: np.ndarray, nodes_um: np.ndarray, paint,
-                  bar) -> np.ndarray:
+def _predict_rows(model: ColorModel, base: np.ndarray, nodes_um: np.ndarray, paint: str | int,
+                  bar: Any) -> np.ndarray:
     """(B, G, 3): the model at every (base, node) pair, in bounded chunks."""
     g = len(nodes_um)
     n_rows = len(base) * g
@@ -128,7 +128,8 @@ def _predict_rows(model: ColorModel, base: np.ndarray, nodes_um: np.ndarray, pai
 
 
 def tabulate(model: ColorModel, base_rgb: np.ndarray, nodes_um: np.ndarray, paint: str | int, *,
-             rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS, bar=None) -> np.ndarray:
+             rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS, bar: Any = None
+             ) -> np.ndarray:
     """The model's color for each base color at each tabulated thickness.
 
     Few bases (``B * G <= exact_rows``) are tabulated directly. Many bases (a noisy capture,
@@ -222,7 +223,7 @@ def _representatives(colors: np.ndarray, k: int) -> np.ndarray:
     """Up to ``k`` colors spread over the set (quantiles of brightness), deterministic."""
     order = np.argsort(colors.sum(axis=1), kind="stable")
     pick = order[np.unique(np.linspace(0, len(order) - 1, min(k, len(order))).astype(int))]
-    return colors[pick]
+    return np.asarray(colors[pick])
 
 
 class Predictor:
@@ -244,12 +245,14 @@ class Predictor:
     returns (..., N, 3) float32 colors.
     """
 
-    def __init__(self, model: ColorModel, base_rgb: np.ndarray, paints: str | Sequence[str],
+    def __init__(self, model: ColorModel, base_rgb: np.ndarray,
+                 paints: str | int | Sequence[str | int],
                  *, thickness_max_um: float | Sequence[float], levels: int | None = None,
                  rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS,
                  show_progress: bool = True):
         self.single = isinstance(paints, (str, int, np.integer))
-        self.paints: list = [paints] if self.single else list(paints)
+        self.paints: list[str | int] = ([paints] if isinstance(paints, (str, int, np.integer))
+                                        else list(paints))
         if not self.paints:
             raise InputError("paints", "no paint given")
         n_pass = len(self.paints)
@@ -423,7 +426,8 @@ class Predictor:
             tmp *= f2
             out += tmp
 
-    def _corner_colors(self, located, row: np.ndarray, shape: tuple) -> np.ndarray:
+    def _corner_colors(self, located: Any, row: np.ndarray, shape: tuple[int, ...]
+                       ) -> np.ndarray:
         g = self.levels
         n_pass = len(self.paints)
         table = self.table.reshape(-1, 3)

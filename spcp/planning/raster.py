@@ -66,7 +66,7 @@ class Raster:
         return self.anchor_m + h[:, None] * self.normal, -self.normal
 
     def trajectory(self, height_m: float | np.ndarray, speed_m_s: float | np.ndarray,
-                   on: bool | np.ndarray = True):
+                   on: bool | np.ndarray = True) -> Trajectory:
         """A timed :class:`spcp.physics.trajectory.Trajectory` along the raster.
 
         Args:
@@ -101,11 +101,12 @@ def _smooth(normals: np.ndarray, half: int) -> np.ndarray:
     k = np.ones(2 * half + 1)
     padded = np.pad(normals, ((half, half), (0, 0)), mode="edge")
     out = np.stack([np.convolve(padded[:, i], k, mode="valid") for i in range(3)], axis=1)
-    return out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12)
+    return np.asarray(out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-12))
 
 
 def _resample(poly: np.ndarray, nrm: np.ndarray, row: np.ndarray, step_m: float,
-              lever_m: float = 0.0):
+              lever_m: float = 0.0
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Resample a polyline (and its normals, rows) every ``step_m`` of |da| + lever |dn|.
 
     With a lever the steps shrink where the normal turns, so that a nozzle ``lever_m`` above
@@ -296,7 +297,7 @@ class PathSamples:
     @property
     def spray_time_s(self) -> np.ndarray:
         """(P,) gun-on time, s: f2 of Eq. 26."""
-        return self.dt_s.sum(axis=1)
+        return np.asarray(self.dt_s.sum(axis=1))
 
 
 class ControlPath:
@@ -341,7 +342,8 @@ class ControlPath:
         k = self.n_control
         return X[:, :k], X[:, k:2 * k], X[:, 2 * k:]
 
-    def pack(self, height_m, speed_m_s, confidence) -> np.ndarray:
+    def pack(self, height_m: float | np.ndarray, speed_m_s: float | np.ndarray,
+             confidence: float | np.ndarray) -> np.ndarray:
         """Scalars or (K,) arrays -> the (3K,) decision vector."""
         k = self.n_control
         return np.concatenate([np.broadcast_to(np.asarray(a, dtype=np.float64), (k,))
@@ -374,7 +376,7 @@ class ControlPath:
         h = np.asarray(height_m, dtype=np.float64)
         return (self.sample_anchor_m + h[..., None] * self.sample_normal, -self.sample_normal)
 
-    def to_samples(self, X: np.ndarray):
+    def to_samples(self, X: np.ndarray) -> Samples:
         """The batched :class:`spcp.physics.trajectory.Samples` (P, M-1) of a population, for
         :func:`spcp.physics.deposition.thickness_um` (gun-off samples carry dt = 0)."""
 
@@ -382,7 +384,7 @@ class ControlPath:
         pos, axis = self.sample_poses(ps.height_m)
         return Samples(pos, np.broadcast_to(axis, pos.shape).copy(), ps.dt_s)
 
-    def trajectory(self, x: np.ndarray):
+    def trajectory(self, x: np.ndarray) -> Trajectory:
         """The timed :class:`spcp.physics.trajectory.Trajectory` of one decision vector (3K,)."""
         H, v, on = self.at_anchors(np.asarray(x, dtype=np.float64).reshape(1, -1))
         return self.raster.trajectory(H[0], v[0], on[0])
@@ -405,7 +407,7 @@ def pose_speeds_m_s(position_m: np.ndarray, t_s: np.ndarray, *,
     return np.concatenate([[v_seg[0]], 0.5 * (v_seg[1:] + v_seg[:-1]), [v_seg[-1]]])
 
 
-def path_from_trajectory(traj, points_m: np.ndarray, *, step_m: float = 2e-3,
+def path_from_trajectory(traj: Trajectory, points_m: np.ndarray, *, step_m: float = 2e-3,
                          tolerance_m: float | None = None
                          ) -> tuple[Raster, np.ndarray, np.ndarray, np.ndarray]:
     """Turn a given trajectory into a surface path with its heights, speeds and gun states.

@@ -14,10 +14,13 @@ booth's truth.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
 from spcp._plumbing.errors import InputError
+from spcp.models.protocol import ColorModel
+from spcp.physics.guns import Gun
 from spcp.planning.objective import rms_color_error
 from spcp.planning.prediction import predict_colors
 
@@ -25,9 +28,9 @@ from spcp.planning.prediction import predict_colors
 SCALES = np.geomspace(0.2, 10.0, 61)
 
 
-def fit_film_scale(model, base_rgb: np.ndarray, thickness_um: np.ndarray, paints: list[str],
-                   painted_rgb: np.ndarray, scales: np.ndarray = SCALES,
-                   sweeps: int = 2) -> tuple[np.ndarray, dict]:
+def fit_film_scale(model: ColorModel, base_rgb: np.ndarray, thickness_um: np.ndarray,
+                   paints: list[str], painted_rgb: np.ndarray, scales: np.ndarray = SCALES,
+                   sweeps: int = 2) -> tuple[np.ndarray, dict[str, Any]]:
     """The per-pass film scales that make the model's prediction match a measured painting.
 
     Args:
@@ -69,7 +72,7 @@ def fit_film_scale(model, base_rgb: np.ndarray, thickness_um: np.ndarray, paints
     return cur, {"rms_before": before, "rms_after": err(cur), "points": int(wet.sum())}
 
 
-def scaled_gun(gun, scale: float):
+def scaled_gun(gun: Gun, scale: float) -> Gun:
     """The gun with its rate times ``scale``."""
     if not scale > 0:
         raise InputError("scale", f"must be > 0, got {scale}")

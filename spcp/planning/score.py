@@ -27,11 +27,11 @@ PAINTED_DELTA = 0.1
 def painted_mask(colors: np.ndarray, base_rgb: np.ndarray,
                  delta: float = PAINTED_DELTA) -> np.ndarray:
     """(N,) bool: points whose color differs from the base by more than ``delta``."""
-    return np.linalg.norm(np.asarray(colors) - np.asarray(base_rgb), axis=-1) > delta
+    return np.asarray(np.linalg.norm(np.asarray(colors) - np.asarray(base_rgb), axis=-1) > delta)
 
 
 def score_colors(colors: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray, *,
-                 delta: float = PAINTED_DELTA) -> dict:
+                 delta: float = PAINTED_DELTA) -> dict[str, float]:
     """f1 and painted-region IoU of colors against target colors on the same points.
 
     Args:
@@ -48,8 +48,8 @@ def score_colors(colors: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarra
             "target_painted_points": int(want.sum()), "n": int(len(colors))}
 
 
-def score_capture(capture_dir: str | os.PathLike, target_points_m: np.ndarray,
-                  target_rgb: np.ndarray, *, delta: float = PAINTED_DELTA) -> dict:
+def score_capture(capture_dir: str | os.PathLike[str], target_points_m: np.ndarray,
+                  target_rgb: np.ndarray, *, delta: float = PAINTED_DELTA) -> dict[str, float]:
     """Score a capture's post cloud against a target cloud.
 
     Returns:

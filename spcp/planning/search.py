@@ -33,7 +33,7 @@ from spcp.planning.case import OptimizationCase
 from spcp.planning.objective import ColorObjective
 from spcp.planning.optimize import (OptimizationResult, choose, non_dominated, optimize,
                                     target_coverage)
-from spcp.planning.raster import ON_THRESHOLD, hat_weights
+from spcp.planning.raster import ON_THRESHOLD, ControlPath, hat_weights
 
 @dataclass(frozen=True)
 class RefineInfo:
@@ -123,9 +123,9 @@ FILM_LEVELS = 14
 SMOOTH_K = 12
 
 
-def _sample_s(path) -> np.ndarray:
+def _sample_s(path: ControlPath) -> np.ndarray:
     s = path.raster.s_m
-    return 0.5 * (s[1:] + s[:-1])
+    return np.asarray(0.5 * (s[1:] + s[:-1]))
 
 
 def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.ndarray:
@@ -196,7 +196,8 @@ def sample_wishes(objective: ColorObjective, films: np.ndarray, x_ref: np.ndarra
     return np.array(wish), np.array(factor)
 
 
-def place_knots(path, on_samples: np.ndarray, n_control: int, *, guard_m: float) -> np.ndarray:
+def place_knots(path: ControlPath, on_samples: np.ndarray, n_control: int, *,
+                guard_m: float) -> np.ndarray:
     """(K,) knot arc lengths: two knots (``guard_m`` either side) at each on/off edge of the
     wanted gun state (any pass), as many as K allows, the rest evenly in between.
 
@@ -228,20 +229,20 @@ def place_knots(path, on_samples: np.ndarray, n_control: int, *, guard_m: float)
     return knots
 
 
-def _set_knots(path, knots_m: np.ndarray) -> None:
+def _set_knots(path: ControlPath, knots_m: np.ndarray) -> None:
     """Move a ControlPath's knots in place (the deposition tables depend only on its samples,
     not on its knots, so an objective built on it stays valid)."""
     path.knots_m = np.asarray(knots_m, dtype=np.float64)
     path.weights = hat_weights(path.raster.s_m, path.knots_m)
 
 
-def _at_knots(path, values_per_sample: np.ndarray) -> np.ndarray:
+def _at_knots(path: ControlPath, values_per_sample: np.ndarray) -> np.ndarray:
     """(K,) hat-weighted means of per-sample values at the knots."""
     W = hat_weights(_sample_s(path), path.knots_m)  # (S, K)
-    return (W.T @ values_per_sample) / np.maximum(W.sum(axis=0), 1e-12)
+    return np.asarray((W.T @ values_per_sample) / np.maximum(W.sum(axis=0), 1e-12))
 
 
-def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict:
+def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict[str, np.ndarray]:
     """Re-place the knots of the case's path at the target's edges; returns the wishes.
 
     The initial decision vector is re-sampled at the new knots (its anchor values kept).
@@ -273,7 +274,7 @@ def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict:
     return out
 
 
-def seed_population(case: OptimizationCase, wishes: dict, n: int, seed: int = 0
+def seed_population(case: OptimizationCase, wishes: dict[str, np.ndarray], n: int, seed: int = 0
                     ) -> np.ndarray:
     """(n, n_var) individuals built from the target: gun on where a pass's spray lands on
     wanted film (share above a threshold), speed scaled by the wanted depth, at the initial
@@ -297,7 +298,7 @@ def seed_population(case: OptimizationCase, wishes: dict, n: int, seed: int = 0
             speed = np.clip(v[0] * np.exp(logf) * vscale, lo_v, hi_v)
             xs.append(np.concatenate([np.clip(h, lo_h, hi_h), speed, conf]))
         out.append(np.concatenate(xs))
-    return np.clip(np.array(out), obj.xl, obj.xu)
+    return np.asarray(np.clip(np.array(out), obj.xl, obj.xu))
 
 
 def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
@@ -326,12 +327,12 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     cont = np.setdiff1d(np.arange(len(x)), conf)
     step = 0.15 * span
 
-    def score(X):
+    def score(X: np.ndarray) -> np.ndarray:
         F = objective.evaluate(X)
         f = F[:, 0] + time_weight * F[:, 1]
         if time_budget_s is not None:
             f = np.where(F[:, 1] <= time_budget_s, f, np.inf)
-        return f
+        return np.asarray(f)
 
     f = float(score(x[None])[0])
     f_start, n_eval, it = f, 1, 0
