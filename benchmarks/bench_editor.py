@@ -2,10 +2,11 @@
 
 Goal: at most 100 ms for a 50k-point workpiece and a 200-sample trajectory (one raster segment
 is one spray sample, Eq. 4), on this machine. The workpiece is the booth's lure as the camera
-sees it (``spcp.planning.optimize.lure_sample``, case 1, 50k points), the path the slicing raster of its
-flank resampled to 201 anchors, 24 control points. The color model is a linear model fitted to
-synthetic colors: the editor never calls the model per edit (``spcp.planning.prediction.Predictor``
-tabulates it once), so its kind does not change the latency.
+sees it (``spcp.planning.optimize.lure_sample``, case 1, 50k points), the path the slicing raster
+of its flank resampled to 201 anchors, 24 control points. The color model is a linear model fitted
+to synthetic colors: the editor never calls the model per edit
+(``spcp.planning.prediction.Predictor`` tabulates it once), so its kind does not change the
+latency.
 
 Each of the ``--edits`` changes sets ``editor.height.value`` (the same observe callback as a
 drag) on a random control point, inside an asyncio loop as in a kernel. "Scene sent" is the

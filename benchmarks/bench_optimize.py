@@ -5,7 +5,8 @@ The goal (issue 14): the two-paint lure case (case 2, green then blue), populati
 100 generations on 20k points, within 60 s on a 2-core machine (moonshot 15 s), with the
 refinement's cost reported separately. The case is set up and searched exactly as
 :func:`spcp.experiments.lure_cases.run_lure_cases` does (:func:`prepare_case`, then
-:func:`spcp.planning.plan.plan_on` with the ``full`` strategy and the initial raster's spray time as
+:func:`spcp.planning.plan.plan_on` with the ``full`` strategy and the initial raster's spray time
+as
 the budget). Printed side by side, measured in one run:
 
 - the stages: set-up (deposition table over heights, color table), seeding from the target,
@@ -16,8 +17,8 @@ the budget). Printed side by side, measured in one run:
   wall time also counts other processes' share of the cores;
 - evaluations per second of the vectorized path (:meth:`ColorObjective.evaluate`, whole
   population per call) and of the per-individual reference (trajectory -> Eq. 4 samples ->
-  ``spcp.physics.deposition.thickness_um`` -> the model, :meth:`ColorObjective.evaluate_reference`),
-  and their ratio.
+  ``spcp.physics.deposition.thickness_um`` -> the model,
+  :meth:`ColorObjective.evaluate_reference`), and their ratio.
 
 Usage::
 
@@ -37,6 +38,7 @@ import argparse  # noqa: E402
 import os
 import sys  # noqa: E402
 import tempfile  # noqa: E402
+from dataclasses import asdict  # noqa: E402
 from pathlib import Path
 
 import numpy as np  # noqa: E402
@@ -113,7 +115,7 @@ def main() -> None:
     total_s = time.perf_counter() - t0
     total_cpu_s = time.process_time() - c0
     process_s = time.perf_counter() - _PROCESS_T0
-    ref = (info.refine.to_dict() if info.refine is not None
+    ref = (asdict(info.refine) if info.refine is not None
            else {"wall_s": 0.0, "evaluations": 0, "iterations": 0})
     if args.save:
         np.savez(args.save, X=res.X, F=res.F, x_chosen=res.x_chosen, F_chosen=res.F_chosen)

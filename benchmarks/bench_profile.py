@@ -1,8 +1,8 @@
 """Does the spray-profile calibration help? Coverage vs profile calibration on a booth group.
 
 Builds the booth group's captures once, then the dataset with ``calibrate="coverage"`` (step b
-today) and ``calibrate="profile"`` (:mod:`spcp.ingest.profile`), trains the same fast model(s) on each
-and reports, side by side: test RMSE against the booth's noise floor on the same rows, the
+today) and ``calibrate="profile"`` (:mod:`spcp.ingest.profile`), trains the same fast model(s) on
+each and reports, side by side: test RMSE against the booth's noise floor on the same rows, the
 calibration's wall time per capture, its IoU and color residual, and the spread of the true /
 simulated thickness ratio on the dataset's rows (the booth's truth is read HERE, for scoring
 only; the calibration never sees it).

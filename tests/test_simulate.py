@@ -3,8 +3,8 @@ the kd-tree of scipy.spatial.
 
 Issue 12 asks ``spcp simulate`` for 10x the dense loop (benchmarks/bench_simulate.py). Binary
 PLYs are read with numpy (no open3d import unless normals need it) and scipy.spatial's
-``__init__`` is deferred (:mod:`spcp._plumbing.lazy_scipy`); both must leave every number as it was, so
-each is checked against the path it replaced, bit for bit, on synthetic, booth and real
+``__init__`` is deferred (:mod:`spcp._plumbing.lazy_scipy`); both must leave every number as it
+was, so each is checked against the path it replaced, bit for bit, on synthetic, booth and real
 RealSense clouds.
 """
 from __future__ import annotations

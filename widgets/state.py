@@ -174,7 +174,8 @@ class EditorCase:
     """A workpiece, a trained model, a target and a control path, ready to edit.
 
     Args:
-        objective: the optimizer's single-pass :class:`spcp.planning.objective.ColorObjective` (it holds
+        objective: the optimizer's single-pass :class:`spcp.planning.objective.ColorObjective` (it
+        holds
             the points, normals, base and target colors, the path, the gun and the bounds).
         x0: (3K,) the initial decision vector (e.g. the slicing raster's).
         paints: paints offered by the selector (empty or None: the objective's paint only).

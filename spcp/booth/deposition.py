@@ -20,8 +20,8 @@ a point at distance L, angle theta off the axis and incidence gamma receives
 with rho the elliptical off-axis coordinate (1 at the cone's edge). On a plane square to the
 gun at h_ref this is A g(rho). For recovery tests a pattern may instead be a plain elliptical
 beta cone (``profile_beta``) without distance loss (``loss_length_m=math.inf``): then it is
-exactly :class:`spcp.physics.guns.EllipticBetaGun` (tests/test_booth_beta_truth.py). Film thickness is the sum of q dt over the trajectory's samples
-(Eq. 6), all points at once.
+exactly :class:`spcp.physics.guns.EllipticBetaGun` (tests/test_booth_beta_truth.py). Film thickness
+is the sum of q dt over the trajectory's samples (Eq. 6), all points at once.
 """
 from __future__ import annotations
 

@@ -6,8 +6,8 @@ with its own film thickness there. Per wavelength (380-730 nm, :mod:`spcp.booth.
 1. the base coat's measured reflectance is turned into the reflectance just under the paint
    surface (Saunderson's correction run backwards);
 2. each layer, in spraying order, is Kubelka-Munk's finite layer over what lies beneath it
-   (Eq. 1 with coth, :func:`spcp.physics.kubelka_munk.layer_reflectance`); layers touch without an air
-   gap, so no surface correction sits between them (the paper's assumption 3: dried layers,
+   (Eq. 1 with coth, :func:`spcp.physics.kubelka_munk.layer_reflectance`); layers touch without an
+   air gap, so no surface correction sits between them (the paper's assumption 3: dried layers,
    no chemistry);
 3. Saunderson's correction at the top air interface gives the reflectance a camera sees;
 4. D65 and the CIE 1931 2 degree observer give XYZ, then encoded sRGB in [0, 1].

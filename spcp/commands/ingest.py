@@ -3,13 +3,13 @@
 Loads the captures, simulates thickness on each post cloud, keeps the painted points, pairs
 them with the nearest pre points, normalizes thickness over all captures, splits
 0.9 / 0.05 / 0.05 with ``--seed`` and writes one Parquet file. By default (``--calibrate``,
-``--calibrate profile``) it first fits the spray profile to the color change (``spcp.ingest.profile``:
-aim, relative flow, the footprint's radii and roll, beta; pooled per gun) and prints per
-capture what was fitted, the IoU and the color residual before and after: on booth group A it
-brings SPCP-ANN from about 6x the sensor's noise floor to about 1.2x (README).
+``--calibrate profile``) it first fits the spray profile to the color change
+(``spcp.ingest.profile``: aim, relative flow, the footprint's radii and roll, beta; pooled per gun)
+and prints per capture what was fitted, the IoU and the color residual before and after: on booth
+group A it brings SPCP-ANN from about 6x the sensor's noise floor to about 1.2x (README).
 ``--calibrate coverage`` fits only each capture's aim shift and spray radius to the region whose
-color changed (step b as the paper does it, ``spcp.ingest.coverage``); ``--calibrate none`` simulates
-with capture.json's gun and trajectory as recorded.
+color changed (step b as the paper does it, ``spcp.ingest.coverage``); ``--calibrate none``
+simulates with capture.json's gun and trajectory as recorded.
 """
 from __future__ import annotations
 

@@ -172,9 +172,9 @@ class LoopRound:
                                    "predicted_f1", "painted_f1", "predicted_iou",
                                    "painted_iou", "f2_s")},
                                "passes_used": list(self.passes_used)}
-        if self.film_scale_fit is not None:
-            out["film_scale_fit"] = self.film_scale_fit
-        return out
+        # the last round has no fit: its key is left out, as closed_loop.json always had it
+        fit = {} if self.film_scale_fit is None else {"film_scale_fit": self.film_scale_fit}
+        return out | fit
 
 
 @dataclass(frozen=True)

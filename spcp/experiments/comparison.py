@@ -44,8 +44,8 @@ METRICS = ("rmse", "mre", "de2000")
 def _booth_captures(group: str, out: Path, seed: int, points: int | None) -> list[Path]:
     """The group's booth captures in ``out/captures`` (reused when made with the same options).
 
-    The captures are a :mod:`spcp.experiments.stages` stage of ``out``, so a rerun with the same options
-    reuses them and another seed or size writes them again.
+    The captures are a :mod:`spcp.experiments.stages` stage of ``out``, so a rerun with the same
+    options reuses them and another seed or size writes them again.
     """
     def booth(ctx: Context) -> dict:
         dirs = write_group(group, ctx.fresh("captures"), seed=ctx.seed, points=points)
@@ -71,8 +71,9 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
 
     Seed ``seed + i`` sets run i's train/val/test split (run 0 keeps the dataset's own split,
     which is ``seed``'s when the dataset is generated here) and its training (weights, batch
-    order, subsamples, ensembles). Each run is a :mod:`spcp.experiments.stages` stage of ``out_dir``
-    (``runs/seed<s>/``), reused on a rerun with the same dataset bytes, settings and kinds.
+    order, subsamples, ensembles). Each run is a :mod:`spcp.experiments.stages` stage of
+    ``out_dir`` (``runs/seed<s>/``), reused on a rerun with the same dataset bytes, settings and
+    kinds.
 
     Args:
         group: "A" or "B" (the booth protocol of Table 1 or 2).

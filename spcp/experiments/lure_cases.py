@@ -100,7 +100,8 @@ def paint_in_booth(sample: dict, trajectories: Sequence[Trajectory | None],
 
     Args:
         sample: :func:`lure_sample`'s dict (its true surface, case and seed are used).
-        trajectories: per pass, a :class:`spcp.physics.trajectory.Trajectory` in the camera frame, or
+        trajectories: per pass, a :class:`spcp.physics.trajectory.Trajectory` in the camera frame,
+        or
             None for a pass whose gun never opens (not sprayed; the others keep their streams).
         paints: the paint of each pass.
         stream: names the random streams of the sprayings and of the sensor. ``""`` is the
@@ -164,7 +165,8 @@ def painted_scores(case: OptimizationCase, res: OptimizationResult,
                    sample: dict) -> tuple[dict, np.ndarray]:
     """Spray the initial raster, the chosen solution and the sample's own trajectories in the
     booth (:func:`paint_in_booth`, repeat streams) and score each painted result against the
-    sample with the optimizer's f1 and the painted-region IoU (:func:`spcp.planning.score.score_colors`).
+    sample with the optimizer's f1 and the painted-region IoU
+    (:func:`spcp.planning.score.score_colors`).
 
     Returns:
         ``(scores, chosen_rgb)``: scores ``{"initial" | "chosen": {"predicted_f1",
@@ -210,8 +212,8 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
 
     For each case the booth paints a sample on the lure (:func:`lure_sample`); the
     optimizer starts from the slicing raster of the whole visible flank, gun on everywhere
-    (which does not match the sample's painted area), and :func:`spcp.planning.search.solve` (NSGA-II
-    seeded from the sample, then refined) searches Eq. 26. The chosen
+    (which does not match the sample's painted area), and :func:`spcp.planning.search.solve`
+    (NSGA-II seeded from the sample, then refined) searches Eq. 26. The chosen
     solution is the lowest f1 that sprays no longer than the initial raster. The painted
     region (color more than ``PAINTED_DELTA`` from the base) of the prediction is compared
     with the sample's (IoU, :func:`region_scores`). The initial raster and the chosen
@@ -240,8 +242,8 @@ def run_lure_case(out_dir: str | os.PathLike, *, model_dir: str | os.PathLike,
         sample = lure_sample(name, n_points=npts, seed=seed)
         case, setup_s = prepare_case(model, sample, show_progress=show_progress)
         f0 = case.objective.evaluate(case.x_initial[None])[0]
-        # the search of spcp.planning.search (seeded from the sample, knots at its edges, refined), so
-        # that every pass the sample needs is used
+        # the search of spcp.planning.search (seeded from the sample, knots at its edges, refined),
+        # so that every pass the sample needs is used
         found = plan_on(case, PlanOptions(pop_size=pop, n_gen=gens, seed=seed,
                                           time_budget_s=float(f0[1]),
                                           show_progress=show_progress))

@@ -3,8 +3,8 @@
 The work is a chain of stages (booth captures -> datasets -> model comparison -> figures ->
 optimization), each writing its own sub-folder of ``out``; this module only orders them. The
 stages' bodies are the paper's experiments (:mod:`spcp.experiments`); finished stages are
-reused through their stamps (:mod:`spcp.experiments.stages`); ``index.html`` and ``README.md`` list every
-table and figure in the paper's order (:mod:`spcp.experiments.index`). See docs/reproduce.md.
+reused through their stamps (:mod:`spcp.experiments.stages`); ``index.html`` and ``README.md`` list
+every table and figure in the paper's order (:mod:`spcp.experiments.index`). See docs/reproduce.md.
 """
 from __future__ import annotations
 

@@ -8,7 +8,8 @@ from __future__ import annotations
 from spcp.experiments.stages import Sizes
 
 #: How the group datasets (and the model comparison's) calibrate the simulation before their
-#: rows are taken (``spcp.ingest.dataset.build_dataset(calibrate=...)``): "coverage" (Sec. 2.3 step b,
+#: rows are taken (``spcp.ingest.dataset.build_dataset(calibrate=...)``): "coverage" (Sec. 2.3 step
+#: b,
 #: aim shift and R) or "profile" (``spcp.ingest.profile``: aim, flow, elliptical footprint, beta).
 GROUP_CALIBRATION = "profile"
 

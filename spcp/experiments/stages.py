@@ -5,8 +5,8 @@ finished when its outputs exist and its stamp file ``out/.stamps/<stage>.json`` 
 options (sizes, seed, version) and the same upstream runs; a rerun reuses finished stages and
 redoes the rest (``force=True`` redoes everything). Every file is written atomically and the
 stamp last, so an interrupted stage is never taken for a finished one: the next run redoes it.
-``spcp reproduce`` (:mod:`spcp.experiments.reproduce`) orders the paper's stages; the model comparison
-(:mod:`spcp.experiments.comparison`) reuses its booth captures the same way.
+``spcp reproduce`` (:mod:`spcp.experiments.reproduce`) orders the paper's stages; the model
+comparison (:mod:`spcp.experiments.comparison`) reuses its booth captures the same way.
 """
 from __future__ import annotations
 

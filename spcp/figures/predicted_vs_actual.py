@@ -64,8 +64,8 @@ def surface(capture: Capture | str | os.PathLike, model, *, dataset_attrs: dict 
         capture: a loaded capture or its folder.
         model: a fitted model or its folder; ``model.predict_painted`` does Eq. 11 and 14.
         dataset_attrs: ``df.attrs["spcp"]`` of the dataset the model was trained on, for the
-            gun and path shift it used per capture (``spcp.ingest.dataset.dataset_simulation``); None:
-            capture.json's gun and the capture's trajectory.
+            gun and path shift it used per capture (``spcp.ingest.dataset.dataset_simulation``);
+            None: capture.json's gun and the capture's trajectory.
     Returns:
         The :class:`Surface`.
     """

@@ -3,11 +3,11 @@
 For each capture: the film thickness the nominal gun leaves on the post cloud (Eq. 3-6, normals
 estimated on the post cloud), optionally after fitting the simulated coverage (an in-plane
 shift of the path for the registration and aim error, and the cone's spread) to the region
-whose color changed (step b, :mod:`spcp.ingest.coverage`) or the spray profile (aim, flow, footprint
-shape, exponent) to the color change itself (:mod:`spcp.ingest.profile`), the points with thickness > 0 (Eq. 7-9),
-their base color from the nearest pre point (Eq. 10) and their painted color. Over all
-captures together the thickness is min-max normalized (Eq. 11) and the rows are split
-0.9 / 0.05 / 0.05 at random (Sec. 2.4).
+whose color changed (step b, :mod:`spcp.ingest.coverage`) or the spray profile (aim, flow,
+footprint shape, exponent) to the color change itself (:mod:`spcp.ingest.profile`), the points with
+thickness > 0 (Eq. 7-9), their base color from the nearest pre point (Eq. 10) and their painted
+color. Over all captures together the thickness is min-max normalized (Eq. 11) and the rows are
+split 0.9 / 0.05 / 0.05 at random (Sec. 2.4).
 Colors are already floats in [0, 1] (``spcp.ingest.capture``), which is Eq. 12-13's ``/ 255``.
 
 The dataset is one Parquet file, a row per painted point, with the :class:`Normalization`, the

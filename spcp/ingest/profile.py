@@ -1,9 +1,9 @@
 """Spray-profile calibration: the gun that leaves the film the colors show (step b, further).
 
-:func:`spcp.ingest.coverage.calibrate_coverage` matches only the footprint (an aim shift and the cone's
-radius). Here the whole film is fitted to the color change between pre and post: per capture
-the aim (an in-plane shift of the path, as :func:`spcp.ingest.coverage.shift_trajectory`), and per gun
-the footprint's two radii and orientation (:class:`spcp.physics.guns.EllipticBetaGun`; one
+:func:`spcp.ingest.coverage.calibrate_coverage` matches only the footprint (an aim shift and the
+cone's radius). Here the whole film is fitted to the color change between pre and post: per capture
+the aim (an in-plane shift of the path, as :func:`spcp.ingest.coverage.shift_trajectory`), and per
+gun the footprint's two radii and orientation (:class:`spcp.physics.guns.EllipticBetaGun`; one
 radius, a round :class:`~spcp.physics.guns.BetaGun`, with ``elliptic=False``) and the profile
 exponent beta of Eq. 5. The film enters through a nuisance color model, per paint and per
 channel, on linearized sRGB (Eq. 1 with coth)::
@@ -17,9 +17,9 @@ Hence
 
 - :func:`fit_profile` (one capture): the flow is capture.json's rate; S absorbs any error.
 - :func:`fit_profiles` (pooled): captures whose capture.json guns are the same gun
-  (:func:`spcp.physics.guns.same_gun_entry`, independent of the calibration height) share the footprint's
-  shape and exponent; each keeps its own aim and flow; the paint model is shared per paint.
-  Within each set of captures sharing a gun and a paint, the geometric-mean flow is anchored
+  (:func:`spcp.physics.guns.same_gun_entry`, independent of the calibration height) share the
+  footprint's shape and exponent; each keeps its own aim and flow; the paint model is shared per
+  paint. Within each set of captures sharing a gun and a paint, the geometric-mean flow is anchored
   at capture.json's rate, so only relative flows are fitted.
 
 The fits are scipy's ``least_squares`` (trust-region reflective, bounds, x_scale), starting

@@ -53,7 +53,8 @@ META = "model.json"
 #: datasets' rows are, get the model's own color.
 THIN_FILM_UM = 0.5
 
-#: kind -> class, filled by ``register`` (the kinds are listed once, in spcp.models.protocol.MODEL_KINDS)
+#: kind -> class, filled by ``register`` (the kinds are listed once, in
+#: spcp.models.protocol.MODEL_KINDS)
 REGISTRY: dict[str, type["ColorModel"]] = {}
 
 
@@ -70,7 +71,8 @@ class ColorModel:
 
     Args:
         n_classes: one-hot width of the paint class (the palette's ``n_classes``).
-        normalization: the dataset's :class:`spcp.ingest.schema.Normalization` (thickness min/max, um),
+        normalization: the dataset's :class:`spcp.ingest.schema.Normalization` (thickness min/max,
+        um),
             stored with the model so prediction from raw thickness needs only the model folder.
         palette: the dataset's paint palette.
         **hyperparameters: kind-specific settings (see each class's ``DEFAULTS``).
@@ -112,8 +114,8 @@ class ColorModel:
         """Write the model folder (``weights.safetensors`` and ``model.json``) as one unit.
 
         Both files are written into a new folder beside ``folder`` that replaces it at the
-        end (:func:`spcp._plumbing.fileio.replace_folder`), so a failure midway keeps the previous model
-        whole. Refuses (InputError) a non-empty folder that is not a model folder, or one
+        end (:func:`spcp._plumbing.fileio.replace_folder`), so a failure midway keeps the previous
+        model whole. Refuses (InputError) a non-empty folder that is not a model folder, or one
         inside a capture, so a capture or other data is never overwritten; non-finite weights
         or normalization are refused before anything is written.
         """

@@ -68,7 +68,8 @@ def pooled_guns(dataset_attrs: DatasetRecord | dict | None) -> dict[str, dict]:
 
 def common_gun(guns: dict[str, dict]) -> dict | None:
     """The one gun all captures share (the first capture's entry; entries calibrated at
-    different heights count as one gun when they are the same cone, see :func:`spcp.physics.guns.gun_entry_key`),
+    different heights count as one gun when they are the same cone, see
+    :func:`spcp.physics.guns.gun_entry_key`),
     or None when they differ (or there is none)."""
     entries = list(guns.values())
     if not entries or any(not same_gun_entry(entries[0], g) for g in entries[1:]):

@@ -339,7 +339,8 @@ def same_gun_entry(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
         return False
     values = list(zip(ca[1:], cb[1:]))
     if ca[0] == "elliptic-beta":
-        # Rolls agree to SAME_GUN_RTOL of a half turn, across the wrap; irrelevant for a round pattern.
+        # Rolls agree to SAME_GUN_RTOL of a half turn, across the wrap; irrelevant for a round
+        # pattern.
         (ra, rb), values = values[-1], values[:-1]
         round_pattern = abs(ca[2] - ca[3]) <= SAME_GUN_RTOL * ca[2] and abs(cb[2] - cb[3]) <= SAME_GUN_RTOL * cb[2]
         d = abs(ra - rb) % 180.0

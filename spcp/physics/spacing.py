@@ -1,8 +1,8 @@
 """The typical distance between neighbouring points of a cloud, written once.
 
 The normals' search radius (:mod:`spcp.ingest.capture`), the smooth IoU of the coverage fit
-(:mod:`spcp.ingest.coverage`), the slicing raster's bins (:mod:`spcp.planning.raster`) and the editor's point
-size all scale with it.
+(:mod:`spcp.ingest.coverage`), the slicing raster's bins (:mod:`spcp.planning.raster`) and the
+editor's point size all scale with it.
 """
 from __future__ import annotations
 

@@ -3,7 +3,8 @@
 A :class:`Trajectory` is what ``trajectory.csv`` holds: rows of time, nozzle position and
 orientation, and the gun state until the next row. :func:`discretize` turns it into
 :class:`Samples`, the trajectory points ``Tra(k)`` of Eq. 4, each with its equivalent residence
-time ``dt_k = d / |v_k|``; :func:`spcp.physics.deposition.thickness_um` sums paint over them (Eq. 6).
+time ``dt_k = d / |v_k|``; :func:`spcp.physics.deposition.thickness_um` sums paint over them (Eq.
+6).
 
 Conventions: positions in metres in the camera frame, quaternions ``(w, x, y, z)`` whose tool
 +z axis is the spray direction, times in seconds.

@@ -1,7 +1,7 @@
 """An optimization case: Eq. 26's objective assembled for a workpiece cloud, a target sample and
-a list of paints, with the initial trajectory's decision vector (:func:`make_case`): a :class:`Part` (points,
-normals, base colors), a target :class:`~spcp.ingest.clouds.Cloud`, the paints and the gun;
-the initial path's layout in :class:`PathOptions`.
+a list of paints, with the initial trajectory's decision vector (:func:`make_case`): a
+:class:`Part` (points, normals, base colors), a target :class:`~spcp.ingest.clouds.Cloud`, the
+paints and the gun; the initial path's layout in :class:`PathOptions`.
 
 The initial path is the slicing raster of the workpiece (or a given trajectory); its sweep
 direction may follow the target's stripes (:func:`target_sweep`, from the region where the

@@ -9,13 +9,15 @@ predicted color is the next pass's base, and f2 adds up all passes.
 Speed comes from two tables built once per optimization, both checked against the direct path:
 
 - :class:`DepositionTable`: the deposition rate of every path sample onto every point at a few
-  nozzle heights (via :func:`spcp.physics.deposition.thickness_um`, one unit-time sample at a time); a
-  population's thickness is then one matrix product with the samples' residence times,
+  nozzle heights (via :func:`spcp.physics.deposition.thickness_um`, one unit-time sample at a
+  time); a population's thickness is then one matrix product with the samples' residence times,
   linearly interpolated in height (only heights, speeds and on/off change between individuals).
-- :class:`spcp.planning.prediction.Predictor`: the model's color as a function of thickness per point.
+- :class:`spcp.planning.prediction.Predictor`: the model's color as a function of thickness per
+point.
 
 :meth:`ColorObjective.evaluate_reference` is the straightforward per-individual evaluation
-(trajectory -> :func:`spcp.physics.trajectory.discretize` -> :func:`spcp.physics.deposition.thickness_um` ->
+(trajectory -> :func:`spcp.physics.trajectory.discretize` ->
+:func:`spcp.physics.deposition.thickness_um` ->
 model) that the fast path is tested and benchmarked against.
 """
 from __future__ import annotations

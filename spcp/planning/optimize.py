@@ -3,8 +3,8 @@
 Given a workpiece, a target sample (how it should look) and an initial trajectory, find the
 trajectories that trade color error f1 against spray time f2 (Eq. 26). The problem is
 vectorized: pymoo hands the whole population to :class:`TrajectoryProblem`, which evaluates it
-with :meth:`spcp.planning.objective.ColorObjective.evaluate` (all individuals' thickness in one matrix
-product, then one color-table look-up), locally or in fixed-size chunks on a Dask cluster.
+with :meth:`spcp.planning.objective.ColorObjective.evaluate` (all individuals' thickness in one
+matrix product, then one color-table look-up), locally or in fixed-size chunks on a Dask cluster.
 
 The run is seeded (the initial population is the initial trajectory plus uniform samples drawn
 from the seed; pymoo's operators draw from the same seed), so the same seed gives the same

@@ -2,9 +2,9 @@
 
 The closed loop's "score it": any capture (from the booth, ``spcp booth paint``, or a real
 camera) against a target cloud. f1 is the optimizer's own definition and code
-(:func:`spcp.planning.objective.rms_color_error` over the capture's post points, the target matched to
-them by nearest neighbour, :func:`spcp.planning.objective.match_target`), so a predicted f1 and a
-painted one compare directly. The painted region of a cloud is where its color differs from
+(:func:`spcp.planning.objective.rms_color_error` over the capture's post points, the target matched
+to them by nearest neighbour, :func:`spcp.planning.objective.match_target`), so a predicted f1 and
+a painted one compare directly. The painted region of a cloud is where its color differs from
 the base (the capture's pre color at the nearest pre point, Eq. 10) by more than
 :data:`PAINTED_DELTA`; the IoU compares the capture's painted region with the target's on the
 capture's points.

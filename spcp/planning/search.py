@@ -52,9 +52,6 @@ class RefineInfo:
     f_start: float
     f_end: float
 
-    def to_dict(self) -> dict[str, float | int]:
-        return asdict(self)
-
 
 @dataclass(frozen=True)
 class LayoutTrial:
@@ -71,9 +68,6 @@ class LayoutTrial:
     samples: int
     predicted_f1: float
     f2_s: float
-
-    def to_dict(self) -> dict[str, float | int]:
-        return asdict(self)
 
 
 @dataclass
@@ -106,14 +100,14 @@ class SolveInfo:
         out: dict[str, Any] = {"strategy": self.strategy, "seed_s": self.seed_s,
                                "nsga_s": self.nsga_s, "nsga_chosen_f1": self.nsga_chosen_f1}
         if self.refine is not None:
-            out["refine"] = self.refine.to_dict()
+            out["refine"] = asdict(self.refine)
         out["total_s"] = self.total_s
         if self.layout is not None:
             out["layout"] = self.layout
         if self.layouts:
-            out["layouts"] = {k: v.to_dict() for k, v in self.layouts.items()}
+            out["layouts"] = {k: asdict(v) for k, v in self.layouts.items()}
         if self.polish is not None:
-            out["polish"] = self.polish.to_dict()
+            out["polish"] = asdict(self.polish)
         return out
 
 
