@@ -28,13 +28,10 @@ from pathlib import Path
 import numpy as np
 from bench_profile import _ratio_spread  # benchmarks/ is the script's folder: on sys.path
 
-from spcp.booth.deposition import SprayPattern
+from spcp.booth.deposition import HELD_OUT_PATTERN
 
-#: The held-out true gun: one tapered Gaussian (sigma 0.45 of the edge radius) on an ellipse
-#: of edge tangents 0.28 x 0.25 rolled -40 deg; distance loss, flow, aim and tilt errors as
-#: the booth's default gun. Fixed before measuring.
-HELD_OUT = SprayPattern(weights=(1.0,), sigmas=(0.45,), tan_major=0.28, tan_minor=0.25,
-                        roll_deg=-40.0)
+#: The held-out true gun (spcp.booth.deposition.HELD_OUT_PATTERN), fixed before measuring.
+HELD_OUT = HELD_OUT_PATTERN
 #: Booth seed of the held-out captures (the project's captures use 0).
 BOOTH_SEED = 11
 MODES = ("coverage", "profile")

@@ -92,3 +92,32 @@ def test_score_against_itself_is_its_noise_floor(booth_capture, tmp_path, capsys
     assert "f1 0.0000" in capsys.readouterr().out
     assert main(["score", str(booth_capture), "--target", str(tmp_path / "no.ply")]) == 2
     assert "no.ply" in _one_line(capsys)
+
+
+def test_a_named_session_shares_no_luck_with_the_capture(booth_capture, tmp_path):
+    """A named stream is a painting session of its own: other spray errors and sensor noise
+    than the capture's and than another name's, the same ones again for the same name; a
+    true gun other than the booth's usual one is recorded in the answer sheet."""
+    from spcp.booth.deposition import HELD_OUT_PATTERN
+    from spcp.booth.paint import paint_capture
+    from spcp.ingest.capture import load_capture
+
+    cap = load_capture(booth_capture)
+    own = [cap.trajectory], [cap.meta.paint]
+    a = paint_capture(booth_capture, *own, tmp_path / "a", stream="a")
+    a2 = paint_capture(booth_capture, *own, tmp_path / "a2", stream="a")
+    b = paint_capture(booth_capture, *own, tmp_path / "b", stream="b")
+    post = {k: load_capture(f).post.colors for k, f in (("a", a), ("a2", a2), ("b", b))}
+    np.testing.assert_array_equal(post["a"], post["a2"])            # deterministic
+    for other in (post["b"], cap.post.colors):                     # independent noise
+        assert np.mean(np.any(post["a"] != other, axis=1)) > 0.5
+    with np.load(a / "truth.npz") as za, np.load(b / "truth.npz") as zb, \
+            np.load(booth_capture / "truth.npz") as z0:
+        flows = {float(np.ravel(z["flow_factor"])[0]) for z in (za, zb, z0)}
+        assert len(flows) == 3
+        assert "spray_pattern" not in za
+    assert load_capture(a).meta.extra["booth"]["stream"] == "a"
+    g = paint_capture(booth_capture, *own, tmp_path / "g", stream="a", pattern=HELD_OUT_PATTERN)
+    with np.load(g / "truth.npz") as zg, np.load(a / "truth.npz") as za:
+        assert json.loads(zg["spray_pattern"].reshape(-1)[0])["sigmas"] == [0.45]
+        assert not np.allclose(zg["thickness_um"], za["thickness_um"])   # another gun's film

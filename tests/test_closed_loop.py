@@ -11,6 +11,7 @@ def test_closed_loop_small(tmp_path):
     from dataclasses import replace
 
     from spcp.experiments.closed_loop import LOOP_OPTIONS, build_model, format_summary, run_case
+    from spcp.ingest.capture import load_capture
 
     model = build_model(tmp_path, points=500, kind="rf", calibrate=False)
     assert json.loads((model / "gun.json").read_text())["gun"] is not None  # one cone
@@ -25,6 +26,8 @@ def test_closed_loop_small(tmp_path):
     assert c.painted_f1 < 0.8 * min(s.nothing_f1, i.painted_f1)
     assert c.painted_iou > i.painted_iou
     assert s.chosen.passes_used == (True,)
-    for name in ("target", "painted-initial", "painted-chosen-2"):
+    assert s.repeat_f1 < s.nothing_f1 and s.ratio_to_repeat > 0
+    assert load_capture(tmp_path / "one" / "target").meta.extra["booth"]["stream"] == "target"
+    for name in ("target", "painted-initial", "painted-chosen-2", "painted-repeat"):
         assert (tmp_path / "one" / name / "truth.npz").is_file()
     assert json.loads((tmp_path / "one" / "closed_loop.json").read_text())["case"] == "one"

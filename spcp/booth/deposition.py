@@ -115,6 +115,14 @@ def _rotation(rotvec: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
 
 
+#: A true gun the project's simulation does not share: one tapered Gaussian (sigma 0.45 of
+#: the edge radius) on an ellipse of edge tangents 0.28 x 0.25 rolled -40 deg; distance loss,
+#: flow, aim and tilt errors as the default gun's. Fixed before it was first measured
+#: (benchmarks/bench_heldout.py, the closed loop's foreign-gun case).
+HELD_OUT_PATTERN = SprayPattern(weights=(1.0,), sigmas=(0.45,), tan_major=0.28, tan_minor=0.25,
+                                roll_deg=-40.0)
+
+
 def realize(paint: str, trajectory: Trajectory, rng: np.random.Generator,
             pattern: SprayPattern | None = None) -> Spraying:
     """Draw one spraying's flow, position and tilt errors.

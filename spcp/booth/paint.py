@@ -9,18 +9,24 @@ is rendered with Kubelka-Munk layers and the sensor reports it. The result is a 
 ``spcp-capture/1`` folder (with ``truth.npz``), so ``spcp score`` or a dataset can use it like
 any capture.
 
-The same scanned surface points (``truth.npz``'s ``surface_m`` / ``pre_surface_m``) and the
-same random streams as the booth used for the original capture are reused: the first pass
+The same scanned surface points (``truth.npz``'s ``surface_m`` / ``pre_surface_m``) are
+reused. By default so are the booth's random streams for the original capture: the first pass
 draws its spraying errors from the capture's own spraying stream, further passes from streams
 of their own, and the sensor noise is the capture's. Painting a capture's own trajectory with
-its own paint therefore reproduces that capture (its truth and its clouds); painting another
-trajectory differs from it only where the paint differs. The booth reads its truth here (it
-is the booth); nothing in the core does.
+its own paint therefore reproduces that capture (its truth and its clouds). A named
+``stream`` is another painting session instead: every pass's spraying errors and the
+sensor's noise come from streams of that name, independent of the capture's and of every
+other stream, so two paintings share no luck (the closed loop paints its target and each
+trajectory it scores on streams of their own). ``pattern`` is the booth's true gun for the new
+passes (default the booth's usual one). The booth reads its truth here (it is the booth);
+nothing in the core does.
 """
 from __future__ import annotations
 
+import json
 import os
 import tempfile
+from dataclasses import asdict
 import zipfile
 from pathlib import Path
 
@@ -28,7 +34,7 @@ import numpy as np
 
 from spcp._plumbing.errors import InputError
 from spcp.booth import protocols
-from spcp.booth.deposition import realize
+from spcp.booth.deposition import SprayPattern, realize
 from spcp.booth.generate import (camera_json, layer_thickness_um, npz_bytes, spraying, step_rng,
                                  surface_colors)
 from spcp.booth.paints import booth_paint
@@ -55,7 +61,8 @@ def _csv_bytes(traj) -> bytes:
 
 
 def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: list[str],
-                  out_dir: str | os.PathLike, *, capture_id: str | None = None) -> Path:
+                  out_dir: str | os.PathLike, *, capture_id: str | None = None,
+                  stream: str | None = None, pattern: SprayPattern | None = None) -> Path:
     """Spray trajectories in order on a booth capture's workpiece and write the new capture.
 
     Args:
@@ -64,6 +71,10 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
         paints: the paint of each pass (palette names the booth knows).
         out_dir: the new capture folder (must not exist or be empty).
         capture_id: the new capture's id (default ``<id>+painted``).
+        stream: None: the capture's own random streams (its own trajectory and paint
+            reproduce it); a name: a painting session of its own (spraying errors and sensor
+            noise independent of the capture's and of other names').
+        pattern: the booth's true gun for these passes (default :class:`SprayPattern`).
 
     Returns:
         The written folder. ``truth.npz`` holds, per post point, ``thickness_um`` (the new
@@ -96,14 +107,19 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
     step = by_id[cap.meta.id]
     work = protocols.workpiece(step.group)
     below = [spraying(by_id[i], work, seed) for i in step.below]
-    new = [realize(p, tr, step_rng(seed, "spray", step.id if j == 0 else f"{step.id}/pass{j + 1}"))
+    session = step.id if stream is None else f"{step.id}/{stream}"
+
+    def spray_stream(j: int) -> str:  # the capture's own first pass, unless a session is named
+        return step.id if j == 0 and stream is None else f"{session}/pass{j + 1}"
+
+    new = [realize(p, tr, step_rng(seed, "spray", spray_stream(j)), pattern)
            for j, (p, tr) in enumerate(zip(paints, trajectories))]
     pre_s, post_s, post_n = truth["pre_surface_m"], truth["surface_m"], truth["normals"]
     pre_rgb = truth["pre_rgb"]  # the workpiece before painting: unchanged
     thick = layer_thickness_um(below + new, post_s, post_n)
     base_rgb = surface_colors(step.coat, below, thick)
     painted_rgb = surface_colors(step.coat, below + new, thick)
-    noise = step_rng(seed, "sense", step.id)
+    noise = step_rng(seed, "sense", session)
     pre_pts, pre8 = sense(D435I, pre_s, pre_rgb, noise)
     post_pts, post8 = sense(D435I, post_s, painted_rgb, noise)
     layers = thick[:, len(below):]
@@ -112,6 +128,8 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
               "normals": post_n, "pre_rgb": pre_rgb, "pre_surface_m": pre_s,
               "flow_factor": np.float64(new[0].flow_factor), "offset_m": new[0].offset_m,
               "tilt": new[0].tilt}
+    if pattern is not None:   # the answer sheet says which gun made it (scoring only)
+        arrays["spray_pattern"] = np.array(json.dumps(asdict(pattern), sort_keys=True))
     extra_files = {"truth.npz": npz_bytes(arrays)}
     for j, tr in enumerate(trajectories[1:], start=2):
         extra_files[f"trajectory_pass{j}.csv"] = _csv_bytes(tr)
@@ -120,6 +138,7 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
                        extra={"camera": camera_json(D435I),
                               "booth": {**booth, "truth": "truth.npz",
                                         "painted_from": cap.meta.id, "paints": list(paints),
-                                        "passes": len(paints)}})
+                                        "passes": len(paints),
+                                        **({} if stream is None else {"stream": stream})}})
     return write_capture(out, meta, Cloud(pre_pts, pre8 / 255.0), Cloud(post_pts, post8 / 255.0),
                          trajectories[0], extra_files=extra_files)

@@ -26,6 +26,7 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import write_text
 from spcp.booth import protocols
+from spcp.booth.deposition import HELD_OUT_PATTERN, SprayPattern
 from spcp.booth.paint import paint_capture
 from spcp.booth.protocols import polyline
 from spcp.booth.workpieces import Workpiece
@@ -94,8 +95,39 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     if case == "held-two-b":
         blue = ("blue", _plate_path(work, (-0.03, -0.005), (-0.03, 0.07), 0.12, 0.07))
         return [blue, ("green", _plate_path(work, (0.02,), (-0.07, 0.01), 0.11, 0.08))]
-    raise InputError("case", f"unknown closed-loop case {case!r} "
-                             f"(one, two, held-one, held-two, held-one-b, held-two-b)")
+    # fixed 2026-12-19 before any run on it, for the foreign-gun case (loop_case): red over
+    # the upper left of the plate
+    if case == "foreign-gun":
+        return [("red", _plate_path(work, (0.02, 0.045), (-0.075, 0.0), 0.13, 0.075))]
+    raise InputError("case", f"unknown closed-loop case {case!r} (one of {', '.join(CASES)})")
+
+
+#: the closed-loop cases (:func:`target_passes`)
+CASES = ("one", "two", "held-one", "held-two", "held-one-b", "held-two-b", "foreign-gun")
+
+
+@dataclass(frozen=True)
+class LoopCase:
+    """A closed-loop case: the target's passes and the booth's true gun.
+
+    Attributes:
+        name: the case (:data:`CASES`).
+        passes: the target's (paint, trajectory) passes on the plate.
+        pattern: the booth's true gun for the target and every painting (None: its usual
+            one, the gun the booth's captures and so the model's calibration come from).
+    """
+
+    name: str
+    passes: tuple[tuple[str, Trajectory], ...]
+    pattern: SprayPattern | None = None
+
+
+def loop_case(case: str) -> LoopCase:
+    """The case ``case``: ``foreign-gun`` is sprayed (target and paintings) by the held-out
+    gun :data:`spcp.booth.deposition.HELD_OUT_PATTERN`, a single tapered Gaussian the model
+    was never calibrated on; every other case by the booth's usual gun."""
+    pattern = HELD_OUT_PATTERN if case == "foreign-gun" else None
+    return LoopCase(case, tuple(target_passes(case)), pattern)
 
 
 def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "spcp-ann",
@@ -186,6 +218,9 @@ class LoopSummary:
         nothing_f1, nothing_iou: spraying nothing, against the target.
         initial: the initial raster (the first layout's, gun on everywhere).
         rounds: every round; the last one's choice is the result.
+        repeat_f1, repeat_iou: the target's own trajectories painted again, in a session of
+            their own: the best any trajectory can paint (spray errors and sensor noise).
+        foreign_gun: the booth sprayed with a gun the model was not calibrated on.
     """
 
     case: str
@@ -199,6 +234,9 @@ class LoopSummary:
     nothing_iou: float
     initial: Painted
     rounds: tuple[LoopRound, ...]
+    repeat_f1: float
+    repeat_iou: float
+    foreign_gun: bool = False
 
     @property
     def chosen(self) -> LoopRound:
@@ -216,6 +254,13 @@ class LoopSummary:
         c = self.chosen.scores
         return bool(self.ratio_to_best_baseline <= 0.3 and c.painted_iou >= 0.7)
 
+    @property
+    def ratio_to_repeat(self) -> float:
+        """The painted f1 over the target's own trajectories painted again (1: as good as
+        the trajectory that made the target)."""
+        return self.chosen.scores.painted_f1 / self.repeat_f1 if self.repeat_f1 > 0 \
+            else float("inf")
+
     def to_dict(self) -> dict[str, Any]:
         return {"case": self.case, "paints": list(self.paints), "strategy": self.strategy,
                 "pop_size": self.pop_size, "n_gen": self.n_gen, "seed": self.seed,
@@ -224,7 +269,10 @@ class LoopSummary:
                 "initial": asdict(self.initial),
                 "rounds": [r.to_dict() for r in self.rounds],
                 "chosen": self.chosen.to_dict(),
-                "ratio_to_best_baseline": self.ratio_to_best_baseline, "done": self.done}
+                "repeat": {"painted_f1": self.repeat_f1, "painted_iou": self.repeat_iou},
+                "foreign_gun": self.foreign_gun,
+                "ratio_to_best_baseline": self.ratio_to_best_baseline,
+                "ratio_to_repeat": self.ratio_to_repeat, "done": self.done}
 
 
 def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str,
@@ -232,10 +280,15 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
              rounds: int = 1) -> LoopSummary:
     """One closed-loop case: target, optimize, paint the choice in the booth, score.
 
+    Every painting is a session of its own (``spcp.booth.paint.paint_capture``'s ``stream``):
+    the target, the initial raster, each round's choice and a repeat of the target's own
+    trajectories draw their spray errors and sensor noise independently, so no result shares
+    the target's luck.
+
     Args:
         out_dir: folder for the target capture, the run and the painted capture.
         model_dir: model folder with ``gun.json`` (:func:`build_model`).
-        case: a case of :func:`target_passes`.
+        case: a case of :data:`CASES` (:func:`loop_case`).
         options: the search (default :data:`LOOP_OPTIONS`; its ``layouts``, default
             ``spcp.planning.search.DEFAULT_LAYOUTS``: the lowest predicted f1 wins, and
             "initial raster" is the first one's).
@@ -253,12 +306,12 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     workpiece = out.parent / "booth" / "B" / WORKPIECE_ID
     if not workpiece.is_dir():
         raise InputError(workpiece, "missing; run build_model first")
-    passes = target_passes(case)
-    paints = [p for p, _ in passes]
+    spec = loop_case(case)
+    paints = [p for p, _ in spec.passes]
     target_dir = out / "target"
     if not target_dir.exists():
-        paint_capture(workpiece, [t for _, t in passes], paints, target_dir,
-                      capture_id=f"target-{case}")
+        paint_capture(workpiece, [t for _, t in spec.passes], paints, target_dir,
+                      capture_id=f"target-{case}", stream="target", pattern=spec.pattern)
     target = load_capture(target_dir).post
     work = load_capture(workpiece)
     model = load_model(model_dir)
@@ -268,17 +321,23 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     nothing = score_colors(part.base_rgb, part.base_rgb,
                            match_target(part.points_m, target.points_m, target.colors)[0])
 
-    def painted(oc: OptimizationCase, x: np.ndarray, name: str
-                ) -> tuple[dict[str, float], Path | None]:
-        use = [(t, p) for t, p in zip(oc.trajectories(x), paints) if t is not None]
+    def paint(trajectories: Sequence[Trajectory | None], name: str
+              ) -> tuple[dict[str, float], Path | None]:
+        use = [(t, p) for t, p in zip(trajectories, paints) if t is not None]
         folder = out / name
         if folder.exists():
             shutil.rmtree(folder)
         if not use:  # the gun never opens: the workpiece as it is
             return dict(nothing), None
         paint_capture(workpiece, [t for t, _ in use], [p for _, p in use], folder,
-                      capture_id=f"{case}-{name}")
+                      capture_id=f"{case}-{name}", stream=name, pattern=spec.pattern)
         return score_capture(folder, target.points_m, target.colors), folder
+
+    def painted(oc: OptimizationCase, x: np.ndarray, name: str
+                ) -> tuple[dict[str, float], Path | None]:
+        return paint(oc.trajectories(x), name)
+
+    repeat, _ = paint([t for _, t in spec.passes], "painted-repeat")
 
     done: list[LoopRound] = []
     initial: Painted | None = None
@@ -324,7 +383,8 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
     assert initial is not None  # set in the first round
     summary = LoopSummary(case, tuple(paints), options.strategy, options.pop_size,
                           options.n_gen, options.seed, len(part), nothing["f1"],
-                          nothing["iou"], initial, tuple(done))
+                          nothing["iou"], initial, tuple(done), repeat["f1"], repeat["iou"],
+                          spec.pattern is not None)
     write_text(out / "closed_loop.json", json.dumps(summary.to_dict(), indent=1) + "\n")
     return summary
 
@@ -338,5 +398,6 @@ def format_summary(s: LoopSummary) -> str:
             f"(pred. {i.predicted_f1:.3f}), IoU {i.painted_iou:.2f}, {i.f2_s:.1f} s; "
             f"chosen f1 {c.scores.painted_f1:.3f} painted (pred. {c.scores.predicted_f1:.3f}), "
             f"IoU {c.scores.painted_iou:.2f} (pred. {c.scores.predicted_iou:.2f}), "
-            f"{c.scores.f2_s:.1f} s, passes used {list(c.passes_used)}; painted/best baseline "
+            f"{c.scores.f2_s:.1f} s, passes used {list(c.passes_used)}; the target's own "
+            f"trajectories repainted f1 {s.repeat_f1:.3f}; painted/best baseline "
             f"{s.ratio_to_best_baseline:.2f} -> {'DONE' if s.done else 'not done'}")
