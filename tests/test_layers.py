@@ -8,7 +8,7 @@ module is allowed only in the commands (a command imports its library when it ru
 ``spcp --help`` stays light) or where a ``# deferred: <why>`` comment on the import says which
 heavy library it keeps out of the importing module. The checks run on source text, so an
 import hidden in a function that no test calls is seen as well; ``test_*_can_fail`` shows each
-check catching a planted violation.
+check catching a planted violation. No private name (`_x`) is taken from another project module.
 """
 from __future__ import annotations
 
@@ -242,3 +242,44 @@ def test_loading_a_model_needs_no_point_cloud_stack():
     heavy = ("open3d", "spcp.ingest.dataset", "spcp.ingest.coverage", "spcp.ingest.capture",
              "spcp.ingest.clouds")
     assert [m for m in loaded if any(m == h or m.startswith(h + ".") for h in heavy)] == []
+
+
+def private_imports(source: str, text: str, modules: dict[str, Path]) -> list[str]:
+    """Private names (``_x``) a module takes from another project module: imported by name,
+    or read as an attribute of an imported project module."""
+    tree = ast.parse(text)
+    bad, aliases = [], {}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            for a in node.names:
+                full = f"{node.module}.{a.name}"
+                if full in modules:  # a module imported by name: remember its alias
+                    aliases[a.asname or a.name] = full
+                elif _resolve(node.module, modules) not in (None, source) \
+                        and a.name.startswith("_") and not a.name.startswith("__"):
+                    bad.append(f"{source}:{node.lineno} imports {node.module}.{a.name}")
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.asname and a.name in modules:
+                    aliases[a.asname] = a.name
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) \
+                and node.value.id in aliases and aliases[node.value.id] != source \
+                and node.attr.startswith("_") and not node.attr.startswith("__"):
+            bad.append(f"{source}:{node.lineno} reads {aliases[node.value.id]}.{node.attr}")
+    return bad
+
+
+def test_no_private_name_crosses_modules():
+    modules = project_modules()
+    assert [b for m, p in sorted(modules.items())
+            for b in private_imports(m, p.read_text(encoding="utf-8"), modules)] == []
+
+
+def test_private_name_check_can_fail():
+    modules = project_modules()
+    text = ("from spcp.ingest.coverage import _changed_threshold\n"
+            "from spcp.booth import protocols\nprotocols._tilted\n")
+    assert private_imports("spcp.planning.planted", text, modules) == [
+        "spcp.planning.planted:1 imports spcp.ingest.coverage._changed_threshold",
+        "spcp.planning.planted:3 reads spcp.booth.protocols._tilted"]
