@@ -35,7 +35,7 @@ from spcp.ingest.capture import CaptureMeta, write_capture
 from spcp.ingest.clouds import Cloud
 
 #: Default points per capture (about what the camera sees of the part at this pitch).
-DEFAULT_POINTS = {"A": 6000, "B": 6000, "lure": 8000}
+DEFAULT_POINTS = {"A": 6000, "B": 6000, "C": 6000, "lure": 8000}
 #: Most points per capture (a grid finer than the camera's pixels already at about 300,000).
 MAX_POINTS = 1_000_000
 #: Below this true thickness (um) a point counts as unpainted (for IoU and figures).

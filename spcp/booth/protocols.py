@@ -9,6 +9,11 @@
   two crossed straight-line sprays of the third paint (capture ``2-Nb``: base e.g.
   ``white-red gradient``, paint the third paint). The pre cloud of ``2-Nb`` shows the result
   of ``2-Na``.
+- **Group C** (other base colors, off the paper's tables): fixed-point sprays as group A's,
+  on plates brushed with each of the 24 ColorChecker patches (the base chart's, *N Ohta*),
+  three captures per base: every paint of group A but the one closest to the base color
+  (:func:`table_c`). It is for predicting new parts: the held-out bases and captures are
+  fixed below (:data:`C_TEST_BASES`, ...), chosen before anything was measured on them.
 - **Lure** (Fig. 14): a lure body with a white base coat, a two-pass raster of green over the
   back of its front part, gun 8 cm off the flank (:func:`lure_workpiece`).
 
@@ -25,7 +30,7 @@ from spcp.booth.workpieces import Workpiece, lure, plate
 from spcp.physics.guns import BetaGun
 from spcp.physics.trajectory import Trajectory
 
-GROUPS = ("A", "B", "lure")
+GROUPS = ("A", "B", "C", "lure")
 
 #: Table 1 of the paper: (base color, paint color, gun height in cm) for ids 1-1 .. 1-24.
 TABLE_1: tuple[tuple[str, str, int], ...] = tuple(
@@ -39,6 +44,31 @@ TABLE_1: tuple[tuple[str, str, int], ...] = tuple(
 TABLE_2: tuple[tuple[str, str, int], ...] = (
     ("red", "green", 16), ("red", "blue", 16), ("green", "red", 16),
     ("green", "blue", 16), ("blue", "red", 16), ("blue", "green", 16))
+
+#: Group C: the paints sprayed (group A's), the base chart's patches are the base coats
+C_PAINTS = ("white", "red", "green", "blue")
+#: Group C: captures per base coat (every paint of C_PAINTS but the one closest to the base)
+C_PER_BASE = 3
+
+# The held-out parts of group C, fixed on 2026-12-19 before any capture of group C was made
+# or any number measured on it. Drawn once with numpy's default_rng(20261219): a permutation
+# of the 20 patches that group A does not use as a base (red, green, blue, white); its first
+# six are the test bases, the next four the validation bases. Then a permutation of the 14
+# development bases (the other 10 and group A's 4): from the first seven one capture each is
+# a held-out test capture, from the other seven one each a validation capture (the capture
+# index 0-2 drawn by the same generator: test blue flower 1, yellow 2, blue sky 0, yellow
+# green 0, white 0, red 2, orange 2; validation magenta 0, neutral 5 1, neutral 3.5 1,
+# neutral 6.5 0, neutral 8 1, green 2, blue 1). Of a held-out base's three captures the first two
+# are scored and the third is given only to the comparison model "trained on those bases".
+#: bases no training capture has; all their captures are held out (test)
+C_TEST_BASES = ("purplish blue", "light skin", "purple", "orange yellow", "moderate red",
+                "foliage")
+#: bases held out while the design is chosen (validation); training data for the final model
+C_VALIDATION_BASES = ("black 2 (1.5 D)", "cyan", "bluish green", "dark skin")
+#: whole captures of development bases held out for the test (the new-captures protocol)
+C_TEST_CAPTURES = ("3-14", "3-48", "3-7", "3-31", "3-55", "3-45", "3-21")
+#: whole captures of development bases held out while the design is chosen (validation)
+C_VALIDATION_CAPTURES = ("3-49", "3-65", "3-68", "3-61", "3-59", "3-42", "3-38")
 
 #: Group A dwell at each gun height, s: about 2.5x the slowest paint's hiding at the center.
 DWELL_S = {12: 1.5, 16: 2.6}
@@ -102,6 +132,65 @@ def table_2() -> pd.DataFrame:
                          for i, (g, p, h) in enumerate(TABLE_2, start=1)])
 
 
+def c_bases() -> tuple[str, ...]:
+    """Group C's base coats: the 24 patches of the base chart (ColorChecker N Ohta), in the
+    chart's order."""
+    from spcp.booth.spectra import BASE_CHART, chart_patches   # deferred: colour-science
+
+    return chart_patches(BASE_CHART)
+
+
+def table_c() -> pd.DataFrame:
+    """Group C: id, base, paint, height_cm; ids ``3-1`` .. ``3-72``, three per base in the
+    chart's order. A base gets every paint of :data:`C_PAINTS` but the one whose masstone is
+    closest to it in sRGB (white on the white patch would show nothing), and the heights
+    alternate between 12 and 16 cm."""
+    from spcp.booth import spectra   # deferred: colour-science
+
+    masstones = {p: spectra.reflectance_to_srgb(spectra.paint_masstone(p)) for p in C_PAINTS}
+    rows = []
+    for i, base in enumerate(c_bases()):
+        rgb = spectra.reflectance_to_srgb(spectra.base_coat(base))
+        nearest = min(C_PAINTS, key=lambda p: float(np.linalg.norm(masstones[p] - rgb)))
+        chosen = [p for p in C_PAINTS if p != nearest][:C_PER_BASE]
+        for j, paint in enumerate(chosen):
+            rows.append({"id": f"3-{C_PER_BASE * i + j + 1}", "base": base, "paint": paint,
+                         "height_cm": 12 if (i + j) % 2 == 0 else 16})
+    return pd.DataFrame(rows)
+
+
+def c_split(role: str) -> tuple[str, ...]:
+    """Capture ids of one part of group C's held-out design.
+
+    Args:
+        role: ``"test-captures"`` (:data:`C_TEST_CAPTURES`), ``"test-bases"`` (the first two
+            captures of each :data:`C_TEST_BASES`, scored), ``"test-bases-train"`` (their
+            third, for the model trained on those bases), the same three with
+            ``validation`` (:data:`C_VALIDATION_CAPTURES`, :data:`C_VALIDATION_BASES`), or
+            ``"train"`` (every capture of the development bases that is neither a test nor a
+            validation capture).
+    """
+    t = table_c()
+    by_base = {b: list(g["id"]) for b, g in t.groupby("base", sort=False)}
+    kind, _, part = role.partition("-")
+    if role == "train":
+        held = set(C_TEST_CAPTURES) | set(C_VALIDATION_CAPTURES)
+        out = [i for b, ids in by_base.items()
+               if b not in C_TEST_BASES + C_VALIDATION_BASES for i in ids if i not in held]
+        return tuple(out)
+    if kind not in ("test", "validation"):
+        raise ValueError(f"unknown group C role {role!r}")
+    caps, bases = ((C_TEST_CAPTURES, C_TEST_BASES) if kind == "test"
+                   else (C_VALIDATION_CAPTURES, C_VALIDATION_BASES))
+    if part == "captures":
+        return tuple(caps)
+    if part == "bases":
+        return tuple(i for b in bases for i in by_base[b][:2])
+    if part == "bases-train":
+        return tuple(by_base[b][2] for b in bases)
+    raise ValueError(f"unknown group C role {role!r}")
+
+
 def steps(group: str) -> list[Step]:
     """Every capture of a protocol, in spraying order.
 
@@ -120,6 +209,9 @@ def steps(group: str) -> list[Step]:
             out.append(Step(f"2-{i}b", f"2-{i}", "B", f"white-{g} gradient", p, float(h),
                             "white", (f"2-{i}a",)))
         return out
+    if group == "C":
+        return [Step(r.id, r.id, "C", r.base, r.paint, float(r.height_cm), r.base)
+                for r in table_c().itertuples()]
     if group == "lure":
         return [Step("L-1", "L-1", "lure", LURE_COAT, LURE_PAINT, LURE_HEIGHT_M * 100,
                      LURE_COAT)]
@@ -127,11 +219,12 @@ def steps(group: str) -> list[Step]:
 
 
 #: Plate side per group, m: room around a 16 cm spot (A) and around the crossed passes (B).
-PLATE_SIZE_M = {"A": 0.14, "B": 0.16}
+PLATE_SIZE_M = {"A": 0.14, "B": 0.16, "C": 0.14}
 
 
 def workpiece(group: str) -> Workpiece:
-    """The part a protocol sprays: a plate (A: 14 cm, B: 16 cm square) or the lure body."""
+    """The part a protocol sprays: a plate (A and C: 14 cm, B: 16 cm square) or the lure
+    body."""
     return lure() if group == "lure" else plate(size_m=PLATE_SIZE_M[group])
 
 
@@ -210,7 +303,7 @@ def lure_raster(work: Workpiece, *, height_m: float = LURE_HEIGHT_M,
 def trajectory(step: Step, work: Workpiece) -> Trajectory:
     """The commanded trajectory of a protocol step on its workpiece."""
     h = step.height_cm / 100.0
-    if step.group == "A":
+    if step.group in ("A", "C"):
         return fixed_point(work, h, DWELL_S[int(step.height_cm)])
     if step.group == "B":
         return crossed_lines(work, h) if step.below else gradient_line(work, h)

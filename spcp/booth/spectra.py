@@ -69,8 +69,14 @@ def paint_masstone(name: str) -> np.ndarray:
 
 
 def base_coat(name: str) -> np.ndarray:
-    """(W,) measured reflectance of an opaque brushed base coat (ColorChecker N Ohta patch)."""
-    return patch_reflectance(PATCHES[name], BASE_CHART)
+    """(W,) measured reflectance of an opaque brushed base coat (ColorChecker N Ohta patch):
+    a palette name (:data:`PATCHES`) or any patch name of the base chart (group C)."""
+    return patch_reflectance(PATCHES.get(name, name), BASE_CHART)
+
+
+def chart_patches(chart: str = BASE_CHART) -> tuple[str, ...]:
+    """The patch names of a ColorChecker chart, in the chart's order (24 for both charts)."""
+    return tuple(colour.SDS_COLOURCHECKERS[chart].keys())
 
 
 @functools.lru_cache(maxsize=4)

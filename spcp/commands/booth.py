@@ -1,4 +1,4 @@
-"""``spcp booth {A,B,lure} --out DIR [--seed N] [--points N] [--only IDS]`` and
+"""``spcp booth {A,B,C,lure} --out DIR [--seed N] [--points N] [--only IDS]`` and
 ``spcp booth paint WORKPIECE_CAPTURE --trajectory CSV [CSV ...] --paint NAME [NAME ...]
 --out DIR``.
 
@@ -15,14 +15,15 @@ import argparse
 #: ``spcp.booth.protocols.GROUPS`` and ``spcp.booth.generate.DEFAULT_POINTS``, repeated here so
 #: that building the parser does not import the booth (colour-science, scipy, pandas);
 #: tests/test_cli_imports.py checks that they agree.
-GROUPS = ("A", "B", "lure")
-DEFAULT_POINTS = {"A": 6000, "B": 6000, "lure": 8000}
+GROUPS = ("A", "B", "C", "lure")
+DEFAULT_POINTS = {"A": 6000, "B": 6000, "C": 6000, "lure": 8000}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("group", choices=(*GROUPS, "paint"),
                         help="A: Table 1 fixed-point sprays; B: Table 2 gradient bases with "
-                             "crossed lines; lure: the lure bait raster (Fig. 14); paint: "
+                             "crossed lines; C: spot sprays on the 24 ColorChecker bases; "
+                             "lure: the lure bait raster (Fig. 14); paint: "
                              "spray trajectories on a booth capture's workpiece")
     parser.add_argument("workpiece", nargs="?", metavar="WORKPIECE_CAPTURE",
                         help="(paint) the booth capture whose workpiece is painted")
