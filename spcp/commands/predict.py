@@ -4,13 +4,15 @@ Simulates the film thickness that the trajectory (default: the capture's own) le
 capture's pre-spray cloud (Eq. 3-6) with the model's gun (``gun.json`` in the model folder,
 the gun its dataset was simulated with; ``--gun`` overrides it; see :mod:`spcp.models.gun`),
 then recolors every point with the model's predicted painted color for the capture's paint.
-When the capture is one of the model's own captures that its dataset coverage-calibrated
+The prediction path is the library's :func:`spcp.planning.capture_prediction.predict_capture`
+(the protocols of ``spcp evaluate --captures`` use the same). When the capture is one of the
+model's own captures that its dataset calibrated
 (``spcp ingest --calibrate``), and the trajectory is the capture's own (no ``--trajectory``,
 or the same rows), the trajectory is shifted by the aim shift the calibration found, exactly
 as the dataset simulated it (recorded in ``gun.json``, :func:`spcp.models.gun.capture_aim_shift`);
-captures are matched by id. A new trajectory gets no shift. Thickness is normalized with
-the model's own dataset normalization (Eq. 11); thicker films than the model was trained on
-are clipped to 1, and points the spray does not reach keep their color.
+captures are matched by id. A new trajectory gets no shift. Points the spray does not
+reach keep their color; how a kind treats films thicker than its training data is its own
+(:meth:`spcp.models.base.ColorModel.predict_painted`).
 """
 from __future__ import annotations
 
@@ -34,39 +36,25 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-
-    from spcp._plumbing.errors import InputError
     from spcp.commands.simulate import check_output
     from spcp.ingest.capture import load_capture
     from spcp.ingest.clouds import Cloud, save_cloud
-    from spcp.ingest.coverage import shift_trajectory
-    from spcp.ingest.dataset import capture_thickness_um
-    from spcp.models.gun import capture_aim_shift, resolve_gun
     from spcp.models.registry import load_model
     from spcp.physics.trajectory import Trajectory
+    from spcp.planning.capture_prediction import predict_capture
 
     out = Path(args.out)
     check_output(out, [Path(args.capture)])
     model = load_model(args.model)
-    if model.normalization is None:
-        raise InputError(args.model, "model has no thickness normalization (train it on a "
-                                     "dataset with spcp train)")
-    gun = resolve_gun(args.model, args.gun)
     capture = load_capture(args.capture, model.palette)
-    paint = model.palette.code(capture.meta.paint, source=Path(args.capture) / "capture.json")
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
-    shift = capture_aim_shift(args.model, capture, traj)
-    if shift is not None:  # once, onto the recorded path: as the dataset simulated it
-        traj = shift_trajectory(traj if traj is not None else capture.trajectory, shift)
-    t = capture_thickness_um(capture, cloud="pre", trajectory=traj,
-                             trajectory_source=args.trajectory, gun=gun)
-    colors = model.predict_painted(capture.pre.colors, t, paint)
-    save_cloud(out, Cloud(points_m=capture.pre.points_m, colors=colors))
-    wet = t > 0
-    clipped = int((model.normalization.normalize(t[wet]) > 1).sum())
-    print(f"wrote {out}: {len(t)} points, {int(wet.sum())} painted ({capture.meta.paint}, "
+    pred = predict_capture(args.model, capture, model=model, gun=args.gun, trajectory=traj,
+                           trajectory_source=args.trajectory)
+    save_cloud(out, Cloud(points_m=pred.points_m, colors=pred.colors))
+    t, shift = pred.thickness_um, pred.shift_m
+    print(f"wrote {out}: {len(t)} points, {int((t > 0).sum())} painted ({capture.meta.paint}, "
           f"{model.name}), max thickness {t.max():.3g} um"
-          + (f", {clipped} above the training maximum (clipped)" if clipped else "")
+          + (f", {pred.above_max} above the training maximum" if pred.above_max else "")
           + (f"; aim shifted by ({', '.join(f'{1e3 * v:+.1f}' for v in shift)}) mm as the "
              f"model's dataset calibrated capture {capture.meta.id}" if shift is not None
              else ""))
