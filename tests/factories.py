@@ -150,11 +150,12 @@ FAST_HP: dict[str, dict] = {
     "adaboost": {"n_estimators": 5},
     "rf": {"n_estimators": 4, "max_depth": 4},
     "svr": {"max_train": 300},
+    "km": {"lr": 0.1},
 }
 
 
 def fit_every_kind(df: pd.DataFrame, norm: Normalization, palette: Palette) -> dict:
-    """Each of the seven model kinds fitted on a dataset's train/val rows with
+    """Each model kind fitted on a dataset's train/val rows with
     :data:`FAST_HP` (2 epochs, seed 0): kind -> fitted model."""
     from spcp.models.features import split_arrays
     from spcp.models.protocol import MODEL_KINDS

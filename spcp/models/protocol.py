@@ -11,9 +11,13 @@ import numpy as np
 from spcp.ingest.palette import Palette
 from spcp.ingest.schema import Normalization
 
-#: every model kind, in the order of the paper's tables; each is registered by one class in
+#: every model kind: the paper's seven in the order of its tables, then ours (``km``, the
+#: Kubelka-Munk layer, :mod:`spcp.models.km`); each is registered by one class in
 #: :mod:`spcp.models` (the registry refuses a kind not listed here)
-MODEL_KINDS: tuple[str, ...] = ("spcp-ann", "mlp", "mlp-pso", "lr", "adaboost", "rf", "svr")
+MODEL_KINDS: tuple[str, ...] = ("spcp-ann", "mlp", "mlp-pso", "lr", "adaboost", "rf", "svr",
+                                "km")
+#: the paper's seven kinds (Tables 3, 4 and 6)
+PAPER_KINDS: tuple[str, ...] = MODEL_KINDS[:7]
 
 
 class ColorModel(Protocol):

@@ -17,6 +17,7 @@ from spcp._plumbing.validate import clean, read_json
 from spcp.ingest.palette import Palette, checked_paints
 from spcp.ingest.schema import Normalization
 from spcp.models import classical as _classical  # noqa: F401  (registers lr, adaboost, rf, svr)
+from spcp.models import km as _km  # noqa: F401  (registers km)
 from spcp.models import networks as _networks  # noqa: F401  (registers spcp-ann, mlp, mlp-pso)
 from spcp.models.base import (FORMAT, HP_LIMITS, MAX_CLASSES, MAX_NETWORK_PARAMETERS, META,
                               REGISTRY, WEIGHTS, ColorModel, check_normalization, file_sha256)
@@ -26,7 +27,7 @@ from spcp.models.protocol import MODEL_KINDS
 def make_model(kind: str, n_classes: int, *, normalization: Normalization | None = None,
                palette: Palette | None = None, **hyperparameters: Any) -> ColorModel:
     """A new, unfitted model of ``kind`` (one of ``REGISTRY``: spcp-ann, mlp, mlp-pso, lr,
-    adaboost, rf, svr)."""
+    adaboost, rf, svr, km)."""
     if kind not in REGISTRY:
         raise InputError("--model", f"unknown model '{kind}' (known: {', '.join(MODEL_KINDS)})")
     return REGISTRY[kind](n_classes, normalization=normalization, palette=palette,
