@@ -13,6 +13,7 @@ floor on the same rows. The control is the same models given the booth's TRUE th
 
     .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
         [--kinds spcp-ann,rf] [--epochs 40] [--modes coverage,profile,true]
+        [--pattern {gaussian,foreign}]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
 """
@@ -35,21 +36,32 @@ from spcp.booth.deposition import SprayPattern
 #: the booth's default gun. Fixed before measuring.
 HELD_OUT = SprayPattern(weights=(1.0,), sigmas=(0.45,), tan_major=0.28, tan_minor=0.25,
                         roll_deg=-40.0)
-#: Booth seed of the held-out captures (the project's captures use 0).
+#: A second foreign spray (issue 20), fixed on 2026-12-19 before any capture of it was made or
+#: any number measured, and before any change to the calibration was tried on it: a narrow
+#: core with a wide, thin skirt (not a beta shape: the radial profile falls fast, then
+#: lingers), on an ellipse of edge tangents 0.27 x 0.22 rolled 70 deg, a shorter transfer
+#: loss, 5 % flow errors; for judging a more flexible radial profile on a spray it was not
+#: designed on. Its booth seed is 12.
+FOREIGN = SprayPattern(weights=(0.8, 0.2), sigmas=(0.22, 0.75), tan_major=0.27,
+                       tan_minor=0.22, roll_deg=70.0, loss_length_m=0.3, flow_sigma=0.05)
+PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN}
+#: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
+BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12}
 MODES = ("coverage", "profile")
 
 
-def _captures(caps_dir: Path, points: int | None, booth_seed: int) -> list[Path]:
+def _captures(caps_dir: Path, points: int | None, booth_seed: int,
+              pattern: SprayPattern = HELD_OUT) -> list[Path]:
     from spcp.booth import write_group
 
     if not caps_dir.exists():
-        write_group("A", caps_dir, seed=booth_seed, points=points, pattern=HELD_OUT)
+        write_group("A", caps_dir, seed=booth_seed, points=points, pattern=pattern)
     dirs = sorted((p for p in caps_dir.iterdir() if (p / "capture.json").is_file()),
                   key=lambda p: p.name)
     with np.load(dirs[0] / "truth.npz", allow_pickle=False) as z:   # reused: the same gun?
         made_with = json.loads(z["spray_pattern"].reshape(-1)[0])
-    if made_with != json.loads(json.dumps(asdict(HELD_OUT))):
+    if made_with != json.loads(json.dumps(asdict(pattern))):
         raise SystemExit(f"{caps_dir}: captures made with another gun; remove the folder")
     return dirs
 
@@ -78,7 +90,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=None, help="points per capture "
                     "(default: the booth's full size)")
-    ap.add_argument("--booth-seed", type=int, default=BOOTH_SEED)
+    ap.add_argument("--pattern", choices=sorted(PATTERNS), default="gaussian",
+                    help="the held-out true gun (default gaussian: HELD_OUT; foreign: FOREIGN)")
+    ap.add_argument("--booth-seed", type=int, default=None,
+                    help="booth seed (default: the pattern's, 11 or 12)")
     ap.add_argument("--seeds", default="0,1,2", help="split and training seeds")
     ap.add_argument("--kinds", default="spcp-ann,rf", help="comma-separated model kinds")
     ap.add_argument("--epochs", type=int, default=None, help="network epochs "
@@ -103,14 +118,18 @@ def main(argv=None) -> int:
     if not wanted or set(wanted) - {*MODES, "true"}:
         ap.error(f"--modes: use coverage, profile, true (got {a.modes!r})")
     kinds = [k for k in a.kinds.split(",") if k]
-    out = Path(a.out) / f"A-{a.points or 'full'}-b{a.booth_seed}"
+    pattern = PATTERNS[a.pattern]
+    if a.booth_seed is None:
+        a.booth_seed = BOOTH_SEEDS[a.pattern]
+    tag = "" if a.pattern == "gaussian" else f"-{a.pattern}"
+    out = Path(a.out) / f"A-{a.points or 'full'}-b{a.booth_seed}{tag}"
     t0 = time.perf_counter()
-    dirs = _captures(out / "captures", a.points, a.booth_seed)
+    dirs = _captures(out / "captures", a.points, a.booth_seed, pattern)
     booth_s = time.perf_counter() - t0
     palette = load_palette()
     caps = [load_capture(d, palette) for d in dirs]
     settings = comparison_settings(False, a.epochs)
-    result: dict = {"pattern": asdict(HELD_OUT), "booth_seed": a.booth_seed,
+    result: dict = {"pattern": asdict(pattern), "booth_seed": a.booth_seed,
                     "points": a.points or "full", "captures": len(caps), "seeds": seeds,
                     "kinds": kinds, "epochs": settings["spcp-ann"]["epochs"],
                     "booth_s": booth_s, "modes": {}}
@@ -157,8 +176,9 @@ def main(argv=None) -> int:
             run["x_floor"] = _spread([r["x_floor"] for r in run["runs"]])
 
     print(f"held-out group A: {len(caps)} captures, points {a.points or 'full'}, booth seed "
-          f"{a.booth_seed}, true gun one Gaussian sigma {HELD_OUT.sigmas[0]}, tan "
-          f"{HELD_OUT.tan_major}/{HELD_OUT.tan_minor}, roll {HELD_OUT.roll_deg:g} deg; "
+          f"{a.booth_seed}, true gun {a.pattern}: Gaussians {pattern.weights} sigma "
+          f"{pattern.sigmas}, tan {pattern.tan_major}/{pattern.tan_minor}, roll "
+          f"{pattern.roll_deg:g} deg; "
           f"seeds {seeds}, {result['epochs']} network epochs")
     for mode in MODES:
         r = result["modes"][mode]
