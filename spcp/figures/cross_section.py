@@ -7,10 +7,11 @@ the simulated thickness, (e) the painted surface with the section drawn on it, a
 colors as strips.
 
 The linear baseline (d) is read from the paper's "linear interpolation with the thickness as
-the independent variable, the RGB the dependent variable respectively": per channel, a least-
-squares line ``c = a + b * thickness_um`` fitted on the *training* rows of the captures of the
-same base/paint pair. Points the simulation leaves unpainted (thickness 0) keep their base color
-in both predictions. Where the simulated thickness changes at another rate than the real one
+the independent variable, the RGB the dependent variable respectively", one way everywhere
+(this figure, ``spcp reproduce`` and notebook 03): per capture, a straight line in simulated
+thickness from the base color at t = 0 to the color at the capture's largest thickness, from
+its *training* rows only (:func:`spcp.figures.linear_baseline.interpolation_coef`). Points the
+simulation leaves unpainted (thickness 0) keep their base color in both predictions. Where the simulated thickness changes at another rate than the real one
 (the booth's deposition differs from the nominal gun on purpose), (d) puts the color gradient in
 the wrong place; the model learns the mapping from simulated thickness to color from the data.
 """
@@ -153,7 +154,9 @@ def pair_ids(captures_dir: str | os.PathLike, capture_id: str) -> list[str]:
 
 
 def fit_linear(df: pd.DataFrame, capture_ids: list[str]) -> np.ndarray:
-    """Per channel least squares ``c = a + b * thickness_um`` on training rows of the captures.
+    """Per channel least squares ``c = a + b * thickness_um`` on training rows of the captures
+    (a regression, not Fig. 11's baseline, which is
+    :func:`spcp.figures.linear_baseline.interpolation_coef`).
 
     Returns:
         (2, 3) coefficients: row 0 intercepts a, row 1 slopes b (per um).
@@ -327,8 +330,8 @@ def fig11(capture: Capture | str | os.PathLike, model, dataset, *,
         dataset: the training dataset, as a path or ``(df, ...)`` from ``read_dataset``; gives
             the linear baseline's training rows and the per-capture gun.
         section: the band; None: :func:`default_section` through the spot.
-        pair_ids: capture ids of the same base/paint pair to fit the linear baseline on
-            (None: this capture only).
+        pair_ids: ignored (kept for earlier callers): the linear baseline is this capture's
+            own (:func:`spcp.figures.linear_baseline.interpolation_coef`).
         bin_m: bin length along the section, m (None: :func:`default_bin_m`).
     Returns:
         (figure, info): the Figure and a dict with the section and both RMSEs.
