@@ -11,8 +11,10 @@ scikit-learn's own ``predict``.
   default base tree), 50 estimators, learning rate 1, one ensemble per color channel
   (``MultiOutputRegressor``); prediction is the weighted median of the trees.
 - ``rf``: random forest, 100 trees of depth <= 8, squared error, natively multi-output.
-- ``svr``: RBF support vector regression, C = 1, gamma = 0.2 (scikit-learn's epsilon = 0.1),
-  one per channel. Its fit is quadratic in the number of rows, so it trains on a seeded random
+- ``svr``: RBF support vector regression, C = 1, gamma = 0.2, epsilon 0.03 (scikit-learn's
+  0.1 is meant for targets of unit scale; the colors are in [0, 1] with a spread of about
+  0.3, and 0.03 had the lowest validation RMSE of 0.1, 0.03, 0.01 on group A, though only by
+  1.5 %: docs/models.md), one per channel. Its fit is quadratic in the number of rows, so it trains on a seeded random
   subsample of ``max_train`` rows (5000 by default) when the training set is larger.
 """
 from __future__ import annotations
@@ -249,10 +251,11 @@ class AdaBoost(SklearnColorModel):
 
 @register
 class SupportVector(SklearnColorModel):
-    """RBF support vector regression (Table 5: C 1.0, gamma 0.2), one per channel."""
+    """RBF support vector regression (Table 5: C 1.0, gamma 0.2; epsilon 0.03 for [0, 1]
+    targets), one per channel."""
 
     name = "svr"
-    DEFAULTS = {"C": 1.0, "gamma": 0.2, "epsilon": 0.1, "max_train": 5000}
+    DEFAULTS = {"C": 1.0, "gamma": 0.2, "epsilon": 0.03, "max_train": 5000}
 
     def _fit(self, X, Y, seed):
         from sklearn.multioutput import MultiOutputRegressor
