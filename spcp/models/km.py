@@ -17,8 +17,10 @@ Eq. 11 of the feature column):
 - ``saunderson``: the reflectance under the surface, k1 = 0.04, k2 = 0.60 (a binder of
   refractive index 1.5: a physical prior, not the booth's truth), on both sides of the layer.
 - ``correction="scale"``: a small MLP of (base, paint) scales each point's optical thickness
-  S t by a factor in [e^-0.5, e^0.5]; it cannot move the color at t = 0 nor break
-  monotonicity or saturation.
+  S t by a factor in [e^-0.5, e^0.5]; ``correction="power"``: per paint an exponent gamma
+  (in [e^-0.5, e^0.5]) bends the thickness, S t_ref (t / t_ref)^gamma (t_ref = 10 um), for a
+  simulated film whose profile differs from the true one. Neither can move the color at
+  t = 0 nor break monotonicity or saturation.
 
 So the color is exactly the base at t = 0, moves monotonically (``rgb``: per channel) toward
 the paint's masstone and saturates there as t grows, by construction: no thin-film blend is
@@ -42,7 +44,9 @@ K1, K2 = 0.04, 0.60
 #: the spectral variant's wavelengths, nm
 WAVELENGTHS_NM = np.arange(380.0, 731.0, 10.0)
 SPACES = ("rgb", "spectral")
-CORRECTIONS = ("none", "scale")
+CORRECTIONS = ("none", "scale", "power")
+#: the reference film of the ``power`` correction, um: S t_ref (t / t_ref)^gamma
+T_REF_UM = 10.0
 _EPS = 1e-6
 
 
@@ -127,11 +131,16 @@ class KMNet(nn.Module):
             nn.init.zeros_(last.weight)
             nn.init.zeros_(last.bias)
             self.corr = nn.Sequential(*mlp([3 + n_classes, width, width], nn.ReLU), last)
+        if correction == "power":
+            self.log_gamma = nn.Parameter(torch.zeros(n_classes, 1))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         rgb, tn, cls = x[:, :3], x[:, 3:4], x[:, 4:]
         t = (self.t_min + tn * self.t_span).clamp_min(0.0)            # raw thickness, um
         r_inf = torch.sigmoid(cls @ self.logit_r_inf).clamp(_EPS, 1 - _EPS)
+        if self.correction == "power":
+            gamma = torch.exp(0.5 * torch.tanh(cls @ self.log_gamma))
+            t = T_REF_UM * (t / T_REF_UM).clamp_min(1e-12) ** gamma
         sx = torch.exp(cls @ self.log_s) * t
         if self.correction == "scale":
             sx = sx * torch.exp(0.5 * torch.tanh(self.corr(torch.cat([rgb, cls], dim=1))))
