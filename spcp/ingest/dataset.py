@@ -121,8 +121,9 @@ def layers_below(capture: Capture) -> tuple[str, ...]:
 
 
 #: ``build_dataset(calibrate=...)``: step b's coverage fit (True means it), the spray-profile
-#: fit (:mod:`spcp.ingest.profile`), or none (False / None / "none")
-CALIBRATE_MODES = ("coverage", "profile", "none")
+#: fit (:mod:`spcp.ingest.profile`), the same with the flexible radial profile (the beta cone
+#: times a Gaussian factor, "profile-gauss"), or none (False / None / "none")
+CALIBRATE_MODES = ("coverage", "profile", "profile-gauss", "none")
 
 
 def calibrate_mode(calibrate: bool | str | None) -> str:
@@ -221,7 +222,8 @@ def split_labels(n: int, seed: int) -> np.ndarray:
 
 
 def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | str = False,
-                  palette: Palette | None = None, overlap_only: bool = False
+                  palette: Palette | None = None, overlap_only: bool = False,
+                  fit_exclude: dict[str, np.ndarray] | None = None
                   ) -> tuple[pd.DataFrame, Normalization]:
     """The Eq. 7-13 dataset of one or more captures.
 
@@ -245,6 +247,10 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
             capture that lies below another one gives no rows (it made the gradient base; its
             points are single-base data). Captures without layers are unaffected. The
             selection uses only what a rig records: the simulated thickness of each layer.
+        fit_exclude: (profile mode) capture id -> (N',) bool over its post points that the
+            spray-profile fit must not use (:func:`spcp.ingest.profile.fit_profiles`'s
+            ``exclude``): e.g. an earlier split's validation and test rows, to measure what
+            the calibration seeing their colors is worth (benchmarks/bench_clean_calibration.py).
     Returns:
         The frame (columns :data:`COLUMNS`, a row per painted post point, captures in the
         order given, points in file order) and the thickness normalization over all of them.
@@ -279,8 +285,9 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     for cid, cap in pbar(by_id.items(), total=len(by_id), desc="captures", unit="capture"):
         normals[cid] = estimate_normals(cap.post.points_m)
         sims[cid] = _simulation(cap, mode, normals[cid])
-    if mode == "profile":
-        fits = fit_profiles(list(by_id.values()), normals=[normals[c] for c in by_id])
+    if mode in ("profile", "profile-gauss"):
+        fits = fit_profiles(list(by_id.values()), normals=[normals[c] for c in by_id],
+                            exclude=fit_exclude, kappa=mode == "profile-gauss")
         sims = {cid: (f.gun, f.apply(by_id[cid].trajectory), f) for cid, f in fits.items()}
     parts, infos = [], {}
     for cid, cap in by_id.items():
@@ -309,7 +316,7 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     for c in ("capture", "paint", "split"):
         df[c] = df[c].astype(str)
     df.attrs["spcp"] = {"seed": int(seed), "captures": infos}
-    if mode == "profile":   # (the other modes' datasets stay byte for byte what they were)
+    if mode in ("profile", "profile-gauss"):   # (the other modes' datasets keep their bytes)
         df.attrs["spcp"]["calibrate"] = mode
     if bases:
         df.attrs["spcp"]["overlap_only"] = True

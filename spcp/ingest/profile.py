@@ -68,6 +68,9 @@ MAX_ELLIPTICITY = 0.7         # |ln(major / minor)| at most this (2:1)
 BETA_BOUNDS = (1.05, 12.0)
 
 
+KAPPA_BOUNDS = (0.0, 12.0)    # the Gaussian factor exp(-kappa rho^2) of a flexible profile
+
+
 FLOW_BOUNDS = (0.5, 2.0)      # relative flow of one capture in a pooled fit
 
 
@@ -237,7 +240,8 @@ class _Data:
         return region_iou(self.film(gun, shift, full) > 0, self.changed)
 
 
-def _prepare(capture: Capture, normals: np.ndarray | None, seed: int) -> _Data:
+def _prepare(capture: Capture, normals: np.ndarray | None, seed: int,
+             exclude: np.ndarray | None = None) -> _Data:
     normals = estimate_normals(capture.post.points_m) if normals is None else normals
     cov_gun, cal = calibrate_coverage(capture, normals=normals)
     post = capture.post
@@ -254,8 +258,10 @@ def _prepare(capture: Capture, normals: np.ndarray | None, seed: int) -> _Data:
         i = np.flatnonzero(mask)
         return np.sort(rng.choice(i, n, replace=False)) if len(i) > n else i
 
-    idx = np.concatenate([pick(changed, MAX_CHANGED), pick(near & ~changed, MAX_RING),
-                          pick(~near & ~changed, MAX_FAR)])
+    keep = np.ones(len(post), dtype=bool) if exclude is None else ~np.asarray(exclude, bool)
+    idx = np.concatenate([pick(changed & keep, MAX_CHANGED),
+                          pick(near & ~changed & keep, MAX_RING),
+                          pick(~near & ~changed & keep, MAX_FAR)])
     base = capture.pre.colors[nearest_pre_index(capture.pre, post.points_m[idx])]   # Eq. 10
     return _Data(capture, normals, samples, plane_basis(samples), changed,
                  float(cal.color_threshold), shift, float(cov_gun.radius_m), idx,
@@ -264,7 +270,7 @@ def _prepare(capture: Capture, normals: np.ndarray | None, seed: int) -> _Data:
 
 # --------------------------------------------------------------------------- gun shape
 def _shape_x0(radius_m: float, height_m: float, beta: float, roll_deg: float,
-              elliptic: bool) -> np.ndarray:
+              elliptic: bool, kappa: bool = False) -> np.ndarray:
     """Shape parameters: ln(tan of the mean radius), beta[, e1, e2] with
     (e1, e2) = eps (cos 2 roll, sin 2 roll), eps = ln(major / minor) (no roll singularity away
     from the round cone, and roll's 180 deg period built in)."""
@@ -272,21 +278,28 @@ def _shape_x0(radius_m: float, height_m: float, beta: float, roll_deg: float,
     if elliptic:
         a = math.radians(2 * roll_deg)
         x += [START_ELLIPTICITY * math.cos(a), START_ELLIPTICITY * math.sin(a)]
+    if kappa:        # the flexible profile starts as the beta cone, at the footprint's edge
+        x += [0.0]
     return np.array(x)
 
 
-def _shape_bounds(tan_start: float, elliptic: bool) -> tuple[np.ndarray, np.ndarray]:
+def _shape_bounds(tan_start: float, elliptic: bool, kappa: bool = False
+                  ) -> tuple[np.ndarray, np.ndarray]:
     lo = [math.log(tan_start * RADIUS_BOUNDS[0]), BETA_BOUNDS[0]]
     hi = [math.log(tan_start * RADIUS_BOUNDS[1]), BETA_BOUNDS[1]]
     if elliptic:
         lo += [-MAX_ELLIPTICITY] * 2
         hi += [MAX_ELLIPTICITY] * 2
+    if kappa:
+        lo += [KAPPA_BOUNDS[0]]
+        hi += [KAPPA_BOUNDS[1]]
     return np.array(lo), np.array(hi)
 
 
 def _make_gun(shape: np.ndarray, height_m: float, rate_um_s: float) -> Gun:
     """The deposition gun of shape parameters at a calibration height and rate."""
     tan, beta = math.exp(shape[0]), float(shape[1])
+    kappa = float(shape[4]) if len(shape) == 5 else 0.0
     if len(shape) == 2:
         return BetaGun(rate_um_s=rate_um_s, radius_m=tan * height_m, height_m=height_m,
                        beta=beta)
@@ -295,7 +308,7 @@ def _make_gun(shape: np.ndarray, height_m: float, rate_um_s: float) -> Gun:
     r = tan * height_m
     return EllipticBetaGun(rate_um_s=rate_um_s, radius_m=r * math.exp(eps / 2),
                         radius_minor_m=r * math.exp(-eps / 2), roll_deg=roll,
-                        height_m=height_m, beta=beta)
+                        height_m=height_m, beta=beta, kappa=max(kappa, 0.0))
 
 
 def _start_beta(gun) -> float:
@@ -309,9 +322,11 @@ class _Problem:
     """The residual of one gun group: shape (shared), per capture aim (2, mm) and ln flow,
     per paint the color model (6); residuals are sRGB differences of the fit points."""
 
-    def __init__(self, data: list[_Data], elliptic: bool, fit_flow: bool):
+    def __init__(self, data: list[_Data], elliptic: bool, fit_flow: bool,
+                 kappa: bool = False):
         self.data = data
-        self.n_shape = 4 if elliptic else 2
+        self.elliptic, self.kappa = elliptic, kappa and elliptic
+        self.n_shape = (4 if elliptic else 2) + (1 if self.kappa else 0)
         self.fit_flow = fit_flow
         self.paints = sorted({d.capture.meta.paint for d in data})
         self.n_cap = 3 if fit_flow else 2
@@ -388,7 +403,7 @@ class _Problem:
         return sp
 
     def bounds(self, tan_start: float) -> tuple[np.ndarray, np.ndarray]:
-        s_lo, s_hi = _shape_bounds(tan_start, self.n_shape == 4)
+        s_lo, s_hi = _shape_bounds(tan_start, self.elliptic, self.kappa)
         c_lo = [-AIM_BOUND_MM] * 2 + ([math.log(FLOW_BOUNDS[0])] if self.fit_flow else [])
         c_hi = [AIM_BOUND_MM] * 2 + ([math.log(FLOW_BOUNDS[1])] if self.fit_flow else [])
         lo = np.concatenate([s_lo, np.tile(c_lo, len(self.data)),
@@ -398,7 +413,8 @@ class _Problem:
         return lo, hi
 
     def x_scale(self) -> np.ndarray:
-        s = [0.05, 0.3] + ([0.05, 0.05] if self.n_shape == 4 else [])
+        s = [0.05, 0.3] + ([0.05, 0.05] if self.elliptic else []) + \
+            ([0.5] if self.kappa else [])
         c = [0.5, 0.5] + ([0.03] if self.fit_flow else [])
         return np.concatenate([s, np.tile(c, len(self.data)), np.tile([0.5] * 6,
                                                                       len(self.paints))])
@@ -507,10 +523,10 @@ def _starts(prob: _Problem, data: list[_Data], shapes: Sequence[np.ndarray] | No
     tans = [d.start_radius_m / d.height_m for d in data]
     tan_start = float(np.median(tans))
     beta = float(np.median([_start_beta(d.gun0) for d in data]))
-    elliptic = prob.n_shape == 4
+    elliptic = prob.elliptic
     if shapes is None:
         rolls = tuple(roll_starts_deg) if elliptic else (0.0,)
-        shapes = [_shape_x0(tan_start, 1.0, beta, r, elliptic) for r in rolls]
+        shapes = [_shape_x0(tan_start, 1.0, beta, r, elliptic, prob.kappa) for r in rolls]
     starts = []
     for s in shapes:
         x = np.zeros(prob.n)
@@ -521,7 +537,8 @@ def _starts(prob: _Problem, data: list[_Data], shapes: Sequence[np.ndarray] | No
 
 def fit_profile(capture: Capture, *, normals: np.ndarray | None = None,
                 elliptic: bool = True, seed: int = 0, max_nfev: int = 200,
-                roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG) -> ProfileFit:
+                roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG,
+                kappa: bool = False) -> ProfileFit:
     """Fit one capture's aim, footprint shape and exponent to its color change.
 
     The flow is capture.json's rate (S absorbs any error in it; see the module text).
@@ -540,7 +557,7 @@ def fit_profile(capture: Capture, *, normals: np.ndarray | None = None,
     """
     return fit_profiles([capture], normals=None if normals is None else [normals],
                         elliptic=elliptic, seed=seed, max_nfev=max_nfev, pooled=False,
-                        roll_starts_deg=roll_starts_deg)[capture.meta.id]
+                        roll_starts_deg=roll_starts_deg, kappa=kappa)[capture.meta.id]
 
 
 def gun_groups(captures: Sequence[Capture]) -> list[list[int]]:
@@ -560,8 +577,9 @@ def gun_groups(captures: Sequence[Capture]) -> list[list[int]]:
 
 def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] | None = None,
                  elliptic: bool = True, seed: int = 0, max_nfev: int = 200,
-                 pooled: bool = True, roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG
-                 ) -> dict[str, ProfileFit]:
+                 pooled: bool = True, roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG,
+                 exclude: dict[str, np.ndarray] | None = None,
+                 kappa: bool = False) -> dict[str, ProfileFit]:
     """Fit the film of several captures, pooled per gun.
 
     Each capture is first fitted alone (:func:`fit_profile`'s problem); with ``pooled``,
@@ -578,18 +596,25 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
         max_nfev: most residual evaluations per start of ``least_squares``.
         pooled: refit per gun (False: every capture alone, flow at capture.json's rate).
         roll_starts_deg: starts of the footprint's orientation in the per-capture fits.
+        exclude: capture id -> (N',) bool, post points the fit must not use (e.g. the rows
+            a model will be scored on, so that the calibration never sees their colors);
+            the changed region itself (and so the start of the fit) still uses every point.
+        kappa: (elliptic only) fit the flexible radial profile, the beta cone times a
+            Gaussian factor exp(-kappa rho^2) (:class:`spcp.physics.guns.EllipticBetaGun`'s
+            ``kappa``), for sprays whose profile a beta shape cannot follow.
     Returns:
         Capture id -> :class:`ProfileFit`, in the order given.
     Raises:
         InputError: a capture with no changed point (from the coverage step).
     """
-    data = [_prepare(c, None if normals is None else normals[i], seed)
+    data = [_prepare(c, None if normals is None else normals[i], seed,
+                     None if exclude is None else exclude.get(c.meta.id))
             for i, c in enumerate(pbar(captures, desc="profile: prepare", leave=False))]
     before = {d.capture.meta.id: _before(d) for d in data}
     single: dict[str, ProfileFit] = {}
     shapes: dict[str, np.ndarray] = {}
     for d in pbar(data, desc="profile: per capture", leave=False):
-        prob = _Problem([d], elliptic, fit_flow=False)
+        prob = _Problem([d], elliptic, fit_flow=False, kappa=kappa)
         starts, tan_start = _starts(prob, [d], None, roll_starts_deg)
         x = _solve(prob, starts, tan_start, max_nfev)
         shapes[d.capture.meta.id] = x[:prob.n_shape]
@@ -602,7 +627,7 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
         if len(members) == 1:
             out.update({members[0].capture.meta.id: single[members[0].capture.meta.id]})
             continue
-        prob = _Problem(members, elliptic, fit_flow=True)
+        prob = _Problem(members, elliptic, fit_flow=True, kappa=kappa)
         s = np.stack([shapes[d.capture.meta.id] for d in members])
         starts, tan_start = _starts(prob, members, [np.median(s, axis=0)])
         for i, d in enumerate(members):   # each capture's own aim as its start
