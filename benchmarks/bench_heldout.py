@@ -48,7 +48,7 @@ PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN}
 #: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
 BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12}
-MODES = ("coverage", "profile")
+MODES = ("coverage", "profile", "profile-gauss")
 
 
 def _captures(caps_dir: Path, points: int | None, booth_seed: int,
@@ -99,7 +99,8 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=None, help="network epochs "
                     "(default: the comparison's full setting)")
     ap.add_argument("--modes", default="coverage,profile,true",
-                    help="thickness sources to train on: coverage, profile (calibrations), "
+                    help="thickness sources to train on: coverage, profile, profile-gauss "
+                         "(calibrations; profile-gauss: the flexible radial profile), "
                          "true (the control: the booth's true thickness, coverage rows)")
     ap.add_argument("--out", default="/tmp/bench_heldout", help="work folder")
     a = ap.parse_args(argv)
@@ -134,7 +135,8 @@ def main(argv=None) -> int:
                     "kinds": kinds, "epochs": settings["spcp-ann"]["epochs"],
                     "booth_s": booth_s, "modes": {}}
     frames = {}
-    for mode in MODES:
+    built = [m for m in MODES if m != "profile-gauss" or m in wanted]
+    for mode in built:
         df, norm, seconds = _dataset(out, mode, caps, palette, seeds[0])
         frames[mode] = (df, norm)
         cals = [i["calibration"] for i in df.attrs["spcp"]["captures"].values()]
@@ -142,7 +144,7 @@ def main(argv=None) -> int:
                      "iou_before": float(np.mean([c["iou_before"] for c in cals])),
                      "iou_after": float(np.mean([c["iou_after"] for c in cals])),
                      "ratio": _ratio_spread(df, dirs)}
-        if mode == "profile":
+        if mode.startswith("profile"):
             res["residual_before"] = float(np.mean([c["residual_before"] for c in cals]))
             res["residual_after"] = float(np.mean([c["residual_after"] for c in cals]))
             res["pooled_gun"] = cals[0]["pooled_gun"]
@@ -180,11 +182,11 @@ def main(argv=None) -> int:
           f"{pattern.sigmas}, tan {pattern.tan_major}/{pattern.tan_minor}, roll "
           f"{pattern.roll_deg:g} deg; "
           f"seeds {seeds}, {result['epochs']} network epochs")
-    for mode in MODES:
+    for mode in built:
         r = result["modes"][mode]
         q = r["ratio"]
         extra = (f", color residual {r['residual_before']:.4f} -> {r['residual_after']:.4f}"
-                 if mode == "profile" else "")
+                 if mode.startswith("profile") else "")
         print(f"  {mode}: {r['rows']} rows, {r['dataset_s_per_capture']:.2f} s/capture, IoU "
               f"{r['iou_before']:.3f} -> {r['iou_after']:.3f}, true/sim thickness p5/p50/p95 "
               f"{q['p5']:.2f}/{q['median']:.2f}/{q['p95']:.2f} (std ln {q['std_log']:.3f})"

@@ -286,3 +286,28 @@ def test_gun_groups_pool_one_gun_across_calibration_heights():
     caps = [cap(nominal_gun(0.12)), cap(nominal_gun(0.16)), cap(BetaGun(45.0, 0.05, 0.16)),
             cap(nominal_gun(0.16))]
     assert gun_groups(caps) == [[0, 1, 3], [2]]   # Eq. 5 carries one cone to any height
+
+
+def test_flexible_profile_gun_is_the_beta_cone_at_kappa_zero_and_conserves_paint():
+    """The elliptic beta gun's Gaussian factor (issue 20): kappa = 0 is the plain cone (and is
+    written without the key), kappa > 0 narrows the profile at the same edge, and its paint
+    output is the integral of its profile."""
+    import numpy as np
+
+    from spcp.physics.guns import EllipticBetaGun, gun_from_dict, gun_to_dict, same_gun_entry
+
+    g0 = EllipticBetaGun(rate_um_s=40.0, radius_m=0.05, radius_minor_m=0.04, roll_deg=10.0,
+                         height_m=0.16, beta=3.0)
+    gk = EllipticBetaGun(rate_um_s=40.0, radius_m=0.05, radius_minor_m=0.04, roll_deg=10.0,
+                         height_m=0.16, beta=3.0, kappa=4.0)
+    assert "kappa" not in gun_to_dict(g0) and gun_from_dict(gun_to_dict(gk)) == gk
+    assert not same_gun_entry(gun_to_dict(g0), gun_to_dict(gk))
+    rho2 = np.linspace(0.0, 1.2, 13)
+    np.testing.assert_allclose(gk.shape_of_rho2(rho2.copy()),
+                               g0.shape_of_rho2(rho2.copy()) * np.exp(-4.0 * rho2))
+    assert gk.shape_of_rho2(np.array([1.0, 1.1]))[0] == 0.0
+    # output: the profile integrated over the calibration plane (fine grid)
+    x, y = np.meshgrid(np.linspace(-0.05, 0.05, 801), np.linspace(-0.04, 0.04, 801))
+    cell = (x[0, 1] - x[0, 0]) * (y[1, 0] - y[0, 0])
+    total = gk.profile_xy_um_s(x, y).sum() * cell
+    assert total == pytest.approx(gk.output_um_m2_s, rel=2e-3)

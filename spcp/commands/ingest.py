@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="MODE",
                         help="calibrate the simulation first: 'profile' (default: aim, flow, footprint "
                              "radii, roll and beta fitted to the color change, pooled per gun), "
+                             "'profile-gauss' (the same, the beta profile times a Gaussian "
+                             "factor), "
                              "'coverage' (each capture's aim shift and spray radius fitted to "
                              "its changed region) or 'none' (capture.json's gun as recorded)")
     parser.add_argument("--overlap-only", action="store_true",

@@ -107,7 +107,8 @@ def consensus_gun(guns: dict[str, dict]) -> dict | None:
                                                       for g in ellipses])),
             radius_minor_m=float(np.median([g.radius_minor_m * h / g.height_m
                                             for g in ellipses])),
-            roll_deg=roll, height_m=h, beta=float(np.median([g.beta for g in ellipses]))))
+            roll_deg=roll, height_m=h, beta=float(np.median([g.beta for g in ellipses])),
+            kappa=float(np.median([g.kappa for g in ellipses]))))
     gaussians = [g for g in parsed if isinstance(g, GaussianGun)]
     return gun_to_dict(GaussianGun(rate_um_s=rate, sigma_m=float(np.median(
         [g.sigma_m * h / g.height_m for g in gaussians])), height_m=h))

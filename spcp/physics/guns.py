@@ -19,6 +19,7 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 
 GAUSSIAN_CUT_SIGMAS = 3.0   # the Gaussian cone ends at r = 3 sigma (98.9 % of its paint)
+KAPPA_MAX = 50.0            # the elliptic beta gun's Gaussian factor, exp(-kappa rho^2)
 
 
 #: Sane physical ranges of gun parameters (name -> (min, max, unit)); values outside them
@@ -196,8 +197,12 @@ class EllipticBetaGun:
     """Elliptical beta-distribution spray cone, calibrated on a plane square to the gun.
 
     On the calibration plane at ``height_m`` the film grows at
-    ``rate_um_s * (1 - (x / a)^2 - (y / b)^2) ** (beta - 1)`` inside the ellipse, with (x, y)
-    the in-plane coordinates along the pattern's major and minor axes (:func:`pattern_frame`).
+    ``rate_um_s * (1 - rho^2) ** (beta - 1) * exp(-kappa rho^2)``, rho^2 = (x / a)^2 +
+    (y / b)^2, inside the ellipse, with (x, y) the in-plane coordinates along the pattern's
+    major and minor axes (:func:`pattern_frame`). ``kappa = 0`` (the default) is the plain
+    elliptical beta cone; ``kappa > 0`` adds a Gaussian factor, so that a profile can fall fast
+    near the axis and still reach a wider edge (a core with a thin skirt, which a beta shape
+    can only match by a wrong edge; issue 20).
     Off the plane the rate is carried along the rays as Eq. 5 does: a ray at s = ray . axis
     with in-plane components (x_ray, y_ray) hits the plane at (x_ray, y_ray) H / s. A major
     radius smaller than the minor one is normalized on construction (the two are swapped and
@@ -211,6 +216,7 @@ class EllipticBetaGun:
             direction (:func:`pattern_frame`), deg, in [-180, 180].
         height_m: H, calibration distance, m.
         beta: beta >= 1 (2 gives the paper's parabolic profile).
+        kappa: the Gaussian factor's exponent, >= 0 (0: a plain beta cone).
     """
 
     rate_um_s: float
@@ -219,6 +225,7 @@ class EllipticBetaGun:
     roll_deg: float
     height_m: float
     beta: float = 2.0
+    kappa: float = 0.0
 
     def __post_init__(self) -> None:
         _check_positive("gun", rate_um_s=self.rate_um_s, radius_m=self.radius_m,
@@ -228,6 +235,10 @@ class EllipticBetaGun:
         if isinstance(roll, bool) or not isinstance(roll, numbers.Real) \
                 or not math.isfinite(roll) or not -180.0 <= roll <= 180.0:
             raise InputError("gun", f"roll_deg must be a number in [-180, 180] deg, got {roll!r}")
+        k = self.kappa
+        if isinstance(k, bool) or not isinstance(k, numbers.Real) or not math.isfinite(k) \
+                or not 0.0 <= k <= KAPPA_MAX:
+            raise InputError("gun", f"kappa must be a number in [0, {KAPPA_MAX:g}], got {k!r}")
         if self.radius_minor_m > self.radius_m:      # the same ellipse, major axis first
             roll = float(roll) + 90.0
             major, minor = self.radius_minor_m, self.radius_m
@@ -243,8 +254,13 @@ class EllipticBetaGun:
 
     @property
     def output_um_m2_s(self) -> float:
-        """Paint output as film volume per second, um * m^2 / s: A pi a b / beta."""
-        return self.rate_um_s * math.pi * self.radius_m * self.radius_minor_m / self.beta
+        """Paint output as film volume per second, um * m^2 / s: A pi a b / beta with no
+        Gaussian factor, A pi a b int_0^1 (1 - u)^(beta - 1) e^(-kappa u) du with one."""
+        if self.kappa == 0.0:
+            return self.rate_um_s * math.pi * self.radius_m * self.radius_minor_m / self.beta
+        u = (np.arange(4096) + 0.5) / 4096          # midpoint rule on u = rho^2
+        integral = float(np.mean((1.0 - u) ** (self.beta - 1.0) * np.exp(-self.kappa * u)))
+        return self.rate_um_s * math.pi * self.radius_m * self.radius_minor_m * integral
 
     def profile_xy_um_s(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """Calibration-plane rate at in-plane coordinates x (major), y (minor), m, um/s; 0
@@ -255,6 +271,7 @@ class EllipticBetaGun:
 
     def shape_of_rho2(self, q: np.ndarray) -> np.ndarray:
         """Profile / A from rho^2 = (x/a)^2 + (y/b)^2, in place (hot loop of thickness_um)."""
+        gauss = np.exp(-self.kappa * q) if self.kappa != 0.0 else None
         q *= -1.0
         q += 1.0
         if self.beta == 1.0:                   # uniform ellipse, edge included
@@ -262,6 +279,8 @@ class EllipticBetaGun:
         np.maximum(q, 0.0, out=q)
         if self.beta != 2.0:
             q **= self.beta - 1.0
+        if gauss is not None:
+            q *= gauss
         return q
 
 
@@ -305,9 +324,12 @@ def gun_from_dict(d: dict, source: str | os.PathLike | None = None) -> Gun:
 
 
 def gun_to_dict(gun: Gun) -> dict:
-    """The capture.json ``"gun"`` entry of a gun (inverse of :func:`gun_from_dict`)."""
+    """The capture.json ``"gun"`` entry of a gun (inverse of :func:`gun_from_dict`); an
+    elliptic beta gun without a Gaussian factor is written without ``kappa``, as before it
+    had one."""
     model = {cls: name for name, cls in _MODELS.items()}[type(gun)]
-    return {"model": model, **{f.name: float(getattr(gun, f.name)) for f in fields(gun)}}
+    return {"model": model, **{f.name: float(getattr(gun, f.name)) for f in fields(gun)
+                               if not (f.name == "kappa" and getattr(gun, f.name) == 0.0)}}
 
 
 #: two guns are the same when their height-independent descriptions agree to this
@@ -326,7 +348,8 @@ def gun_entry_key(g: dict) -> tuple:
     if isinstance(gun, EllipticBetaGun):
         # The roll last, modulo 180 deg (an ellipse rolled by 180 deg is the same one).
         return ("elliptic-beta", gun.rate_um_s * h * h, gun.radius_m / h,
-                gun.radius_minor_m / h, float(gun.beta), float(gun.roll_deg) % 180.0)
+                gun.radius_minor_m / h, float(gun.beta), float(gun.kappa),
+                float(gun.roll_deg) % 180.0)
     return ("gaussian", gun.rate_um_s * h * h, gun.sigma_m / h)
 
 
