@@ -67,7 +67,8 @@ def test_tables_hold_our_numbers_and_the_papers(runs):
     assert row["RMSE"] == pytest.approx(res["metrics"]["spcp-ann"]["rmse"])
     assert row["RMSE (paper)"] == 0.0288 and row["MRE % (paper)"] == 7.743
     t6 = pd.read_csv(folder / "out" / "table6.csv")
-    assert list(t6["Model"]) == ["LR", "AdaBoost", "SVR", "Random Forest", "Ours (SPCP-ANN)"]
+    assert list(t6["Model"]) == ["LR", "AdaBoost", "SVR", "Random Forest", "Ours (SPCP-ANN)",
+                                 tables.LABELS["km"]]
     assert t6.set_index("Model").loc["LR", "RMSE (paper)"] == 0.1655
     assert "subsample of 200" in t6.set_index("Model").loc["SVR", "Note"]
     t3 = pd.read_csv(folder / "out" / "table3.csv").set_index("Model")

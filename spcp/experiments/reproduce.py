@@ -17,6 +17,7 @@ from spcp.experiments.comparison import comparison_stage, tables_stage
 from spcp.experiments.data import booth_stage, datasets_stage, spcp_ann_stage
 from spcp.experiments.index import write_index
 from spcp.experiments.lure_cases import optimize_stage
+from spcp.experiments.new_parts import c_subset, new_parts_stage
 from spcp.experiments.paper_figures import FIG12_IDS, fig11_stage, fig12_stage, fig14_15_stage
 from spcp.experiments.settings import GROUPS
 from spcp.experiments.stages import Sizes, Stage, StageReport, run_stages, select
@@ -26,18 +27,20 @@ QUICK_EPOCHS = 20
 
 SIZES: dict[str, Sizes] = {
     # The whole protocols at the booth's default sampling, every model at its default size.
-    "full": Sizes("full", only={g: None for g in GROUPS}),
+    # Group C (the new-part protocols) at half the booth's points per capture.
+    "full": Sizes("full", points={"C": 3000}, only={**{g: None for g in GROUPS}, "C": None}),
     # Both heights of Fig. 12's three pairs, two of group B's six experiments, fewer points,
     # the comparison's and the optimization's quick modes; on these few rows the networks
     # can afford QUICK_EPOCHS (the comparison's own quick mode, 4 epochs, leaves them far
     # from converged, which would make Figs. 11-15 show an untrained model).
-    "quick": Sizes("quick", points={"A": 1500, "B": 1500, "lure": 3000},
+    "quick": Sizes("quick", points={"A": 1500, "B": 1500, "C": 1500, "lure": 3000},
                    only={"A": ("1-9", "1-10", "1-17", "1-18", "1-19", "1-20"),
-                         "B": ("2-1", "2-4"), "lure": None},
+                         "B": ("2-1", "2-4"), "C": c_subset(8, 3, 2), "lure": None},
                    epochs=QUICK_EPOCHS, quick=True),
     # Smoke test of the whole chain (tests/test_reproduce.py).
-    "tiny": Sizes("tiny", points={"A": 500, "B": 500, "lure": 800},
-                  only={"A": FIG12_IDS, "B": ("2-1",), "lure": None}, epochs=2, quick=True,
+    "tiny": Sizes("tiny", points={"A": 500, "B": 500, "C": 500, "lure": 800},
+                  only={"A": FIG12_IDS, "B": ("2-1",), "C": c_subset(2, 1, 1), "lure": None},
+                  epochs=2, quick=True,
                   optimize={"pop_size": 8, "n_gen": 2, "n_points": 1200}),
 }
 
@@ -71,6 +74,9 @@ def stages() -> list[Stage]:
               ("booth", "datasets", "model-lure"), fig14_15_stage),
         Stage("optimize", "Figs. 16-18 trajectory optimization on the lure",
               ("optimize/fig16_pareto.png",), ("model",), optimize_stage),
+        Stage("new-parts", "new captures and new base colors (group C): the two protocols",
+              ("new_parts/new_captures.md", "new_parts/new_bases.md"), ("booth",),
+              new_parts_stage),
     ]
 
 

@@ -23,14 +23,17 @@ def comparison_settings(quick: bool = False, epochs: int | None = None) -> dict[
 
     Full mode trains the networks 40 epochs (Fig. 13 runs past the paper's epoch 30) and gives
     PSO 8 particles x 6 generations of 4-epoch runs on 20k rows; quick mode is a smoke run.
-    The scikit-learn kinds keep the Table 5 settings in both modes.
+    The scikit-learn kinds keep the Table 5 settings in both modes; the Kubelka-Munk kind
+    (``km``, not the paper's) its own defaults in full mode.
     """
     n = epochs if epochs is not None else (4 if quick else 40)
     pso = ({"pso_pop": 4, "pso_generations": 2, "pso_epochs": 1, "pso_max_train": 4000}
            if quick else {"pso_pop": 8, "pso_generations": 6, "pso_epochs": 4,
                           "pso_max_train": 20000})
     return {"spcp-ann": {"epochs": n}, "mlp": {"epochs": n}, "mlp-pso": {"epochs": n, **pso},
-            "lr": {}, "adaboost": {}, "rf": {}, "svr": {}}
+            "lr": {}, "adaboost": {}, "rf": {}, "svr": {},
+            # the Kubelka-Munk kind keeps its own epochs (and rate) in full mode
+            "km": {} if not quick and epochs is None else {"epochs": n}}
 
 
 def network_epochs(sizes: Sizes) -> int:

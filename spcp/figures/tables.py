@@ -16,9 +16,11 @@ from spcp._plumbing.fileio import atomic_path, write_text
 
 LABELS = {"spcp-ann": "Ours (SPCP-ANN)", "mlp": "Multi-hidden-layer MLP",
           "mlp-pso": "Single-hidden-layer MLP with PSO", "lr": "LR", "adaboost": "AdaBoost",
-          "rf": "Random Forest", "svr": "SVR"}
-NETWORKS = ("mlp", "mlp-pso", "spcp-ann")                     # Table 3, 4 and Fig. 13 order
-CLASSICAL = ("lr", "adaboost", "svr", "rf", "spcp-ann")       # Table 6 order
+          "rf": "Random Forest", "svr": "SVR", "km": "Kubelka-Munk layer (km, not the paper's)"}
+#: Table 3, 4 and Fig. 13 order: the paper's three networks, then our Kubelka-Munk kind
+NETWORKS = ("mlp", "mlp-pso", "spcp-ann", "km")
+#: Table 6 order, and the Kubelka-Munk kind beside
+CLASSICAL = ("lr", "adaboost", "svr", "rf", "spcp-ann", "km")
 FLOOR_LABEL = "Noise floor (perfect predictor)"
 
 #: Table 3 of the paper: optimizer, learning rate, parameter count
@@ -54,7 +56,7 @@ def table3(results: dict[str, dict]) -> pd.DataFrame:
             note = (f"PSO: hidden {m['hyperparameters']['hidden']}, {p.get('pop')} particles x "
                     f"{p.get('generations')} generations of {p.get('epochs')}-epoch runs on "
                     f"{p.get('n_train')} rows")
-        po, plr, pn = PAPER_TABLE3[kind]
+        po, plr, pn = PAPER_TABLE3.get(kind, ("", "", ""))
         rows.append({"Dataset": group, "Model": LABELS[kind], "Optimizer": "Adam", "Learning rate": rate,
                      "Parameters": m["n_parameters"], "Optimizer (paper)": po,
                      "Learning rate (paper)": plr, "Parameters (paper)": pn, "Note": note})
@@ -109,12 +111,13 @@ def _std(spread: dict | None, metric: str) -> float:
 
 
 def table4(results: dict[str, dict]) -> pd.DataFrame:
-    """Table 4: the three networks on each group's test set."""
+    """Table 4: the three networks (and the Kubelka-Munk kind) on each group's test set."""
     return metrics_table(results, NETWORKS)
 
 
 def table6(results: dict[str, dict]) -> pd.DataFrame:
-    """Table 6: LR, AdaBoost, SVR, random forest and SPCP-ANN on each group's test set."""
+    """Table 6: LR, AdaBoost, SVR, random forest and SPCP-ANN (and the Kubelka-Munk kind)
+    on each group's test set."""
     return metrics_table(results, CLASSICAL)
 
 
@@ -220,3 +223,37 @@ def fig13(results: dict[str, dict]):
     fig.suptitle("Fig. 13: validation RMSE during training")
     fig.tight_layout()
     return fig
+
+
+# -- the new-part protocols (issue 20) ---------------------------------------------------------
+def _cell(summary: dict | None, metric: str) -> dict[str, float]:
+    r = (summary or {}).get(metric)
+    if not r:
+        return {"mean": np.nan, "std": np.nan, "min": np.nan, "max": np.nan}
+    return {k: float(r[k]) for k in ("mean", "std", "min", "max")}
+
+
+def new_parts_table(result: dict, protocol: str) -> pd.DataFrame:
+    """One protocol of :func:`spcp.experiments.new_parts.run_new_parts` as a table: per model
+    kind (and, for the new bases, the same kind trained on captures with those bases) the
+    pooled RMSE over the seeds (mean, std, min, max), the physics floor, the ratio, and the
+    core RMSE (points where the floor is within 0.02 of the truth) beside the floor's there.
+    """
+    rows = []
+    summary = result.get("summary", {}).get(protocol, {})
+    for dataset, label in (("train", ""), ("bases", " trained on those bases")):
+        for kind, cell in summary.get(dataset, {}).items():
+            r, f, q = _cell(cell, "rmse"), _cell(cell, "floor_rmse"), _cell(cell, "ratio")
+            c, cf = _cell(cell, "core_rmse"), _cell(cell, "core_floor_rmse")
+            row = {"Model": LABELS.get(kind, kind) + label, "RMSE": r["mean"],
+                   "RMSE std": r["std"], "RMSE min": r["min"], "RMSE max": r["max"],
+                   "Physics floor": f["mean"], "x floor": q["mean"], "x floor min": q["min"],
+                   "x floor max": q["max"], "Core RMSE": c["mean"], "Core RMSE min": c["min"],
+                   "Core RMSE max": c["max"], "Core floor": cf["mean"],
+                   "Seeds": int((cell.get("rmse") or {}).get("n", 0))}
+            if "vs_bases" in cell:
+                v = _cell(cell, "vs_bases")
+                row.update({"x trained on those bases": v["mean"],
+                            "x those bases min": v["min"], "x those bases max": v["max"]})
+            rows.append(row)
+    return pd.DataFrame(rows)
