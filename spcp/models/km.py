@@ -165,9 +165,10 @@ class KMModel(TorchColorModel):
     """Kubelka-Munk layer over the base with learned optical constants (see the module)."""
 
     name = "km"
-    DEFAULTS = {"space": "rgb", "saunderson": True, "correction": "none",
-                                "width": 32, "lr": 0.02, "lr_final": 0.01,
-                                "batch_size": 512, "epochs": 40}
+    # chosen on the validation captures and bases of group C (docs/models.md): the spectral
+    # layer without Saunderson, no correction, Adam at 0.1 for 80 epochs
+    DEFAULTS = {"space": "spectral", "saunderson": False, "correction": "none",
+                "width": 32, "lr": 0.1, "lr_final": 0.01, "batch_size": 512, "epochs": 80}
 
     def build(self) -> nn.Module:
         norm = self.normalization
