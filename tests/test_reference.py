@@ -1,4 +1,4 @@
-"""The reference SPCP-ANN shipped for fast mode (spcp.experiments.reference) loads and predicts well."""
+"""The reference model shipped for fast mode (spcp.experiments.reference) loads and predicts well."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -11,7 +11,7 @@ def test_shipped_model_is_small_and_loads_without_code() -> None:
     assert files == ["gun.json", "model.json", "weights.safetensors"]
     assert sum(p.stat().st_size for p in reference.FOLDER.iterdir()) < 3_000_000
     model = reference.reference_model()
-    assert model.name == "spcp-ann" and model.normalization is not None
+    assert model.name == reference.KIND == "km" and model.normalization is not None
     # its gun.json: the calibrated guns of its captures (they differ, so one is named; the
     # editor of notebook 09 takes the lure capture's)
     import json

@@ -1,4 +1,5 @@
-"""``spcp train DATASET --model KIND --out MODEL_DIR``: fit one color model on a dataset.
+"""``spcp train DATASET [--model KIND] --out MODEL_DIR``: fit one color model on a dataset
+(default kind: :data:`spcp.models.protocol.PRODUCT_KIND`).
 
 Trains on the dataset's ``train`` split, keeps the epoch with the lowest validation RMSE
 (Eq. 24) and writes the model folder (``model.json`` + ``weights.safetensors``; no pickle) with ``gun.json``, the gun the
@@ -9,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 
-from spcp.models.protocol import MODEL_KINDS
+from spcp.models.protocol import MODEL_KINDS, PRODUCT_KIND
 
 #: the model kinds, from the torch-free spcp.ingest.schema so that building the parser stays cheap
 KINDS = MODEL_KINDS
@@ -17,8 +18,10 @@ KINDS = MODEL_KINDS
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("dataset", metavar="DATASET", help="dataset Parquet (spcp ingest)")
-    parser.add_argument("--model", required=True, choices=KINDS,
-                        help="model kind (spcp-ann: the paper's network)")
+    parser.add_argument("--model", default=PRODUCT_KIND, choices=KINDS,
+                        help=f"model kind (default {PRODUCT_KIND}: a Kubelka-Munk layer over the "
+                             f"base, which predicts new captures and new base colors best; "
+                             f"spcp-ann: the paper's network)")
     parser.add_argument("--out", required=True, metavar="MODEL_DIR",
                         help="model folder to write (new, or an earlier model folder)")
     parser.add_argument("--epochs", type=int, default=None,
@@ -49,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     gun_doc = write_model_gun(args.out, df.attrs.get("spcp"))
     line = (f"wrote {args.out}: {args.model}, {model.n_parameters()} parameters, "
             f"{h['n_train']} training rows, validation RMSE {h['best_val_rmse']:.4f}")
-    if h.get("epochs_run", 1) > 1 or args.model in ("spcp-ann", "mlp", "mlp-pso"):
+    if h.get("epochs_run", 1) > 1 or args.model in ("spcp-ann", "mlp", "mlp-pso", "km"):
         line += f" (best epoch {h['best_epoch']} of {h['epochs_run']})"
     print(line)
     if gun_doc["gun"] is None:

@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
@@ -123,7 +124,7 @@ def pooled(scores: list[CaptureScore]) -> dict:
     return out
 
 
-def score_captures(model_dir: str | os.PathLike, capture_dirs: list[str | os.PathLike], *,
+def score_captures(model_dir: str | os.PathLike, capture_dirs: Sequence[str | os.PathLike], *,
                    model: ColorModel | None = None, gun: str | None = None) -> dict:
     """Score a model on whole captures: per capture and pooled (:func:`pooled`).
 
@@ -142,7 +143,7 @@ def score_captures(model_dir: str | os.PathLike, capture_dirs: list[str | os.Pat
 #: the held-out parts of group C each protocol scores (:func:`spcp.booth.protocols.c_split`),
 #: per stage of the design: ``validation`` while a design is chosen, ``test`` once
 PROTOCOLS = ("new captures", "new bases")
-_ROLES = {"validation": {"train": ("train",), "new captures": "validation-captures",
+_ROLES: dict[str, dict] = {"validation": {"train": ("train",), "new captures": "validation-captures",
                          "new bases": "validation-bases",
                          "bases-train": "validation-bases-train"},
           "test": {"train": ("train", "validation-captures", "validation-bases",
@@ -167,7 +168,7 @@ def protocol_captures(stage: str, c_dirs: dict[str, Path]) -> dict[str, list[Pat
     roles = _ROLES[stage]
     out = {"train": [c_dirs[i] for r in roles["train"] for i in c_split(r) if i in c_dirs]}
     for part in ("new captures", "new bases", "bases-train"):
-        out[part] = [c_dirs[i] for i in c_split(roles[part]) if i in c_dirs]
+        out[part] = [c_dirs[i] for i in c_split(str(roles[part])) if i in c_dirs]
     return out
 
 

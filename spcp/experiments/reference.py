@@ -1,4 +1,5 @@
-"""A small SPCP-ANN trained on the virtual booth, shipped with the package for fast mode.
+"""A small model of the product's kind (:data:`spcp.models.protocol.PRODUCT_KIND`, the
+Kubelka-Munk layer ``km``) trained on the virtual booth, shipped with the package for fast mode.
 
 In fast mode (``SPCP_FAST=1``, as the tests run the notebooks) a notebook trains its networks
 on a few hundred points for two epochs, which leaves them untrained: the figures would show
@@ -8,7 +9,7 @@ so that what they draw is qualitatively right.
 The model is an ordinary model folder (``model.json`` + ``weights.safetensors``; no pickle;
 ``gun.json``, the guns its calibrated dataset simulated each capture with, :mod:`spcp.models.gun`),
 trained on booth captures of groups A and B and the lure (:data:`CAPTURES`, :data:`POINTS`
-points each, coverage calibrated as the group datasets of ``spcp reproduce`` are), with the
+points each, coverage calibrated: the guns of its captures differ, the editor names one), with the
 same seed every time (:data:`SEED`, another than the notebooks'). Regenerate it after a change to the booth, the models or their file
 format with one command (a few minutes on two cores)::
 
@@ -33,6 +34,7 @@ from spcp.ingest.dataset import build_dataset
 from spcp.ingest.palette import load_palette
 from spcp.models.evaluation import evaluate_model
 from spcp.models.gun import write_model_gun
+from spcp.models.protocol import PRODUCT_KIND
 from spcp.models.registry import load_model
 from spcp.models.train import train_model
 
@@ -44,14 +46,16 @@ FOLDER = Path(__file__).resolve().parent / "reference_model"
 CAPTURES: dict[str, tuple[str, ...] | None] = {"A": None, "B": ("2-1", "2-4"), "lure": None}
 #: points per capture
 POINTS = {"A": 4000, "B": 4000, "lure": 8000}
-EPOCHS = 40
+#: the shipped kind (the product's) and its epochs (the kind's own default)
+KIND = PRODUCT_KIND
+EPOCHS = 80
 #: the booth's seed: not the notebooks' and ``spcp reproduce``'s 0, so the sprays (flow and pose
 #: errors) and sensor noise the notebooks show in fast mode are ones this model never saw
 SEED = 1
 
 
 def reference_model():
-    """The shipped reference SPCP-ANN (:func:`spcp.models.load_model` of :data:`FOLDER`)."""
+    """The shipped reference model (:func:`spcp.models.load_model` of :data:`FOLDER`)."""
     return load_model(FOLDER)
 
 
@@ -87,7 +91,7 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
           points: dict[str, int] | None = None,
           log: Callable[[str], None] | None = None) -> dict:
     """Write the booth captures to a temporary folder, build the calibrated dataset, train
-    SPCP-ANN and save it to ``out`` (replaced).
+    :data:`KIND` and save it to ``out`` (replaced).
 
     Returns:
         ``{"rows", "epochs", "test_rmse", "lr_test_rmse", "seconds"}``: the model's test RMSE
@@ -99,8 +103,8 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
     palette = load_palette()
     df, norm = _dataset(seed, points, say)
     say(f"dataset: {len(df)} rows from {len(df.attrs['spcp']['captures'])} captures; "
-        f"training SPCP-ANN")
-    model, history = train_model("spcp-ann", df, norm, palette, epochs=epochs, seed=seed)
+        f"training {KIND}")
+    model, history = train_model(KIND, df, norm, palette, epochs=epochs, seed=seed)
     lr, _ = train_model("lr", df, norm, palette, seed=seed)
     out = Path(out)
     staging = out.with_name(out.name + ".new")
@@ -117,7 +121,7 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m spcp.experiments.reference",
-                                 description="regenerate the shipped reference SPCP-ANN")
+                                 description="regenerate the shipped reference model")
     ap.add_argument("--out", default=str(FOLDER), help=f"model folder (default {FOLDER})")
     ap.add_argument("--epochs", type=int, default=EPOCHS, help=f"epochs (default {EPOCHS})")
     ap.add_argument("--gun-only", action="store_true",

@@ -18,6 +18,10 @@ MODEL_KINDS: tuple[str, ...] = ("spcp-ann", "mlp", "mlp-pso", "lr", "adaboost", 
                                 "km")
 #: the paper's seven kinds (Tables 3, 4 and 6)
 PAPER_KINDS: tuple[str, ...] = MODEL_KINDS[:7]
+#: the kind the product uses unless the user names another (``spcp train``'s default, the
+#: shipped reference model): the one that predicted new parts best, chosen on group C's
+#: validation captures and bases (docs/models.md, spcp.experiments.new_parts)
+PRODUCT_KIND = "km"
 
 
 class ColorModel(Protocol):
