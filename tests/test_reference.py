@@ -24,26 +24,29 @@ def test_shipped_model_is_small_and_loads_without_code() -> None:
 
 
 def test_beats_the_linear_baseline_on_a_fresh_booth_capture(tmp_path: Path) -> None:
-    """On captures of another seed than its own (fresh sensor noise and spray errors), the
-    reference model is well below a linear regression fitted to those very captures."""
+    """On captures of another seed than its own (fresh sensor noise and spray errors),
+    predicted whole as spcp predict does (its own gun.json, no fit to them), the reference
+    model is well below a linear regression fitted to those very captures and predicting
+    them the same way, and within reach of the booth's physics floor."""
     from spcp.booth import write_group
+    from spcp.experiments.new_parts import score_captures
     from spcp.ingest.capture import load_capture
     from spcp.ingest.dataset import build_dataset
     from spcp.ingest.palette import load_palette
-    from spcp.models.evaluation import evaluate_model
-    from spcp.models.metrics import rmse
+    from spcp.models.gun import write_model_gun
     from spcp.models.train import train_model
 
     palette = load_palette()
     folders = write_group("A", tmp_path / "A", seed=7, points=800, only=["1-9", "1-19"])
     df, norm = build_dataset([load_capture(f, palette) for f in folders], seed=7,
-                             calibrate=True, palette=palette)
-    # predict_painted scales the raw thickness with the model's own normalization (Eq. 11)
-    pred = reference.reference_model().predict_painted(
-        df[["base_r", "base_g", "base_b"]].to_numpy(), df["thickness_um"].to_numpy(),
-        df["paint_class"].to_numpy())
-    ref = rmse(pred, df[["painted_r", "painted_g", "painted_b"]].to_numpy())
+                             calibrate="profile", palette=palette)
     lr, _ = train_model("lr", df, norm, palette, seed=0)
-    linear = evaluate_model(lr, df, None)["rmse"]
-    assert ref < 0.7 * linear, (ref, linear)
-    assert ref < 0.2
+    lr.save(tmp_path / "lr")
+    write_model_gun(tmp_path / "lr", df.attrs["spcp"])
+    ref = score_captures(reference.FOLDER, folders)
+    linear = score_captures(tmp_path / "lr", folders)
+    # on the whole spots the spraying's errors at the rim dominate both; where they do not
+    # (the core points) the color model's own error shows
+    assert ref["rmse"] < linear["rmse"], (ref["rmse"], linear["rmse"])
+    assert ref["core_rmse"] < 0.5 * linear["core_rmse"], (ref["core_rmse"], linear["core_rmse"])
+    assert ref["ratio"] < 2.0, ref["ratio"]

@@ -314,9 +314,9 @@ def new_parts_stage(ctx) -> dict:
     entries, info = [], {"summary": res["summary"], "datasets": res["datasets"]}
     for protocol, stem, title in (
             ("new captures", "new_captures",
-             "New captures: whole held-out captures on base colors training had"),
+             "whole held-out captures on base colors training had"),
             ("new bases", "new_bases",
-             "New base colors: every capture of base colors no training capture had")):
+             "every capture of base colors no training capture had")):
         table = new_parts_table(res, protocol)
         write_table(table, folder, stem, "")
         n = len(res["captures"][protocol])

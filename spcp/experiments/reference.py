@@ -9,7 +9,7 @@ so that what they draw is qualitatively right.
 The model is an ordinary model folder (``model.json`` + ``weights.safetensors``; no pickle;
 ``gun.json``, the guns its calibrated dataset simulated each capture with, :mod:`spcp.models.gun`),
 trained on booth captures of groups A and B and the lure (:data:`CAPTURES`, :data:`POINTS`
-points each, coverage calibrated: the guns of its captures differ, the editor names one), with the
+points each, spray-profile calibrated as `spcp ingest` does by default), with the
 same seed every time (:data:`SEED`, another than the notebooks'). Regenerate it after a change to the booth, the models or their file
 format with one command (a few minutes on two cores)::
 
@@ -71,7 +71,7 @@ def _dataset(seed: int, points: dict[str, int] | None, say: Callable[[str], None
             folders += write_group(group, Path(tmp) / group, seed=seed, points=points[group],
                                    only=list(ids) if ids else None)
         captures = [load_capture(f, palette) for f in folders]
-        return build_dataset(captures, seed=seed, calibrate=True, palette=palette)
+        return build_dataset(captures, seed=seed, calibrate="profile", palette=palette)
 
 
 def write_gun(out: str | Path = FOLDER, *, seed: int = SEED,
