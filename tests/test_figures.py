@@ -338,3 +338,24 @@ def test_section_through_turns_and_shifts():
     np.testing.assert_allclose(s.start_m, (0.005, -0.03), atol=1e-15)
     np.testing.assert_allclose(s.end_m, (0.005, 0.07), atol=1e-15)
     assert s.length_m == pytest.approx(0.1) and s.width_m == 0.004
+
+
+def test_color_vs_thickness_draws_every_model_beside_the_booth(tmp_path):
+    """Fig. 11-style curves (issue 20): a line per model and the booth's truth, which starts
+    at the base coat's color and ends near the paint's masstone."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from factories import linear_model
+
+    from spcp.booth import spectra
+    from spcp.figures.thickness_curves import booth_curve, color_vs_thickness
+
+    green = spectra.reflectance_to_srgb(spectra.base_coat("green"))
+    c = booth_curve("green", "red", np.array([0.0, 1e4]))
+    np.testing.assert_allclose(c[0], green, atol=1e-9)
+    np.testing.assert_allclose(c[1], spectra.reflectance_to_srgb(spectra.paint_masstone("red")),
+                               atol=2e-3)
+    fig = color_vs_thickness({"linear": linear_model()}, green, "red", base_coat="green")
+    assert len(fig.axes) == 6
+    assert all(len(ax.lines) == 2 for ax in fig.axes)
