@@ -207,7 +207,7 @@ def test_existing_captures_are_never_overwritten(tmp_path):
 
 
 @pytest.mark.parametrize("kwargs, problem", [
-    ({"group": "C"}, "unknown booth group"),
+    ({"group": "D"}, "unknown booth group"),
     ({"only": ["1-99"]}, "unknown capture id"),
     ({"points": 5}, "integer from 10"),
     ({"points": 2.5}, "integer from 10"),

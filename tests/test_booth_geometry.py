@@ -233,4 +233,4 @@ def test_lure_workpiece_exposes_mesh_points_and_raster():
     other = protocols.lure_workpiece(dorsal_m=(0.0,), x_range_m=(-0.06, 0.06))
     assert len(other.trajectory) == 2
     with pytest.raises(ValueError):
-        protocols.steps("C")
+        protocols.steps("D")

@@ -21,6 +21,7 @@ the points the model paints or whose color changed beyond sensor noise.
 """
 from __future__ import annotations
 
+import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -28,11 +29,24 @@ from typing import Sequence
 
 import numpy as np
 
+from spcp._plumbing.fileio import write_text
+from spcp._plumbing.jsonable import jsonable
 from spcp._plumbing.progress import pbar
+from spcp.booth import write_group
 from spcp.booth.floor import capture_truth, floor_colors
+from spcp.booth.protocols import c_split
+from spcp.experiments.data import capture_dirs
+from spcp.experiments.settings import comparison_settings
+from spcp.experiments.spread import summarize
+from spcp.figures.tables import new_parts_table, to_markdown, write_table
 from spcp.ingest.capture import load_capture
 from spcp.ingest.coverage import change_threshold, color_change, pre_noise_change
+from spcp.ingest.dataset import build_dataset, read_dataset, split_labels, write_dataset
+from spcp.ingest.palette import load_palette
+from spcp.models.gun import write_model_gun
 from spcp.models.protocol import ColorModel
+from spcp.models.registry import load_model
+from spcp.models.train import train_model
 from spcp.planning.capture_prediction import predict_capture
 
 #: the core points of a booth capture: where the physics floor is within this of the truth
@@ -75,7 +89,6 @@ def _rmse(a: np.ndarray, b: np.ndarray) -> float:
 def score_capture(model_dir: str | os.PathLike, capture_dir: str | os.PathLike, *,
                   model: ColorModel | None = None, gun: str | None = None) -> CaptureScore:
     """Score a model's prediction of one capture (see the module text)."""
-    from spcp.models.registry import load_model  # deferred: torch, scikit-learn
 
     model = load_model(model_dir) if model is None else model
     cap = load_capture(capture_dir, model.palette)
@@ -131,7 +144,6 @@ def score_captures(model_dir: str | os.PathLike, capture_dirs: Sequence[str | os
     Returns:
         ``{"model", "per_capture": [CaptureScore as dict, ...], **pooled}``.
     """
-    from spcp.models.registry import load_model  # deferred: torch, scikit-learn
 
     model = load_model(model_dir) if model is None else model
     scores = [score_capture(model_dir, d, model=model, gun=gun)
@@ -163,7 +175,6 @@ def protocol_captures(stage: str, c_dirs: dict[str, Path]) -> dict[str, list[Pat
     Returns:
         ``{"train", "new captures", "new bases", "bases-train"}`` -> folders (those written).
     """
-    from spcp.booth.protocols import c_split   # deferred: pandas
 
     roles = _ROLES[stage]
     out = {"train": [c_dirs[i] for r in roles["train"] for i in c_split(r) if i in c_dirs]}
@@ -200,14 +211,6 @@ def run_new_parts(out_dir: str | os.PathLike, a_dirs: list[Path], c_dirs: dict[s
         "seed", "protocol", "score": pooled score, "per_capture"}...], "summary": ...}``
         (:func:`summarize_runs`).
     """
-    import json
-
-    from spcp._plumbing.fileio import write_text
-    from spcp._plumbing.jsonable import jsonable
-    from spcp.ingest.dataset import build_dataset, read_dataset, split_labels, write_dataset
-    from spcp.ingest.palette import load_palette
-    from spcp.models.gun import write_model_gun
-    from spcp.models.train import train_model
 
     out = Path(out_dir)
     parts = protocol_captures(stage, c_dirs)
@@ -259,7 +262,6 @@ def summarize_runs(runs: list[dict]) -> dict:
     and core RMSE (:func:`spcp.experiments.spread.summarize`); for the new bases scored by
     the ``train`` models also ``vs_bases``, per seed the RMSE over that of the same kind and
     seed trained on those bases (dataset ``bases``)."""
-    from spcp.experiments.spread import summarize
 
     out: dict = {}
     for r in runs:
@@ -287,7 +289,6 @@ def c_subset(n_train: int, n_captures: int, n_bases: int) -> tuple[str, ...]:
     """Group C capture ids for a reduced run: the first ``n_train`` training captures, the
     first ``n_captures`` held-out captures and every capture of the first ``n_bases``
     held-out bases (test roles only)."""
-    from spcp.booth.protocols import c_split   # deferred: pandas
 
     return (c_split("train")[:n_train] + c_split("test-captures")[:n_captures]
             + c_split("test-bases")[:2 * n_bases] + c_split("test-bases-train")[:n_bases])
@@ -297,10 +298,6 @@ def new_parts_stage(ctx) -> dict:
     """The ``new-parts`` stage of ``spcp reproduce``: group C's booth captures, then
     :func:`run_new_parts` (test stage) with group A's captures of the chain, and the two
     protocols' tables with the index's entries."""
-    from spcp.booth import write_group
-    from spcp.experiments.data import capture_dirs
-    from spcp.experiments.settings import comparison_settings
-    from spcp.figures.tables import new_parts_table, to_markdown, write_table
 
     folder = ctx.fresh("new_parts")
     only = ctx.sizes.only.get("C")
