@@ -22,6 +22,7 @@ from spcp.ingest.palette import load_palette
 from spcp.ingest.schema import Normalization
 from spcp.models.base import ColorModel
 from spcp.models.gun import write_model_gun
+from spcp.models.protocol import PRODUCT_KIND
 from spcp.models.train import train_model
 
 
@@ -68,7 +69,8 @@ def booth_captures(booth_folder: str | os.PathLike, groups: Mapping[str, Sequenc
 
 
 def build_booth_model(folder: str | os.PathLike, captures: Sequence[str | os.PathLike], *,
-                      kind: str = "spcp-ann", seed: int = 0, calibrate: bool | str = "profile",
+                      kind: str = PRODUCT_KIND, seed: int = 0,
+                      calibrate: bool | str = "profile",
                       epochs: int | None = None, **hyperparameters: Any) -> BoothModel:
     """A model of ``kind`` trained on the dataset of ``captures``, saved to ``folder`` with
     the dataset's guns (``gun.json``, :func:`spcp.models.gun.write_model_gun`).
@@ -76,7 +78,7 @@ def build_booth_model(folder: str | os.PathLike, captures: Sequence[str | os.Pat
     Args:
         folder: the model folder to write.
         captures: capture folders (e.g. :func:`booth_captures`), in the dataset's row order.
-        kind: the model kind.
+        kind: the model kind (default the product's, :data:`spcp.models.protocol.PRODUCT_KIND`).
         seed: the split's and the training's seed.
         calibrate: the dataset's calibration (``spcp.ingest.dataset.build_dataset``).
         epochs: network epochs (None: the kind's default).

@@ -37,6 +37,7 @@ from spcp.ingest.coverage import nearest_pre_index
 from spcp.ingest.dataset import calibrate_mode, simulate_thickness_um
 from spcp.ingest.normals import estimate_normals
 from spcp.models.gun import resolve_gun
+from spcp.models.protocol import PRODUCT_KIND
 from spcp.models.registry import load_model
 from spcp.physics.trajectory import Trajectory
 from spcp.planning.case import OptimizationCase, Part, PathOptions
@@ -130,7 +131,7 @@ def loop_case(case: str) -> LoopCase:
     return LoopCase(case, tuple(target_passes(case)), pattern)
 
 
-def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "spcp-ann",
+def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = PRODUCT_KIND,
                 epochs: int | None = None, seed: int = 0, groups: Sequence[str] = ("A", "B"),
                 calibrate: bool | str = "profile") -> Path:
     """The closed loop's model: booth captures of ``groups`` (``folder/booth/``), their dataset

@@ -1,4 +1,5 @@
-"""A small SPCP-ANN trained on the virtual booth, shipped with the package for fast mode.
+"""A small model of the product's kind (:data:`spcp.models.protocol.PRODUCT_KIND`, the
+Kubelka-Munk layer ``km``) trained on the virtual booth, shipped with the package for fast mode.
 
 In fast mode (``SPCP_FAST=1``, as the tests run the notebooks) a notebook trains its networks
 on a few hundred points for two epochs, which leaves them untrained: the figures would show
@@ -8,9 +9,9 @@ so that what they draw is qualitatively right.
 The model is an ordinary model folder (``model.json`` + ``weights.safetensors``; no pickle;
 ``gun.json``, the guns its calibrated dataset simulated each capture with, :mod:`spcp.models.gun`),
 trained on booth captures of groups A and B and the lure (:data:`CAPTURES`, :data:`POINTS`
-points each, coverage calibrated as the group datasets of ``spcp reproduce`` are), with the
-same seed every time (:data:`SEED`, another than the notebooks'). Regenerate it after a change to the booth, the models or their file
-format with one command (a few minutes on two cores)::
+points each, spray-profile calibrated as `spcp ingest` does by default), with the
+same seed every time (:data:`SEED`, another than the notebooks'). Regenerate it after a change
+to the booth, the models or their file format with one command (a few minutes on two cores)::
 
     python -m spcp.experiments.reference            # rewrites spcp/experiments/reference_model/
 
@@ -33,6 +34,7 @@ from spcp.ingest.dataset import build_dataset
 from spcp.ingest.record import DatasetRecord
 from spcp.models.evaluation import evaluate_model
 from spcp.models.gun import write_model_gun
+from spcp.models.protocol import PRODUCT_KIND
 from spcp.models.registry import load_model
 from spcp.models.train import train_model
 
@@ -44,14 +46,16 @@ FOLDER = Path(__file__).resolve().parent / "reference_model"
 CAPTURES: dict[str, tuple[str, ...] | None] = {"A": None, "B": ("2-1", "2-4"), "lure": None}
 #: points per capture
 POINTS = {"A": 4000, "B": 4000, "lure": 8000}
-EPOCHS = 40
+#: the shipped kind (the product's) and its epochs (the kind's own default)
+KIND = PRODUCT_KIND
+EPOCHS = 80
 #: the booth's seed: not the notebooks' and ``spcp reproduce``'s 0, so the sprays (flow and pose
 #: errors) and sensor noise the notebooks show in fast mode are ones this model never saw
 SEED = 1
 
 
 def reference_model():
-    """The shipped reference SPCP-ANN (:func:`spcp.models.load_model` of :data:`FOLDER`)."""
+    """The shipped reference model (:func:`spcp.models.load_model` of :data:`FOLDER`)."""
     return load_model(FOLDER)
 
 
@@ -75,7 +79,7 @@ def write_gun(out: str | Path = FOLDER, *, seed: int = SEED,
     """
     with tempfile.TemporaryDirectory(prefix="spcp-reference-") as tmp:
         caps = _captures(Path(tmp), seed, points, log or (lambda line: None))
-        df, _ = build_dataset([load_capture(c) for c in caps], seed=seed, calibrate=True)
+        df, _ = build_dataset([load_capture(c) for c in caps], seed=seed, calibrate="profile")
     return write_model_gun(out, df.attrs.get("spcp"))
 
 
@@ -83,7 +87,7 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
           points: dict[str, int] | None = None,
           log: Callable[[str], None] | None = None) -> dict:
     """Write the booth captures to a temporary folder, build the calibrated dataset, train
-    SPCP-ANN and save it to ``out`` (replaced;
+    :data:`KIND` and save it to ``out`` (replaced;
     :func:`spcp.experiments.booth_model.build_booth_model`).
 
     Returns:
@@ -97,8 +101,8 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
     shutil.rmtree(staging, ignore_errors=True)
     with tempfile.TemporaryDirectory(prefix="spcp-reference-") as tmp:
         caps = _captures(Path(tmp), seed, points, say)
-        say("training SPCP-ANN")
-        made = build_booth_model(staging, caps, kind="spcp-ann", seed=seed, calibrate=True,
+        say(f"training {KIND}")
+        made = build_booth_model(staging, caps, kind=KIND, seed=seed, calibrate="profile",
                                  epochs=epochs)
     df = made.dataset
     say(f"dataset: {len(df)} rows from {len(DatasetRecord.of(df.attrs['spcp']).captures)} "
@@ -114,7 +118,7 @@ def build(out: str | Path, *, seed: int = SEED, epochs: int = EPOCHS,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m spcp.experiments.reference",
-                                 description="regenerate the shipped reference SPCP-ANN")
+                                 description="regenerate the shipped reference model")
     ap.add_argument("--out", default=str(FOLDER), help=f"model folder (default {FOLDER})")
     ap.add_argument("--epochs", type=int, default=EPOCHS, help=f"epochs (default {EPOCHS})")
     ap.add_argument("--gun-only", action="store_true",
