@@ -10,33 +10,39 @@ from __future__ import annotations
 # Ctrl-C must give one line and exit 130 from the first instant, imports included: the handler
 # goes in before anything heavy is imported. While modules load nothing has been written, so
 # it exits at once; once main() runs it raises KeyboardInterrupt, so that atomic writes
-# remove their temporary files on the way out.
+# remove their temporary files on the way out. A second Ctrl-C is ignored while that cleanup
+# runs (it would cut the cleanup short and leave a temporary file); a third exits at once.
 import os
 import signal
 import sys
 from types import ModuleType
 
-_INTERRUPTED = False
+_INTERRUPTED = 0      # Ctrl-Cs received
 _IN_MAIN = False
+_AS_PROGRAM = False   # the handler is installed: run as `spcp` or `python -m spcp.cli`
 
 
 def _on_sigint(signum, frame):  # noqa: ARG001
     global _INTERRUPTED
-    _INTERRUPTED = True
-    if not _IN_MAIN:
+    _INTERRUPTED += 1
+    if not _IN_MAIN or _INTERRUPTED >= 3:
         os.write(2, b"spcp: interrupted\n")
         os._exit(130)
-    raise KeyboardInterrupt
+    if _INTERRUPTED == 1:
+        raise KeyboardInterrupt
 
 
 if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "spcp":  # run as a program
     try:
         signal.signal(signal.SIGINT, _on_sigint)
+        _AS_PROGRAM = True
     except ValueError:  # not the main thread (imported by a test runner's worker)
         pass
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import importlib  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 from spcp._plumbing.errors import InputError
 
@@ -102,11 +108,54 @@ def _os_problem(e: OSError) -> str:
     return f"{where}: {what.lower()}" if where else what.lower()
 
 
+def _missing(path: str | None) -> list[Path]:
+    """``path`` and its parents that do not exist yet, deepest first."""
+    if not path:
+        return []
+    out = []
+    p = Path(os.path.abspath(path))
+    while not os.path.lexists(p) and p.parent != p:
+        out.append(p)
+        p = p.parent
+    return out
+
+
+def _remove_left_empty(folders: list[Path]) -> None:
+    """After a failure: remove the folders of ``--out`` the run created and left empty."""
+    for d in folders:  # deepest first
+        if os.path.lexists(d) and (d.is_symlink() or not d.is_dir()):
+            break      # a file was written there: not a leftover
+        try:
+            d.rmdir()
+        except FileNotFoundError:
+            continue
+        except OSError:
+            break
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run ``spcp`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+
+    Run as the program (the installed ``spcp`` script or ``python -m spcp.cli``), an
+    interrupted run ends here with os._exit(130): the exit handlers of a half-imported
+    extension (open3d's) could otherwise turn 130 into 1.
+    """
+    code = _main(argv)
+    if _AS_PROGRAM and _INTERRUPTED:
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _main(argv: list[str] | None) -> int:
     global _IN_MAIN
     _IN_MAIN = True
     name = "spcp"
     argv = sys.argv[1:] if argv is None else list(argv)
+    created: list[Path] = []
+    rc: int | None = 2
     try:
         parser, mods = build_parser(argv)
         args = parser.parse_args(argv)
@@ -114,10 +163,16 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help()
             return 2
         name = f"spcp {args.command}"
-        from spcp._plumbing import progress
+        from spcp._plumbing import notices, progress
+        from spcp._plumbing.locks import command_lock
 
         progress.set_enabled(sys.stderr.isatty())
-        rc = mods[args.command].run(args)
+        notices.set_sink(lambda line: print(f"{name}: note: {line}", file=sys.stderr,
+                                            flush=True))
+        out = getattr(args, "out", None)
+        created = _missing(out)
+        with command_lock(out):  # one writer per output
+            rc = mods[args.command].run(args)
     except InputError as e:
         print(f"{name}: {_one_line(str(e))}", file=sys.stderr)
         return 2
@@ -139,14 +194,11 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         raise
     finally:
+        if rc not in (0, None):
+            _remove_left_empty(created)
         _IN_MAIN = False
     return int(rc or 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    code = main()
-    if _INTERRUPTED:  # skip exit handlers of half-imported extensions (open3d's dump)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+    sys.exit(main())

@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from spcp._plumbing.errors import InputError
+from spcp._plumbing.runs import RUN_MARKER, foreign_entry, run_kind  # noqa: F401 (re-exported)
 
 #: deepest JSON nesting any of our files needs (capture.json holds a few levels)
 MAX_JSON_DEPTH = 32
@@ -39,15 +40,23 @@ MAX_JSON_BYTES = 64 << 20
 MAX_TEXT_BYTES = 512 << 20
 #: most points a cloud may declare (a RealSense frame has about 1e6)
 MAX_CLOUD_POINTS = 50_000_000
-#: the marker file naming which command wrote a run folder
-RUN_MARKER = ".spcp-run"
 
-_ANSI = re.compile(r"\x1b?\[[0-9;]*m")
+# Terminal control: CSI sequences (colors, cursor moves, screen clears), OSC sequences (window
+# titles, hyperlinks; ended by BEL or ESC \\), other two-byte ESC sequences, and the bare "[0m"
+# color codes open3d leaves behind once the ESC is gone.
+_ANSI = re.compile(r"\x1b\[[0-?]*[ -/]*[@-~]|\x9b[0-?]*[ -/]*[@-~]"
+                   r"|[\x1b\x9d]\][^\x07\x1b\x9c]*(?:\x07|\x1b\\|\x9c)?"
+                   r"|\x1b[@-Z\\-_]|\[[0-9;]*m")
+# Any other control character (C0 but the whitespace ones, which become spaces; DEL; C1) is
+# shown as "?", never sent.
+_CONTROL = re.compile(r"[\x00-\x08\x0e-\x1f\x7f-\x9f]")
 
 
 def clean(text: str) -> str:
-    """One line without terminal color codes (open3d colors its messages)."""
-    return " ".join(_ANSI.sub("", str(text)).split())
+    """One line without terminal control: color codes (open3d colors its messages), and any
+    escape sequence or control character that came from a file (a capture id, a paint name)
+    and would otherwise move the cursor, clear the screen or retitle the terminal."""
+    return " ".join(_CONTROL.sub("?", _ANSI.sub("", str(text))).split())
 
 
 def describe_os_error(e: OSError) -> str:
@@ -166,6 +175,21 @@ def number(value: Any, name: str, source: str | os.PathLike | None, *,
                          f"{name} must be {'>=' if lo is not None else '<='} "
                          f"{lo if lo is not None else hi:g}{u}, got {value!r}")
     return v
+
+
+#: largest seed taken (numpy's legacy seeding, which pymoo uses, needs < 2**32; headroom
+#: for the offsets experiments add to a seed)
+MAX_SEED = 2**31 - 1
+
+
+def seed_value(value: Any, name: str = "seed") -> int:
+    """A random seed: a whole number in [0, :data:`MAX_SEED`], else InputError naming
+    ``name`` (numpy and torch refuse negative seeds with a traceback of their own)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise InputError(name, f"must be a whole number, got {value!r}")
+    if not 0 <= int(value) <= MAX_SEED:
+        raise InputError(name, f"must be in [0, {MAX_SEED}], got {value!r}")
+    return int(value)
 
 
 def finite_array(arr: Any, what: str, target: str | os.PathLike | None) -> np.ndarray:
@@ -355,23 +379,17 @@ def output_file(path: str | os.PathLike) -> Path:
     return p
 
 
-def run_kind(folder: Path) -> str | None:
-    """The command kind recorded in a run folder's marker, or None."""
-    try:
-        return (folder / RUN_MARKER).read_text(encoding="utf-8").strip() or None
-    except (OSError, UnicodeDecodeError):
-        return None
+def output_folder(path: str | os.PathLike, kind: str, *, recognise: tuple[str, ...] = (),
+                  legacy: tuple[str, ...] = ()) -> Path:
+    """Refuse an output folder that would touch a capture or anything but this command's own
+    earlier results.
 
-
-def output_folder(path: str | os.PathLike, kind: str, *, recognise: tuple[str, ...] = ()
-                  ) -> Path:
-    """Refuse an output folder that would touch a capture or another command's results.
-
-    Allowed: a folder that does not exist, an empty folder, or one an earlier run of the same
-    ``kind`` wrote (its :data:`RUN_MARKER` names ``kind``, or it holds one of the files in
-    ``recognise``, for folders written before the marker existed). Refused: a capture folder
-    or anything inside one, a folder holding capture folders, a file, a device, a non-empty
-    folder of something else.
+    Allowed: a folder that does not exist, an empty folder, or one that is wholly an earlier
+    output of the same ``kind``: every file in it listed, unchanged, in its marker (or, for
+    folders written before the marker listed files, every entry a file with one of the names
+    in ``legacy`` and one of ``recognise`` there; :func:`spcp._plumbing.runs.foreign_entry`).
+    Refused: a capture folder or anything inside one, a folder holding a capture at any
+    depth, a file, a device, a folder holding anything else, named in the message.
     """
     p = Path(path)
     r = _resolved(p)
@@ -385,15 +403,7 @@ def output_folder(path: str | os.PathLike, kind: str, *, recognise: tuple[str, .
         return p
     if not stat.S_ISDIR(st.st_mode):
         raise InputError(p, "exists and is not a folder")
-    try:
-        entries = list(r.iterdir())
-    except OSError as e:
-        raise InputError(p, f"cannot list the output folder ({describe_os_error(e)})") from None
-    if not entries:
-        return p
-    if run_kind(r) == kind or any((r / name).exists() for name in recognise):
-        if any((e / "capture.json").is_file() for e in entries if e.is_dir()):
-            raise InputError(p, "holds capture folders; write elsewhere")
-        return p
-    raise InputError(p, f"exists, is not empty and was not written by spcp {kind}; "
-                        f"choose another folder")
+    problem = foreign_entry(r, kind, recognise=recognise, legacy=legacy)
+    if problem is not None:
+        raise InputError(p, problem)
+    return p

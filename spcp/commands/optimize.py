@@ -77,26 +77,10 @@ def load_gun(arg: str | None, model_dir: Path):
     return resolve_gun(model_dir, arg)
 
 
-def check_target_near(work_m, target_m, source: str) -> None:
-    """Refuse a target cloud that does not lie on the workpiece (most points farther than a
-    quarter of the workpiece's size, at least 2 cm, from every workpiece point)."""
-    import numpy as np
-    from scipy.spatial import cKDTree
-
-    extent = float(np.linalg.norm(np.ptp(work_m, axis=0)))
-    tol = max(0.02, 0.25 * extent)
-    sub = target_m[:: max(1, len(target_m) // 5000)]
-    d, _ = cKDTree(work_m).query(sub, k=1)
-    med = float(np.median(d))
-    if med > tol:
-        raise InputError(source, f"the target lies {med:.3g} m from the workpiece (median), "
-                                 f"beyond {tol:.3g} m: not a sample of this workpiece")
-
-
 def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.fileio import replace_folder
-    from spcp._plumbing.validate import number, output_folder
-    from spcp.experiments.run_outputs import write_outputs
+    from spcp._plumbing.validate import number, output_folder, seed_value
+    from spcp.experiments.run_outputs import RECOGNISE, RUN_FILES, write_outputs
     from spcp.ingest.clouds import load_cloud
     from spcp.ingest.normals import estimate_normals
     from spcp.models.registry import load_model
@@ -104,10 +88,12 @@ def run(args: argparse.Namespace) -> int:
     from spcp.planning.case import prepare
     from spcp.planning.objective import Bounds
     from spcp.planning.optimize import dask_client
+    from spcp.planning.score import check_target_near
     from spcp.planning.search import check_layouts, polish, solve, solve_layouts
 
     model_dir = Path(args.model_dir)
-    output_folder(args.out, "optimize", recognise=("summary.json", "pareto.csv"))
+    output_folder(args.out, "optimize", recognise=RECOGNISE, legacy=RUN_FILES)
+    seed_value(args.seed, "--seed")
     for name, (lo, hi), (vmin, vmax) in (("--height-bounds", args.height_bounds, (1e-3, 10.0)),
                                          ("--speed-bounds", args.speed_bounds, (1e-4, 10.0))):
         number(lo, f"{name} MIN", name, lo=vmin, hi=vmax)
@@ -169,12 +155,17 @@ def run(args: argparse.Namespace) -> int:
             case, res, info = solve_layouts(make_case, args.raster_spacing or gun.radius_m,
                                             layouts=args.layouts, polish_iter=args.polish,
                                             **kw)
+    over = args.time_budget is not None and float(res.F_chosen[1]) > args.time_budget
+    extra = {"search": info}
+    if args.time_budget is not None:
+        extra["time_budget"] = {"budget_s": float(args.time_budget), "met": not over}
     # The run goes into a new folder that replaces --out whole: no stale file of an earlier
     # run (best_trajectory_pass2.csv of a two-paint run) survives beside the new results.
-    with replace_folder(args.out, marker="optimize") as staging:
+    with replace_folder(args.out, marker="optimize", recognise=RECOGNISE,
+                        legacy=RUN_FILES) as staging:
         summary = write_outputs(staging, case, res,
                                 title=f"{Path(args.target).name} ({' then '.join(args.paint)})",
-                                extra={"search": info})
+                                extra=extra)
     tried = info.get("layouts", {})
     where = (f"from the {info['layout']} path (predicted f1 "
              + ", ".join(f"{k} {v['predicted_f1']:.4f}" for k, v in tried.items()) + "): "
@@ -183,4 +174,8 @@ def run(args: argparse.Namespace) -> int:
           f"f2 {summary['initial']['f2']:.2f} s -> {summary['chosen']['f2']:.2f} s; "
           f"{summary['evaluations']} evaluations at {summary['evaluations_per_s']:.0f}/s; "
           f"wrote {args.out}")
+    if over:
+        print(f"note: no solution found sprays within the time budget of "
+              f"{args.time_budget:g} s; chose the fastest, {summary['chosen']['f2']:.2f} s "
+              f"(summary.json: time_budget met false)")
     return 0

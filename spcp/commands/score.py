@@ -28,13 +28,15 @@ def run(args: argparse.Namespace) -> int:
     from spcp.planning.score import PAINTED_DELTA, score_capture
 
     delta = PAINTED_DELTA if args.delta is None else args.delta
-    if not 0 < delta < 2:
+    if not 0 < delta < 2:  # (NaN fails this too)
         raise InputError("--delta", f"must be in (0, 2), got {delta}")
     t = Path(args.target)
     target = load_capture(t).post if t.is_dir() else load_cloud(t)
     if len(target.points_m) == 0:
         raise InputError(t, "the target cloud is empty")
-    s = score_capture(args.capture, target.points_m, target.colors, delta=delta)
+    # a target that does not lie on the capture's part is refused (score_capture checks)
+    s = score_capture(args.capture, target.points_m, target.colors, delta=delta,
+                      target_source=t)
     if args.json:
         print(json.dumps(s, indent=1))
     else:

@@ -29,14 +29,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.errors import InputError
-    from spcp._plumbing.validate import output_folder
+    from spcp._plumbing.validate import output_folder, seed_value
     from spcp.ingest.dataset import read_dataset
-    from spcp.models.gun import write_model_gun
+    from spcp.models.base import META, MODEL_FILES
+    from spcp.models.gun import GUN_FILE, write_model_gun
     from spcp.models.train import train_model
 
     if args.epochs is not None and not 1 <= args.epochs <= 100_000:
         raise InputError("--epochs", f"must be in [1, 100000], got {args.epochs}")
-    output_folder(args.out, "train", recognise=("model.json",))
+    seed_value(args.seed, "--seed")
+    output_folder(args.out, "train", recognise=(META,), legacy=MODEL_FILES)
     df, norm, palette = read_dataset(args.dataset)
     try:
         model, h = train_model(args.model, df, norm, palette, epochs=args.epochs,
@@ -45,8 +47,12 @@ def run(args: argparse.Namespace) -> int:
         if e.path is None:  # the dataset's rows: name the dataset
             raise InputError(args.dataset, e.problem) from None
         raise
-    model.save(args.out)
-    gun_doc = write_model_gun(args.out, df.attrs.get("spcp"))
+    docs = []
+    # gun.json goes in before the folder is swapped in: a model folder is complete or not
+    # there at all
+    model.save(args.out, also=lambda d: docs.append(write_model_gun(d, df.attrs.get("spcp"))),
+               required=(GUN_FILE,))
+    gun_doc = docs[0]
     line = (f"wrote {args.out}: {args.model}, {model.n_parameters()} parameters, "
             f"{h['n_train']} training rows, validation RMSE {h['best_val_rmse']:.4f}")
     if h.get("epochs_run", 1) > 1 or args.model in ("spcp-ann", "mlp", "mlp-pso"):

@@ -16,6 +16,13 @@ from spcp.figures import render
 from spcp.planning.case import OptimizationCase
 from spcp.planning.optimize import OptimizationResult
 
+#: the names of every file :func:`write_outputs` writes (patterns), and those one of which
+#: marks a run folder written before run folders listed their files
+#: (:func:`spcp._plumbing.runs.foreign_entry`)
+RUN_FILES = ("pareto.csv", "summary.json", "best_trajectory.csv", "best_trajectory_pass*.csv",
+             "fig16_pareto.png", "fig17_before_after.png")
+RECOGNISE = ("summary.json", "pareto.csv")
+
 
 def _pareto_frame(case: OptimizationCase, res: OptimizationResult) -> pd.DataFrame:
     cols = []

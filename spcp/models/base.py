@@ -18,7 +18,7 @@ import json
 import os
 import re
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, Callable, ClassVar
 
 import numpy as np
 
@@ -46,6 +46,9 @@ MAX_CLASSES = 256
 FORMAT = "spcp-model/1"
 WEIGHTS = "weights.safetensors"
 META = "model.json"
+#: every file a model folder holds (``gun.json``: :mod:`spcp.models.gun`); a folder of these
+#: names only, without a marker listing its files, is a model folder of an earlier version
+MODEL_FILES = (META, WEIGHTS, "gun.json")
 
 #: Thin-film scale, um: below it ``predict_painted`` blends linearly from the base (t = 0) to
 #: the model (t = s). 0.5 um keeps any color within 0.035 of the base at 10 nm and 0.0035 at
@@ -108,14 +111,19 @@ class ColorModel:
         numbers of the exported arrays (coefficients, tree nodes, support vectors)."""
         return int(sum(a.size for a in self._to_arrays().values()))
 
-    def save(self, folder: str | os.PathLike) -> None:
+    def save(self, folder: str | os.PathLike, *,
+             also: Callable[[Path], object] | None = None,
+             required: tuple[str, ...] = ()) -> None:
         """Write the model folder (``weights.safetensors`` and ``model.json``) as one unit.
 
-        Both files are written into a new folder beside ``folder`` that replaces it at the
-        end (:func:`spcp._plumbing.fileio.replace_folder`), so a failure midway keeps the previous model
-        whole. Refuses (InputError) a non-empty folder that is not a model folder, or one
-        inside a capture, so a capture or other data is never overwritten; non-finite weights
-        or normalization are refused before anything is written.
+        Both files, and whatever ``also(staging)`` writes beside them (``spcp train``: the
+        model's ``gun.json``), go into a new folder beside ``folder`` that replaces it at the
+        end once every file is there (``required``, besides the two) and read back whole
+        (:func:`spcp._plumbing.fileio.replace_folder`), so a failure midway keeps the previous
+        model whole. Refuses (InputError) a folder that is not wholly an earlier model
+        folder (a file in it that no ``save`` wrote, a capture at any depth), so a capture
+        or other data is never overwritten; non-finite weights or normalization are refused
+        before anything is written.
         """
         from safetensors.numpy import save_file
 
@@ -124,8 +132,8 @@ class ColorModel:
             raise ValueError(f"{self.name}: fit the model before saving it")
         folder = Path(folder)
         if folder.exists() and not folder.is_dir():
-            raise InputError(folder, "exists and is not a model folder; choose another --out")
-        output_folder(folder, "train", recognise=(META,))
+            raise InputError(folder, "exists and is not a model folder; choose another folder")
+        output_folder(folder, "train", recognise=(META,), legacy=MODEL_FILES)
         arrays = {k: np.ascontiguousarray(v) for k, v in self._to_arrays().items()}
         for k, v in arrays.items():
             if v.dtype.kind in "fc" and not np.isfinite(v).all():
@@ -133,8 +141,11 @@ class ColorModel:
                                          f"nothing written")
         if self.normalization is not None:
             check_normalization(self.normalization.to_dict(), folder)
-        with replace_folder(folder) as staging:
+        with replace_folder(folder, marker="train", recognise=(META,), legacy=MODEL_FILES,
+                            required=(META, WEIGHTS, *required)) as staging:
             self._save_into(staging, arrays, save_file)
+            if also is not None:
+                also(staging)
 
     def _save_into(self, folder: Path, arrays: dict[str, np.ndarray], save_file) -> None:
         with atomic_path(folder / WEIGHTS) as tmp:

@@ -37,7 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from spcp._plumbing.errors import InputError
-from spcp._plumbing.fileio import write_text
+from spcp._plumbing.fileio import record_files, write_text
 from spcp.physics.guns import (BetaGun, EllipticBetaGun, GaussianGun, Gun, gun_from_dict,
                                gun_to_dict, same_gun_entry)
 
@@ -131,6 +131,7 @@ def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> di
     if shared is pooled:
         doc["pooled"] = pooled
     write_text(Path(folder) / GUN_FILE, json.dumps(doc, indent=1, sort_keys=True) + "\n")
+    record_files(folder, [GUN_FILE])  # a saved model folder's marker lists it too
     return doc
 
 

@@ -16,12 +16,53 @@ from pathlib import Path
 
 import numpy as np
 
+from spcp._plumbing.errors import InputError
 from spcp.ingest.capture import load_capture
 from spcp.ingest.coverage import nearest_pre_index, region_iou
 from spcp.planning.objective import match_target, rms_color_error
 
 #: a point counts as painted where its color is this far (RGB distance, 0-1) from the base
 PAINTED_DELTA = 0.1
+
+
+def check_target_near(part_m: np.ndarray, target_m: np.ndarray,
+                      source: str | os.PathLike | None, *, part: str = "the workpiece"
+                      ) -> None:
+    """Refuse a target cloud that cannot be compared with a part: one that does not lie on
+    it, or covers little of it.
+
+    The tolerance is a quarter of the part's size (its bounding-box diagonal), at least
+    2 cm. Refused: the target's points lie farther than that from every part point (median
+    over up to 5,000 of them: another part, or this one moved), or the part's points lie
+    farther than that from every target point (a target of another piece of it). Used by
+    ``spcp optimize`` (the workpiece against the target) and ``spcp score`` (the capture's
+    post cloud), so both refuse the same targets.
+
+    Args:
+        part_m: (N, 3) the part's points, m; target_m: (M, 3) the target's points, m.
+        source: the target's file, named in the error.
+        part: how the message names the part.
+
+    Raises:
+        InputError: naming ``source``, with both distances.
+    """
+    from scipy.spatial import cKDTree
+
+    part_m = np.asarray(part_m, dtype=np.float64)
+    target_m = np.asarray(target_m, dtype=np.float64)
+    extent = float(np.linalg.norm(np.ptp(part_m, axis=0)))
+    tol = max(0.02, 0.25 * extent)
+    sub = target_m[:: max(1, len(target_m) // 5000)]
+    med = float(np.median(cKDTree(part_m).query(sub, k=1)[0]))
+    if med > tol:
+        raise InputError(source, f"the target lies {med:.3g} m from {part} (median), beyond "
+                                 f"{tol:.3g} m: not a sample of this part")
+    sub = part_m[:: max(1, len(part_m) // 5000)]
+    med = float(np.median(cKDTree(target_m).query(sub, k=1)[0]))
+    if med > tol:
+        raise InputError(source, f"the target covers little of {part}: its points lie "
+                                 f"{med:.3g} m from the target's (median), beyond {tol:.3g} "
+                                 f"m: not a sample of this part")
 
 
 def painted_mask(colors: np.ndarray, base_rgb: np.ndarray,
@@ -49,8 +90,13 @@ def score_colors(colors: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarra
 
 
 def score_capture(capture_dir: str | os.PathLike, target_points_m: np.ndarray,
-                  target_rgb: np.ndarray, *, delta: float = PAINTED_DELTA) -> dict:
+                  target_rgb: np.ndarray, *, delta: float = PAINTED_DELTA,
+                  target_source: str | os.PathLike | None = None) -> dict:
     """Score a capture's post cloud against a target cloud.
+
+    Raises:
+        InputError: naming ``target_source``, a target that cannot be compared with the
+            capture (:func:`check_target_near`).
 
     Returns:
         :func:`score_colors`'s dict plus ``target_match_median_mm`` (how far the target's
@@ -60,17 +106,30 @@ def score_capture(capture_dir: str | os.PathLike, target_points_m: np.ndarray,
     """
     cap = load_capture(capture_dir)
     post = cap.post
+    check_target_near(post.points_m, target_points_m, target_source,
+                      part=f"the capture {cap.meta.id!r}")
     base = cap.pre.colors[nearest_pre_index(cap.pre, post.points_m)]
     want, dist = match_target(post.points_m, target_points_m, target_rgb)
     out = score_colors(post.colors, base, want, delta=delta)
     out["target_match_median_mm"] = float(1e3 * np.median(dist))
-    truth = Path(capture_dir) / "truth.npz"
-    if truth.is_file():
-        try:
-            with np.load(truth, allow_pickle=False) as z:
-                clean = z["painted_rgb"]
-            if len(clean) == len(post.colors):
-                out["noise_floor_f1"] = float(rms_color_error(post.colors, clean))
-        except (OSError, KeyError, ValueError):
-            pass
+    floor = noise_floor_f1(Path(capture_dir) / "truth.npz", post.colors)
+    if floor is not None:
+        out["noise_floor_f1"] = floor
     return out
+
+
+def noise_floor_f1(truth_path: Path, colors: np.ndarray) -> float | None:
+    """f1 of a booth capture's captured post colors against its noiseless ones (its
+    ``truth.npz``), or None: no truth file, or one that is damaged, of another cloud, or not
+    (N, 3) finite colors in [0, 1]. Reported beside a score, never used in it."""
+    if not truth_path.is_file():
+        return None
+    try:
+        with np.load(truth_path, allow_pickle=False) as z:
+            clean = np.asarray(z["painted_rgb"])
+    except Exception:  # noqa: BLE001 - any damage (zip, npy header, pickled member): no floor
+        return None
+    if clean.shape != colors.shape or clean.dtype.kind != "f" \
+            or not np.isfinite(clean).all() or clean.min() < 0 or clean.max() > 1:
+        return None
+    return float(rms_color_error(colors, clean))
