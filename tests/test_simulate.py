@@ -26,7 +26,7 @@ from spcp.physics.trajectory import Trajectory
 
 def _by_open3d(path: Path, monkeypatch) -> Cloud:
     with monkeypatch.context() as m:
-        m.setattr(capture_mod, "_read_binary_ply", lambda p: None)
+        m.setattr(capture_mod, "_read_direct_ply", lambda p: None)
         return load_cloud(path)
 
 
@@ -80,7 +80,7 @@ def test_binary_ply_read_with_numpy_equals_open3d(tmp_path, monkeypatch, layout)
         tail = bytes([3]) + np.array([0, 1, 2], "<i4").tobytes()
     path = _ply(tmp_path / "c.ply", fields, o.get("fmt", "binary_little_endian"), tail,
                 tail_header)
-    assert capture_mod._read_binary_ply(path) is not None          # the numpy path took it
+    assert capture_mod._read_direct_ply(path) is not None          # the numpy path took it
     mine, theirs = load_cloud(path), _by_open3d(path, monkeypatch)
     assert np.array_equal(mine.points_m, theirs.points_m)
     assert np.array_equal(mine.colors, theirs.colors)
@@ -92,20 +92,20 @@ def test_other_plys_are_left_to_open3d(tmp_path):
     rgb_f = [("float", k, rgb[:, i] / 255) for i, k in enumerate(("red", "green", "blue"))]
     xyz = [("float", k, pts[:, i]) for i, k in enumerate("xyz")]
     rgb_u = [("uchar", k, rgb[:, i]) for i, k in enumerate(("red", "green", "blue"))]
-    assert capture_mod._read_binary_ply(_ply(tmp_path / "f.ply", xyz + rgb_f)) is None
-    assert capture_mod._read_binary_ply(_ply(tmp_path / "a.ply", xyz + rgb_u, "ascii")) is None
-    assert capture_mod._read_binary_ply(_ply(tmp_path / "n.ply", xyz)) is None   # no colors
+    assert capture_mod._read_direct_ply(_ply(tmp_path / "f.ply", xyz + rgb_f)) is None
+    assert capture_mod._read_direct_ply(_ply(tmp_path / "a.ply", xyz + rgb_u, "ascii")) is None
+    assert capture_mod._read_direct_ply(_ply(tmp_path / "n.ply", xyz)) is None   # no colors
     other_first = _ply(tmp_path / "o.ply", xyz + rgb_u)
     other_first.write_bytes(other_first.read_bytes().replace(
         b"element vertex", b"element camera 0\nelement vertex", 1))
-    assert capture_mod._read_binary_ply(other_first) is None
+    assert capture_mod._read_direct_ply(other_first) is None
 
 
 @pytest.mark.skipif(not (REALSENSE / "green_object_0p2m.ply").exists(),
                     reason="real RealSense captures not present")
 def test_real_ascii_ply_still_reads_through_open3d(monkeypatch):
     path = REALSENSE / "green_object_0p2m.ply"
-    assert capture_mod._read_binary_ply(path) is None
+    assert capture_mod._read_direct_ply(path) is None
     mine, theirs = load_cloud(path), _by_open3d(path, monkeypatch)
     assert np.array_equal(mine.points_m, theirs.points_m)
     assert np.array_equal(mine.colors, theirs.colors)
@@ -145,7 +145,7 @@ def _simulate_process(folder: Path, out: Path) -> np.ndarray:
 def _as_before(folder: Path, monkeypatch) -> np.ndarray:
     """The thickness as the code before issue 12's changes made it: clouds read by open3d."""
     with monkeypatch.context() as m:
-        m.setattr(capture_mod, "_read_binary_ply", lambda p: None)
+        m.setattr(capture_mod, "_read_direct_ply", lambda p: None)
         cap = load_capture(folder)
     return capture_thickness_um(cap)
 
@@ -154,7 +154,7 @@ def test_simulate_on_a_booth_capture_is_unchanged(tmp_path, monkeypatch):
     from spcp.booth import write_group
 
     folder = write_group("A", tmp_path / "booth", seed=0, points=3000, only=["1-9"])[0]
-    assert capture_mod._read_binary_ply(folder / "post.ply") is not None   # the numpy path
+    assert capture_mod._read_direct_ply(folder / "post.ply") is not None   # the numpy path
     t = _simulate_process(folder, tmp_path / "t.npy")
     assert (t > 0).sum() > 100 and np.array_equal(t, _as_before(folder, monkeypatch))
 

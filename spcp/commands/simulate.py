@@ -2,7 +2,8 @@
 
 Writes the thickness in um at each point of the capture's post cloud (or pre cloud with
 ``--cloud pre``), in file order, as a float64 ``.npy`` array, using the gun in capture.json and
-the capture's trajectory (or ``--trajectory CSV``).
+the capture's trajectory (or ``--trajectory CSV``). Points the reader dropped as outliers
+(:func:`spcp.ingest.clouds.drop_outliers`) get 0 and are counted in the output line.
 """
 from __future__ import annotations
 
@@ -62,9 +63,16 @@ def run(args: argparse.Namespace) -> int:
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
     t = capture_thickness_um(capture, cloud=args.cloud, trajectory=traj,
                              trajectory_source=args.trajectory)
+    kept = (capture.post if args.cloud == "post" else capture.pre).kept
+    if kept is not None:  # outliers dropped on reading: 0 there, the file's order kept
+        full = np.zeros(len(kept))
+        full[kept] = t
+        t = full
     finite_array(t, "simulated thickness", out)
     with atomic_path(out) as tmp, open(tmp, "wb") as f:
         np.save(f, t)
     print(f"wrote {out}: thickness of {len(t)} {args.cloud} points, "
-          f"{int((t > 0).sum())} painted, max {t.max():.3g} um")
+          f"{int((t > 0).sum())} painted, max {t.max():.3g} um"
+          + (f" ({int((~kept).sum())} outlier(s) not simulated: 0)" if kept is not None
+             else ""))
     return 0

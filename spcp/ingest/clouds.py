@@ -1,7 +1,9 @@
 """Colored point clouds: :class:`Cloud` and the readers and writer of every format a capture may
-hold (binary PLY read by numpy; ASCII PLY, PCD, XYZRGB, PTS by open3d; RealSense ``.bag`` by
-open3d's librealsense reader), each checked before anything is allocated
-(:func:`spcp._plumbing.validate.check_ply`) and refused with one :class:`InputError` line.
+hold (binary PLY, and ASCII PLY with 16-bit colors, read by numpy; other ASCII PLY, PCD,
+XYZRGB, PTS by open3d; RealSense ``.bag`` by open3d's librealsense reader), each checked
+before anything is allocated (:func:`spcp._plumbing.validate.check_ply`) and refused with one
+:class:`InputError` line. Stray far points are dropped on reading and said in one line
+(:func:`drop_outliers`); the writer reads its file back before it takes the target's name.
 """
 from __future__ import annotations
 
@@ -20,10 +22,14 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import atomic_path
 from spcp._plumbing.lazy_open3d import import_open3d
+from spcp._plumbing.notices import note
 from spcp._plumbing.validate import check_ply, clean, describe_os_error, finite_array, input_stat
 
 #: cloud file suffixes accepted under the stems ``pre`` and ``post`` (lower case)
 CLOUD_SUFFIXES = (".ply", ".pcd", ".xyzrgb", ".pts", ".bag")
+#: largest cloud file read (50 million points as ASCII; a ``.bag`` is read for its first
+#: frame only and has no limit)
+MAX_CLOUD_BYTES = 8 << 30
 
 
 @dataclass(frozen=True)
@@ -37,6 +43,10 @@ class Cloud:
 
     points_m: np.ndarray
     colors: np.ndarray
+    #: (N_file,) bool over the points of the file it was read from, True where the point was
+    #: kept, when stray far points were dropped on reading (:func:`drop_outliers`); None
+    #: when every point was kept
+    kept: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.points_m)
@@ -99,6 +109,61 @@ def _quote(lines: list[str]) -> str:
     return f" ({'; '.join(said)})" if said else ""
 
 
+# --------------------------------------------------------------------------- geometry
+#: A point farther than this many times the cloud's robust radius from its median point is
+#: a stray (a flying pixel, a unit slip in one row): dropped on reading. Measured, the
+#: farthest point of every booth capture lies within 1.51 robust radii and of the two real
+#: RealSense recordings within 1.37 (the masked PLY) and 1.95 (the whole bag scene).
+OUTLIER_RADII = 10.0
+#: the robust radius counts as at least this (m), so a tiny cloud's own points stay
+MIN_ROBUST_RADIUS_M = 0.01
+#: a cloud whose robust radius exceeds this (m) is not a workpiece in front of a camera (a
+#: RealSense sees to about 10 m): refused (a cloud written in millimetres lands here)
+MAX_ROBUST_RADIUS_M = 20.0
+
+
+def drop_outliers(path: str | os.PathLike | None, points_m: np.ndarray
+                  ) -> np.ndarray | None:
+    """The points to keep of a cloud with stray far points, or None to keep them all.
+
+    The rule: the robust radius R is the 90th percentile (of the points themselves, not
+    interpolated) of the points' distances from the per-axis median point, at least
+    :data:`MIN_ROBUST_RADIUS_M`. A point farther than :data:`OUTLIER_RADII` R from the median
+    point is an outlier and dropped; at most 10 % of the points can be. The other points are
+    used exactly as they are, so an outlier never changes anything computed for them
+    (normals, thickness, the spatial cells of the deposition). A cloud whose R exceeds
+    :data:`MAX_ROBUST_RADIUS_M` is refused.
+
+    Args:
+        path: the file, named in the note and the error.
+        points_m: (N, 3) finite points, m.
+
+    Returns:
+        (N,) bool, True for the points kept, or None when all are kept.
+
+    Raises:
+        InputError: the cloud's robust radius is implausible for a workpiece.
+    """
+    if len(points_m) < 2:
+        return None
+    center = np.median(points_m, axis=0)
+    with np.errstate(over="ignore", invalid="ignore"):  # a point at 1e200 m: r = inf, dropped
+        r = np.linalg.norm(points_m - center, axis=1)
+    r = np.where(np.isnan(r), np.inf, r)
+    radius = max(float(np.quantile(r, 0.9, method="inverted_cdf")), MIN_ROBUST_RADIUS_M)
+    if radius > MAX_ROBUST_RADIUS_M:
+        raise InputError(path, f"90 % of the points spread {radius:.3g} m from their median "
+                               f"point, beyond {MAX_ROBUST_RADIUS_M:g} m: not a workpiece in "
+                               f"front of a camera (coordinates must be metres)")
+    far = r > OUTLIER_RADII * radius
+    if not far.any():
+        return None
+    note(f"{path}: dropped {int(far.sum())} of {len(points_m)} points lying more than "
+         f"{OUTLIER_RADII * radius:.3g} m from the cloud's median point (outliers: 90 % of "
+         f"the points lie within {radius:.3g} m)")
+    return ~far
+
+
 # --------------------------------------------------------------------------- clouds
 def _validated(path: Path, points: np.ndarray, colors: np.ndarray | None) -> Cloud:
     if len(points) == 0:
@@ -111,9 +176,12 @@ def _validated(path: Path, points: np.ndarray, colors: np.ndarray | None) -> Clo
                                f"infinite coordinates")
     if not np.isfinite(colors).all() or colors.min() < 0.0 or colors.max() > 1.0:
         raise InputError(path, "colors outside [0, 1] (or not finite)")
+    kept = drop_outliers(path, points)
+    if kept is not None:
+        points, colors = points[kept], colors[kept]
     points = np.ascontiguousarray(points, dtype=np.float64)
     colors = np.ascontiguousarray(colors, dtype=np.float64)
-    return Cloud(points, colors)
+    return Cloud(points, colors, kept)
 
 
 def _colors_unit(raw: np.ndarray) -> np.ndarray:
@@ -132,61 +200,97 @@ _PLY_NUMPY = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short":
               "float64": "f8"}
 
 
-def _read_binary_ply(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
-    """Points and 8-bit colors of the common binary PLY, read with numpy; None otherwise.
+def _ply_layout(head: bytes) -> tuple[str, int, list[tuple[str, str]], int] | None:
+    """(format, vertex count, [(property, type)], body offset) of a PLY whose first element
+    is the vertices, every vertex property a scalar; None for any other layout."""
+    end = head.find(b"end_header")
+    nl = head.find(b"\n", end) if end >= 0 else -1
+    if not head.startswith(b"ply") or nl < 0:
+        return None
+    fmt, count, fields = "", -1, []
+    for line in head[:end].decode("ascii", "replace").splitlines()[1:]:
+        tok = line.split()
+        if not tok or tok[0] in ("comment", "obj_info"):
+            continue
+        if tok[0] == "format" and len(tok) >= 2:
+            fmt = tok[1]
+        elif tok[0] == "element" and len(tok) == 3 and tok[2].isdigit():
+            if count >= 0:
+                break                        # elements after the vertices: not needed
+            if tok[1] != "vertex":
+                return None
+            count = int(tok[2])
+        elif (tok[0] == "property" and count >= 0 and len(tok) == 3
+              and tok[1] in _PLY_NUMPY):
+            fields.append((tok[2], tok[1]))
+        else:
+            return None
+    names = [name for name, _ in fields]
+    if count <= 0 or len(set(names)) != len(names):
+        return None
+    return fmt, count, fields, nl + 1
+
+
+_FLOATS = ("float", "float32", "double", "float64")
+_COLOR_TYPES = {"uchar": np.uint8, "uint8": np.uint8, "ushort": np.uint16, "uint16": np.uint16}
+
+
+def _read_direct_ply(path: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """Points and 8- or 16-bit colors of the common PLY layouts, read with numpy; None
+    otherwise.
 
     Taken here: binary (either byte order), the vertex element first, every vertex property a
-    scalar, float or double ``x y z`` and uchar ``red green blue`` (what ``save_cloud``, the
-    booth and librealsense write). These files need no open3d at all, which costs ~0.4 s to
-    import; every other layout returns None and open3d reads it. Call after ``check_ply``,
-    which has checked the header against the file size.
+    scalar, float or double ``x y z`` and uchar or ushort ``red green blue`` (what
+    ``save_cloud``, the booth and librealsense write, and 16-bit cameras); and ASCII files of
+    that layout with ushort colors (open3d drops 16-bit colors; its reader keeps the ASCII
+    files with 8-bit ones). These files need no open3d at all, which costs ~0.4 s to import;
+    every other layout returns None and open3d reads it. Call after ``check_ply``, which has
+    checked the header against the file size.
     """
     with open(path, "rb") as f:
-        head = f.read(1 << 16)
-        end = head.find(b"end_header")
-        nl = head.find(b"\n", end) if end >= 0 else -1
-        if not head.startswith(b"ply") or nl < 0:
+        layout = _ply_layout(f.read(1 << 16))
+        if layout is None:
             return None
-        order, count, fields = "", -1, []
-        for line in head[:end].decode("ascii", "replace").splitlines()[1:]:
-            tok = line.split()
-            if not tok or tok[0] in ("comment", "obj_info"):
-                continue
-            if tok[0] == "format" and len(tok) >= 2:
-                order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(tok[1], "")
-            elif tok[0] == "element" and len(tok) == 3 and tok[2].isdigit():
-                if count >= 0:
-                    break                        # elements after the vertices: not needed
-                if tok[1] != "vertex":
-                    return None
-                count = int(tok[2])
-            elif (tok[0] == "property" and count >= 0 and len(tok) == 3
-                  and tok[1] in _PLY_NUMPY):
-                fields.append((tok[2], tok[1]))
-            else:
-                return None
-        names = [name for name, _ in fields]
+        fmt, count, fields, body = layout
         types = dict(fields)
-        if (not order or count <= 0 or len(set(names)) != len(names)
-                or any(types.get(k) not in ("float", "float32", "double", "float64")
-                       for k in "xyz")
-                or any(types.get(k) not in ("uchar", "uint8") for k in ("red", "green", "blue"))):
+        if (any(types.get(k) not in _FLOATS for k in "xyz")
+                or len({types.get(k) for k in ("red", "green", "blue")}) != 1
+                or types.get("red") not in _COLOR_TYPES):
             return None
-        dtype = np.dtype([(name, order + _PLY_NUMPY[t]) for name, t in fields])
-        f.seek(nl + 1)
-        data = f.read(count * dtype.itemsize)
-    if len(data) < count * dtype.itemsize:
-        return None                              # check_ply has said so already
-    rows = np.frombuffer(data, dtype=dtype, count=count)
-    points = np.column_stack([rows[k].astype(np.float64) for k in "xyz"])
-    colors = np.column_stack([rows[k] for k in ("red", "green", "blue")])
+        color_type = _COLOR_TYPES[types["red"]]
+        order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(fmt, "")
+        f.seek(body)
+        if order:
+            dtype = np.dtype([(name, order + _PLY_NUMPY[t]) for name, t in fields])
+            data = f.read(count * dtype.itemsize)
+            if len(data) < count * dtype.itemsize:
+                return None                      # check_ply has said so already
+            rows = np.frombuffer(data, dtype=dtype, count=count)
+            cols = {name: rows[name] for name, _ in fields}
+        elif fmt == "ascii" and color_type is np.uint16:
+            # check_ply has checked that the rows hold this many numbers
+            text = b" ".join(b" ".join(f.readline().split()[:len(fields)])
+                             for _ in range(count))
+            try:
+                table = np.array(text.split(), dtype=np.float64).reshape(count, len(fields))
+            except ValueError:
+                return None
+            rgb = table[:, [i for i, (name, _) in enumerate(fields)
+                            if name in ("red", "green", "blue")]]
+            if (rgb < 0).any() or (rgb > 65535).any() or (rgb != np.rint(rgb)).any():
+                raise InputError(path, "ushort colors must be whole numbers from 0 to 65535")
+            cols = {name: table[:, i].astype(_PLY_NUMPY[t]) for i, (name, t) in enumerate(fields)}
+        else:
+            return None
+    points = np.column_stack([cols[k].astype(np.float64) for k in "xyz"])
+    colors = np.column_stack([cols[k].astype(color_type) for k in ("red", "green", "blue")])
     return points, colors
 
 
 def _read_open3d(path: Path) -> Cloud:
     if path.suffix.lower() == ".ply":
         check_ply(path)  # header against body and file size, before open3d allocates
-        direct = _read_binary_ply(path)
+        direct = _read_direct_ply(path)
         if direct is not None:
             return _from_file(path, direct[0], _colors_unit(direct[1]))
     o3d = import_open3d()
@@ -283,6 +387,9 @@ def load_cloud(path: str | os.PathLike) -> Cloud:
                             f"(use {', '.join(CLOUD_SUFFIXES)})")
     if st.st_size == 0:
         raise InputError(p, "empty file")
+    if st.st_size > MAX_CLOUD_BYTES and p.suffix.lower() != ".bag":  # a bag: its first frame
+        raise InputError(p, f"too large for a point cloud ({st.st_size} bytes, limit "
+                            f"{MAX_CLOUD_BYTES})")
     try:
         with open(p, "rb") as f:
             f.read(1)
@@ -308,8 +415,8 @@ def save_cloud(path: str | os.PathLike, cloud: Cloud) -> None:
     pc.point.positions = o3d.core.Tensor(np.ascontiguousarray(points))
     rgb8 = np.clip(np.rint(colors * 255.0), 0, 255).astype(np.uint8)
     pc.point.colors = o3d.core.Tensor(np.ascontiguousarray(rgb8))
-    with atomic_path(path) as tmp:
-        with _native_output() as said:
+    with atomic_path(path, count=len(points)) as tmp:  # read back: open3d may report a
+        with _native_output() as said:                 # 0-byte file on a full disk as written
             ok = o3d.t.io.write_point_cloud(str(tmp), pc, write_ascii=False)
         if not ok:
             raise OSError(f"{path}: open3d could not write the cloud{_quote(said)}")

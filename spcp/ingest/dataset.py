@@ -25,7 +25,7 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import atomic_path
 from spcp._plumbing.progress import pbar
-from spcp._plumbing.validate import clean, describe_os_error, finite_array
+from spcp._plumbing.validate import clean, describe_os_error, finite_array, seed_value
 from spcp.ingest.capture import Capture
 from spcp.ingest.coverage import (STEP_M, Calibration, calibrate_coverage, nearest_pre_index,
                                   shift_trajectory)
@@ -117,7 +117,33 @@ def layers_below(capture: Capture) -> tuple[str, ...]:
     if not isinstance(raw, list) or not all(isinstance(i, str) and i for i in raw):
         raise InputError(capture.path / "capture.json",
                          f"'{LAYERS_KEY}' must be a list of capture ids, got {raw!r}")
+    if capture.meta.id in raw:
+        raise InputError(capture.path / "capture.json",
+                         f"'{LAYERS_KEY}' names the capture itself ({capture.meta.id!r})")
     return tuple(raw)
+
+
+def _check_layer_order(below: dict[str, tuple[str, ...]], by_id: dict[str, Capture]) -> None:
+    """Refuse layers that lie below each other (a cycle): no order of spraying has them."""
+    done: set[str] = set()
+    for start in below:
+        if start in done:
+            continue
+        path = [start]
+        stack = [iter(below[start])]
+        while stack:
+            nxt = next(stack[-1], None)
+            if nxt is None:
+                done.add(path.pop())
+                stack.pop()
+            elif nxt in path:
+                cycle = path[path.index(nxt):] + [nxt]
+                raise InputError(by_id[path[-1]].path / "capture.json",
+                                 f"'{LAYERS_KEY}' form a cycle ({' -> '.join(cycle)}, each "
+                                 f"listing the next as below it): no spraying order has them")
+            elif nxt not in done and nxt in below:
+                path.append(nxt)
+                stack.append(iter(below[nxt]))
 
 
 #: ``build_dataset(calibrate=...)``: step b's coverage fit (True means it), the spray-profile
@@ -256,6 +282,7 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     """
     import pandas as pd
 
+    seed = seed_value(seed)
     palette = palette or load_palette()
     mode = calibrate_mode(calibrate)
     if not captures:
@@ -273,6 +300,7 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
             raise InputError(by_id[cid].path / "capture.json",
                              f"layer(s) below {', '.join(missing)} not among the captures "
                              f"given (needed to keep only the overlap)")
+    _check_layer_order(below, by_id)
     bases = {i for ids in below.values() for i in ids}
     sims: dict[str, tuple[Gun, Trajectory, Calibration | ProfileFit | None]] = {}
     normals = {}
@@ -297,6 +325,9 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
         infos[cid]["calibration"] = calib.to_dict() if calib is not None else None
         if isinstance(calib, ProfileFit):
             infos[cid]["pooled_gun"] = gun_to_dict(calib.pooled_gun)
+    if not parts:
+        raise InputError(None, "no rows: every capture given lies below another one "
+                               "(layers_below), and only the top layers make rows")
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
     if len(merged["thickness_um"]) == 0:
         raise InputError(None, "no painted points to make rows of (every spray misses its "
@@ -426,8 +457,39 @@ def read_dataset(path: str | os.PathLike) -> tuple[pd.DataFrame, Normalization, 
     missing = [c for c in COLUMNS if c not in table.column_names]
     if missing:
         raise InputError(p, f"dataset lacks columns {', '.join(missing)}")
+    _check_captures_meta(p, meta.get("captures"))
     df = table.select(COLUMNS).to_pandas()
     _check_rows(p, df, palette)
     df.attrs["spcp"] = {k: v for k, v in meta.items()
                         if k not in ("format", "normalization", "palette")}
     return df, norm, palette
+
+
+def _check_captures_meta(p: Path, caps: object) -> None:
+    """The per-capture details a model takes from the dataset (``spcp train`` writes them to
+    gun.json), checked by type and range: each capture's ``gun`` and ``pooled_gun`` a valid
+    gun entry, its calibration's ``shift_m`` three finite numbers (m)."""
+    if caps is None:
+        return
+    if not isinstance(caps, dict):
+        raise InputError(p, f"metadata 'captures' must be an object, got {type(caps).__name__}")
+    for cid, info in caps.items():
+        if not isinstance(info, dict):
+            raise InputError(p, f"metadata of capture {cid!r} must be an object")
+        for key in ("gun", "pooled_gun"):
+            if info.get(key) is not None:
+                try:
+                    gun_from_dict(info[key], source=p)
+                except InputError as e:
+                    raise InputError(p, f"metadata {key} of capture {cid!r}: {e.problem}") \
+                        from None
+        calib = info.get("calibration")
+        if calib is None:
+            continue
+        shift = calib.get("shift_m") if isinstance(calib, dict) else calib
+        if not isinstance(calib, dict) or (shift is not None and not (
+                isinstance(shift, list) and len(shift) == 3
+                and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                        and np.isfinite(v) and abs(v) <= 10 for v in shift))):
+            raise InputError(p, f"metadata calibration of capture {cid!r}: shift_m must be "
+                                f"3 finite numbers (m), got {shift!r}")

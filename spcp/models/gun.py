@@ -38,6 +38,7 @@ import numpy as np
 
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import record_files, write_text
+from spcp._plumbing.validate import number, read_json
 from spcp.physics.guns import (BetaGun, EllipticBetaGun, GaussianGun, Gun, gun_from_dict,
                                gun_to_dict, same_gun_entry)
 
@@ -135,13 +136,56 @@ def write_model_gun(folder: str | os.PathLike, dataset_attrs: dict | None) -> di
     return doc
 
 
+#: largest gun file read (gun.json of a model trained on thousands of captures is well under)
+MAX_GUN_BYTES = 16 << 20
+
+
 def _read_json(path: Path):
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise InputError(path, f"not a JSON gun description ({e.__class__.__name__})") from None
+    """A gun JSON file through the checked reader: a FIFO, a device, a folder or a huge file
+    is refused before anything is read (:func:`spcp._plumbing.validate.read_json`)."""
+    return read_json(path, what="a JSON gun description", limit=MAX_GUN_BYTES)
+
+
+def _shift(value, where: str, path: Path) -> list[float]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise InputError(path, f"{where} must be 3 numbers (m), got {value!r}")
+    return [number(v, where, path, lo=-10.0, hi=10.0, unit="m") for v in value]
+
+
+def read_gun_doc(path: str | os.PathLike) -> dict:
+    """A model's ``gun.json``, checked by type and range where its values are used.
+
+    Returns:
+        The document: ``gun`` and ``consensus`` an object or null, ``captures`` and
+        ``pooled`` objects of capture id -> gun entry (each entry checked by
+        :func:`spcp.physics.guns.gun_from_dict` when used), ``shift_m`` capture id -> 3
+        finite numbers (m).
+
+    Raises:
+        InputError: naming the file and the bad key.
+    """
+    path = Path(path)
+    doc = _read_json(path)
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise InputError(path, f"not a {FORMAT} file")
+    for key in ("gun", "consensus"):
+        if doc.get(key) is not None and not isinstance(doc[key], dict):
+            raise InputError(path, f"'{key}' must be a gun object or null, got "
+                                   f"{type(doc[key]).__name__}")
+    for key in ("captures", "pooled", "shift_m"):
+        v = doc.get(key)
+        if v is None:
+            continue
+        if not isinstance(v, dict):
+            raise InputError(path, f"'{key}' must be an object of capture id -> entry, got "
+                                   f"{type(v).__name__}")
+        for cid, entry in v.items():
+            if key == "shift_m":
+                _shift(entry, f"shift_m of capture {cid!r}", path)
+            elif not isinstance(entry, dict):
+                raise InputError(path, f"'{key}' entry of capture {cid!r} must be a gun "
+                                       f"object, got {type(entry).__name__}")
+    return doc
 
 
 def load_gun_file(arg: str | os.PathLike) -> Gun:
@@ -152,6 +196,7 @@ def load_gun_file(arg: str | os.PathLike) -> Gun:
         path = path / ("capture.json" if (path / "capture.json").is_file() else GUN_FILE)
     data = _read_json(path)
     if isinstance(data, dict) and data.get("format") == FORMAT:
+        data = read_gun_doc(path)
         if data.get("gun") is None:
             raise InputError(path, _mixed_problem(data))
         return gun_from_dict(data["gun"], source=path)
@@ -187,20 +232,18 @@ def resolve_gun(model_dir: str | os.PathLike, override: str | None = None
     model_dir = Path(model_dir)
     path = model_dir / GUN_FILE
     if override is not None:
-        if not Path(override).exists() and path.is_file():
-            doc = _read_json(path)
-            caps = doc.get("captures") or {} if isinstance(doc, dict) else {}
+        if not os.path.lexists(override) and os.path.lexists(path):
+            doc = read_gun_doc(path)
+            caps = doc.get("captures") or {}
             if override in caps:
                 return gun_from_dict(caps[override], source=f"{path} (capture {override})")
-            if override == "consensus" and isinstance(doc, dict) and doc.get("consensus"):
+            if override == "consensus" and doc.get("consensus"):
                 return gun_from_dict(doc["consensus"], source=f"{path} (consensus)")
         return load_gun_file(override)
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise InputError(model_dir, f"has no {GUN_FILE} (the gun its dataset was simulated "
                                     f"with; retrain with spcp train) - pass --gun")
-    doc = _read_json(path)
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise InputError(path, f"not a {FORMAT} file")
+    doc = read_gun_doc(path)
     if doc.get("gun") is None:
         raise InputError(path, _mixed_problem(doc))
     return gun_from_dict(doc["gun"], source=path)
@@ -236,17 +279,13 @@ def capture_aim_shift(model_dir: str | os.PathLike, capture, trajectory=None
         InputError: an unreadable ``gun.json``.
     """
     path = Path(model_dir) / GUN_FILE
-    if not path.is_file():
+    if not os.path.lexists(path):
         return None
-    doc = _read_json(path)
-    shifts = doc.get("shift_m") if isinstance(doc, dict) else None
-    shift = (shifts or {}).get(capture.meta.id)
+    doc = read_gun_doc(path)  # shift_m checked there: 3 finite numbers per capture
+    shift = (doc.get("shift_m") or {}).get(capture.meta.id)
     if shift is None:
         return None
     if trajectory is not None and not _same_trajectory(trajectory, capture.trajectory):
         return None
     out = np.asarray(shift, dtype=np.float64)
-    if out.shape != (3,) or not np.all(np.isfinite(out)):
-        raise InputError(path, f"shift_m of capture {capture.meta.id!r} is not 3 finite "
-                               f"numbers")
     return out if np.any(out != 0.0) else None

@@ -133,6 +133,7 @@ def _check_hyperparameters(kind: str, hp: dict, n_classes: int, source: Path) ->
 
     for key, v in hp.items():
         check(key, v)
+        _check_type(key, v, cls.DEFAULTS[key], source)
     merged = {**cls.DEFAULTS, **hp}
     est = 0.0
     if kind == "spcp-ann":  # Eq. 15-21 layer sizes
@@ -145,6 +146,50 @@ def _check_hyperparameters(kind: str, hp: dict, n_classes: int, source: Path) ->
     if est > MAX_NETWORK_PARAMETERS:
         raise InputError(source, f"hyperparameters ask for about {est:.3g} network weights "
                                  f"(limit {MAX_NETWORK_PARAMETERS:g})")
+
+
+#: the type of hyperparameters whose default is None (set once a model is fitted)
+_NONE_DEFAULT_TYPES: dict[str, type] = {"hidden": int, "lr": float, "max_train": int,
+                                        "pso_result": dict}
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _is_number(v: object) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def _check_type(key: str, v: object, default: object, source: Path) -> None:
+    """Refuse a hyperparameter whose type is not its default's (an edited model.json:
+    ``"width": [64]`` or ``"blocks": "4"`` would fail deep inside torch or numpy)."""
+    if default is None:
+        want = _NONE_DEFAULT_TYPES.get(key)
+        ok = v is None or want is None or (
+            _is_int(v) if want is int else _is_number(v) if want is float
+            else isinstance(v, want))
+        kind = "null or " + {int: "a whole number", float: "a number",
+                             dict: "an object"}.get(want or dict, "a value")
+    elif isinstance(default, bool):
+        ok, kind = isinstance(v, bool), "true or false"
+    elif isinstance(default, int):
+        ok, kind = _is_int(v), "a whole number"
+    elif isinstance(default, float):
+        ok, kind = _is_number(v), "a number"
+    elif isinstance(default, str):
+        ok, kind = isinstance(v, str), "a string"
+    elif isinstance(default, list):
+        item_int = all(_is_int(x) for x in default)
+        ok = isinstance(v, list) and len(v) in ((len(default),) if len(default) == 2 else
+                                                range(1, 65)) \
+            and all(_is_int(x) if item_int else _is_number(x) for x in v)
+        kind = (f"a list of {'whole numbers' if item_int else 'numbers'}"
+                + (" (two)" if len(default) == 2 else ""))
+    else:  # pragma: no cover - every default is one of the above
+        ok, kind = True, ""
+    if not ok:
+        raise InputError(source, f"hyperparameter {key} must be {kind}, got {v!r}")
 
 
 def _norm_from_dict(d: dict | None) -> Normalization | None:
