@@ -62,6 +62,22 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class _UsageError(Exception):
+    """A bad command line, in argparse's words (one line, not argparse's usage block)."""
+
+    def __init__(self, prog: str, message: str):
+        super().__init__(message)
+        self.prog = prog
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad command line reported as one line ``<prog>: <problem> (see
+    <prog> --help)`` and exit code 2, as every other bad input is."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise _UsageError(self.prog, message)
+
+
 def _command_in(argv: list[str]) -> str | None:
     """The subcommand named in ``argv``: its first argument that is not an option."""
     for arg in argv:
@@ -79,7 +95,7 @@ def build_parser(argv: list[str] | None = None
     ``argv=None`` every subcommand's module is imported and gets its arguments. A missing or
     broken command module is an error, never a skipped command.
     """
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="spcp",
         description="SPCP workbench: spray-painting color prediction and trajectory optimization.",
     )
@@ -175,6 +191,9 @@ def _main(argv: list[str] | None) -> int:
             rc = mods[args.command].run(args)
     except InputError as e:
         print(f"{name}: {_one_line(str(e))}", file=sys.stderr)
+        return 2
+    except _UsageError as e:
+        print(f"{e.prog}: {_one_line(str(e))} (see {e.prog} --help)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{name}: interrupted", file=sys.stderr)

@@ -28,7 +28,8 @@ from spcp._plumbing.validate import clean
 from spcp._plumbing.written import check_written
 
 
-def _umask() -> int:
+def current_umask() -> int:
+    """The process umask (read without changing it for longer than a call)."""
     mask = os.umask(0o022)
     os.umask(mask)
     return mask
@@ -58,7 +59,8 @@ def _make_parents(folder: Path) -> list[Path]:
     return missing
 
 
-def _remove_empty(folders: list[Path]) -> None:
+def remove_empty_folders(folders: list[Path]) -> None:
+    """rmdir each of ``folders`` (deepest first) until one is not empty."""
     for d in folders:  # deepest first; stop at the first one someone else filled
         try:
             d.rmdir()
@@ -75,10 +77,10 @@ def _beside(target: Path, make: Callable[[], Path]) -> tuple[Path, list[Path]]:
         created = _make_parents(target.parent)
         return make(), created
     except OSError as e:
-        _remove_empty(created)
+        remove_empty_folders(created)
         raise _write_error(e, target) from None
     except BaseException:
-        _remove_empty(created)
+        remove_empty_folders(created)
         raise
 
 
@@ -119,12 +121,12 @@ def atomic_path(target: str | os.PathLike, *, overwrite: bool = True,
         yield tmp_path
         check_written(tmp_path, name=target, count=count)
         with contextlib.suppress(FileNotFoundError):
-            os.chmod(tmp_path, 0o666 & ~_umask())
+            os.chmod(tmp_path, 0o666 & ~current_umask())
         os.replace(tmp_path, target)
     except BaseException as e:
         with contextlib.suppress(OSError):
             tmp_path.unlink()
-        _remove_empty(created)
+        remove_empty_folders(created)
         if isinstance(e, OSError):
             raise _write_error(e, target, tmp_path) from None
         if isinstance(e, InputError) and e.path == str(tmp_path):
@@ -202,7 +204,7 @@ def replace_folder(target: str | os.PathLike, *, marker: str,
         with open(staging / RUN_MARKER, "w", encoding="utf-8") as f:
             f.write(marker_text(marker, folder_records(staging)))
         check_written(staging / RUN_MARKER, name=target / RUN_MARKER)
-        os.chmod(staging, 0o777 & ~_umask())
+        os.chmod(staging, 0o777 & ~current_umask())
         old = None
         if os.path.lexists(target):
             if not target.is_dir() or target.is_symlink():
@@ -228,7 +230,7 @@ def replace_folder(target: str | os.PathLike, *, marker: str,
             shutil.rmtree(old, ignore_errors=True)
     except BaseException as e:
         shutil.rmtree(staging, ignore_errors=True)
-        _remove_empty(created)
+        remove_empty_folders(created)
         if isinstance(e, OSError):
             raise _write_error(e, target, staging) from None
         if isinstance(e, InputError) and e.path and e.path.startswith(str(staging)):

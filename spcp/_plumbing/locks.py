@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Iterator
 
 from spcp._plumbing.errors import InputError
+from spcp._plumbing.fileio import remove_empty_folders
 from spcp._plumbing.validate import capture_folder_of
 
 
@@ -83,7 +84,7 @@ def _acquire(target: str | os.PathLike) -> tuple[int, Path, list[Path]]:
     except BaseException as e:
         if fd >= 0:
             os.close(fd)
-        _remove_empty(created)
+        remove_empty_folders(created)
         if isinstance(e, OSError):
             what = (e.strerror or type(e).__name__)
             raise InputError(target, f"cannot write ({what[0].lower() + what[1:]})") from None
@@ -94,15 +95,7 @@ def _release(fd: int, lock: Path, created: list[Path]) -> None:
     with contextlib.suppress(OSError):
         lock.unlink()   # while still holding it: a waiter re-checks the inode
     os.close(fd)
-    _remove_empty(created)
-
-
-def _remove_empty(folders: list[Path]) -> None:
-    for d in folders:   # deepest first; stop where something was left
-        try:
-            d.rmdir()
-        except OSError:
-            break
+    remove_empty_folders(created)
 
 
 @contextlib.contextmanager

@@ -205,12 +205,36 @@ def _select(group: str, only) -> list[protocols.Step]:
     return [s for s in all_steps if s.id in wanted or s.experiment in wanted]
 
 
+def _index_rows(path: Path) -> list[dict]:
+    """The rows of an existing ``index.csv`` that ``spcp booth`` wrote; InputError for any
+    other file there (the booth never rewrites a file it did not write)."""
+    if not os.path.lexists(path):
+        return []
+    refuse = "; refusing to rewrite it (move it or write the captures to another folder)"
+    if path.is_symlink() or not path.is_file():
+        raise InputError(path, f"is not a file spcp booth wrote{refuse}")
+    try:
+        data = path.read_bytes()
+        text = data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise InputError(path, f"is not UTF-8 text, so not an index spcp booth wrote{refuse}") \
+            from None
+    except OSError as e:
+        raise InputError(path, f"cannot read ({e.strerror or type(e).__name__}){refuse}") \
+            from None
+    rows = list(csv.reader(io.StringIO(text, newline="")))
+    header = ",".join(INDEX_COLUMNS)
+    if not text.startswith(header + "\n") or not rows or tuple(rows[0]) != INDEX_COLUMNS \
+            or any(len(r) != len(INDEX_COLUMNS) for r in rows[1:]) or not text.endswith("\n"):
+        raise InputError(path, f"is not an index spcp booth wrote (its header is not "
+                               f"{header!r}, or a row has another number of fields){refuse}")
+    return [dict(zip(INDEX_COLUMNS, r)) for r in rows[1:]]
+
+
 def _write_index(out_dir: Path, rows: list[dict]) -> None:
+    """Add ``rows`` to ``out_dir/index.csv`` (a row of the same id is replaced)."""
     path = out_dir / "index.csv"
-    old = []
-    if path.exists():
-        with open(path, newline="", encoding="utf-8") as f:
-            old = [r for r in csv.DictReader(f)]
+    old = _index_rows(path)
     new_ids = {r["id"] for r in rows}
     merged = [r for r in old if r.get("id") not in new_ids] + rows
     with atomic_path(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
@@ -256,9 +280,10 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
         raise InputError(out, "not a folder")
     todo = _select(group, only)
     for st in todo:
-        if (out / st.id).exists():
+        if os.path.lexists(out / st.id):
             raise InputError(out / st.id, "capture folder already exists; "
                                           "a capture is never overwritten")
+    _index_rows(out / "index.csv")  # before anything is written: an index not ours is refused
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:

@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import os
 import tempfile
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
 from spcp._plumbing.errors import InputError
+from spcp._plumbing.validate import MAX_SEED, input_stat
 from spcp.booth import protocols
 from spcp.booth.deposition import realize
 from spcp.booth.generate import (camera_json, layer_thickness_um, npz_bytes, spraying, step_rng,
@@ -40,11 +40,25 @@ from spcp.ingest.clouds import Cloud
 def _truth(folder: Path) -> dict:
     path = folder / "truth.npz"
     try:
+        input_stat(path, "the booth's truth.npz")
         with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in ("surface_m", "normals", "pre_surface_m", "pre_rgb")}
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+            out = {k: np.asarray(z[k]) for k in ("surface_m", "normals", "pre_surface_m",
+                                                 "pre_rgb")}
+    except InputError:
+        raise
+    except Exception:  # noqa: BLE001 - any damage: a zip, a member's header, a pickle
         raise InputError(path, "no readable booth truth (surface_m, normals, pre_surface_m, pre_rgb); "
                                "booth paint needs a capture written by spcp booth") from None
+    n_post, n_pre = len(out["surface_m"]), len(out["pre_surface_m"])
+    for key, n in (("surface_m", n_post), ("normals", n_post), ("pre_surface_m", n_pre),
+                   ("pre_rgb", n_pre)):
+        a = out[key]
+        if a.dtype.kind != "f" or a.shape != (n, 3) or n == 0 or not np.isfinite(a).all():
+            raise InputError(path, f"damaged booth truth: {key} is not ({n}, 3) finite "
+                                   f"numbers (shape {a.shape}, dtype {a.dtype})")
+    if out["pre_rgb"].min() < 0 or out["pre_rgb"].max() > 1:
+        raise InputError(path, "damaged booth truth: pre_rgb outside [0, 1]")
+    return out
 
 
 def _csv_bytes(traj) -> bytes:
@@ -88,7 +102,10 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
     for p in paints:
         booth_paint(p)  # InputError for a paint the booth has no spectrum for
     truth = _truth(folder)
-    seed = int(booth.get("seed", 0))
+    seed = booth.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise InputError(folder / "capture.json", f"booth seed must be a whole number in "
+                                                  f"[0, {MAX_SEED}], got {seed!r}")
     by_id = {s.id: s for s in protocols.steps(booth["group"])}
     if cap.meta.id not in by_id:
         raise InputError(folder / "capture.json", f"capture id {cap.meta.id!r} is not a step "

@@ -12,7 +12,6 @@ kd-tree; the dataset keeps the post points' coordinates, so the distance is ~0).
 from __future__ import annotations
 
 import os
-import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -67,10 +66,17 @@ def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
         tpath = Path(cap.path) / "truth.npz"
         if not tpath.is_file():
             raise InputError(tpath, "no truth.npz (only booth captures have a noise floor)")
-        with np.load(tpath, allow_pickle=False) as z:
-            if key not in z:
-                raise InputError(tpath, f"no array '{key}'")
-            values = np.asarray(z[key], dtype=np.float64)
+        try:
+            with np.load(tpath, allow_pickle=False) as z:
+                if key not in z:
+                    raise InputError(tpath, f"no array '{key}'")
+                values = np.asarray(z[key], dtype=np.float64)
+        except InputError:
+            raise
+        except Exception:  # noqa: BLE001 - any damage: a zip, a member's header, a pickle
+            raise InputError(tpath, f"damaged truth.npz (no readable array '{key}')") from None
+        if not np.isfinite(values).all():
+            raise InputError(tpath, f"{key} holds NaN or infinite values")
         if values.shape[0] != len(cap.post.points_m):
             raise InputError(tpath, f"{key} has {values.shape[0]} rows, the post cloud "
                                     f"{len(cap.post.points_m)} points")
@@ -136,9 +142,13 @@ def capture_noise_floor(folder: str | os.PathLike) -> dict:
     path = folder / "truth.npz"
     try:
         with np.load(path, allow_pickle=False) as z:
-            thick, truth = z["thickness_um"], z["painted_rgb"]
-    except (OSError, KeyError, ValueError, zipfile.BadZipFile):
+            thick = np.asarray(z["thickness_um"], dtype=np.float64)
+            truth = np.asarray(z["painted_rgb"], dtype=np.float64)
+    except Exception:  # noqa: BLE001 - any damage: a zip, a member's header, a pickle
         raise InputError(path, "no readable booth truth (thickness_um, painted_rgb)") from None
+    if thick.ndim != 1 or truth.shape != (len(thick), 3):
+        raise InputError(path, f"damaged booth truth: thickness_um {thick.shape}, painted_rgb "
+                               f"{truth.shape}")
     post = load_cloud(folder / "post.ply")
     if len(post) != len(thick):
         raise InputError(path, f"{len(thick)} truth rows for {len(post)} post points")

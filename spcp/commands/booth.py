@@ -43,8 +43,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.errors import InputError
-    from spcp._plumbing.validate import outside_captures
+    from spcp._plumbing.validate import outside_captures, seed_value
 
+    seed_value(args.seed, "--seed")
     outside_captures(args.out)
     if args.group == "paint":
         from spcp.booth.paint import paint_capture

@@ -65,6 +65,9 @@ def run(args: argparse.Namespace) -> int:
     from spcp.ingest.dataset import SPLITS, build_dataset, write_dataset
     from spcp.ingest.palette import load_palette
 
+    from spcp._plumbing.validate import seed_value
+
+    seed_value(args.seed, "--seed")
     mode, folders = _calibrate_mode(args)
     out = Path(args.out)
     check_output(out, [Path(c) for c in folders])

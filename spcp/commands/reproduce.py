@@ -20,6 +20,9 @@ def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.validate import outside_captures
     from spcp.experiments.reproduce import reproduce
 
+    from spcp._plumbing.validate import seed_value
+
+    seed_value(args.seed, "--seed")
     outside_captures(args.out)
     t0 = time.perf_counter()
     reports = reproduce(args.out, quick=args.quick, force=args.force, seed=args.seed,

@@ -29,6 +29,14 @@ def run(args: argparse.Namespace) -> int:
     from spcp.experiments.comparison import N_SEEDS, run_comparison
     from spcp.figures.tables import table4, table6, to_markdown
 
+    from spcp._plumbing.errors import InputError
+    from spcp._plumbing.validate import seed_value
+
+    seed_value(args.seed, "--seed")
+    if args.seeds is not None and not 1 <= args.seeds <= 100:
+        raise InputError("--seeds", f"need 1 to 100 runs per model, got {args.seeds}")
+    if args.epochs is not None and not 1 <= args.epochs <= 100_000:
+        raise InputError("--epochs", f"must be in [1, 100000], got {args.epochs}")
     outside_captures(args.out)
     res = run_comparison(args.group, args.out, dataset_path=args.dataset, quick=args.quick,
                          seed=args.seed, epochs=args.epochs,

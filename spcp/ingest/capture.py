@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from spcp._plumbing.errors import InputError
-from spcp._plumbing.fileio import write_bytes, write_text
+from spcp._plumbing.fileio import (current_umask, remove_empty_folders, write_bytes,
+                                   write_text)
 from spcp._plumbing.validate import describe_os_error, read_json
 from spcp.ingest.clouds import CLOUD_SUFFIXES, Cloud, load_cloud, save_cloud
 from spcp.ingest.palette import Palette, load_palette
@@ -167,9 +168,14 @@ def write_capture(folder: str | os.PathLike, meta: CaptureMeta, pre: Cloud, post
         if name in reserved or Path(name).name != name or name.startswith("."):
             raise InputError(name, "not allowed as an extra file name in a capture")
     text = meta_to_json(meta)
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".part",
-                                    dir=folder.parent))
+    created = [p for p in (folder.parent, *folder.parent.parents) if not p.exists()]
+    try:
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".part",
+                                        dir=folder.parent))
+    except OSError as e:
+        remove_empty_folders(created)
+        raise InputError(folder, f"cannot write ({describe_os_error(e)})") from None
     try:
         write_text(staging / "capture.json", text)
         save_cloud(staging / "pre.ply", pre)
@@ -177,10 +183,18 @@ def write_capture(folder: str | os.PathLike, meta: CaptureMeta, pre: Cloud, post
         trajectory.to_csv(staging / "trajectory.csv")
         for name, data in extra_files.items():
             write_bytes(staging / name, data)
+        os.chmod(staging, 0o777 & ~current_umask())  # mkdtemp's 0700 otherwise: as mkdir would make it
         if folder.exists():
             folder.rmdir()  # empty, checked above
         os.rename(staging, folder)
-    except BaseException:
+    except BaseException as e:
         shutil.rmtree(staging, ignore_errors=True)
+        remove_empty_folders(created)
+        if isinstance(e, InputError) and e.path and e.path.startswith(str(staging)):
+            # name the capture folder asked for, not the staging folder
+            raise InputError(str(folder) + e.path[len(str(staging)):], e.problem) from None
+        if isinstance(e, OSError):
+            raise InputError(folder, f"cannot write ({describe_os_error(e)})") from None
         raise
     return folder
+

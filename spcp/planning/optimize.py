@@ -370,6 +370,15 @@ def dask_client(scheduler: str | None = None, workers: int | None = None,
     assert workers is not None
     if int(workers) < 1:
         raise InputError("--workers", f"need at least 1 worker, got {workers}")
-    with LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=processes,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+    import dask
+
+    # No dashboard: dashboard_address=None alone still leaves the scheduler's HTTP server on
+    # 127.0.0.1:8787 with its /info pages and /metrics. Without routes it serves nothing,
+    # and it listens on a free port of 127.0.0.1, not on 8787 (nor on every interface).
+    with dask.config.set({"distributed.scheduler.http.routes": [],
+                          "distributed.worker.http.routes": []}):
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1,
+                               processes=processes, dashboard_address=None,
+                               scheduler_kwargs={"dashboard_address": "127.0.0.1:0"})
+    with cluster, Client(cluster) as client:
         yield client
