@@ -69,6 +69,10 @@ def world(tmp_path_factory) -> Path:
     save_cloud(w / "work.ply", cap.pre)
     target = Cloud(cap.pre.points_m, np.tile([0.8, 0.1, 0.1], (len(cap.pre), 1)))
     save_cloud(w / "target.ply", target)
+    mlp, _ = train_model("mlp", df, norm, palette, epochs=1)   # a network, for model.json rows
+    mlp.save(w / "mlp")
+    proc = spcp("booth", "A", "--out", w / "booth", "--only", "1-1", "--points", "200")
+    assert proc.returncode == 0, proc.stderr                    # a booth capture and its index
     return w
 
 
@@ -191,15 +195,21 @@ def opt(d, *extra, out="run"):
 @dataclass(frozen=True)
 class Case:
     """One hostile input: ``make(d)`` prepares the case folder ``d`` (a copy of the world)
-    and returns (argv, the file the line must name or None, a phrase the line must hold)."""
+    and returns (argv, the file the line must name or None, a phrase the line must hold).
+
+    A case with ``ok`` expects a correct result instead of a refusal: exit 0, at most one
+    stderr line (a note, holding the phrase, naming the file), every file but ``outputs``
+    (paths relative to ``d``) unchanged, and ``ok(d, proc)`` holds."""
 
     name: str
     cls: str
     make: Callable[[Path], tuple[list, Path | str | None, str]]
+    ok: Callable[[Path, subprocess.CompletedProcess], None] | None = None
+    outputs: tuple[str, ...] = ()
 
 
-def C(name, cls, make):  # noqa: N802 - table shorthand
-    return Case(name, cls, make)
+def C(name, cls, make, ok=None, outputs=()):  # noqa: N802 - table shorthand
+    return Case(name, cls, make, ok, tuple(outputs))
 
 
 CASES = [
@@ -458,6 +468,420 @@ CASES = [
 ]
 
 
+# --------------------------------------------------------------------------- issue 24
+# Whose folder it is, writes that really happened, every reader checked, geometry, metadata
+# values, and the smaller things (terminal control, leftovers, the time budget).
+def mark_file(d: Path, rel: str, text: str = "mine") -> Path:
+    p = d / rel
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(text)
+    return p
+
+
+def unmark(folder: Path) -> Path:
+    (folder / ".spcp-run").unlink()
+    return folder
+
+
+def fake_run(d: Path, name: str = "run") -> Path:
+    """An earlier optimize run folder (its marker lists its files)."""
+    from spcp._plumbing.fileio import replace_folder
+
+    with replace_folder(d / name, marker="optimize") as staging:
+        (staging / "pareto.csv").write_text("f1,f2\n0.1,1.0\n")
+        (staging / "summary.json").write_text("{}\n")
+    return d / name
+
+
+def gun_json(d: Path, change, model="model") -> Path:
+    return edit_json(d / model / "gun.json", change)
+
+
+def booth_json(d: Path, change) -> Path:
+    return edit_json(d / "booth/1-1/capture.json", change)
+
+
+def paint_argv(d: Path, out="painted"):
+    return ["booth", "paint", d / "booth/1-1", "--trajectory", d / "booth/1-1/trajectory.csv",
+            "--paint", "red", "--out", d / out]
+
+
+def pred(d, *extra):
+    return ["predict", d / "model", d / "cap", "--out", d / "p.ply", *extra]
+
+
+def score_argv(d, target="t.ply"):
+    return ["score", d / "cap", "--target", d / target]
+
+
+def target_cloud(d: Path, points, name="t.ply") -> Path:
+    save_cloud(d / name, Cloud(np.asarray(points, float), np.full((len(points), 3), 0.5)))
+    return d / name
+
+
+def post_points(d: Path) -> np.ndarray:
+    from spcp.ingest.clouds import load_cloud
+
+    return load_cloud(d / "cap/post.ply").points_m
+
+
+def with_outlier(d: Path, far: float) -> Path:
+    """Keep a clean copy of cap/ as clean/, then add one point ``far`` m away to its post."""
+    from spcp.ingest.clouds import load_cloud
+
+    shutil.copytree(d / "cap", d / "clean")
+    c = load_cloud(d / "cap/post.ply")
+    p = post(d)
+    write_binary_ply(p, np.vstack([c.points_m, [[far, 0.0, 0.35]]]),
+                     np.rint(np.vstack([c.colors, [[0.5, 0.5, 0.5]]]) * 255))
+    return p
+
+
+def simulated_as_clean(d: Path, proc) -> None:
+    """The thickness of every kept point equals the clean capture's; 0 at the outlier."""
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import capture_thickness_um
+
+    got = np.load(d / "out.npy")
+    want = capture_thickness_um(load_capture(d / "clean"))
+    assert got.shape == (len(want) + 1,) and got[-1] == 0.0
+    assert np.array_equal(got[:-1], want)
+    assert "1 outlier" in proc.stdout
+
+
+def rows_as_clean(d: Path, proc) -> None:
+    import pandas as pd
+
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.dataset import build_dataset, read_dataset
+
+    got, _, _ = read_dataset(d / "x.parquet")
+    want, _ = build_dataset([load_capture(d / "clean")], seed=0)
+    cols = [c for c in want.columns if c != "split"]
+    pd.testing.assert_frame_equal(got[cols].reset_index(drop=True),
+                                  want[cols].reset_index(drop=True))
+
+
+def ply16(d: Path, ascii_: bool = False, bad: bool = False) -> Path:
+    """cap/post.ply rewritten with 16-bit colors (the 8-bit ones times 257: the same colors)."""
+    from spcp.ingest.clouds import load_cloud
+
+    c = load_cloud(d / "cap/post.ply")
+    rgb16 = np.rint(c.colors * 65535).astype(np.uint16)
+    p = post(d)
+    props = "".join(f"property double {k}\n" for k in "xyz") + "".join(
+        f"property ushort {k}\n" for k in ("red", "green", "blue"))
+    head = (f"ply\nformat {'ascii' if ascii_ else 'binary_little_endian'} 1.0\n"
+            f"element vertex {len(c)}\n{props}end_header\n").encode()
+    if ascii_:
+        rows = [f"{x!r} {y!r} {z!r} {r} {g} {b}" for (x, y, z), (r, g, b)
+                in zip(c.points_m.tolist(), rgb16.tolist())]
+        if bad:
+            rows[3] = rows[3].rsplit(" ", 1)[0] + " 70000"
+        p.write_bytes(head + ("\n".join(rows) + "\n").encode())
+    else:
+        rec = np.zeros(len(c), dtype=[("x", "<f8"), ("y", "<f8"), ("z", "<f8"), ("r", "<u2"),
+                                      ("g", "<u2"), ("b", "<u2")])
+        rec["x"], rec["y"], rec["z"] = c.points_m.T
+        rec["r"], rec["g"], rec["b"] = rgb16.T
+        p.write_bytes(head + rec.tobytes())
+    (d / "rgb16.npy").write_bytes(b"")   # a marker file of the case: unchanged by the run
+    np.save(d / "expect16.npy", rgb16.astype(np.float64) / 65535.0)
+    return p
+
+
+def colors16_scaled(d: Path, proc) -> None:
+    from spcp.ingest.dataset import read_dataset
+
+    got, _, _ = read_dataset(d / "x.parquet")
+    want = np.load(d / "expect16.npy")
+    pts = post_points(d)
+    idx = {tuple(p): i for i, p in enumerate(pts.tolist())}
+    rows = [idx[tuple(p)] for p in got[["x", "y", "z"]].to_numpy().tolist()]
+    assert np.allclose(got[["painted_r", "painted_g", "painted_b"]].to_numpy(), want[rows],
+                       rtol=0, atol=1e-12)
+
+
+def renormalized(d: Path) -> Path:
+    """ds.parquet normalized over another range (twice the max): another dataset's scale."""
+    def meta(m):
+        m["normalization"]["thickness_max_um"] *= 2.0
+
+    def df(frame):
+        lo = frame["thickness_um"].min()
+        frame["thickness_norm"] = (frame["thickness_um"] - lo) / (2 * frame["thickness_um"].max()
+                                                                 - lo)
+    return rewrite_dataset(d, df, meta)
+
+
+def evaluated_with_model_norm(d: Path, proc) -> None:
+    from spcp.ingest.dataset import read_dataset
+    from spcp.models.evaluation import evaluate_model
+    from spcp.models.registry import load_model
+
+    df, _, _ = read_dataset(d / "ds_orig.parquet")
+    want = evaluate_model(load_model(d / "model"), df, "test")
+    got = json.loads(proc.stdout)
+    assert got["rmse"] == pytest.approx(want["rmse"], rel=1e-6), (got, want)
+
+
+def index_appended(d: Path, proc) -> None:
+    old = (d / "index_before.csv").read_bytes()
+    new = (d / "booth/index.csv").read_bytes()
+    assert new.startswith(old) and new[len(old):].startswith(b"1-2,")
+    assert (d / "booth/1-2/capture.json").is_file()
+
+
+def model_replaced(d: Path, proc) -> None:
+    from spcp._plumbing.runs import read_marker
+    from spcp.models.registry import load_model
+
+    kind, files = read_marker(d / "model")
+    assert kind == "train" and sorted(files) == ["gun.json", "model.json", "weights.safetensors"]
+    load_model(d / "model")
+
+
+def over_budget_said(d: Path, proc) -> None:
+    summary = json.loads((d / "run/summary.json").read_text())
+    assert summary["time_budget"] == {"budget_s": 0.001, "met": False}
+    assert summary["chosen"]["f2"] > 0.001
+
+
+def no_floor(d: Path, proc) -> None:
+    assert "noise floor" not in proc.stdout and "f1" in proc.stdout
+
+
+def garbage(p: Path) -> Path:
+    p.write_bytes(b"PK\x03\x04 not really a zip" * 10)
+    return p
+
+
+def bad_truth_shapes(d: Path) -> Path:
+    from spcp.booth.generate import npz_bytes
+
+    p = d / "booth/1-1/truth.npz"
+    with np.load(p) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["surface_m"] = arrays["surface_m"][:, :2]
+    p.write_bytes(npz_bytes(arrays))
+    return p
+
+
+def escaped(d: Path) -> Path:
+    """Two copies of cap whose id carries terminal control sequences."""
+    evil = "plate\x1b]0;owned\x07\x1b[2J\x1b[31m"
+    edit_json(d / "cap/capture.json", lambda m: m.update(id=evil))
+    shutil.copytree(d / "cap", d / "cap3")
+    return d / "cap3/capture.json"
+
+
+def layers(d: Path, mine: list, other: list) -> Path:
+    """layers_below of cap (id plate) and cap2 (id other); the file named: the one that
+    closes a cycle (cap2, found second), else cap's."""
+    edit_json(d / "cap/capture.json", lambda m: m.update(layers_below=mine))
+    edit_json(d / "cap2/capture.json", lambda m: m.update(layers_below=other))
+    return d / ("cap2" if other else "cap") / "capture.json"
+
+
+def hp(d: Path, **values) -> Path:
+    return edit_json(d / "mlp/model.json", lambda m: m["hyperparameters"].update(values))
+
+
+def ds_meta(d: Path, change) -> Path:
+    return rewrite_dataset(d, change_meta=change)
+
+
+def train(d, *extra, out="m2", ds="ds.parquet"):
+    return ["train", d / ds, "--model", "lr", "--out", d / out, *extra]
+
+
+def boo(d, *extra, out="b"):
+    return ["booth", "A", "--out", d / out, "--only", "1-2", "--points", "50", *extra]
+
+
+CASES += [
+    # 1. ownership: a folder is replaced only when wholly an earlier output of the command
+    C("train into a model folder holding the user's notes", "ownership",
+      lambda d: (train(d, out="model"), (mark_file(d, "model/notes.txt"), d / "model")[1],
+                 "holds notes.txt")),
+    C("train into an unmarked model folder holding the user's notes", "ownership",
+      lambda d: (train(d, out="model"), (unmark(d / "model"), mark_file(d, "model/notes.txt"),
+                                         d / "model")[2], "holds notes.txt")),
+    C("train into a folder that merely holds a model.json", "ownership",
+      lambda d: (train(d, out="u"), (mark_file(d, "u/model.json", "{}"),
+                                     mark_file(d, "u/data.csv", "a,b\n"), d / "u")[2],
+                 "holds data.csv")),
+    C("optimize into a folder holding summary.json and the user's file", "ownership",
+      lambda d: (opt(d, out="r"), (mark_file(d, "r/summary.json", "{}"),
+                                   mark_file(d, "r/mine.txt"), d / "r")[2], "holds mine.txt")),
+    C("optimize into an earlier run with a capture nested two deep", "ownership",
+      lambda d: (opt(d), (fake_run(d), shutil.copytree(d / "cap2", d / "run/sub/deep"),
+                          d / "run")[2], "capture folder sub/deep")),
+    C("train into an earlier model folder whose model.json was edited", "ownership",
+      lambda d: (train(d, out="model"), (edit_json(d / "model/model.json", lambda m: None),
+                                         d / "model")[1], "changed since spcp train")),
+    C("train into an earlier model folder holding the user's empty folder", "ownership",
+      lambda d: (train(d, out="model"), ((d / "model/extra").mkdir(), d / "model")[1],
+                 "holds extra")),
+    C("train into a model folder whose weights are a link", "ownership",
+      lambda d: (train(d, out="model"), (os.replace(d / "model/weights.safetensors",
+                                                    d / "w.safetensors"),
+                                         (d / "model/weights.safetensors").symlink_to(
+                                             d / "w.safetensors"), d / "model")[2],
+                 "holds weights.safetensors")),
+    C("optimize into a folder train wrote", "ownership",
+      lambda d: (opt(d, out="model"), d / "model", "not written by spcp optimize")),
+    C("booth into a folder holding the user's index.csv", "ownership",
+      lambda d: (boo(d), mark_file(d, "b/index.csv", "name,value\na,1\n"), "index.csv")),
+    C("booth into a folder holding a non-UTF-8 index.csv", "ownership",
+      lambda d: (boo(d), ((d / "b").mkdir(), (d / "b/index.csv").write_bytes(
+          b"id,base,paint,height_cm,folder\n\xff\xfe,x,red,15,a\n"), d / "b/index.csv")[2],
+          "UTF-8")),
+    C("booth into a folder whose index.csv is a link", "ownership",
+      lambda d: (boo(d, out="booth"), ((d / "idx.csv").write_bytes(
+          (d / "booth/index.csv").read_bytes()), (d / "booth/index.csv").unlink(),
+          (d / "booth/index.csv").symlink_to(d / "idx.csv"), d / "booth/index.csv")[3],
+          "not a file")),
+    C("booth adds its row to its own index", "ownership",
+      lambda d: (boo(d, out="booth"), (shutil.copy(d / "booth/index.csv",
+                                                   d / "index_before.csv"), None)[1], "wrote 1"),
+      ok=index_appended, outputs=("booth/index.csv", "booth/1-2")),
+    C("train replaces an unmarked model folder of its own names", "ownership",
+      lambda d: (train(d, out="model"), (unmark(d / "model"), None)[1], "wrote"),
+      ok=model_replaced, outputs=("model",)),
+    C("train replaces its own earlier model folder", "ownership",
+      lambda d: (train(d, out="model"), None, "wrote"), ok=model_replaced, outputs=("model",)),
+    # 3. every file argument through the checked readers; inputs that cannot be compared
+    C("predict --gun a FIFO", "reader",
+      lambda d: (pred(d, "--gun", mkfifo(d / "gun.fifo")), d / "gun.fifo",
+                 "not a regular file")),
+    C("predict --gun /dev/zero", "reader",
+      lambda d: (pred(d, "--gun", "/dev/zero"), "/dev/zero", "not a regular file")),
+    C("optimize --gun a 20 MB file", "reader",
+      lambda d: (opt(d, "--gun", d / "big.json"), (open(d / "big.json", "wb").truncate(20 << 20),
+                                                  d / "big.json")[1], "too large")),
+    C("predict with gun.json a FIFO", "reader",
+      lambda d: (pred(d), ((d / "model/gun.json").unlink(), mkfifo(d / "model/gun.json"))[1],
+                 "not a regular file")),
+    C("simulate --trajectory a FIFO", "reader",
+      lambda d: (sim(d, "out.npy", "--trajectory", mkfifo(d / "t.csv")), d / "t.csv",
+                 "not a regular file")),
+    C("simulate --palette /dev/zero", "reader",
+      lambda d: (sim(d, "out.npy", "--palette", "/dev/zero"), "/dev/zero",
+                 "not a regular file")),
+    C("score a target 1 km away", "reader",
+      lambda d: (score_argv(d), target_cloud(d, post_points(d) + [1000.0, 0, 0]), "lies")),
+    C("score a target of a part beside this one", "reader",
+      lambda d: (score_argv(d), target_cloud(d, post_points(d) + [0.6, 0, 0]), "lies")),
+    C("score a target of a corner of the part", "reader",
+      lambda d: (score_argv(d), target_cloud(d, (lambda p: p[(p[:, 0] < p[:, 0].min() + 0.02)
+                                                           & (p[:, 1] < p[:, 1].min() + 0.02)])(
+          post_points(d))), "covers little")),
+    C("evaluate a dataset normalized over another range", "reader",
+      lambda d: (["evaluate", d / "model", d / "ds.parquet", "--json"],
+                 (shutil.copy(d / "ds.parquet", d / "ds_orig.parquet"), renormalized(d))[1],
+                 "normalized with the model's"), ok=evaluated_with_model_norm),
+    # 4. geometry: stray far points dropped, said, and without effect on the others
+    C("post point 1e10 m away is dropped", "geometry",
+      lambda d: (sim(d), with_outlier(d, 1e10), "dropped 1 of 901"), ok=simulated_as_clean,
+      outputs=("out.npy",)),
+    C("post point 1e200 m away is dropped", "geometry",
+      lambda d: (sim(d), with_outlier(d, 1e200), "dropped 1 of 901"), ok=simulated_as_clean,
+      outputs=("out.npy",)),
+    C("post point 2 km away leaves the dataset's rows as they were", "geometry",
+      lambda d: (["ingest", d / "cap", "--out", d / "x.parquet", "--calibrate", "none"],
+                 with_outlier(d, 2000.0), "dropped 1 of 901"), ok=rows_as_clean,
+      outputs=("x.parquet",)),
+    C("cloud in millimetres", "geometry",
+      lambda d: (sim(d), set_post(d, lambda p: write_binary_ply(p, plate() * 1000,
+                                                               np.full((100, 3), 9))),
+                 "metres")),
+    C("16-bit binary PLY colors are scaled", "geometry",
+      lambda d: (["ingest", d / "cap", "--out", d / "x.parquet", "--calibrate", "none"],
+                 (ply16(d), None)[1], "wrote"), ok=colors16_scaled, outputs=("x.parquet",)),
+    C("16-bit ASCII PLY colors are scaled", "geometry",
+      lambda d: (["ingest", d / "cap", "--out", d / "x.parquet", "--calibrate", "none"],
+                 (ply16(d, ascii_=True), None)[1], "wrote"), ok=colors16_scaled,
+      outputs=("x.parquet",)),
+    C("16-bit ASCII PLY color 70000", "geometry",
+      lambda d: (sim(d), ply16(d, ascii_=True, bad=True), "0 to 65535")),
+    # 5. metadata values checked by type and range where they are read
+    C("layers_below in a cycle", "metadata",
+      lambda d: (["ingest", d / "cap", d / "cap2", "--out", d / "x.parquet", "--calibrate",
+                  "none", "--overlap-only"], layers(d, ["other"], ["plate"]), "cycle")),
+    C("layers_below names the capture itself", "metadata",
+      lambda d: (["ingest", d / "cap", d / "cap2", "--out", d / "x.parquet", "--calibrate",
+                  "none", "--overlap-only"], layers(d, ["plate"], []), "itself")),
+    C("gun.json shift_m not numbers", "metadata",
+      lambda d: (pred(d), gun_json(d, lambda g: g.update(shift_m={"plate": "abc"})),
+                 "shift_m")),
+    C("gun.json captures a list", "metadata",
+      lambda d: (pred(d, "--gun", "plate"), gun_json(d, lambda g: g.update(captures=["plate"])),
+                 "'captures'")),
+    C("gun.json gun a number", "metadata",
+      lambda d: (pred(d), gun_json(d, lambda g: g.update(gun=7)), "'gun'")),
+    C("capture.json gun model a list", "metadata",
+      lambda d: (sim(d), edit_json(d / "cap/capture.json", gun(model=["beta"])), "gun model")),
+    C("model.json hidden a string", "metadata",
+      lambda d: (["evaluate", d / "mlp", d / "ds.parquet"], hp(d, hidden="194"), "hidden")),
+    C("model.json hidden of fractions", "metadata",
+      lambda d: (["evaluate", d / "mlp", d / "ds.parquet"], hp(d, hidden=[1.5, 2.5]),
+                 "hidden")),
+    C("model.json epochs 40.5", "metadata",
+      lambda d: (["evaluate", d / "mlp", d / "ds.parquet"], hp(d, epochs=40.5), "epochs")),
+    C("model.json lr a list", "metadata",
+      lambda d: (["evaluate", d / "mlp", d / "ds.parquet"], hp(d, lr=[0.001]), "lr")),
+    C("booth seed -1 in capture.json", "metadata",
+      lambda d: (paint_argv(d), booth_json(d, lambda m: m["booth"].update(seed=-1)), "seed")),
+    C("booth seed a string in capture.json", "metadata",
+      lambda d: (paint_argv(d), booth_json(d, lambda m: m["booth"].update(seed="zero")),
+                 "seed")),
+    C("booth truth.npz damaged", "metadata",
+      lambda d: (paint_argv(d), garbage(d / "booth/1-1/truth.npz"), "truth")),
+    C("booth truth.npz arrays of the wrong shape", "metadata",
+      lambda d: (paint_argv(d), bad_truth_shapes(d), "damaged booth truth")),
+    C("score a capture whose truth.npz is damaged", "metadata",
+      lambda d: (["score", d / "cap", "--target", d / "target.ply"],
+                 (garbage(d / "cap/truth.npz"), None)[1], "f1"), ok=no_floor),
+    C("train --seed -1", "metadata",
+      lambda d: (train(d, "--seed", "-1"), "--seed", "must be in")),
+    C("ingest --seed -5", "metadata",
+      lambda d: (["ingest", d / "cap", "--out", d / "x.parquet", "--seed", "-5"], "--seed",
+                 "must be in")),
+    C("optimize --seed -1", "metadata", lambda d: (opt(d, "--seed", "-1"), "--seed", "must be in")),
+    C("booth --seed -2", "metadata", lambda d: (boo(d, "--seed", "-2"), "--seed", "must be in")),
+    C("dataset metadata: a capture's gun a string", "metadata",
+      lambda d: (train(d), ds_meta(d, lambda m: m["captures"]["plate"].update(gun="beta")),
+                 "metadata gun")),
+    C("dataset metadata: shift_m of two numbers", "metadata",
+      lambda d: (train(d), ds_meta(d, lambda m: m["captures"]["plate"].update(
+          calibration={"shift_m": [0.0, 1.0]})), "shift_m")),
+    C("dataset metadata: captures a list", "metadata",
+      lambda d: (train(d), ds_meta(d, lambda m: m.update(captures=["plate"])), "'captures'")),
+    # 6. the smaller class
+    C("terminal control in a paint name", "terminal",
+      lambda d: (sim(d), edit_json(d / "cap/capture.json", lambda m: m.update(
+          paint="mauve\x1b]0;owned\x07\x1b[2J")), "unknown paint")),
+    C("terminal control in a capture id", "terminal",
+      lambda d: (["ingest", d / "cap", d / "cap3", "--out", d / "x.parquet", "--calibrate",
+                  "none"], escaped(d), "appears twice")),
+    C("booth --seed 1.5 is one line", "usage",
+      lambda d: (boo(d, "--seed", "1.5"), "--seed", "invalid int value")),
+    C("train --model unknown is one line", "usage",
+      lambda d: (["train", d / "ds.parquet", "--model", "nope", "--out", d / "m2"], "--model",
+                 "invalid choice")),
+    C("tables with a missing dataset leaves no --out", "leftover",
+      lambda d: (["tables", "--group", "A", "--out", d / "new/tables", "--dataset",
+                  d / "missing.parquet", "--quick"], d / "missing.parquet", "no such file")),
+    C("ingest into new folders with a damaged capture leaves none", "leftover",
+      lambda d: (["ingest", d / "cap", "--out", d / "new/sub/x.parquet"],
+                 ((d / "cap/pre.ply").unlink(), d / "cap/pre.ply")[1], "no such file")),
+    C("--time-budget that nothing meets is said", "budget",
+      lambda d: (opt(d, "--time-budget", "0.001"), None, "note: no solution"),
+      ok=over_budget_said, outputs=("run",)),
+]
+
+
 def _run_case(case: Case, base: Path, world: Path) -> dict:
     d = base / case.name.replace(" ", "_").replace("/", "_").replace(",", "")
     shutil.copytree(world, d, symlinks=True)
@@ -466,7 +890,7 @@ def _run_case(case: Case, base: Path, world: Path) -> dict:
     t0 = time.perf_counter()
     proc = spcp(*argv)
     return {"proc": proc, "bad": bad, "phrase": phrase, "before": before,
-            "after": snapshot(d), "argv": [str(a) for a in argv],
+            "after": snapshot(d), "argv": [str(a) for a in argv], "dir": d,
             "seconds": time.perf_counter() - t0}
 
 
@@ -507,10 +931,17 @@ def results(world, tmp_path_factory, request) -> dict:
 
 
 def test_table_covers_every_class():
-    assert len(CASES) >= 60 and len({c.name for c in CASES}) == len(CASES)
+    assert len(CASES) >= 124 and len({c.name for c in CASES}) == len(CASES)
     assert {c.cls for c in CASES} >= {"capture-out", "device-out", "cloud", "json", "numbers",
                                       "bounds", "dataset", "model", "palette", "unreadable",
-                                      "trajectory"}
+                                      "trajectory", "ownership", "reader", "geometry",
+                                      "metadata", "terminal", "usage", "leftover", "budget"}
+
+
+def _outside(snap: dict[str, str], d: Path, outputs: tuple[str, ...]) -> dict[str, str]:
+    roots = [str(d / o) for o in outputs]
+    return {k: v for k, v in snap.items()
+            if not any(k == r or k.startswith(r + os.sep) for r in roots)}
 
 
 @pytest.mark.slow  # about 2.5 s of interpreter start and imports per case
@@ -521,9 +952,23 @@ def test_hostile_input(case: Case, results):
     command = r["argv"][0]
     err = proc.stderr
     context = f"argv {r['argv']}\nstdout {proc.stdout!r}\nstderr {err!r}"
-    assert proc.returncode == 2, context
-    assert "Traceback" not in err and "\x1b" not in err, context
+    assert "Traceback" not in err and "\x1b" not in err and "\x07" not in err, context
+    assert ".part" not in err and ".old" not in err, context  # no staging path named
     lines = err.splitlines()
+    if case.ok is not None:
+        assert proc.returncode == 0, context
+        assert len(lines) <= 1, context
+        if lines:
+            assert lines[0].startswith(f"spcp {command}: note: "), context
+        assert r["phrase"] in (lines[0] if lines else proc.stdout), context
+        if r["bad"] is not None:
+            assert str(r["bad"]) in err, context
+        before, after = (_outside(r[k], r["dir"], case.outputs) for k in ("before", "after"))
+        assert after == before, \
+            f"files changed: {sorted(set(after.items()) ^ set(before.items()))}\n{context}"
+        case.ok(r["dir"], proc)
+        return
+    assert proc.returncode == 2, context
     assert len(lines) == 1, context
     line = lines[0]
     assert line.startswith(f"spcp {command}: "), context
@@ -565,20 +1010,30 @@ def _fill(mnt: Path) -> None:
             pass
 
 
-@pytest.mark.parametrize("what", ["simulate", "ingest", "train"])
+@pytest.mark.parametrize("what", ["simulate", "ingest", "train", "predict", "booth",
+                                  "booth paint", "optimize"])
 def test_full_disk_leaves_nothing(world, small_mount, what, tmp_path):
+    """A full disk: exit 2 naming the output, never "wrote" (issue 24: open3d's PLY writer
+    reported a 0-byte file as written; every write is read back before its rename)."""
     src = tmp_path / "w"
     shutil.copytree(world, src)
     _fill(small_mount)
     out = {"simulate": small_mount / "sub" / "t.npy", "ingest": small_mount / "d.parquet",
-           "train": small_mount / "m" / "model"}[what]
+           "train": small_mount / "m" / "model", "predict": small_mount / "p.ply",
+           "booth": small_mount / "b", "booth paint": small_mount / "painted",
+           "optimize": small_mount / "run"}[what]
     argv = {"simulate": ["simulate", src / "cap", "--out", out],
             "ingest": ["ingest", src / "cap", "--out", out],
-            "train": ["train", src / "ds.parquet", "--model", "lr", "--out", out]}[what]
+            "train": ["train", src / "ds.parquet", "--model", "lr", "--out", out],
+            "predict": ["predict", src / "model", src / "cap", "--out", out],
+            "booth": ["booth", "A", "--out", out, "--only", "1-2", "--points", "50"],
+            "booth paint": paint_argv(src, out=out),
+            "optimize": opt(src, out=out)}[what]
     before = snapshot(src)
     proc = spcp(*argv)
-    _one_line_exit_2(proc, what, out)
-    assert "space" in proc.stderr
+    _one_line_exit_2(proc, what.split()[0], out)
+    assert "space" in proc.stderr or "disk full" in proc.stderr, proc.stderr
+    assert ".part" not in proc.stderr and "wrote" not in proc.stdout
     assert sorted(p.name for p in small_mount.iterdir()) == ["filler"]
     assert snapshot(src) == before
 
@@ -597,15 +1052,114 @@ def test_read_only_folder_leaves_nothing(world, small_mount, tmp_path):
     assert list(small_mount.iterdir()) == []
 
 
-def test_unreadable_file_when_not_root(world, tmp_path):
-    if os.geteuid() == 0:
-        pytest.skip("root reads files whatever their mode (the folder cases cover it)")
-    src = tmp_path / "w"
-    shutil.copytree(world, src)
-    (src / "cap" / "capture.json").chmod(0)
-    proc = spcp("simulate", src / "cap", "--out", tmp_path / "t.npy")
-    _one_line_exit_2(proc, "simulate", src / "cap" / "capture.json")
+# --------------------------------------------------------------------------- as a normal user
+def _as_user() -> list[str] | None:
+    """The argv prefix that runs a command as an unprivileged user: nothing when not root,
+    ``setpriv`` to nobody as root (CI runs as root), None when neither works."""
+    if os.geteuid() != 0:
+        return []
+    import pwd
+
+    setpriv = shutil.which("setpriv")
+    try:
+        nobody = pwd.getpwnam("nobody")
+    except KeyError:
+        return None
+    if setpriv is None:
+        return None
+    prefix = [setpriv, f"--reuid={nobody.pw_uid}", f"--regid={nobody.pw_gid}", "--clear-groups"]
+    probe = subprocess.run([*prefix, sys.executable, "-c", "import spcp"], env=ENV,
+                           capture_output=True)
+    return prefix if probe.returncode == 0 else None
+
+
+@pytest.fixture
+def user_world(world):
+    """(a copy of the world owned by the unprivileged user in a folder it can reach, the argv
+    prefix that runs as that user); skipped where no unprivileged user can be had."""
+    prefix = _as_user()
+    if prefix is None:
+        pytest.skip("no unprivileged user to run as (needs setpriv and 'nobody' as root)")
+    import tempfile
+
+    top = Path(tempfile.mkdtemp(prefix="spcp-user-", dir="/tmp"))
+    os.chmod(top, 0o755)
+    w = top / "w"
+    shutil.copytree(world, w, symlinks=True)
+    if prefix:
+        import pwd
+
+        nobody = pwd.getpwnam("nobody")
+        for dirpath, dirnames, filenames in os.walk(top):
+            for name in [dirpath, *(os.path.join(dirpath, n) for n in dirnames + filenames)]:
+                os.lchown(name, nobody.pw_uid, nobody.pw_gid)
+    try:
+        yield w, prefix
+    finally:
+        shutil.rmtree(top, ignore_errors=True)
+
+
+def spcp_as(prefix: list[str], *argv, umask: int | None = None) -> subprocess.CompletedProcess:
+    cmd = [*prefix, sys.executable, "-m", "spcp.cli", *map(str, argv)]
+    pre = (lambda: os.umask(umask)) if umask is not None else None
+    return subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=240,
+                          preexec_fn=pre)
+
+
+def test_unreadable_file_as_a_normal_user(user_world):
+    w, prefix = user_world
+    (w / "cap" / "capture.json").chmod(0)
+    before = snapshot(w)
+    proc = spcp_as(prefix, "simulate", w / "cap", "--out", w / "t.npy")
+    _one_line_exit_2(proc, "simulate", w / "cap" / "capture.json")
     assert "permission" in proc.stderr.lower()
+    assert snapshot(w) == before
+
+
+@pytest.mark.parametrize("what", ["simulate", "train"])
+def test_unwritable_folder_as_a_normal_user(user_world, what):
+    """An output folder the user may not write: exit 2 naming the output, nothing left (as
+    root the same command succeeds: root writes whatever the mode)."""
+    w, prefix = user_world
+    ro = w / "ro"
+    ro.mkdir()
+    if prefix:
+        os.lchown(ro, *(lambda p: (p.pw_uid, p.pw_gid))(__import__("pwd").getpwnam("nobody")))
+    ro.chmod(0o555)
+    out = ro / ("t.npy" if what == "simulate" else "model")
+    argv = (["simulate", w / "cap", "--out", out] if what == "simulate" else
+            ["train", w / "ds.parquet", "--model", "lr", "--out", out])
+    before = snapshot(w)
+    proc = spcp_as(prefix, *argv)
+    _one_line_exit_2(proc, what, out)
+    assert "permission denied" in proc.stderr.lower()
+    assert snapshot(w) == before and list(ro.iterdir()) == []
+
+
+def test_unreadable_file_in_an_earlier_run_as_a_normal_user(user_world):
+    """A file of an earlier model folder the user cannot read: not known to be the run's,
+    so the folder is not replaced (root reads it, finds it unchanged and replaces it)."""
+    w, prefix = user_world
+    (w / "model" / "model.json").chmod(0)
+    before = snapshot(w)
+    proc = spcp_as(prefix, "train", w / "ds.parquet", "--model", "lr", "--out", w / "model")
+    _one_line_exit_2(proc, "train", w / "model")
+    assert "cannot read model.json" in proc.stderr
+    assert snapshot(w) == before
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o077])
+def test_capture_folders_honour_the_umask(user_world, mask):
+    """Capture folders get the umask's permissions, as root and as a normal user (issue 24:
+    they were 0700 whatever the umask)."""
+    w, prefix = user_world
+    for who, pre in (("root", []), ("user", prefix)) if prefix else (("self", []),):
+        out = w / f"b-{who}"
+        proc = spcp_as(pre, "booth", "A", "--out", out, "--only", "1-2", "--points", "50",
+                       umask=mask)
+        assert proc.returncode == 0, proc.stderr
+        assert stat.S_IMODE((out / "1-2").stat().st_mode) == 0o777 & ~mask, who
+        assert stat.S_IMODE((out / "1-2" / "post.ply").stat().st_mode) == 0o666 & ~mask, who
 
 
 # --------------------------------------------------------------------------- what is accepted
@@ -713,3 +1267,225 @@ def test_replacing_a_model_folder_is_atomic(world, tmp_path, monkeypatch):
     monkeypatch.undo()
     model.save(folder)
     assert load_model(folder).normalization.thickness_max_um == 123.0
+
+
+def test_a_model_folder_is_swapped_in_complete(world, tmp_path):
+    """gun.json is written into the new model folder before it replaces the old one: a
+    failure while writing it keeps the previous model whole (issue 24: the folder was swapped
+    in first, and a failure left a model predict refuses, the old one gone)."""
+    from spcp.models.registry import load_model
+
+    folder = tmp_path / "model"
+    shutil.copytree(world / "model", folder)
+    before = snapshot(folder)
+    model = load_model(folder)
+
+    def fail(staging):
+        (staging / "gun.json").write_text("{")   # half written, then the disk fills
+        raise OSError(28, "No space left on device")
+    with pytest.raises(Exception, match="no space left"):
+        model.save(folder, also=fail, required=("gun.json",))
+    assert snapshot(folder) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model"]
+    with pytest.raises(Exception, match="gun.json not written"):
+        model.save(folder, also=lambda staging: None, required=("gun.json",))
+    assert snapshot(folder) == before
+
+
+def test_written_files_are_read_back(tmp_path):
+    """check_written: a file cut short or empty is refused for every format the project
+    writes; the whole file passes."""
+    from spcp._plumbing.errors import InputError
+    from spcp._plumbing.fileio import atomic_path, write_bytes, write_text
+    from spcp._plumbing.written import check_written
+    import matplotlib.pyplot as plt
+    from safetensors.numpy import save_file
+
+    from spcp.booth.generate import npz_bytes
+
+    whole = {}
+    save_cloud(tmp_path / "c.ply", Cloud(plate(), np.full((100, 3), 0.5)))
+    whole["c.ply"] = (tmp_path / "c.ply").read_bytes()
+    save_file({"w": np.ones((4, 4), np.float32)}, str(tmp_path / "w.safetensors"))
+    whole["w.safetensors"] = (tmp_path / "w.safetensors").read_bytes()
+    np.save(tmp_path / "t.npy", np.arange(50.0))
+    whole["t.npy"] = (tmp_path / "t.npy").read_bytes()
+    whole["t.npz"] = npz_bytes({"a": np.arange(1000.0)})
+    import pandas as pd
+
+    pd.DataFrame({"a": np.arange(10)}).to_parquet(tmp_path / "d.parquet")
+    whole["d.parquet"] = (tmp_path / "d.parquet").read_bytes()
+    fig = plt.figure()
+    for suffix in ("png", "svg"):
+        fig.savefig(tmp_path / f"f.{suffix}", format=suffix)
+        whole[f"f.{suffix}"] = (tmp_path / f"f.{suffix}").read_bytes()
+    plt.close(fig)
+    whole["s.json"] = b'{"a": [1, 2, 3]}\n'
+    whole["p.csv"] = b"f1,f2\n0.1,2.5\n0.2,3.75\n"
+    for name, data in whole.items():
+        p = tmp_path / ("whole-" + name)
+        p.write_bytes(data)
+        check_written(p)
+        for cut in (0, len(data) // 2, len(data) - 8):
+            bad = tmp_path / f"cut{cut}-{name}"
+            bad.write_bytes(data[:cut])
+            with pytest.raises(InputError, match="cannot write"):
+                check_written(bad, name="target." + name.rsplit(".", 1)[1])
+    with pytest.raises(InputError, match="3 were written"):
+        check_written(tmp_path / "whole-c.ply", count=3)
+    # through atomic_path: the target keeps its old bytes, no temporary file is left
+    write_text(tmp_path / "keep.json", "{}\n")
+    with pytest.raises(InputError, match="keep.json: cannot write"):
+        with atomic_path(tmp_path / "keep.json") as tmp:
+            tmp.write_text('{"half": ')
+    assert (tmp_path / "keep.json").read_text() == "{}\n"
+    assert not [p for p in tmp_path.iterdir() if ".part" in p.name]
+    write_bytes(tmp_path / "ok.csv", b"a\n")
+
+
+def test_foreign_entries_are_named(tmp_path):
+    """foreign_entry names what is in the way, for each way a folder can be not wholly ours."""
+    from spcp._plumbing.fileio import replace_folder
+    from spcp._plumbing.runs import foreign_entry
+
+    out = tmp_path / "run"
+    with replace_folder(out, marker="optimize") as d:
+        (d / "pareto.csv").write_text("f1,f2\n")
+        (d / "sub").mkdir()
+        (d / "sub" / "x.csv").write_text("1\n")
+    assert foreign_entry(out, "optimize") is None
+    assert "not written by spcp train" in foreign_entry(out, "train")
+    (out / "sub" / "y.txt").write_text("mine")
+    assert "holds sub/y.txt" in foreign_entry(out, "optimize")
+    (out / "sub" / "y.txt").unlink()
+    (out / "pareto.csv").write_text("f1,f2\n0,0\n")
+    assert "changed since" in foreign_entry(out, "optimize")
+    legacy = tmp_path / "old"
+    legacy.mkdir()
+    (legacy / "pareto.csv").write_text("x")
+    (legacy / "best_trajectory_pass3.csv").write_text("x")
+    assert foreign_entry(legacy, "optimize", recognise=("pareto.csv",),
+                         legacy=("pareto.csv", "best_trajectory_pass*.csv")) is None
+    (legacy / ".spcp-run").write_text("optimize\n")   # an older marker: names only
+    assert foreign_entry(legacy, "optimize", legacy=("pareto.csv",)) is not None
+    nested = legacy / "a" / "b"
+    nested.mkdir(parents=True)
+    (nested / "capture.json").write_text("{}")
+    assert "capture folder a/b" in foreign_entry(legacy, "optimize", legacy=("*",))
+
+
+# --------------------------------------------------------------------------- one writer per output
+def _lock_case(world: Path, tmp_path: Path, what: str):
+    src = tmp_path / "w"
+    shutil.copytree(world, src, symlinks=True)
+    out = {"simulate": src / "t.npy", "train": src / "model", "optimize": src / "run",
+           "booth": src / "booth", "ingest": src / "d.parquet"}[what]
+    argv = {"simulate": sim(src, "t.npy"), "train": train(src, out="model"),
+            "optimize": opt(src), "booth": boo(src, out="booth"),
+            "ingest": ["ingest", src / "cap", "--out", out, "--calibrate", "none"]}[what]
+    return src, out, argv
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("what", ["simulate", "ingest", "train", "optimize", "booth"])
+def test_a_second_writer_is_refused(world, tmp_path, what):
+    """While one command writes an output (its lock held), another one aimed at it gets one
+    line and exit 2, and changes nothing (issue 24: two runs on one --out both said "wrote",
+    two booth runs into one folder lost an index row)."""
+    from spcp._plumbing.locks import output_lock
+
+    src, out, argv = _lock_case(world, tmp_path, what)
+    before = snapshot(src)
+    with output_lock(out):
+        proc = spcp(*argv)
+    _one_line_exit_2(proc, what, out)
+    assert "another spcp command is writing it" in proc.stderr
+    assert f"process {os.getpid()}" in proc.stderr
+    assert snapshot(src) == before
+    assert not any(p.name.endswith(".lock") for p in out.parent.iterdir())  # released
+
+
+@pytest.mark.slow
+def test_two_booth_runs_into_one_folder(world, tmp_path):
+    """Started together: one writes, the other is refused or comes after it; index.csv lists
+    exactly the capture folders there, none lost."""
+    out = tmp_path / "b"
+    argv = [[sys.executable, "-m", "spcp.cli", "booth", "A", "--out", str(out), "--only", only,
+             "--points", "50"] for only in ("1-1", "1-2")]
+    procs = [subprocess.Popen(a, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for a in argv]
+    outs = [p.communicate(timeout=240) for p in procs]
+    codes = [p.returncode for p in procs]
+    assert sorted(codes) in ([0, 0], [0, 2]), (codes, outs)
+    for code, (_, err) in zip(codes, outs):
+        if code == 2:
+            assert len(err.splitlines()) == 1 and "another spcp command" in err, err
+    folders = sorted(p.name for p in out.iterdir() if (p / "capture.json").is_file())
+    rows = (out / "index.csv").read_text().splitlines()[1:]
+    assert sorted(r.split(",")[0] for r in rows) == folders
+    assert sorted(p.name for p in out.iterdir()) == sorted(folders + ["index.csv"])
+
+
+@pytest.mark.slow
+def test_two_trains_on_one_out(world, tmp_path):
+    out = tmp_path / "model"
+    argv = [sys.executable, "-m", "spcp.cli", "train", str(world / "ds.parquet"), "--model",
+            "mlp", "--epochs", "3", "--out", str(out)]
+    procs = [subprocess.Popen(argv, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for _ in range(2)]
+    outs = [p.communicate(timeout=240) for p in procs]
+    codes = sorted(p.returncode for p in procs)
+    assert codes in ([0, 0], [0, 2]), (codes, outs)
+    assert sum("wrote" in o for o, _ in outs) == codes.count(0)
+    from spcp.models.registry import load_model
+
+    load_model(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["model"]
+
+
+# --------------------------------------------------------------------------- Ctrl-C, installed
+@pytest.mark.slow
+@pytest.mark.parametrize("moment", ["importing numpy", "working", "working, twice"])
+def test_ctrl_c_of_the_installed_script(world, tmp_path, moment):
+    """The console script (`.venv/bin/spcp`, not `python -m`): exit 130, one line, nothing
+    written (issue 24: it sometimes exited 1)."""
+    script = Path(sys.executable).parent / "spcp"
+    if not script.is_file() or not Path("/proc/self/maps").exists():
+        pytest.skip("needs the installed spcp script and /proc")
+    out = tmp_path / "d.parquet"
+    before = snapshot(world)
+    proc = subprocess.Popen([str(script), "ingest", str(world / "cap"), "--out", str(out)],
+                            env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    found = _wait_for_library(proc.pid, "numpy" if moment == "importing numpy" else "_ckdtree")
+    if moment.startswith("working"):
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    if moment.endswith("twice"):
+        time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    if proc.returncode == 0 or not found:
+        pytest.skip(f"the run finished before the interrupt ({moment})")
+    assert proc.returncode == 130, stderr
+    assert len(stderr.splitlines()) == 1 and "interrupted" in stderr, stderr
+    assert list(tmp_path.iterdir()) == [] and snapshot(world) == before
+
+
+# --------------------------------------------------------------------------- the Dask dashboard
+@pytest.mark.slow
+def test_local_cluster_serves_no_dashboard():
+    """dask_client(workers=...) asks for no dashboard: nothing on port 8787, and the
+    scheduler's HTTP server (which Dask always starts) serves none of its pages."""
+    import urllib.error
+    import urllib.request
+
+    from spcp.planning.optimize import dask_client
+
+    with dask_client(None, 1, processes=False) as client:
+        link = client.dashboard_link
+        assert link.startswith("http://127.0.0.1:") and ":8787" not in link, link
+        base = link.rsplit("/", 1)[0]
+        for page in ("/status", "/info/main/workers.html", "/metrics", "/health"):
+            with pytest.raises(urllib.error.HTTPError) as e:
+                urllib.request.urlopen(base + page, timeout=5)
+            assert e.value.code == 404, page

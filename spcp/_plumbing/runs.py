@@ -161,8 +161,9 @@ def foreign_entry(folder: str | os.PathLike, kind: str, *, recognise: tuple[str,
         rec = files[rel]
         try:
             same = st.st_size == rec["size"] and file_record(root / rel) == rec
-        except OSError:
-            same = False
+        except OSError as e:
+            what = (e.strerror or type(e).__name__).lower()
+            return f"cannot read {rel} ({what}); refusing to replace the folder"
         if not same:
             return (f"holds {rel}, changed since spcp {kind} wrote it; refusing to replace "
                     f"the folder (move it or choose another folder)")

@@ -65,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     from spcp.ingest.dataset import SPLITS, build_dataset, write_dataset
     from spcp.ingest.palette import load_palette
 
-    from spcp._plumbing.validate import seed_value
+    from spcp._plumbing.validate import clean, seed_value
 
     seed_value(args.seed, "--seed")
     mode, folders = _calibrate_mode(args)
@@ -82,6 +82,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"thickness normalization (Eq. 11): min {norm.thickness_min_um:.4g} um, "
           f"max {norm.thickness_max_um:.4g} um")
     for cid, info in df.attrs["spcp"]["captures"].items():
+        cid = clean(cid)  # an id from capture.json: no terminal control reaches the terminal
         c = info["calibration"]
         if c is None:
             continue

@@ -15,6 +15,7 @@ model's dataset simulated its captures with). There is no default gun: a model w
 from __future__ import annotations
 
 import argparse
+import warnings
 from pathlib import Path
 
 from spcp._plumbing.errors import InputError
@@ -91,6 +92,10 @@ def run(args: argparse.Namespace) -> int:
     from spcp.planning.score import check_target_near
     from spcp.planning.search import check_layouts, polish, solve, solve_layouts
 
+    # With a --time-budget no move meets, spcp.planning.search's refinement subtracts inf from
+    # inf (the gains are NaN and count as no improvement): not a second stderr line.
+    warnings.filterwarnings("ignore", "invalid value encountered in subtract", RuntimeWarning,
+                            "spcp.planning.search")
     model_dir = Path(args.model_dir)
     output_folder(args.out, "optimize", recognise=RECOGNISE, legacy=RUN_FILES)
     seed_value(args.seed, "--seed")

@@ -36,6 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
 
     from spcp._plumbing.errors import InputError
+    from spcp._plumbing.validate import clean
     from spcp.commands.simulate import check_output
     from spcp.ingest.capture import load_capture
     from spcp.ingest.clouds import Cloud, save_cloud
@@ -68,6 +69,6 @@ def run(args: argparse.Namespace) -> int:
           f"{model.name}), max thickness {t.max():.3g} um"
           + (f", {clipped} above the training maximum (clipped)" if clipped else "")
           + (f"; aim shifted by ({', '.join(f'{1e3 * v:+.1f}' for v in shift)}) mm as the "
-             f"model's dataset calibrated capture {capture.meta.id}" if shift is not None
+             f"model's dataset calibrated capture {clean(capture.meta.id)}" if shift is not None
              else ""))
     return 0

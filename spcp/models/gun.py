@@ -193,7 +193,10 @@ def load_gun_file(arg: str | os.PathLike) -> Gun:
     capture folder, or a model folder / its ``gun.json`` whose captures share one gun."""
     path = Path(arg)
     if path.is_dir():
-        path = path / ("capture.json" if (path / "capture.json").is_file() else GUN_FILE)
+        if not any(os.path.lexists(path / n) for n in ("capture.json", GUN_FILE)):
+            raise InputError(path, f"a folder without capture.json or {GUN_FILE}; expected a "
+                                   f"gun JSON file, a capture folder or a model folder")
+        path = path / ("capture.json" if os.path.lexists(path / "capture.json") else GUN_FILE)
     data = _read_json(path)
     if isinstance(data, dict) and data.get("format") == FORMAT:
         data = read_gun_doc(path)

@@ -52,7 +52,7 @@ def load_model(folder: str | os.PathLike) -> ColorModel:
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(meta_path, f"not a {FORMAT} model file")
     kind = meta.get("kind")
-    if kind not in REGISTRY:
+    if not isinstance(kind, str) or kind not in REGISTRY:
         raise InputError(meta_path, f"unknown model kind {kind!r}")
     n_classes = meta.get("n_classes")
     if isinstance(n_classes, bool) or not isinstance(n_classes, int) \

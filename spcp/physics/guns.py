@@ -288,7 +288,7 @@ def gun_from_dict(d: dict, source: str | os.PathLike | None = None) -> Gun:
     if not isinstance(d, dict):
         raise InputError(label, f"gun must be an object, got {type(d).__name__}")
     model = d.get("model")
-    if model not in _MODELS:
+    if not isinstance(model, str) or model not in _MODELS:
         raise InputError(label, f"gun model must be one of {', '.join(_MODELS)}, got {model!r}")
     cls = _MODELS[model]
     names = [f.name for f in fields(cls)]
