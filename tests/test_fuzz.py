@@ -1482,9 +1482,10 @@ def test_local_cluster_serves_no_dashboard():
     from spcp.planning.optimize import dask_client
 
     with dask_client(None, 1, processes=False) as client:
-        link = client.dashboard_link
-        assert link.startswith("http://127.0.0.1:") and ":8787" not in link, link
-        base = link.rsplit("/", 1)[0]
+        server = client.cluster.scheduler.http_server
+        bound = [sock.getsockname()[:2] for sock in server._sockets.values()]
+        assert bound and all(host == "127.0.0.1" and port != 8787 for host, port in bound), bound
+        base = f"http://127.0.0.1:{bound[0][1]}"
         for page in ("/status", "/info/main/workers.html", "/metrics", "/health"):
             with pytest.raises(urllib.error.HTTPError) as e:
                 urllib.request.urlopen(base + page, timeout=5)

@@ -399,10 +399,12 @@ def output_folder(path: str | os.PathLike, kind: str, *, recognise: tuple[str, .
                          "is a capture folder; write elsewhere (a capture is never "
                          "overwritten)")
     st = _output_stat(p, r, "output folder")
-    if st is None:
+    if st is None and not p.is_symlink():
         return p
-    if not stat.S_ISDIR(st.st_mode):
+    if st is not None and not stat.S_ISDIR(st.st_mode):
         raise InputError(p, "exists and is not a folder")
+    if p.is_symlink():  # the swap would replace the link, not the folder it points to
+        raise InputError(p, "is a link to a folder; give the folder itself")
     problem = foreign_entry(r, kind, recognise=recognise, legacy=legacy)
     if problem is not None:
         raise InputError(p, problem)

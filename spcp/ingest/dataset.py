@@ -490,6 +490,6 @@ def _check_captures_meta(p: Path, caps: object) -> None:
         if not isinstance(calib, dict) or (shift is not None and not (
                 isinstance(shift, list) and len(shift) == 3
                 and all(isinstance(v, (int, float)) and not isinstance(v, bool)
-                        and np.isfinite(v) and abs(v) <= 10 for v in shift))):
+                        and -10 <= v <= 10 for v in shift))):  # (NaN fails the range too)
             raise InputError(p, f"metadata calibration of capture {cid!r}: shift_m must be "
                                 f"3 finite numbers (m), got {shift!r}")

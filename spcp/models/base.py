@@ -259,8 +259,9 @@ def check_normalization(d: object, source: Path) -> None:
     vals = []
     for key in ("thickness_min_um", "thickness_max_um"):
         v = d.get(key)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v) \
-                or not -1e9 <= v <= 1e9:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not -1e9 <= v <= 1e9:
+            # (the range test first: np.isfinite refuses a Python int beyond 64 bits; NaN
+            # fails the range test too)
             raise InputError(source, f"normalization {key} must be a finite number, got {v!r}")
         vals.append(float(v))
     if vals[1] < vals[0]:
