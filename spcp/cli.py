@@ -215,6 +215,8 @@ def _main(argv: list[str] | None) -> int:
     finally:
         if rc not in (0, None):
             _remove_left_empty(created)
+        if "spcp._plumbing.notices" in sys.modules:
+            sys.modules["spcp._plumbing.notices"].set_sink(None)
         _IN_MAIN = False
     return int(rc or 0)
 

@@ -877,7 +877,8 @@ CASES += [
       lambda d: (["ingest", d / "cap", "--out", d / "new/sub/x.parquet"],
                  ((d / "cap/pre.ply").unlink(), d / "cap/pre.ply")[1], "no such file")),
     C("--time-budget that nothing meets is said", "budget",
-      lambda d: (opt(d, "--time-budget", "0.001"), None, "note: no solution"),
+      lambda d: (opt(d, "--time-budget", "0.001", "--layouts", "raster"), None,
+                 "note: no solution"),
       ok=over_budget_said, outputs=("run",)),
 ]
 
