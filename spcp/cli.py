@@ -10,33 +10,39 @@ from __future__ import annotations
 # Ctrl-C must give one line and exit 130 from the first instant, imports included: the handler
 # goes in before anything heavy is imported. While modules load nothing has been written, so
 # it exits at once; once main() runs it raises KeyboardInterrupt, so that atomic writes
-# remove their temporary files on the way out.
+# remove their temporary files on the way out. A second Ctrl-C is ignored while that cleanup
+# runs (it would cut the cleanup short and leave a temporary file); a third exits at once.
 import os
 import signal
 import sys
 from types import ModuleType
 
-_INTERRUPTED = False
+_INTERRUPTED = 0      # Ctrl-Cs received
 _IN_MAIN = False
+_AS_PROGRAM = False   # the handler is installed: run as `spcp` or `python -m spcp.cli`
 
 
 def _on_sigint(signum, frame):  # noqa: ARG001
     global _INTERRUPTED
-    _INTERRUPTED = True
-    if not _IN_MAIN:
+    _INTERRUPTED += 1
+    if not _IN_MAIN or _INTERRUPTED >= 3:
         os.write(2, b"spcp: interrupted\n")
         os._exit(130)
-    raise KeyboardInterrupt
+    if _INTERRUPTED == 1:
+        raise KeyboardInterrupt
 
 
 if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "spcp":  # run as a program
     try:
         signal.signal(signal.SIGINT, _on_sigint)
+        _AS_PROGRAM = True
     except ValueError:  # not the main thread (imported by a test runner's worker)
         pass
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import importlib  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 from spcp._plumbing.errors import InputError
 
@@ -56,6 +62,22 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+class _UsageError(Exception):
+    """A bad command line, in argparse's words (one line, not argparse's usage block)."""
+
+    def __init__(self, prog: str, message: str):
+        super().__init__(message)
+        self.prog = prog
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with a bad command line reported as one line ``<prog>: <problem> (see
+    <prog> --help)`` and exit code 2, as every other bad input is."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise _UsageError(self.prog, message)
+
+
 def _command_in(argv: list[str]) -> str | None:
     """The subcommand named in ``argv``: its first argument that is not an option."""
     for arg in argv:
@@ -73,7 +95,7 @@ def build_parser(argv: list[str] | None = None
     ``argv=None`` every subcommand's module is imported and gets its arguments. A missing or
     broken command module is an error, never a skipped command.
     """
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="spcp",
         description="SPCP workbench: spray-painting color prediction and trajectory optimization.",
     )
@@ -102,12 +124,55 @@ def _os_problem(e: OSError) -> str:
     return f"{where}: {what.lower()}" if where else what.lower()
 
 
+def _missing(path: str | None) -> list[Path]:
+    """``path`` and its parents that do not exist yet, deepest first."""
+    if not path:
+        return []
+    out = []
+    p = Path(os.path.abspath(path))
+    while not os.path.lexists(p) and p.parent != p:
+        out.append(p)
+        p = p.parent
+    return out
+
+
+def _remove_left_empty(folders: list[Path]) -> None:
+    """After a failure: remove the folders of ``--out`` the run created and left empty."""
+    for d in folders:  # deepest first
+        if os.path.lexists(d) and (d.is_symlink() or not d.is_dir()):
+            break      # a file was written there: not a leftover
+        try:
+            d.rmdir()
+        except FileNotFoundError:
+            continue
+        except OSError:
+            break
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run ``spcp`` with ``argv`` (default ``sys.argv[1:]``); returns the exit code.
+
+    Run as the program (the installed ``spcp`` script or ``python -m spcp.cli``), an
+    interrupted run ends here with os._exit(130): the exit handlers of a half-imported
+    extension (open3d's) could otherwise turn 130 into 1.
+    """
+    code = _main(argv)
+    if _AS_PROGRAM and _INTERRUPTED:
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+            sys.stderr.flush()
+        os._exit(code)
+    return code
+
+
+def _main(argv: list[str] | None) -> int:
     global _IN_MAIN
     _IN_MAIN = True
     name = "spcp"
     flags: dict[str, str] = {}
     argv = sys.argv[1:] if argv is None else list(argv)
+    created: list[Path] = []
+    rc: int | None = 2
     try:
         parser, mods = build_parser(argv)
         args = parser.parse_args(argv)
@@ -115,14 +180,23 @@ def main(argv: list[str] | None = None) -> int:
             parser.print_help()
             return 2
         name = f"spcp {args.command}"
-        from spcp._plumbing import progress
+        from spcp._plumbing import notices, progress
+        from spcp._plumbing.locks import command_lock
 
         progress.set_enabled(sys.stderr.isatty())
         flags = getattr(mods[args.command], "FLAGS", {})
-        rc = mods[args.command].run(args)
+        notices.set_sink(lambda line: print(f"{name}: note: {line}", file=sys.stderr,
+                                            flush=True))
+        out = getattr(args, "out", None)
+        created = _missing(out)
+        with command_lock(out):  # one writer per output
+            rc = mods[args.command].run(args)
     except InputError as e:
         # the library names its parameters; the command's FLAGS table names their flags
         print(f"{name}: {_one_line(str(e.naming(flags)))}", file=sys.stderr)
+        return 2
+    except _UsageError as e:
+        print(f"{e.prog}: {_one_line(str(e))} (see {e.prog} --help)", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{name}: interrupted", file=sys.stderr)
@@ -142,14 +216,13 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         raise
     finally:
+        if rc not in (0, None):
+            _remove_left_empty(created)
+        if "spcp._plumbing.notices" in sys.modules:
+            sys.modules["spcp._plumbing.notices"].set_sink(None)
         _IN_MAIN = False
     return int(rc or 0)
 
 
 if __name__ == "__main__":  # pragma: no cover
-    code = main()
-    if _INTERRUPTED:  # skip exit handlers of half-imported extensions (open3d's dump)
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)
+    sys.exit(main())

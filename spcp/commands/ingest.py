@@ -72,6 +72,9 @@ def run(args: argparse.Namespace) -> int:
     from spcp.ingest.palette import load_palette
     from spcp.ingest.record import DatasetRecord
 
+    from spcp._plumbing.validate import clean, seed_value
+
+    seed_value(args.seed, "--seed")
     mode, folders = _calibrate_mode(args)
     out = Path(args.out)
     check_output(out, [Path(c) for c in folders])
@@ -86,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"thickness normalization (Eq. 11): min {norm.thickness_min_um:.4g} um, "
           f"max {norm.thickness_max_um:.4g} um")
     for cid, record in DatasetRecord.of(df.attrs["spcp"]).captures.items():
+        cid = clean(cid)  # an id from capture.json: no terminal control reaches the terminal
         c = record.calibration
         if c is None:
             continue

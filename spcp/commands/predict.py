@@ -40,6 +40,7 @@ FLAGS = {"gun": "--gun"}
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp._plumbing.validate import clean
     from spcp.commands.simulate import check_output
     from spcp.ingest.capture import load_capture
     from spcp.ingest.clouds import Cloud, save_cloud
@@ -60,6 +61,6 @@ def run(args: argparse.Namespace) -> int:
           f"{model.name}), max thickness {t.max():.3g} um"
           + (f", {pred.above_max} above the training maximum" if pred.above_max else "")
           + (f"; aim shifted by ({', '.join(f'{1e3 * v:+.1f}' for v in shift)}) mm as the "
-             f"model's dataset calibrated capture {capture.meta.id}" if shift is not None
+             f"model's dataset calibrated capture {clean(capture.meta.id)}" if shift is not None
              else ""))
     return 0

@@ -308,7 +308,7 @@ def gun_from_dict(d: Mapping[str, Any], source: str | os.PathLike[str] | None = 
     if not isinstance(d, dict):
         raise InputError(label, f"gun must be an object, got {type(d).__name__}")
     model = d.get("model")
-    if model not in _MODELS:
+    if not isinstance(model, str) or model not in _MODELS:
         raise InputError(label, f"gun model must be one of {', '.join(_MODELS)}, got {model!r}")
     cls = _MODELS[model]
     names = [f.name for f in fields(cls)]

@@ -353,7 +353,9 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
         if todo.any():
             fc[todo] = score(cand[todo])
         n_eval += int(todo.sum())
-        gain = f - fc
+        # a move kept over the time budget (inf) gains nothing, also from a start over it
+        # (inf - inf would be NaN)
+        gain = np.where(np.isfinite(fc), f - fc, -np.inf)
         if gain.max() <= 1e-7:
             flip_f = fc[flips]
             step[cont] *= 0.5
