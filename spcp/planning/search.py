@@ -355,7 +355,8 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
         n_eval += int(todo.sum())
         # a move kept over the time budget (inf) gains nothing, also from a start over it
         # (inf - inf would be NaN)
-        gain = np.where(np.isfinite(fc), f - fc, -np.inf)
+        with np.errstate(invalid="ignore"):
+            gain = np.where(np.isfinite(fc), f - fc, -np.inf)
         if gain.max() <= 1e-7:
             flip_f = fc[flips]
             step[cont] *= 0.5
