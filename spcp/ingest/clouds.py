@@ -44,7 +44,7 @@ class Cloud:
 
 # --------------------------------------------------------------------------- native output
 @contextlib.contextmanager
-def _native_output() -> Iterator[list[str]]:
+def native_output() -> Iterator[list[str]]:
     """Capture what open3d and its C readers print on fds 1 and 2.
 
     Their warnings ("RPly: Wrong magic number", "[Open3D INFO] File ... opened") would
@@ -93,7 +93,7 @@ def _native_output() -> Iterator[list[str]]:
                     lines.append(line)
 
 
-def _quote(lines: list[str]) -> str:
+def quote_native(lines: list[str]) -> str:
     said = [clean(line) for line in lines[-2:]]
     said = [line for line in said if line]
     return f" ({'; '.join(said)})" if said else ""
@@ -191,17 +191,17 @@ def _read_open3d(path: Path) -> Cloud:
             return _from_file(path, direct[0], _colors_unit(direct[1]))
     o3d = import_open3d()
 
-    with _native_output() as said:
+    with native_output() as said:
         try:
             pc = o3d.t.io.read_point_cloud(str(path))
         except RuntimeError as e:  # open3d raises for some unreadable files
             said.append(str(e).strip().splitlines()[-1] if str(e).strip() else "")
             pc = None
     if pc is None:
-        raise InputError(path, f"not a readable point cloud{_quote(said)}")
+        raise InputError(path, f"not a readable point cloud{quote_native(said)}")
     if "positions" not in pc.point or pc.point.positions.shape[0] == 0:
         if said:
-            raise InputError(path, f"not a readable point cloud{_quote(said)}")
+            raise InputError(path, f"not a readable point cloud{quote_native(said)}")
         raise InputError(path, "empty cloud (no points)")
     points = pc.point.positions.numpy().astype(np.float64)
     colors = _colors_unit(pc.point.colors.numpy()) if "colors" in pc.point else None
@@ -230,23 +230,23 @@ def _read_bag(path: Path) -> Cloud:
     o3d = import_open3d()
 
     reader = o3d.t.io.RSBagReader()
-    with _native_output() as said:
+    with native_output() as said:
         try:
             opened = reader.open(str(path))
         except RuntimeError:
             opened = False
     if not opened:
-        raise InputError(path, f"not a readable RealSense bag{_quote(said)}")
+        raise InputError(path, f"not a readable RealSense bag{quote_native(said)}")
     try:
-        with _native_output() as said:
+        with native_output() as said:
             meta = reader.metadata
             frame = reader.next_frame()
             depth = np.asarray(frame.depth) if not frame.is_empty() else np.zeros((0, 0))
             color = np.asarray(frame.color) if not frame.is_empty() else np.zeros((0, 0, 3))
     except RuntimeError:
-        raise InputError(path, f"not a readable RealSense bag{_quote(said)}") from None
+        raise InputError(path, f"not a readable RealSense bag{quote_native(said)}") from None
     finally:
-        with _native_output():
+        with native_output():
             reader.close()
     depth = depth.reshape(depth.shape[0], depth.shape[1]) if depth.size else depth
     if depth.size == 0:
@@ -309,7 +309,7 @@ def save_cloud(path: str | os.PathLike, cloud: Cloud) -> None:
     rgb8 = np.clip(np.rint(colors * 255.0), 0, 255).astype(np.uint8)
     pc.point.colors = o3d.core.Tensor(np.ascontiguousarray(rgb8))
     with atomic_path(path) as tmp:
-        with _native_output() as said:
+        with native_output() as said:
             ok = o3d.t.io.write_point_cloud(str(tmp), pc, write_ascii=False)
         if not ok:
-            raise OSError(f"{path}: open3d could not write the cloud{_quote(said)}")
+            raise OSError(f"{path}: open3d could not write the cloud{quote_native(said)}")
