@@ -203,7 +203,11 @@ def test_cli_writes_the_run(cli_files):
     assert list(front.columns[:3]) == ["f1", "f2", "height_m_1"] and front.shape[1] == 2 + 18
     assert non_dominated(front[["f1", "f2"]].to_numpy()).all()
     traj = Trajectory.from_csv(out / "best_trajectory.csv")
-    assert abs(traj.on_time_s() - summary["chosen"]["f2"]) < 1e-6 * max(1, traj.on_time_s())
+    # f2 is the whole path's time (Eq. 26 sums every dt_k, gun-off moves included); the
+    # gun-on time is reported beside it
+    assert abs(traj.duration_s() - summary["chosen"]["f2"]) < 1e-6 * max(1, traj.duration_s())
+    assert abs(traj.on_time_s() - summary["chosen"]["gun_on_s"]) < 1e-6 * max(1, traj.on_time_s())
+    assert summary["chosen"]["gun_on_s"] <= summary["chosen"]["f2"] + 1e-9
     for name in ("fig16_pareto.png", "fig17_before_after.png"):
         assert (out / name).stat().st_size > 10_000
 

@@ -156,14 +156,19 @@ def test_solve_layouts_keeps_the_lowest_predicted_f1_and_polish_never_worsens():
     assert res_p.F[:, 0].min() <= res.F[:, 0].min() + 1e-12
     assert res_p.F_chosen[0] <= res_p.F[:, 0].min() + F1_TOLERANCE
     assert info_p.polish is not None and info_p.polish.f_end <= info_p.polish.f_start
-    # with a time budget that only the slower layout's choice breaks, the other one wins
-    slow = max(info.layouts, key=lambda k: info.layouts[k].f2_s)
-    fast = min(info.layouts, key=lambda k: info.layouts[k].f2_s)
-    # the f1 winner is the slower one, so the budget must overturn the ranking
-    assert slow == info.layout
-    assert info.layouts[slow].f2_s > info.layouts[fast].f2_s
+    # with a time budget that only the slower layout's choice breaks, the other one wins:
+    # a pair of layouts whose f1 winner is the slower one (f2 is the whole path's time,
+    # so which pair that is depends on the rows' lengths)
+    for pair in (["raster", "fine"], ["raster", "along-target"], ["fine", "along-target"]):
+        _, _, info, _ = solve_layouts(make, opt_gun().radius_m, layouts=pair, **kw)
+        slow = max(info.layouts, key=lambda k: info.layouts[k].f2_s)
+        fast = min(info.layouts, key=lambda k: info.layouts[k].f2_s)
+        if slow == info.layout and info.layouts[slow].f2_s > info.layouts[fast].f2_s:
+            break
+    else:
+        pytest.fail("no pair of layouts whose f1 winner is the slower one")
     budget = 0.5 * (info.layouts[slow].f2_s + info.layouts[fast].f2_s)
-    _, res_b, info_b, _ = solve_layouts(make, opt_gun().radius_m, layouts=["raster", "fine"],
+    _, res_b, info_b, _ = solve_layouts(make, opt_gun().radius_m, layouts=pair,
                                         time_budget_s=budget, **kw)
     fits = {k for k, v in info_b.layouts.items() if v.f2_s <= budget}
     assert fits and info_b.layout in fits and res_b.F_chosen[1] <= budget

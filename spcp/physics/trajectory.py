@@ -187,6 +187,11 @@ class Trajectory:
         """Total time the gun is on, s (the sum of the gun-on row-to-row spans)."""
         return float(np.sum(np.diff(self.t_s)[self.on[:-1]]))
 
+    def duration_s(self) -> float:
+        """The whole trajectory's time, s, gun-off moves included (Eq. 26's f2 sums every
+        dt_k: last row's time minus the first's)."""
+        return float(self.t_s[-1] - self.t_s[0])
+
     @classmethod
     def from_axis(cls, t_s: ArrayLike, position_m: ArrayLike, direction: ArrayLike,
                   on: ArrayLike) -> "Trajectory":

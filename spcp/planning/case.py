@@ -18,10 +18,12 @@ from spcp._plumbing.errors import InputError
 from spcp.models.protocol import ColorModel
 from spcp.physics.guns import Gun
 from spcp.ingest.clouds import Cloud
+from spcp.ingest.mesh import MeshSample
 from spcp.ingest.normals import estimate_normals
 from spcp.physics.trajectory import Trajectory
 from spcp.planning.objective import SAMPLE_STEP, Bounds, ColorObjective, PaintPass, match_target
 from spcp.planning.raster import ControlPath, path_from_trajectory, slice_cloud
+from spcp.planning.spec import CHANGED_K, FilmSpec, changed_region
 
 
 @dataclass
@@ -68,30 +70,8 @@ def initial_decision(path: ControlPath, height_m: float | np.ndarray,
     return np.concatenate(vals)
 
 
-#: color distance (RGB, 0..1) above which a target point counts as changed from its base
-CHANGED_RGB = 0.1
-
-
 #: sweep directions :func:`target_sweep` compares (every 5 degrees)
 SWEEP_DIRECTIONS = 36
-
-
-#: neighbours of the majority vote that smooths the changed-region mask against noise
-CHANGED_K = 12
-
-
-def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray,
-                   tree: Any = None) -> np.ndarray:
-    """(N,) bool: the points whose target color differs from their base by more than
-    :data:`CHANGED_RGB`, by a majority of their :data:`CHANGED_K` nearest neighbours
-    (``tree``: a kd-tree of ``points_m`` to reuse)."""
-    from scipy.spatial import cKDTree
-
-    raw = np.linalg.norm(np.asarray(target_rgb) - np.asarray(base_rgb), axis=1) > CHANGED_RGB
-    k = min(CHANGED_K, len(points_m))
-    tree = cKDTree(points_m) if tree is None else tree
-    nb = tree.query(points_m, k=k)[1].reshape(len(points_m), -1)
-    return np.asarray(raw[nb].mean(axis=1) > 0.5)
 
 
 def target_sweep(points_m: np.ndarray, normals: np.ndarray, base_rgb: np.ndarray,
@@ -157,6 +137,12 @@ class Part:
         return cls(cloud.points_m, estimate_normals(cloud.points_m, toward=toward),
                    cloud.colors)
 
+    @classmethod
+    def from_mesh(cls, sample: MeshSample) -> "Part":
+        """A part from a mesh's visible surface samples (:func:`spcp.ingest.mesh.sample_mesh`):
+        exact face normals toward the gun's side, the mesh's base colors."""
+        return cls(sample.points_m, sample.normals, sample.colors)
+
     def __len__(self) -> int:
         return len(self.points_m)
 
@@ -197,7 +183,8 @@ class PathOptions:
 def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gun: Gun,
               *, bounds: Bounds | None = None, path: PathOptions | None = None,
               trajectory: Trajectory | None = None, pass_guns: Sequence[Gun] | None = None,
-              chunk: int = 100, show_progress: bool = True) -> OptimizationCase:
+              chunk: int = 100, show_progress: bool = True,
+              specs: Sequence[FilmSpec] = ()) -> OptimizationCase:
     """Set up Eq. 26 for a part, a target sample and a list of paints.
 
     Without ``trajectory`` the initial path is the slicing raster of the part
@@ -220,10 +207,12 @@ def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str
             :mod:`spcp.planning.recalibrate`); default ``gun`` for every pass. Equal guns
             share one deposition table.
         chunk, show_progress: as for :class:`ColorObjective`.
+        specs: film-thickness specs, the objective's constraints
+            (:class:`spcp.planning.spec.FilmSpec`).
 
     Raises:
-        InputError: empty clouds, unknown paints, bad bounds or a trajectory that misses the
-            workpiece.
+        InputError: empty clouds, unknown paints, bad bounds, a trajectory that misses the
+            workpiece or a spec whose region covers none of the part.
     """
     bounds = bounds or Bounds()
     path = path or PathOptions()
@@ -267,6 +256,6 @@ def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str
     guns = [next(g0 for g0 in guns if g0 == g) for g in guns]  # equal guns: one object
     passes = [PaintPass(p, control, g) for p, g in zip(paints, guns)]
     obj = ColorObjective(model, points_m, normals, base_rgb, target_rgb, passes, bounds,
-                         chunk=chunk, show_progress=show_progress)
+                         chunk=chunk, show_progress=show_progress, specs=specs)
     x0 = np.clip(np.tile(x_pass, len(passes)), obj.xl, obj.xu)
     return OptimizationCase(obj, x0, dist)

@@ -2,9 +2,16 @@
 
 ``f1(x) = sqrt(mean_j ||color_hat(j) - color_sample(j)||^2)`` over the workpiece's points, the
 predicted color coming from the trained model applied to (base color, simulated thickness under
-``x``, paint); ``f2(x) = sum_k dt_k``, the gun-on time. Several paint passes are optimized
-jointly: each pass has its own control vector (the decision vector is their concatenation), its
-predicted color is the next pass's base, and f2 adds up all passes.
+``x``, paint); ``f2(x) = sum_k dt_k``, the whole path's time: Eq. 26 sums every dt_k, the
+gun-off moves between the painted spans included (the gun-on time alone is reported beside it,
+:meth:`ColorObjective.gun_on_time_s`). Several paint passes are optimized jointly: each pass
+has its own control vector (the decision vector is their concatenation), its predicted color
+is the next pass's base, and f2 adds up all passes (a pass whose gun never opens is not run
+and takes no time).
+
+With film-thickness specs (:mod:`spcp.planning.spec`) the objective also gives the
+inequality constraints ``G <= 0`` of the total film over the specs' regions
+(:meth:`ColorObjective.evaluate_fg`).
 
 Speed comes from two tables built once per optimization, both checked against the direct path:
 
@@ -35,6 +42,7 @@ from spcp.physics.guns import Gun
 from spcp.physics.trajectory import Samples, discretize
 from spcp.planning.prediction import Predictor, predict_colors
 from spcp.planning.raster import ControlPath, PathSamples
+from spcp.planning.spec import FilmSpec, constraint_values, region_mask
 
 #: default number of nozzle heights tabulated between the height bounds
 HEIGHT_LEVELS = 9
@@ -207,7 +215,7 @@ def match_target(points_m: np.ndarray, target_points_m: np.ndarray,
 
 
 class ColorObjective:
-    """f1 (color RMS) and f2 (spray time) of Eq. 26 for a workpiece, a sample and paint passes.
+    """f1 (color RMS) and f2 (path time) of Eq. 26 for a workpiece, a sample and paint passes.
 
     Args:
         model: fitted ``spcp.models`` model (see :func:`spcp.planning.prediction.predict_colors`).
@@ -223,6 +231,9 @@ class ColorObjective:
         chunk: individuals per batched evaluation; fixed so that any split of a population
             (local or on a Dask cluster) runs identical arithmetic and gives identical F.
         show_progress: progress bars while tabulating.
+        specs: film-thickness specs (:class:`spcp.planning.spec.FilmSpec`): two inequality
+            constraints each (:func:`spcp.planning.spec.constraint_values`) on the total film
+            of all passes.
     """
 
     def __init__(self, model: ColorModel, points_m: np.ndarray, normals: np.ndarray,
@@ -230,7 +241,7 @@ class ColorObjective:
                  bounds: Bounds, *,
                  height_levels: int = HEIGHT_LEVELS, color_levels: int | None = None,
                  thickness_cap_um: float | None = None, chunk: int = 100,
-                 show_progress: bool = True):
+                 show_progress: bool = True, specs: Sequence[FilmSpec] = ()):
         self.points_m = np.asarray(points_m, dtype=np.float64)
         self.normals = np.asarray(normals, dtype=np.float64)
         self.base_rgb = np.asarray(base_rgb, dtype=np.float64)
@@ -282,10 +293,18 @@ class ColorObjective:
         self.xl = np.concatenate([b[0] for b in bx])
         self.xu = np.concatenate([b[1] for b in bx])
         self._offsets = np.cumsum([0] + [p.path.n_var for p in self.passes])
+        self.specs = list(specs)
+        self.spec_masks = [region_mask(sp, self.points_m, self.base_rgb, self.target_rgb)
+                           for sp in self.specs]
 
     @property
     def n_var(self) -> int:
         return int(self._offsets[-1])
+
+    @property
+    def n_constr(self) -> int:
+        """Inequality constraints per individual: two per film-thickness spec."""
+        return 2 * len(self.specs)
 
     def with_paint(self, paint: str) -> "ColorObjective":
         """The same single-pass problem sprayed with another paint.
@@ -333,7 +352,7 @@ class ColorObjective:
             xb, inverse = _distinct_rows(xb)
             ps = p.path.samples(xb)
             weights.append(tab.weights(ps))
-            time_s += ps.spray_time_s if inverse is None else ps.spray_time_s[inverse]
+            time_s += ps.path_time_s if inverse is None else ps.path_time_s[inverse]  # Eq. 26
             expand.append(inverse)
         t = np.empty((len(self.passes), len(self.points_m), n), dtype=np.float32)
         # passes over the same table share one matrix product (wider is faster in BLAS)
@@ -353,10 +372,14 @@ class ColorObjective:
         return t.transpose(0, 2, 1), colors.transpose(1, 0, 2), time_s
 
     def evaluate_chunk(self, X: np.ndarray) -> np.ndarray:
-        _, d, time_s = self._simulate_points_first(X)  # colors (N, P, 3)
+        """(P, 2 + n_constr): [f1, f2] and the specs' constraints of one batch."""
+        t, d, time_s = self._simulate_points_first(X)  # colors (N, P, 3)
         d -= self._target32[:, None, :]  # in place: the colors are not needed after
         f1 = np.sqrt(np.einsum("npc,npc->p", d, d, dtype=np.float64) / len(d))  # Eq. 26
-        return np.column_stack([f1, time_s])
+        if not self.specs:
+            return np.column_stack([f1, time_s])
+        g = constraint_values(t.sum(axis=0), self.specs, self.spec_masks)
+        return np.column_stack([f1, time_s, g])
 
     def chunks(self, X: np.ndarray) -> list[np.ndarray]:
         """The fixed-size batches a population is evaluated in."""
@@ -365,22 +388,43 @@ class ColorObjective:
 
     def evaluate(self, X: np.ndarray) -> np.ndarray:
         """(P, 2) objectives [f1, f2] of a population (P, n_var), vectorized per chunk."""
-        return np.vstack([self.evaluate_chunk(c) for c in self.chunks(X)])
+        return self.evaluate_fg(X)[0]
+
+    def evaluate_fg(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Objectives (P, 2) and constraints (P, n_constr) (``G <= 0`` is feasible)."""
+        out = np.vstack([self.evaluate_chunk(c) for c in self.chunks(X)])
+        return out[:, :2], out[:, 2:]
+
+    def gun_on_time_s(self, X: np.ndarray) -> np.ndarray:
+        """(P,) the gun-on time of all passes, s (f2 is the whole path's time)."""
+        total = np.zeros(len(np.atleast_2d(X)))
+        for p, xb in zip(self.passes, self.split(X)):
+            total += p.path.samples(xb).spray_time_s
+        return total
+
+    def total_thickness_um(self, X: np.ndarray) -> np.ndarray:
+        """(P, N) the total film of all passes, um (what a dry film gauge reads)."""
+        t, _, _ = self.simulate(X)
+        return np.asarray(t.sum(axis=0))
 
     def evaluate_reference(self, x: np.ndarray, *, step_m: float = 1e-3) -> np.ndarray:
-        """[f1, f2] of one individual the straightforward way: its trajectories, Eq. 4
-        samples, :func:`spcp.physics.deposition.thickness_um` and the model itself (no tables)."""
+        """[f1, f2, *G] of one individual the straightforward way: its trajectories, Eq. 4
+        samples, :func:`spcp.physics.deposition.thickness_um` and the model itself (no tables);
+        f2 is the trajectories' whole time."""
 
         colors = self.base_rgb
         time_s = 0.0
+        total = np.zeros(len(self.points_m))
         for p, xb in zip(self.passes, self.split(x)):
             _, _, on = p.path.at_anchors(xb)
             if on[0, :-1].any():
                 traj = p.path.trajectory(xb[0])
                 t = thickness_um(p.gun, self.points_m, self.normals, discretize(traj, step_m))
-                time_s += traj.on_time_s()
+                time_s += traj.duration_s()
             else:  # the gun never opens: no trajectory to build, no paint
                 t = np.zeros(len(self.points_m))
+            total += t
             colors = predict_colors(self.model, colors, np.minimum(t, self.thickness_cap_um),
                                     p.paint)
-        return np.array([float(rms_color_error(colors, self.target_rgb)), time_s])
+        g = constraint_values(total[:, None], self.specs, self.spec_masks)[0]
+        return np.concatenate([[float(rms_color_error(colors, self.target_rgb)), time_s], g])

@@ -11,6 +11,14 @@ from the seed; pymoo's operators draw from the same seed), so the same seed give
 front, locally or on a cluster. Progress comes through a pymoo ``Callback`` (no history
 copies). :func:`choose` picks a solution from the front, color first: the lowest f1 (or the
 least spray time within ``F1_TOLERANCE`` of it), or the lowest f1 within a spray-time budget.
+
+With film-thickness specs the problem has inequality constraints (``out["G"]``, pymoo's
+``n_ieq_constr``; :mod:`spcp.planning.spec`). NSGA-II then ranks by constraint domination
+(a feasible individual beats an infeasible one, two infeasible ones compare by their
+violation), the front is the non-dominated feasible solutions when any exist (else the
+non-dominated ones in f1, f2 and the violation), each with its constraint violation ``CV``
+(the sum of the positive ``G``), and the choice is color first among the feasible ones, or
+the least violation when none is feasible.
 A run's files are written by :mod:`spcp.experiments.run_outputs`; the lure cases of
 Figs. 16-18 are :mod:`spcp.experiments.lure_cases`.
 """
@@ -74,14 +82,18 @@ class TrajectoryProblem(Problem):
     """
 
     def __init__(self, objective: ColorObjective, client: Any = None):
-        super().__init__(n_var=objective.n_var, n_obj=2, xl=objective.xl, xu=objective.xu)
+        super().__init__(n_var=objective.n_var, n_obj=2, n_ieq_constr=objective.n_constr,
+                         xl=objective.xl, xu=objective.xu)
         self.runner = _ChunkRunner(objective, client)
         self.n_evaluations = 0
         self.evaluation_s = 0.0
 
     def _evaluate(self, X: np.ndarray, out: dict[str, Any], *args: Any, **kwargs: Any) -> None:
         t0 = time.perf_counter()
-        out["F"] = self.runner(np.asarray(X, dtype=np.float64))
+        FG = self.runner(np.asarray(X, dtype=np.float64))
+        out["F"] = FG[:, :2]
+        if FG.shape[1] > 2:
+            out["G"] = FG[:, 2:]
         self.evaluation_s += time.perf_counter() - t0
         self.n_evaluations += len(X)
 
@@ -127,14 +139,26 @@ F1_TOLERANCE = 0.005
 COVERAGE_SLACK = 0.05
 
 
+def constraint_violation(G: np.ndarray) -> np.ndarray:
+    """(S,) the constraint violation of constraints G (S, C) (``G <= 0`` feasible): the sum of
+    the positive parts, pymoo's CV; zeros without constraints."""
+    G = np.asarray(G, dtype=np.float64)
+    if G.ndim != 2 or G.shape[1] == 0:
+        return np.zeros(len(G))
+    return np.asarray(np.maximum(G, 0.0).sum(axis=1))
+
+
 def choose(F: np.ndarray, *, time_budget_s: float | None = None,
-           f1_tolerance: float = F1_TOLERANCE, coverage: np.ndarray | None = None) -> int:
+           f1_tolerance: float = F1_TOLERANCE, coverage: np.ndarray | None = None,
+           cv: np.ndarray | None = None) -> int:
     """Index of the chosen solution of a front F (S, 2) = [f1, f2]: color first.
 
     With a budget: the lowest f1 among solutions with f2 <= budget (the fastest one if none
     fits). Otherwise the lowest f1, or the least spray time among solutions within
     ``f1_tolerance`` of it that, when ``coverage`` is given, cover the target's painted
-    region at least as well as the lowest-f1 solution less :data:`COVERAGE_SLACK`.
+    region at least as well as the lowest-f1 solution less :data:`COVERAGE_SLACK`. With
+    constraint violations ``cv``, only the feasible solutions (cv 0) are chosen from while
+    any exists; with none, the least violation (then the lowest f1).
 
     Args:
         F: (S, 2) objectives.
@@ -142,8 +166,18 @@ def choose(F: np.ndarray, *, time_budget_s: float | None = None,
         f1_tolerance: f1 slack of the default choice.
         coverage: (S,) optional share of the target's painted region each solution paints
             (:func:`target_coverage`).
+        cv: (S,) optional constraint violation of each solution (:func:`constraint_violation`).
     """
     F = np.asarray(F, dtype=np.float64)
+    if cv is not None:
+        cv = np.asarray(cv, dtype=np.float64)
+        feasible = np.flatnonzero(cv <= 0)
+        if feasible.size == 0:
+            return int(np.lexsort((F[:, 0], cv))[0])
+        if feasible.size < len(F):
+            sub = choose(F[feasible], time_budget_s=time_budget_s, f1_tolerance=f1_tolerance,
+                         coverage=None if coverage is None else np.asarray(coverage)[feasible])
+            return int(feasible[sub])
     if time_budget_s is not None:
         ok = np.flatnonzero(F[:, 1] <= time_budget_s)
         if ok.size == 0:
@@ -199,14 +233,16 @@ class OptimizationResult:
     """The outcome of one NSGA-II run.
 
     Attributes:
-        X: (S, n_var) the non-dominated solutions, by increasing spray time.
-        F: (S, 2) their [f1, f2] (color RMS, spray time in s).
+        X: (S, n_var) the non-dominated solutions, by increasing path time.
+        F: (S, 2) their [f1, f2] (color RMS, the whole path's time in s).
         x_initial: (n_var,) the initial trajectory's decision vector; F_initial: its (2,).
         chosen: index into X / F of the chosen solution (:func:`choose`).
         n_evaluations: individuals evaluated; wall_s: the run's seconds (tables excluded);
         evaluation_s: seconds spent evaluating.
         history: per-generation records (:class:`ProgressCallback`).
         seed: the seed.
+        G: (S, C) the film-thickness constraints of the front (C = 0 without specs);
+        G_initial: (C,) the initial trajectory's.
     """
 
     X: np.ndarray
@@ -219,6 +255,26 @@ class OptimizationResult:
     evaluation_s: float
     history: list[dict[str, float | int]] = field(default_factory=list)
     seed: int = 0
+    G: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    G_initial: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self) -> None:
+        if self.G.shape[0] != len(self.F):  # no constraints: (S, 0)
+            object.__setattr__(self, "G", np.zeros((len(self.F), 0)))
+
+    @property
+    def CV(self) -> np.ndarray:
+        """(S,) constraint violation of the front (0: feasible)."""
+        return constraint_violation(self.G)
+
+    @property
+    def feasible(self) -> np.ndarray:
+        """(S,) bool: the front's solutions that meet every spec."""
+        return np.asarray(self.CV <= 0)
+
+    @property
+    def cv_chosen(self) -> float:
+        return float(self.CV[self.chosen])
 
     @property
     def x_chosen(self) -> np.ndarray:
@@ -309,21 +365,40 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
     finally:
         callback.close()
     wall = time.perf_counter() - t0
-    X = np.atleast_2d(res.X)
-    F = np.atleast_2d(res.F)
-    keep = non_dominated(F)
-    X, F = X[keep], F[keep]
+    if objective.n_constr:
+        X, F, G = front(res.pop.get("X"), res.pop.get("F"), res.pop.get("G"))
+    else:
+        X, F, G = front(np.atleast_2d(res.X), np.atleast_2d(res.F), None)
+    F0, G0 = objective.evaluate_fg(x0[None])
+    cov = None if time_budget_s is not None else target_coverage(objective, X)
+    chosen = choose(F, time_budget_s=time_budget_s, coverage=cov,
+                    cv=constraint_violation(G) if objective.n_constr else None)
+    return OptimizationResult(X, F, x0, F0[0], chosen, problem.n_evaluations, wall,
+                              problem.evaluation_s, callback.records, int(seed), G, G0[0])
+
+
+def front(X: np.ndarray, F: np.ndarray, G: np.ndarray | None
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The front of a set of solutions, by increasing f2: the non-dominated ones (in F; with
+    constraints G, among the feasible ones when any exists, else in F and the violation
+    together), each distinct F once.
+
+    Returns:
+        (X, F, G) of the front; G is (S, 0) without constraints.
+    """
+    X, F = np.atleast_2d(X), np.atleast_2d(F)
+    G = np.zeros((len(F), 0)) if G is None else np.atleast_2d(np.asarray(G, dtype=np.float64))
+    cv = constraint_violation(G)
+    if G.shape[1] and (cv <= 0).any():
+        ok = cv <= 0
+        X, F, G, cv = X[ok], F[ok], G[ok], cv[ok]
+    keep = non_dominated(np.column_stack([F, cv]) if (cv > 0).any() else F)
+    X, F, G = X[keep], F[keep], G[keep]
     _, first = np.unique(F, axis=0, return_index=True)
     first = np.sort(first)
-    X, F = X[first], F[first]
+    X, F, G = X[first], F[first], G[first]
     order = np.lexsort((F[:, 0], F[:, 1]))
-    X, F = X[order], F[order]
-    F0 = objective.evaluate(x0[None])[0]
-    cov = None if time_budget_s is not None else target_coverage(objective, X)
-    return OptimizationResult(X, F, x0, F0, choose(F, time_budget_s=time_budget_s,
-                                                   coverage=cov),
-                              problem.n_evaluations, wall, problem.evaluation_s,
-                              callback.records, int(seed))
+    return X[order], F[order], G[order]
 
 
 @contextlib.contextmanager

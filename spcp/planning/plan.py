@@ -25,6 +25,7 @@ from spcp.planning.objective import Bounds, ColorObjective
 from spcp.planning.optimize import OptimizationResult
 from spcp.planning.search import (STRATEGIES, SolveInfo, check_layouts, polish, solve,
                                   solve_layouts)
+from spcp.planning.spec import FilmSpec, SpecReport, spec_report
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,8 @@ class PlanOptions:
         time_budget_s: the lowest f1 within this spray time (None: color first).
         chunk: individuals per batched evaluation.
         show_progress: progress bars.
+        specs: film-thickness specs (:class:`spcp.planning.spec.FilmSpec`): constraints of
+            the search; the choice meets them when any solution found does.
     """
 
     bounds: Bounds = field(default_factory=Bounds)
@@ -59,8 +62,13 @@ class PlanOptions:
     time_budget_s: float | None = None
     chunk: int = 100
     show_progress: bool = False
+    specs: tuple[FilmSpec, ...] = ()
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "specs", tuple(self.specs))
+        for sp in self.specs:
+            if not isinstance(sp, FilmSpec):
+                raise InputError("specs", f"expected FilmSpec entries, got {type(sp).__name__}")
         if self.strategy not in STRATEGIES:
             raise InputError("strategy", f"unknown strategy {self.strategy!r} "
                                          f"(one of {', '.join(STRATEGIES)})")
@@ -115,6 +123,15 @@ class Plan:
         _, colors, _ = self.objective.simulate(self.result.x_chosen[None])
         return np.asarray(colors[0])
 
+    def thickness_um(self) -> np.ndarray:
+        """(N,) the chosen solution's predicted total film on the part, um."""
+        return np.asarray(self.objective.total_thickness_um(self.result.x_chosen[None])[0])
+
+    def spec_reports(self) -> list[SpecReport]:
+        """How the chosen solution's predicted film meets each spec (empty without specs)."""
+        obj = self.objective
+        return spec_report(self.thickness_um(), obj.specs, obj.spec_masks) if obj.specs else []
+
 
 def plan(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gun: Gun,
          options: PlanOptions | None = None, *, trajectory: Trajectory | None = None,
@@ -145,7 +162,7 @@ def plan(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gu
         path = replace(opts.path, sweep=sweep, spacing_m=spacing_m)
         return make_case(model, part, target, paints, gun, bounds=opts.bounds, path=path,
                          trajectory=trajectory, pass_guns=pass_guns, chunk=opts.chunk,
-                         show_progress=opts.show_progress)
+                         show_progress=opts.show_progress, specs=opts.specs)
 
     kw = opts.solve_kwargs()
     if trajectory is not None:
@@ -164,12 +181,16 @@ def plan_on(case: OptimizationCase, options: PlanOptions | None = None, *,
 
     Args:
         case: the case (:func:`spcp.planning.case.make_case`).
-        options: the search settings (its ``path`` and ``layouts`` do not apply: the case's
-            path is the one searched).
+        options: the search settings (its ``path``, ``layouts`` and ``specs`` do not apply:
+            the case's path and its objective's specs are the ones searched).
         start: (n_var,) the decision vector to start from (default the case's initial one).
         client: optional Dask client.
     """
     opts = options or PlanOptions()
+    if opts.specs and any(a is not b for a, b in zip(opts.specs, case.objective.specs)) \
+            or len(opts.specs) not in (0, len(case.objective.specs)):
+        raise InputError("specs", "plan_on searches the case's own specs; give them to "
+                                  "make_case")
     if start is not None:
         x = np.clip(np.asarray(start, dtype=np.float64).reshape(-1), case.objective.xl,
                     case.objective.xu)

@@ -288,16 +288,24 @@ class PathSamples:
         height_m: (P, M-1) nozzle height of each sample, metres.
         dt_s: (P, M-1) residence time, s; 0 where the gun is off.
         on: (P, M-1) bool gun state.
+        move_s: (P, M-1) time the nozzle takes to cross each segment, s, gun on or off.
     """
 
     height_m: np.ndarray
     dt_s: np.ndarray
     on: np.ndarray
+    move_s: np.ndarray
 
     @property
     def spray_time_s(self) -> np.ndarray:
-        """(P,) gun-on time, s: f2 of Eq. 26."""
+        """(P,) gun-on time, s (reported beside f2)."""
         return np.asarray(self.dt_s.sum(axis=1))
+
+    @property
+    def path_time_s(self) -> np.ndarray:
+        """(P,) the whole path's time, s, gun-off moves included: f2 of Eq. 26 (its sum over
+        every dt_k). 0 for an individual whose gun never opens: that pass is not run."""
+        return np.asarray(np.where(self.on.any(axis=1), self.move_s.sum(axis=1), 0.0))
 
 
 class ControlPath:
@@ -369,7 +377,7 @@ class ControlPath:
         seg_m = np.linalg.norm(d, axis=2)
         dt = seg_m / (0.5 * (v[:, 1:] + v[:, :-1]))
         on_seg = on[:, :-1]  # Trajectory.on: the state from row i to row i + 1
-        return PathSamples(0.5 * (H[:, 1:] + H[:, :-1]), np.where(on_seg, dt, 0.0), on_seg)
+        return PathSamples(0.5 * (H[:, 1:] + H[:, :-1]), np.where(on_seg, dt, 0.0), on_seg, dt)
 
     def sample_poses(self, height_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Nozzle positions (..., M-1, 3) and axes (M-1, 3) of the samples at given heights."""

@@ -31,8 +31,8 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 from spcp.planning.case import OptimizationCase
 from spcp.planning.objective import ColorObjective
-from spcp.planning.optimize import (OptimizationResult, choose, non_dominated, optimize,
-                                    target_coverage)
+from spcp.planning.optimize import (OptimizationResult, choose, constraint_violation, front,
+                                    optimize, target_coverage)
 from spcp.planning.raster import ON_THRESHOLD, ControlPath, hat_weights
 
 @dataclass(frozen=True)
@@ -60,7 +60,8 @@ class LayoutTrial:
     Attributes:
         setup_s: seconds to build its case (tables); search_s: seconds of its search.
         samples: path samples of its first pass.
-        predicted_f1, f2_s: its chosen solution's predicted f1 and spray time (s).
+        predicted_f1, f2_s: its chosen solution's predicted f1 and path time (s).
+        cv: its constraint violation (0: it meets every film-thickness spec).
     """
 
     setup_s: float
@@ -68,6 +69,7 @@ class LayoutTrial:
     samples: int
     predicted_f1: float
     f2_s: float
+    cv: float = 0.0
 
 
 @dataclass
@@ -128,7 +130,8 @@ def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.nd
     Every combination of per-pass films on a grid (0 and ``levels - 1`` log-spaced films up
     to each pass's tabulated maximum) is looked up in the objective's color table; each
     point takes the combination nearest its target color, then the median over its
-    :data:`SMOOTH_K` nearest neighbours.
+    :data:`SMOOTH_K` nearest neighbours. Inside a film-thickness spec's region the passes'
+    films are then scaled together so that their total lies in the spec's planning band.
     """
     from scipy.spatial import cKDTree
 
@@ -152,7 +155,16 @@ def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.nd
         best_err[better] = e[better]
         best[:, better] = combo[:, i[better]]
     nb = cKDTree(objective.points_m).query(objective.points_m, k=min(SMOOTH_K, n))[1]
-    return np.median(best[:, nb.reshape(n, -1)], axis=2)
+    films = np.median(best[:, nb.reshape(n, -1)], axis=2)
+    for spec, mask in zip(objective.specs, objective.spec_masks):
+        band_lo, band_hi = spec.plan_band_um
+        total = films.sum(axis=0)
+        none = mask & (total <= 0)
+        films[:, none] = 0.5 * (band_lo + band_hi) / n_pass  # wanted in spec, not by color
+        total = films.sum(axis=0)
+        scale = np.where(mask, np.clip(total, band_lo, band_hi) / np.maximum(total, 1e-12), 1.0)
+        films *= scale[None]
+    return np.asarray(films)
 
 
 def _sample_rates(objective: ColorObjective, j: int, height_m: float) -> np.ndarray:
@@ -309,7 +321,10 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     the flips again after an iteration without improvement) are not evaluated again, which
     leaves the search's path as it was (the scores are the same). ``time_s`` bounds its own
     wall time; with
-    ``time_budget_s`` moves that spray longer than the budget count as no improvement.
+    ``time_budget_s`` moves that spray longer than the budget count as no improvement. With
+    film-thickness specs the score adds :data:`CV_PENALTY` times the constraint violation:
+    from an infeasible start the search first reduces the violation, and from a feasible one
+    it never leaves the feasible set.
 
     Returns:
         (refined x, :class:`RefineInfo`).
@@ -322,8 +337,8 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     step = 0.15 * span
 
     def score(X: np.ndarray) -> np.ndarray:
-        F = objective.evaluate(X)
-        f = F[:, 0] + time_weight * F[:, 1]
+        F, G = objective.evaluate_fg(X)
+        f = F[:, 0] + time_weight * F[:, 1] + CV_PENALTY * constraint_violation(G)
         if time_budget_s is not None:
             f = np.where(F[:, 1] <= time_budget_s, f, np.inf)
         return np.asarray(f)
@@ -378,6 +393,11 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     return x, RefineInfo(it, n_eval, time.perf_counter() - t0, f_start, f)
 
 
+#: weight of the constraint violation in :func:`refine`'s score: f1 is at most about 1 and a
+#: violation of 1e-3 (a mean shortfall of 0.1 % of the band's end) then outweighs any f1 gain
+CV_PENALTY = 1e3
+
+
 def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
           strategy: str = "full", n_seeds: int | None = None, refine_iter: int = 40,
           client: Any = None, time_budget_s: float | None = None,
@@ -424,16 +444,14 @@ def refine_chosen(objective: ColorObjective, res: OptimizationResult, *, max_ite
     """:func:`refine` from a result's chosen solution; the refined solution joins the front
     and the choice is made again. Returns (the new result, the refinement's info)."""
     x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter, time_budget_s=time_budget_s)
-    X = np.vstack([res.X, x_ref[None]])
-    F = np.vstack([res.F, objective.evaluate(x_ref[None])])
-    keep = non_dominated(F)
-    X, F = X[keep], F[keep]
-    order = np.lexsort((F[:, 0], F[:, 1]))
-    X, F = X[order], F[order]
+    F_ref, G_ref = objective.evaluate_fg(x_ref[None])
+    X, F, G = front(np.vstack([res.X, x_ref[None]]), np.vstack([res.F, F_ref]),
+                    np.vstack([res.G, G_ref]))
     chosen = choose(F, time_budget_s=time_budget_s,
                     coverage=None if time_budget_s is not None
-                    else target_coverage(objective, X))
-    return replace(res, X=X, F=F, chosen=chosen,
+                    else target_coverage(objective, X),
+                    cv=constraint_violation(G) if objective.n_constr else None)
+    return replace(res, X=X, F=F, G=G, chosen=chosen,
                    n_evaluations=res.n_evaluations + r.evaluations), r
 
 
@@ -485,9 +503,12 @@ def polish(objective: ColorObjective, res: OptimizationResult, info: SolveInfo,
     return res
 
 
-def _rank(f_chosen: np.ndarray, budget_s: float | None) -> tuple[bool, float]:
-    """Sort key of a layout's chosen (f1, f2): within the time budget first, then f1."""
-    return (budget_s is not None and float(f_chosen[1]) > budget_s, float(f_chosen[0]))
+def _rank(f_chosen: np.ndarray, budget_s: float | None, cv: float = 0.0
+          ) -> tuple[float, bool, float]:
+    """Sort key of a layout's chosen (f1, f2) and its constraint violation: meeting the specs
+    first (the lower violation), then within the time budget, then f1."""
+    return (float(cv), budget_s is not None and float(f_chosen[1]) > budget_s,
+            float(f_chosen[0]))
 
 
 #: builds a layout's case: (sweep, raster pitch in metres) -> a fresh case
@@ -499,7 +520,8 @@ def solve_layouts(build: CaseBuilder, radius_m: float, *, layouts: Sequence[str]
                   ) -> tuple[OptimizationCase, OptimizationResult, SolveInfo, OptimizationCase]:
     """:func:`solve` from each initial path of ``layouts`` (names of :data:`LAYOUTS`, default
     :data:`DEFAULT_LAYOUTS`); the result whose chosen solution has the lowest predicted f1
-    wins (with a ``time_budget_s``, a choice within the budget beats any over it).
+    wins (with a ``time_budget_s``, a choice within the budget beats any over it; with
+    film-thickness specs, one that meets them beats any that does not).
 
     Args:
         build: ``build(sweep, spacing_m)`` -> a fresh
@@ -532,8 +554,9 @@ def solve_layouts(build: CaseBuilder, radius_m: float, *, layouts: Sequence[str]
         f = res.F_chosen
         tried[name] = LayoutTrial(setup_s, info.total_s,
                                   int(case.objective.passes[0].path.n_samples), float(f[0]),
-                                  float(f[1]))
-        if best is None or _rank(f, budget) < _rank(best[1].F_chosen, budget):
+                                  float(f[1]), res.cv_chosen)
+        if best is None or (_rank(f, budget, res.cv_chosen)
+                            < _rank(best[1].F_chosen, budget, best[1].cv_chosen)):
             info.layout = name
             best = (case, res, info)
     assert best is not None and first is not None  # check_layouts gives at least one
