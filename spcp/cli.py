@@ -53,6 +53,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reproduce": ("reproduce", "regenerate every table and figure of the paper"),
     "optimize": ("optimize", "NSGA-II trajectory optimization on predicted color"),
     "score": ("score", "f1 (Eq. 26) and painted-region IoU of a capture against a target"),
+    "export": ("export", "a robot program (ABB RAPID, KUKA KRL, CSV/JSON) of a trajectory"),
 }
 
 
