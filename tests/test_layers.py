@@ -25,6 +25,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("spcp.ingest",),
     ("spcp.models",),
     ("spcp.planning",),
+    ("spcp.export",),
     ("spcp.booth",),
     ("spcp.figures",),
     ("spcp.experiments",),
