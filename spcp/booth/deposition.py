@@ -26,6 +26,7 @@ is the sum of q dt over the trajectory's samples (Eq. 6), all points at once.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 
@@ -185,8 +186,13 @@ def true_rate_um_s(pattern: SprayPattern, points_m: np.ndarray, normals: np.ndar
     return out
 
 
+#: a line-of-sight test: (n, 3) surface points, (n, 3) nozzle positions -> (n,) bool, True
+#: where the spray reaches the point unobstructed (:mod:`spcp.booth.mesh` for a mesh part)
+Sight = Callable[[np.ndarray, np.ndarray], np.ndarray]
+
+
 def true_thickness_um(spraying: Spraying, points_m: np.ndarray, normals: np.ndarray, *,
-                      step_m: float = TRUE_STEP_M) -> np.ndarray:
+                      step_m: float = TRUE_STEP_M, sight: Sight | None = None) -> np.ndarray:
     """Film thickness a spraying actually leaves at surface points (Eq. 6 with the true q).
 
     Args:
@@ -194,6 +200,10 @@ def true_thickness_um(spraying: Spraying, points_m: np.ndarray, normals: np.ndar
         points_m: (N, 3) surface points, m, camera frame.
         normals: (N, 3) unit outward normals.
         step_m: arc-length step of the integration, m.
+        sight: optional line-of-sight test of every (point, nozzle pose) pair the cone
+            reaches: paint reaches no point that the part itself hides from the nozzle (a
+            mesh part's other faces). None: faces turned away get nothing, nothing else is
+            hidden (the plates and the lure, convex toward the gun).
     Returns:
         (N,) float64 thickness, um.
     """
@@ -217,6 +227,11 @@ def true_thickness_um(spraying: Spraying, points_m: np.ndarray, normals: np.ndar
             j = idx[j0:j0 + _CHUNK_ELEMENTS // len(dt[k])]
             kk, nn, q = _rate_pairs(spraying.pattern, points_m[j], normals[j], nozzle[k],
                                     axis[k])
+            if sight is not None:
+                lit = q > 0
+                seen = np.zeros(len(q), dtype=bool)
+                seen[lit] = sight(points_m[j][nn[lit]], nozzle[k][kk[lit]])
+                q = np.where(seen, q, 0.0)
             out[j] += np.bincount(nn, weights=q * dt[k][kk], minlength=len(j))
     return out
 

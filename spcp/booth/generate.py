@@ -26,7 +26,7 @@ from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import atomic_path
 from spcp._plumbing.progress import pbar
 from spcp.booth import protocols, spectra
-from spcp.booth.deposition import Spraying, SprayPattern, realize, true_thickness_um
+from spcp.booth.deposition import Sight, Spraying, SprayPattern, realize, true_thickness_um
 from spcp.booth.paints import booth_paint
 from spcp.booth.render import render_srgb
 from spcp.booth.sensor import D435I, Camera, grid_step_px, raycasting_scene, scan, sense
@@ -59,10 +59,11 @@ def spraying(step: protocols.Step, work: Workpiece, seed: int,
                    pattern)
 
 
-def layer_thickness_um(sprayings: list[Spraying], points_m: np.ndarray, normals: np.ndarray
-                       ) -> np.ndarray:
-    """(N, L) true film thickness of each of L sprayings at surface points, um."""
-    cols = [true_thickness_um(s, points_m, normals) for s in sprayings]
+def layer_thickness_um(sprayings: list[Spraying], points_m: np.ndarray, normals: np.ndarray,
+                       *, sight: Sight | None = None) -> np.ndarray:
+    """(N, L) true film thickness of each of L sprayings at surface points, um (``sight``:
+    a line-of-sight test, :func:`spcp.booth.deposition.true_thickness_um`)."""
+    cols = [true_thickness_um(s, points_m, normals, sight=sight) for s in sprayings]
     return np.column_stack(cols) if cols else np.zeros((len(points_m), 0))
 
 

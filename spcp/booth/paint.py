@@ -31,17 +31,20 @@ from spcp.booth import protocols
 from spcp.booth.deposition import realize
 from spcp.booth.generate import (camera_json, layer_thickness_um, npz_bytes, spraying, step_rng,
                                  surface_colors)
+from spcp.booth.mesh import paint_mesh
 from spcp.booth.paints import booth_paint
 from spcp.booth.sensor import D435I, sense
 from spcp.ingest.capture import CaptureMeta, load_capture, write_capture
 from spcp.ingest.clouds import Cloud
+from spcp.ingest.mesh import capture_mesh
 
 
-def _truth(folder: Path) -> dict:
+def _truth(folder: Path, extra: tuple[str, ...] = ()) -> dict:
     path = folder / "truth.npz"
     try:
         with np.load(path, allow_pickle=False) as z:
-            return {k: z[k] for k in ("surface_m", "normals", "pre_surface_m", "pre_rgb")}
+            return {k: z[k] for k in ("surface_m", "normals", "pre_surface_m", "pre_rgb",
+                                      *extra)}
     except (OSError, KeyError, ValueError, zipfile.BadZipFile):
         raise InputError(path, "no readable booth truth (surface_m, normals, pre_surface_m, pre_rgb); "
                                "booth paint needs a capture written by spcp booth") from None
@@ -83,6 +86,20 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
         raise InputError(out, "already exists; a capture is never overwritten")
     cap = load_capture(folder)
     booth = (cap.meta.extra or {}).get("booth")
+    if isinstance(booth, dict) and booth.get("group") == "mesh":
+        # a mesh part (spcp.booth.mesh): its own mesh, scans and streams, repainted bare
+        mesh = capture_mesh(folder, cap.meta.extra)
+        if mesh is None:
+            raise InputError(folder / "capture.json", "a mesh booth capture without its "
+                                                      "'workpiece' mesh")
+        t = _truth(folder, ("pre_normals",))
+        return paint_mesh(mesh, trajectories, paints, out,
+                          coat=str(booth.get("coat", "white")), seed=int(booth.get("seed", 0)),
+                          points=int(booth.get("points", 6000)),
+                          capture_id=capture_id or f"{cap.meta.id}+painted",
+                          stream_id=str(booth.get("streams", cap.meta.id)),
+                          surfaces=(t["pre_surface_m"], t["pre_normals"], t["surface_m"],
+                                    t["normals"]))
     if not isinstance(booth, dict) or booth.get("group") not in protocols.GROUPS:
         raise InputError(folder / "capture.json", "not a booth capture (no 'booth' entry)")
     for p in paints:

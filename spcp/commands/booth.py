@@ -1,12 +1,14 @@
 """``spcp booth {A,B,lure} --out DIR [--seed N] [--points N] [--only IDS]`` and
-``spcp booth paint WORKPIECE_CAPTURE --trajectory CSV [CSV ...] --paint NAME [NAME ...]
---out DIR``.
+``spcp booth paint WORKPIECE --trajectory CSV [CSV ...] --paint NAME [NAME ...] --out DIR``.
 
 The first runs a protocol in the virtual spray booth and writes one ``spcp-capture/1`` folder
 per spraying step (with the booth's ``truth.npz``) plus ``DIR/index.csv``. ``paint`` sprays
 trajectories (in order, one paint each) on a booth capture's workpiece with the booth's true
-physics and writes one new capture folder ``DIR`` (:mod:`spcp.booth.paint`). Existing capture
-folders are never overwritten.
+physics and writes one new capture folder ``DIR`` (:mod:`spcp.booth.paint`). WORKPIECE may
+also be a triangle mesh (STL, OBJ, OFF, PLY with faces; ``--units mm`` for CAD files in
+millimetres), in the camera frame: the booth scans it, sprays it with a line-of-sight test
+and writes a capture that later paintings can repaint (:mod:`spcp.booth.mesh`). Existing
+capture folders are never overwritten.
 """
 from __future__ import annotations
 
@@ -24,8 +26,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="A: Table 1 fixed-point sprays; B: Table 2 gradient bases with "
                              "crossed lines; lure: the lure bait raster (Fig. 14); paint: "
                              "spray trajectories on a booth capture's workpiece")
-    parser.add_argument("workpiece", nargs="?", metavar="WORKPIECE_CAPTURE",
-                        help="(paint) the booth capture whose workpiece is painted")
+    parser.add_argument("workpiece", nargs="?", metavar="WORKPIECE",
+                        help="(paint) the booth capture whose workpiece is painted, or a "
+                             "mesh (.stl/.obj/.off/.ply with faces) in the camera frame")
     parser.add_argument("--out", required=True, metavar="DIR",
                         help="folder for the capture folders and index.csv (paint: the new "
                              "capture folder)")
@@ -39,10 +42,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="(paint) trajectories, sprayed in order")
     parser.add_argument("--paint", nargs="+", metavar="NAME",
                         help="(paint) the paint of each trajectory")
+    parser.add_argument("--units", default="m", choices=("m", "cm", "mm", "in"),
+                        help="(paint, mesh) the mesh file's length unit (default m)")
+    parser.add_argument("--coat", default="white", metavar="NAME",
+                        help="(paint, mesh) the part's base coat (default white)")
 
 
 #: the library's parameter names and the flags they come from (errors name the flag)
-FLAGS = {"paints": "--paint"}
+FLAGS = {"paints": "--paint", "coat": "--coat", "units": "--units"}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,7 +66,20 @@ def run(args: argparse.Namespace) -> int:
         if not args.trajectory or not args.paint:
             raise InputError("booth paint", "give --trajectory CSV ... and --paint NAME ...")
         trajs = [Trajectory.from_csv(p) for p in args.trajectory]
-        folder = paint_capture(args.workpiece, trajs, list(args.paint), args.out)
+        from spcp.ingest.mesh import is_mesh_file
+
+        if is_mesh_file(args.workpiece):
+            from pathlib import Path
+
+            from spcp.booth.mesh import DEFAULT_POINTS, paint_mesh
+            from spcp.ingest.mesh import load_mesh
+
+            mesh = load_mesh(args.workpiece, units=args.units)
+            folder = paint_mesh(mesh, trajs, list(args.paint), args.out, coat=args.coat,
+                                seed=args.seed, points=args.points or DEFAULT_POINTS,
+                                capture_id=Path(args.out).name or "mesh")
+        else:
+            folder = paint_capture(args.workpiece, trajs, list(args.paint), args.out)
         print(f"wrote {folder}: {' then '.join(args.paint)} on the workpiece of "
               f"{args.workpiece} (booth truth in truth.npz)")
         return 0

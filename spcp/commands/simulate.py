@@ -2,7 +2,10 @@
 
 Writes the thickness in um at each point of the capture's post cloud (or pre cloud with
 ``--cloud pre``), in file order, as a float64 ``.npy`` array, using the gun in capture.json and
-the capture's trajectory (or ``--trajectory CSV``).
+the capture's trajectory (or ``--trajectory CSV``). The cloud's normals are estimated toward
+the camera, or, for a capture whose capture.json names its workpiece mesh (``"workpiece":
+{"mesh": FILE}``, as ``spcp booth paint`` writes for a mesh part), taken from the mesh's faces
+(:func:`spcp.ingest.mesh.normals_at`).
 """
 from __future__ import annotations
 
@@ -57,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
 
     from spcp.ingest.capture import load_capture
     from spcp.ingest.dataset import capture_thickness_um
+    from spcp.ingest.mesh import capture_mesh, normals_at
     from spcp.ingest.palette import load_palette
     from spcp.physics.trajectory import Trajectory
 
@@ -64,8 +68,13 @@ def run(args: argparse.Namespace) -> int:
     check_output(out, [Path(args.capture)])
     capture = load_capture(args.capture, load_palette(args.palette))
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
+    mesh = capture_mesh(capture.path, capture.meta.extra)
+    normals = None
+    if mesh is not None:
+        normals = normals_at(mesh, (capture.post if args.cloud == "post" else capture.pre)
+                             .points_m)
     t = capture_thickness_um(capture, cloud=args.cloud, trajectory=traj,
-                             trajectory_source=args.trajectory)
+                             trajectory_source=args.trajectory, normals=normals)
     finite_array(t, "simulated thickness", out)
     with atomic_path(out) as tmp, open(tmp, "wb") as f:
         np.save(f, t)
