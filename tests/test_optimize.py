@@ -212,6 +212,45 @@ def test_cli_writes_the_run(cli_files):
         assert (out / name).stat().st_size > 10_000
 
 
+def test_cli_with_a_spec_and_a_mesh_workpiece(cli_files, capsys):
+    import pandas as pd
+
+    from spcp.booth import cad
+    from spcp.ingest.clouds import Cloud, save_cloud
+    from spcp.ingest.mesh import sample_mesh, save_stl
+
+    d = cli_files
+    assert _cli(d, "--spec", "0", "40", "--spec-margin", "0.05", out="out-spec") == 0
+    out = d / "out-spec"
+    summary = json.loads((out / "summary.json").read_text())
+    sp = summary["spec"]
+    assert sp["specs"][0]["min_um"] == 0 and sp["specs"][0]["margin"] == 0.05
+    assert sp["chosen_feasible"] == (sp["chosen_cv"] == 0)
+    assert 0 <= sp["feasible_on_front"] <= summary["front_size"]
+    front = pd.read_csv(out / "pareto.csv")
+    assert list(front.columns[:3]) == ["f1", "f2", "cv"]
+    assert (front["cv"] == 0).sum() == sp["feasible_on_front"]
+    assert (out / "thickness_spec.png").stat().st_size > 10_000
+    assert "spec" in capsys.readouterr().out
+    # a mesh workpiece in millimetres: sampled where the gun sees it, the target near it
+    box = cad.box()
+    save_stl(d / "box.stl", box, units="mm")
+    s = sample_mesh(box, spacing_m=0.004)
+    save_cloud(d / "box_target.ply", Cloud(s.points_m, np.clip(s.colors * [1, 0.4, 0.4], 0, 1)))
+    assert main(["optimize", str(d / "model"), "--workpiece", str(d / "box.stl"), "--units",
+                 "mm", "--mesh-spacing", "0.004", "--base-color", "0.9", "0.9", "0.9",
+                 "--target", str(d / "box_target.ply"), "--paint", "green", "--gun",
+                 str(d / "gun.json"), "--control-points", "6", "--pop", "8", "--gens", "2",
+                 "--search", "nsga", "--layouts", "raster", "--out", str(d / "out-mesh")]) == 0
+    m = json.loads((d / "out-mesh" / "summary.json").read_text())
+    assert m["n_points"] == len(s) and m["chosen"]["gun_on_s"] <= m["chosen"]["f2"]
+    capsys.readouterr()
+    assert _cli(d, "--mesh-spacing", "0.004", out="bad-mesh") == 2
+    assert "mesh" in capsys.readouterr().err
+    assert _cli(d, "--spec", "40", "15", out="bad-spec") == 2
+    assert "--spec" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("change, message", [
     (["--height-bounds", "0.2", "0.1"], "height-bounds"),
     (["--speed-bounds", "-1", "0.3"], "speed-bounds"),

@@ -6,7 +6,13 @@ paint passes in ``best_trajectory_pass2.csv``, ...), ``fig16_pareto.png``,
 ``fig17_before_after.png`` and ``summary.json``.
 
 The workpiece cloud's colors are the base colors; its normals are estimated toward the camera
-(the origin). The gun comes from ``--gun`` (a JSON file holding a capture.json ``"gun"``
+(the origin). A mesh workpiece (STL, OBJ, OFF, a PLY with faces; ``--units mm`` for CAD in
+millimetres) is sampled every ``--mesh-spacing`` into the points the gun can see from
+``--view-from`` (default the camera at the origin), with its face normals and a uniform
+``--base-color`` or its vertex colors (:mod:`spcp.ingest.mesh`). ``--spec MIN MAX`` (um) makes
+the total dry film over the target's painted region a constraint (``--spec-region CLOUD MIN
+MAX`` over the part's points near a region cloud, repeatable); the choice meets the specs when
+any solution found does, and ``thickness_spec.png`` shows the chosen film against them. The gun comes from ``--gun`` (a JSON file holding a capture.json ``"gun"``
 entry, or a whole capture.json, or a capture folder, or the id of one of the model's
 captures), else from ``gun.json`` in the model folder (written by ``spcp train``: the gun the
 model's dataset simulated its captures with). There is no default gun: a model without
@@ -22,8 +28,30 @@ from spcp._plumbing.errors import InputError
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model_dir", metavar="MODEL_DIR", help="trained model folder")
-    p.add_argument("--workpiece", required=True, metavar="CLOUD",
-                   help="the unpainted workpiece (.ply/.pcd/.bag); its colors are the base")
+    p.add_argument("--workpiece", required=True, metavar="CLOUD_OR_MESH",
+                   help="the unpainted workpiece: a cloud (.ply/.pcd/.bag; its colors are the "
+                        "base) or a mesh (.stl/.obj/.off/.ply with faces)")
+    p.add_argument("--units", default="m", choices=("m", "cm", "mm", "in"),
+                   help="a mesh workpiece's length unit (default m)")
+    p.add_argument("--mesh-spacing", type=float, default=None, metavar="M",
+                   help="distance between a mesh workpiece's surface samples, m (default "
+                        "0.002)")
+    p.add_argument("--view-from", type=float, nargs=3, default=(0.0, 0.0, 0.0),
+                   metavar=("X", "Y", "Z"),
+                   help="the gun's side of a mesh workpiece: only the surface visible from "
+                        "this point is painted, m (default the camera, 0 0 0)")
+    p.add_argument("--base-color", type=float, nargs=3, default=None, metavar=("R", "G", "B"),
+                   help="a mesh workpiece's uniform base color in [0, 1] (default its vertex "
+                        "colors, else 0.8 grey)")
+    p.add_argument("--spec", type=float, nargs=2, default=None, metavar=("MIN", "MAX"),
+                   help="dry film spec over the target's painted region, um: a constraint "
+                        "of the search (e.g. 15 40)")
+    p.add_argument("--spec-region", nargs=3, action="append", default=None,
+                   metavar=("CLOUD", "MIN", "MAX"),
+                   help="dry film spec over the part's points near CLOUD, um (repeatable)")
+    p.add_argument("--spec-margin", type=float, default=None, metavar="F",
+                   help="plan to the spec narrowed by this share of the thickness at both "
+                        "ends (default spcp.planning.spec.DEFAULT_MARGIN)")
     p.add_argument("--target", required=True, metavar="CLOUD",
                    help="the sample: a colored cloud of how the workpiece should look")
     p.add_argument("--paint", required=True, nargs="+", metavar="NAME",
@@ -91,7 +119,27 @@ FLAGS = {"paints": "--paint", "pop_size": "--pop", "n_gen": "--gens", "seed": "-
          "n_control": "--control-points", "chunk": "--chunk", "spacing_m": "--raster-spacing",
          "height_bounds": "--height-bounds", "speed_bounds": "--speed-bounds", "gun": "--gun",
          "strategy": "--search", "scheduler": "--scheduler", "workers": "--workers",
-         "workpiece": "--workpiece", "target": "--target", "trajectory": "--trajectory"}
+         "workpiece": "--workpiece", "target": "--target", "trajectory": "--trajectory",
+         "spec": "--spec", "spec_margin": "--spec-margin", "spacing": "--mesh-spacing",
+         "view_from": "--view-from", "base_color": "--base-color", "units": "--units"}
+
+
+def specs_from_args(args: argparse.Namespace) -> tuple:
+    """The film-thickness specs the flags state (:class:`spcp.planning.spec.FilmSpec`)."""
+    from spcp._plumbing.validate import number
+    from spcp.ingest.clouds import load_cloud
+    from spcp.planning.spec import DEFAULT_MARGIN, FilmSpec
+
+    margin = DEFAULT_MARGIN if args.spec_margin is None else args.spec_margin
+    specs = []
+    if args.spec is not None:
+        specs.append(FilmSpec(args.spec[0], args.spec[1], "target", margin=margin))
+    for cloud, lo, hi in args.spec_region or []:
+        lo_v = number(lo, "MIN", "--spec-region", lo=0.0)
+        hi_v = number(hi, "MAX", "--spec-region", lo=0.0)
+        region = load_cloud(cloud).points_m
+        specs.append(FilmSpec(lo_v, hi_v, region, name=Path(cloud).stem, margin=margin))
+    return tuple(specs)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.validate import number, output_folder
     from spcp.experiments.run_outputs import write_outputs
     from spcp.ingest.clouds import load_cloud
+    from spcp.ingest.mesh import DEFAULT_SPACING_M, is_mesh_file, load_mesh, sample_mesh
     from spcp.models.gun import resolve_gun
     from spcp.models.registry import load_model
     from spcp.physics.trajectory import Trajectory
@@ -129,21 +178,37 @@ def run(args: argparse.Namespace) -> int:
         path=PathOptions(n_control=args.control_points, spacing_m=args.raster_spacing),
         strategy=args.search, layouts=tuple(args.layouts) if args.layouts else None,
         pop_size=args.pop, n_gen=args.gens, seed=args.seed, polish_iter=args.polish,
-        time_budget_s=args.time_budget, chunk=args.chunk, show_progress=True)
+        time_budget_s=args.time_budget, chunk=args.chunk, show_progress=True,
+        specs=specs_from_args(args))
     model = load_model(model_dir)
     for paint in args.paint:
         model.palette.code(paint, source="--paint")
     gun = resolve_gun(model_dir, args.gun)
-    work = load_cloud(args.workpiece)
+    mesh_sample = None
+    if is_mesh_file(args.workpiece):
+        spacing = DEFAULT_SPACING_M if args.mesh_spacing is None else args.mesh_spacing
+        number(spacing, "spacing", "--mesh-spacing", lo=2e-4, hi=1.0, unit="m")
+        mesh_sample = sample_mesh(load_mesh(args.workpiece, units=args.units),
+                                  spacing_m=spacing, view_from_m=args.view_from,
+                                  base_rgb=args.base_color)
+        work_points = mesh_sample.points_m
+    else:
+        for flag, given in (("--mesh-spacing", args.mesh_spacing),
+                            ("--base-color", args.base_color)):
+            if given is not None:
+                raise InputError(flag, "is for a mesh workpiece")
+        work = load_cloud(args.workpiece)
+        work_points = work.points_m
     target = load_cloud(args.target)
-    if len(work.points_m) < 3:
-        raise InputError(args.workpiece, "the workpiece cloud has fewer than 3 points")
+    if len(work_points) < 3:
+        raise InputError(args.workpiece, "the workpiece has fewer than 3 points")
     if len(target.points_m) == 0:
         raise InputError(args.target, "the target cloud is empty")
-    check_target_near(work.points_m, target.points_m, args.target)
+    check_target_near(work_points, target.points_m, args.target)
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
+    part = Part.from_mesh(mesh_sample) if mesh_sample is not None else Part.from_cloud(work)
     with dask_client(args.scheduler, args.workers) as client:
-        result = plan(model, Part.from_cloud(work), target, args.paint, gun, options,
+        result = plan(model, part, target, args.paint, gun, options,
                       trajectory=traj, client=client)
     # The run goes into a new folder that replaces --out whole: no stale file of an earlier
     # run (best_trajectory_pass2.csv of a two-paint run) survives beside the new results.
@@ -155,8 +220,17 @@ def run(args: argparse.Namespace) -> int:
     where = (f"from the {result.info.layout} path (predicted f1 "
              + ", ".join(f"{k} {v.predicted_f1:.4f}" for k, v in tried.items()) + "): "
              if len(tried) > 1 else "")
+    spec = ""
+    if "spec" in summary:
+        sp = summary["spec"]
+        spec = (f"; spec {'met' if sp['chosen_feasible'] else 'NOT met'} by the choice "
+                f"(predicted in spec: " + ", ".join(f"{r['name']} {100 * r['in_spec']:.1f} %"
+                                                    for r in sp["chosen"])
+                + f"; {sp['feasible_on_front']} of {summary['front_size']} on the front "
+                  f"feasible)")
     print(f"{where}f1 {summary['initial']['f1']:.4f} -> {summary['chosen']['f1']:.4f}, "
-          f"f2 {summary['initial']['f2']:.2f} s -> {summary['chosen']['f2']:.2f} s; "
+          f"f2 {summary['initial']['f2']:.2f} s -> {summary['chosen']['f2']:.2f} s "
+          f"(gun on {summary['chosen']['gun_on_s']:.2f} s){spec}; "
           f"{summary['evaluations']} evaluations at {summary['evaluations_per_s']:.0f}/s; "
           f"wrote {args.out}")
     return 0

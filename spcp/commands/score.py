@@ -2,7 +2,11 @@
 
 Scores any capture (booth or real) against a target cloud with the optimizer's own f1
 (:mod:`spcp.planning.score`): the capture's post colors against the target matched by nearest
-neighbour. A target may be another capture folder (its post cloud is used).
+neighbour. A target may be another capture folder (its post cloud is used). ``--spec MIN MAX``
+(um) adds the share of the target's painted region whose dry film is in spec, too thin and too
+thick (``--spec-region CLOUD MIN MAX`` for the post points near a region cloud); the film is
+``--thickness FILE.npy`` (per post point, e.g. ``spcp simulate``'s or a gauge's), else the
+booth's answer sheet, else simulated from the capture's trajectories and gun.
 """
 from __future__ import annotations
 
@@ -15,7 +19,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="target cloud (.ply/.pcd/.bag) or a capture folder (its post)")
     parser.add_argument("--delta", type=float, default=None, metavar="D",
                         help="painted-region threshold, RGB distance 0-1 (default 0.1)")
+    parser.add_argument("--spec", type=float, nargs=2, default=None, metavar=("MIN", "MAX"),
+                        help="dry film spec over the target's painted region, um")
+    parser.add_argument("--spec-region", nargs=3, action="append", default=None,
+                        metavar=("CLOUD", "MIN", "MAX"),
+                        help="dry film spec over the post points near CLOUD, um (repeatable)")
+    parser.add_argument("--thickness", metavar="NPY", default=None,
+                        help="the film at each post point, um (.npy; default: the booth's "
+                             "truth.npz, else simulated)")
     parser.add_argument("--json", action="store_true", help="print JSON")
+
+
+#: the library's parameter names and the flags they come from (errors name the flag)
+FLAGS = {"spec": "--spec", "thickness": "--thickness"}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -25,7 +41,9 @@ def run(args: argparse.Namespace) -> int:
     from spcp._plumbing.errors import InputError
     from spcp.ingest.capture import load_capture
     from spcp.ingest.clouds import load_cloud
+    from spcp._plumbing.validate import number
     from spcp.planning.score import PAINTED_DELTA, score_capture
+    from spcp.planning.spec import FilmSpec
 
     delta = PAINTED_DELTA if args.delta is None else args.delta
     if not 0 < delta < 2:
@@ -34,7 +52,20 @@ def run(args: argparse.Namespace) -> int:
     target = load_capture(t).post if t.is_dir() else load_cloud(t)
     if len(target.points_m) == 0:
         raise InputError(t, "the target cloud is empty")
-    s = score_capture(args.capture, target.points_m, target.colors, delta=delta)
+    specs = []
+    if args.spec is not None:
+        specs.append(FilmSpec(args.spec[0], args.spec[1], "target"))
+    for cloud, lo, hi in args.spec_region or []:
+        specs.append(FilmSpec(number(lo, "MIN", "--spec-region", lo=0.0),
+                              number(hi, "MAX", "--spec-region", lo=0.0),
+                              load_cloud(cloud).points_m, name=Path(cloud).stem))
+    film = None
+    if args.thickness is not None:
+        if not specs:
+            raise InputError("--thickness", "is read to score a --spec; give one")
+        film = read_npy(Path(args.thickness))
+    s = score_capture(args.capture, target.points_m, target.colors, delta=delta, specs=specs,
+                      thickness_um=film)
     if args.json:
         print(json.dumps(s, indent=1))
     else:
@@ -43,5 +74,30 @@ def run(args: argparse.Namespace) -> int:
                 f"of {s['n']} points)")
         if "noise_floor_f1" in s:
             line += f"; sensor noise floor f1 {s['noise_floor_f1']:.4f}"
+        for r in s.get("spec", []):
+            line += (f"; {r['name']} {r['min_um']:g}-{r['max_um']:g} um: "
+                     f"{100 * r['in_spec']:.1f} % in spec ({100 * r['too_thin']:.1f} % thin, "
+                     f"{100 * r['too_thick']:.1f} % thick, median {r['median_um']:.1f} um, "
+                     f"{r['n']} points, film: {s['thickness_source']})")
         print(line)
     return 0
+
+
+def read_npy(path):
+    """A (N,) float film array from a .npy file, checked (no pickles, finite, >= 0)."""
+    import numpy as np
+
+    from spcp._plumbing.errors import InputError
+    from spcp._plumbing.validate import input_stat
+
+    input_stat(path, "a thickness .npy file")
+    try:
+        arr = np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError) as e:
+        raise InputError(path, f"not a readable .npy array ({e.__class__.__name__})") from None
+    if not isinstance(arr, np.ndarray) or arr.ndim != 1 or arr.dtype.kind not in "fiu":
+        raise InputError(path, "expected a 1-D numeric array (um per post point)")
+    arr = arr.astype(np.float64)
+    if not np.all(np.isfinite(arr)) or (arr < 0).any():
+        raise InputError(path, "thicknesses must be finite and >= 0")
+    return arr

@@ -130,7 +130,9 @@ class Painted:
     Attributes:
         predicted_f1, predicted_iou: of the model's prediction (Eq. 26's f1, region IoU).
         painted_f1, painted_iou: of the booth's painting.
-        f2_s: its spray time, s.
+        f2_s: its path time, s (Eq. 26's f2).
+        predicted_in_spec, painted_in_spec: per film-thickness spec of the run, the share of
+            its region in spec, predicted and as the booth laid it (empty without specs).
     """
 
     predicted_f1: float
@@ -138,6 +140,8 @@ class Painted:
     predicted_iou: float
     painted_iou: float
     f2_s: float
+    predicted_in_spec: tuple[float, ...] = ()
+    painted_in_spec: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -269,7 +273,7 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
                            match_target(part.points_m, target.points_m, target.colors)[0])
 
     def painted(oc: OptimizationCase, x: np.ndarray, name: str
-                ) -> tuple[dict[str, float], Path | None]:
+                ) -> tuple[dict[str, Any], Path | None]:
         use = [(t, p) for t, p in zip(oc.trajectories(x), paints) if t is not None]
         folder = out / name
         if folder.exists():
@@ -278,7 +282,8 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
             return dict(nothing), None
         paint_capture(workpiece, [t for t, _ in use], [p for _, p in use], folder,
                       capture_id=f"{case}-{name}")
-        return score_capture(folder, target.points_m, target.colors), folder
+        return score_capture(folder, target.points_m, target.colors,
+                             specs=options.specs), folder
 
     done: list[LoopRound] = []
     initial: Painted | None = None
@@ -303,6 +308,8 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
                               float(first.objective.evaluate(first.x_initial[None])[0, 1]))
         chosen, folder = painted(found.case, res.x_chosen, f"painted-chosen-{r + 1}")
         pred = score_colors(c_pred[1], obj.base_rgb, obj.target_rgb)
+        in_spec = (tuple(rep.in_spec for rep in found.spec_reports()),
+                   tuple(float(d["in_spec"]) for d in chosen.get("spec", [])))
         fit = None
         if folder is not None and r + 1 < int(rounds):
             # the next round's gun: rescaled so the model predicts this painting's measured
@@ -317,7 +324,7 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
         done.append(LoopRound(r + 1, tuple(float(v) for v in scale), setup_s, search_s,
                               found.info,
                               Painted(pred["f1"], chosen["f1"], pred["iou"], chosen["iou"],
-                                      float(res.F_chosen[1])),
+                                      float(res.F_chosen[1]), *in_spec),
                               tuple(t is not None for t in found.trajectories()), fit))
         if fit is not None:
             scale = scale * np.asarray(fit["scale"])

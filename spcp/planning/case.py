@@ -184,7 +184,7 @@ def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str
               *, bounds: Bounds | None = None, path: PathOptions | None = None,
               trajectory: Trajectory | None = None, pass_guns: Sequence[Gun] | None = None,
               chunk: int = 100, show_progress: bool = True,
-              specs: Sequence[FilmSpec] = ()) -> OptimizationCase:
+              specs: Sequence[FilmSpec] = (), dft_scale: float = 1.0) -> OptimizationCase:
     """Set up Eq. 26 for a part, a target sample and a list of paints.
 
     Without ``trajectory`` the initial path is the slicing raster of the part
@@ -208,7 +208,8 @@ def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str
             share one deposition table.
         chunk, show_progress: as for :class:`ColorObjective`.
         specs: film-thickness specs, the objective's constraints
-            (:class:`spcp.planning.spec.FilmSpec`).
+            (:class:`spcp.planning.spec.FilmSpec`); dft_scale: dry film per um of simulated
+            film (:class:`spcp.planning.objective.ColorObjective`).
 
     Raises:
         InputError: empty clouds, unknown paints, bad bounds, a trajectory that misses the
@@ -256,6 +257,7 @@ def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str
     guns = [next(g0 for g0 in guns if g0 == g) for g in guns]  # equal guns: one object
     passes = [PaintPass(p, control, g) for p, g in zip(paints, guns)]
     obj = ColorObjective(model, points_m, normals, base_rgb, target_rgb, passes, bounds,
-                         chunk=chunk, show_progress=show_progress, specs=specs)
+                         chunk=chunk, show_progress=show_progress, specs=specs,
+                         dft_scale=dft_scale)
     x0 = np.clip(np.tile(x_pass, len(passes)), obj.xl, obj.xu)
     return OptimizationCase(obj, x0, dist)

@@ -232,8 +232,13 @@ class ColorObjective:
             (local or on a Dask cluster) runs identical arithmetic and gives identical F.
         show_progress: progress bars while tabulating.
         specs: film-thickness specs (:class:`spcp.planning.spec.FilmSpec`): two inequality
-            constraints each (:func:`spcp.planning.spec.constraint_values`) on the total film
-            of all passes.
+            constraints each (:func:`spcp.planning.spec.constraint_values`) on the dry film,
+            the total film of all passes times ``dft_scale``.
+        dft_scale: dry film (um, as a gauge reads it) per um of the film the gun simulates
+            (the model's thickness unit, in which its colors are learned): 1 unless a test
+            painting's gauge readings say otherwise
+            (:func:`spcp.planning.recalibrate.fit_flow_scale`). Colors always use the
+            simulated film.
     """
 
     def __init__(self, model: ColorModel, points_m: np.ndarray, normals: np.ndarray,
@@ -241,7 +246,8 @@ class ColorObjective:
                  bounds: Bounds, *,
                  height_levels: int = HEIGHT_LEVELS, color_levels: int | None = None,
                  thickness_cap_um: float | None = None, chunk: int = 100,
-                 show_progress: bool = True, specs: Sequence[FilmSpec] = ()):
+                 show_progress: bool = True, specs: Sequence[FilmSpec] = (),
+                 dft_scale: float = 1.0):
         self.points_m = np.asarray(points_m, dtype=np.float64)
         self.normals = np.asarray(normals, dtype=np.float64)
         self.base_rgb = np.asarray(base_rgb, dtype=np.float64)
@@ -294,6 +300,9 @@ class ColorObjective:
         self.xu = np.concatenate([b[1] for b in bx])
         self._offsets = np.cumsum([0] + [p.path.n_var for p in self.passes])
         self.specs = list(specs)
+        if not (np.isfinite(dft_scale) and 0 < dft_scale <= 100):
+            raise InputError("dft_scale", f"must be in (0, 100], got {dft_scale}")
+        self.dft_scale = float(dft_scale)
         self.spec_masks = [region_mask(sp, self.points_m, self.base_rgb, self.target_rgb)
                            for sp in self.specs]
 
@@ -378,7 +387,7 @@ class ColorObjective:
         f1 = np.sqrt(np.einsum("npc,npc->p", d, d, dtype=np.float64) / len(d))  # Eq. 26
         if not self.specs:
             return np.column_stack([f1, time_s])
-        g = constraint_values(t.sum(axis=0), self.specs, self.spec_masks)
+        g = constraint_values(self.dft_scale * t.sum(axis=0), self.specs, self.spec_masks)
         return np.column_stack([f1, time_s, g])
 
     def chunks(self, X: np.ndarray) -> list[np.ndarray]:
@@ -403,9 +412,14 @@ class ColorObjective:
         return total
 
     def total_thickness_um(self, X: np.ndarray) -> np.ndarray:
-        """(P, N) the total film of all passes, um (what a dry film gauge reads)."""
+        """(P, N) the total simulated film of all passes, um (the model's thickness)."""
         t, _, _ = self.simulate(X)
         return np.asarray(t.sum(axis=0))
+
+    def dry_film_um(self, X: np.ndarray) -> np.ndarray:
+        """(P, N) the dry film a gauge would read, um: ``dft_scale`` times the total film
+        (what the specs constrain)."""
+        return self.dft_scale * self.total_thickness_um(X)
 
     def evaluate_reference(self, x: np.ndarray, *, step_m: float = 1e-3) -> np.ndarray:
         """[f1, f2, *G] of one individual the straightforward way: its trajectories, Eq. 4
@@ -426,5 +440,5 @@ class ColorObjective:
             total += t
             colors = predict_colors(self.model, colors, np.minimum(t, self.thickness_cap_um),
                                     p.paint)
-        g = constraint_values(total[:, None], self.specs, self.spec_masks)[0]
+        g = constraint_values(self.dft_scale * total[:, None], self.specs, self.spec_masks)[0]
         return np.concatenate([[float(rms_color_error(colors, self.target_rgb)), time_s], g])

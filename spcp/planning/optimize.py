@@ -81,8 +81,11 @@ class TrajectoryProblem(Problem):
             its workers (the same chunks, hence the same F, as locally).
     """
 
-    def __init__(self, objective: ColorObjective, client: Any = None):
-        super().__init__(n_var=objective.n_var, n_obj=2, n_ieq_constr=objective.n_constr,
+    def __init__(self, objective: ColorObjective, client: Any = None, *,
+                 constrained: bool = True):
+        self.constrained = bool(constrained and objective.n_constr)
+        super().__init__(n_var=objective.n_var, n_obj=2,
+                         n_ieq_constr=objective.n_constr if self.constrained else 0,
                          xl=objective.xl, xu=objective.xu)
         self.runner = _ChunkRunner(objective, client)
         self.n_evaluations = 0
@@ -92,7 +95,7 @@ class TrajectoryProblem(Problem):
         t0 = time.perf_counter()
         FG = self.runner(np.asarray(X, dtype=np.float64))
         out["F"] = FG[:, :2]
-        if FG.shape[1] > 2:
+        if self.constrained:
             out["G"] = FG[:, 2:]
         self.evaluation_s += time.perf_counter() - t0
         self.n_evaluations += len(X)
@@ -114,11 +117,12 @@ class ProgressCallback(Callback):
         super().__init__()
         self.records: list[dict[str, float | int]] = []
         self.bar = pbar(total=n_gen, desc="NSGA-II", unit="gen") if show else None
+        self.gen_offset = 0  # generations of an earlier phase of the same run
 
     def notify(self, algorithm: Any) -> None:
         F = algorithm.pop.get("F")
         i = int(np.argmin(F[:, 0]))
-        self.records.append({"gen": int(algorithm.n_gen),
+        self.records.append({"gen": self.gen_offset + int(algorithm.n_gen),
                              "n_eval": int(algorithm.evaluator.n_eval),
                              "f1_min": float(F[i, 0]), "f2_at_f1_min": float(F[i, 1])})
         if self.bar is not None:
@@ -315,11 +319,16 @@ def initial_population(objective: ColorObjective, x0: np.ndarray, pop_size: int,
     return np.vstack([x0, X])
 
 
+#: with film-thickness constraints, the share of the generations NSGA-II first runs on color
+#: and time alone (chosen on the closed-loop development case, docs/optimization.md)
+FREE_SHARE = 0.5
+
+
 def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int = 100,
              n_gen: int = 100, seed: int = 0, client: Any = None,
              time_budget_s: float | None = None,
-             show_progress: bool = True, extra_initial: np.ndarray | None = None
-             ) -> OptimizationResult:
+             show_progress: bool = True, extra_initial: np.ndarray | None = None,
+             free_share: float = FREE_SHARE) -> OptimizationResult:
     """Solve Eq. 26 with NSGA-II, starting from an initial trajectory.
 
     Args:
@@ -336,6 +345,11 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
         extra_initial: (E, n_var) optional individuals (e.g. seeded from the target,
             :mod:`spcp.planning.search`) that replace the first E random members of the initial
             population (clipped to the bounds; at most pop_size - 1).
+        free_share: with film-thickness constraints, the share of the generations run first
+            on color and time alone; the rest run on the constrained problem from that
+            population, which then holds solutions near the color optimum for constraint
+            domination to choose the feasible ones among (from the initial raster alone the
+            first feasible solutions found are far from it). Unused without constraints.
 
     Returns:
         The :class:`OptimizationResult`.
@@ -354,13 +368,27 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
         extra = np.clip(np.atleast_2d(np.asarray(extra_initial, dtype=np.float64)),
                         objective.xl, objective.xu)[:int(pop_size) - 1]
         init[1:1 + len(extra)] = extra
+    if not 0 <= free_share < 1:
+        raise InputError("free_share", f"must be in [0, 1), got {free_share}")
+    n_free = int(round(free_share * int(n_gen))) if objective.n_constr else 0
+    n_free = min(n_free, int(n_gen) - 1)
     problem = TrajectoryProblem(objective, client)
     callback = ProgressCallback(int(n_gen), show_progress)
+    n_eval, eval_s = 0, 0.0
     t0 = time.perf_counter()
     try:
+        if n_free > 0:
+            free = TrajectoryProblem(objective, client, constrained=False)
+            first = minimize(free, NSGA2(pop_size=int(pop_size), sampling=init,
+                                         eliminate_duplicates=True),
+                             ("n_gen", n_free), seed=int(seed), callback=callback,
+                             verbose=False, copy_algorithm=False)
+            init = np.asarray(first.pop.get("X"))
+            n_eval, eval_s = free.n_evaluations, free.evaluation_s
+            callback.gen_offset = n_free
         res = minimize(problem, NSGA2(pop_size=int(pop_size), sampling=init,
                                       eliminate_duplicates=True),
-                       ("n_gen", int(n_gen)), seed=int(seed), callback=callback,
+                       ("n_gen", int(n_gen) - n_free), seed=int(seed), callback=callback,
                        verbose=False, copy_algorithm=False)
     finally:
         callback.close()
@@ -373,8 +401,9 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
     cov = None if time_budget_s is not None else target_coverage(objective, X)
     chosen = choose(F, time_budget_s=time_budget_s, coverage=cov,
                     cv=constraint_violation(G) if objective.n_constr else None)
-    return OptimizationResult(X, F, x0, F0[0], chosen, problem.n_evaluations, wall,
-                              problem.evaluation_s, callback.records, int(seed), G, G0[0])
+    return OptimizationResult(X, F, x0, F0[0], chosen, n_eval + problem.n_evaluations, wall,
+                              eval_s + problem.evaluation_s, callback.records, int(seed), G,
+                              G0[0])
 
 
 def front(X: np.ndarray, F: np.ndarray, G: np.ndarray | None

@@ -22,7 +22,7 @@ from spcp.physics.guns import Gun
 from spcp.physics.trajectory import Trajectory
 from spcp.planning.case import OptimizationCase, Part, PathOptions, make_case
 from spcp.planning.objective import Bounds, ColorObjective
-from spcp.planning.optimize import OptimizationResult
+from spcp.planning.optimize import FREE_SHARE, OptimizationResult
 from spcp.planning.search import (STRATEGIES, SolveInfo, check_layouts, polish, solve,
                                   solve_layouts)
 from spcp.planning.spec import FilmSpec, SpecReport, spec_report
@@ -48,6 +48,10 @@ class PlanOptions:
         show_progress: progress bars.
         specs: film-thickness specs (:class:`spcp.planning.spec.FilmSpec`): constraints of
             the search; the choice meets them when any solution found does.
+        free_share: with specs, the share of NSGA-II's generations run on color and time
+            alone first (:data:`spcp.planning.optimize.FREE_SHARE`).
+        dft_scale: dry film (as a gauge reads it) per um of the film the gun simulates, for
+            the specs (:func:`spcp.planning.recalibrate.fit_flow_scale`; 1: the gun's own).
     """
 
     bounds: Bounds = field(default_factory=Bounds)
@@ -63,6 +67,8 @@ class PlanOptions:
     chunk: int = 100
     show_progress: bool = False
     specs: tuple[FilmSpec, ...] = ()
+    free_share: float = FREE_SHARE
+    dft_scale: float = 1.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "specs", tuple(self.specs))
@@ -83,6 +89,10 @@ class PlanOptions:
         if self.polish_iter > 0 and self.strategy != "full":
             raise InputError("polish_iter", f"refines the full search's choice; the "
                                             f"{self.strategy} strategy has no refinement")
+        if not (np.isfinite(self.dft_scale) and 0 < self.dft_scale <= 100):
+            raise InputError("dft_scale", f"must be in (0, 100], got {self.dft_scale}")
+        if not (np.isfinite(self.free_share) and 0 <= self.free_share < 1):
+            raise InputError("free_share", f"must be in [0, 1), got {self.free_share}")
         b = self.time_budget_s
         if b is not None and not (np.isfinite(b) and 0 < b <= 1e6):
             raise InputError("time_budget_s", f"must be > 0 and at most 1e6 s, got {b}")
@@ -90,7 +100,8 @@ class PlanOptions:
     def solve_kwargs(self) -> dict[str, Any]:
         return {"pop_size": self.pop_size, "n_gen": self.n_gen, "seed": self.seed,
                 "strategy": self.strategy, "refine_iter": self.refine_iter,
-                "time_budget_s": self.time_budget_s, "show_progress": self.show_progress}
+                "time_budget_s": self.time_budget_s, "show_progress": self.show_progress,
+                "free_share": self.free_share}
 
 
 @dataclass
@@ -124,8 +135,9 @@ class Plan:
         return np.asarray(colors[0])
 
     def thickness_um(self) -> np.ndarray:
-        """(N,) the chosen solution's predicted total film on the part, um."""
-        return np.asarray(self.objective.total_thickness_um(self.result.x_chosen[None])[0])
+        """(N,) the chosen solution's predicted dry film on the part, um (the total
+        simulated film times the objective's ``dft_scale``)."""
+        return np.asarray(self.objective.dry_film_um(self.result.x_chosen[None])[0])
 
     def spec_reports(self) -> list[SpecReport]:
         """How the chosen solution's predicted film meets each spec (empty without specs)."""
@@ -162,7 +174,8 @@ def plan(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gu
         path = replace(opts.path, sweep=sweep, spacing_m=spacing_m)
         return make_case(model, part, target, paints, gun, bounds=opts.bounds, path=path,
                          trajectory=trajectory, pass_guns=pass_guns, chunk=opts.chunk,
-                         show_progress=opts.show_progress, specs=opts.specs)
+                         show_progress=opts.show_progress, specs=opts.specs,
+                         dft_scale=opts.dft_scale)
 
     kw = opts.solve_kwargs()
     if trajectory is not None:

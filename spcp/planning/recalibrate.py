@@ -10,6 +10,12 @@ colors of the painted trajectory, a grid search in ``s`` (log-spaced), one scale
 pass (coordinate sweeps). Each pass's gun rate times its ``s`` is then the gun for that pass
 in the next optimization. Reads a capture (measured colors), never the
 booth's truth.
+
+Color does not say how thick a film is where it has hidden the base, nor, from the dataset's
+sprayings alone, the gun's absolute flow. A film-thickness spec needs it: a test painting's
+dry film gauge readings (``dft.csv``, :mod:`spcp.ingest.dft`) give it: :func:`fit_flow_scale`
+is the dry film per um of the film the gun simulates (the planner's ``dft_scale``; the color
+model keeps its own thickness unit, the one its dataset was simulated in).
 """
 from __future__ import annotations
 
@@ -20,7 +26,10 @@ import numpy as np
 
 from spcp._plumbing.errors import InputError
 from spcp.models.protocol import ColorModel
+from spcp.ingest.dft import GaugeReadings
+from spcp.physics.deposition import thickness_um as simulate_film_um
 from spcp.physics.guns import Gun
+from spcp.physics.trajectory import Trajectory, discretize
 from spcp.planning.objective import rms_color_error
 from spcp.planning.prediction import predict_colors
 
@@ -77,3 +86,54 @@ def scaled_gun(gun: Gun, scale: float) -> Gun:
     if not scale > 0:
         raise InputError("scale", f"must be > 0, got {scale}")
     return replace(gun, rate_um_s=float(gun.rate_um_s) * float(scale))
+
+
+#: readings whose simulated film is below this (um) do not count in :func:`fit_flow_scale`
+#: (the spray's edge, where a millimetre of aim moves the film by its whole value)
+MIN_SIMULATED_UM = 2.0
+
+
+def fit_flow_scale(readings: GaugeReadings, normals: np.ndarray, trajectories: list[Trajectory],
+                   gun: Gun, *, step_m: float = 1e-3) -> tuple[float, dict[str, Any]]:
+    """The dry film per um of simulated film that makes the gun's film match gauge readings
+    (the gun's rate times it would simulate the dry film).
+
+    The film the gun simulates for the test painting's trajectories (all passes, Eq. 3-6)
+    at the probed points, against the readings there: the scale is the median of their
+    ratios over the readings whose simulated film is at least :data:`MIN_SIMULATED_UM`
+    (a median: a reading on the spray's edge or a bad probe does not move it).
+
+    Args:
+        readings: the gauge readings (:class:`spcp.ingest.dft.GaugeReadings`).
+        normals: (n, 3) the part's unit normals at the probed points.
+        trajectories: the test painting's passes.
+        gun: the gun the planner simulates with.
+
+    Returns:
+        (scale, {"readings", "used", "ratio_p10", "ratio_p90", "rms_rel_before",
+        "rms_rel_after"}): the relative RMS misfit of the simulated film before and after.
+
+    Raises:
+        InputError: fewer than 5 readings where the simulation puts film.
+    """
+    pts = np.asarray(readings.points_m, dtype=np.float64)
+    sim = np.zeros(len(pts))
+    for tr in trajectories:
+        sim += simulate_film_um(gun, pts, np.asarray(normals, dtype=np.float64),
+                                discretize(tr, step_m))
+    use = sim >= MIN_SIMULATED_UM
+    if use.sum() < 5:
+        raise InputError("readings", f"only {int(use.sum())} of {len(pts)} readings lie where "
+                                     f"the test painting's simulated film reaches "
+                                     f"{MIN_SIMULATED_UM:g} um")
+    ratio = readings.dft_um[use] / sim[use]
+    scale = float(np.median(ratio))
+
+    def misfit(sc: float) -> float:
+        return float(np.sqrt(np.mean(((sc * sim[use] - readings.dft_um[use])
+                                      / np.maximum(readings.dft_um[use], 1.0)) ** 2)))
+
+    q10, q90 = np.percentile(ratio, [10, 90])
+    return scale, {"readings": int(len(pts)), "used": int(use.sum()),
+                   "ratio_p10": float(q10), "ratio_p90": float(q90),
+                   "rms_rel_before": misfit(1.0), "rms_rel_after": misfit(scale)}

@@ -31,8 +31,8 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 from spcp.planning.case import OptimizationCase
 from spcp.planning.objective import ColorObjective
-from spcp.planning.optimize import (OptimizationResult, choose, constraint_violation, front,
-                                    optimize, target_coverage)
+from spcp.planning.optimize import (FREE_SHARE, OptimizationResult, choose,
+                                    constraint_violation, front, optimize, target_coverage)
 from spcp.planning.raster import ON_THRESHOLD, ControlPath, hat_weights
 
 @dataclass(frozen=True)
@@ -157,7 +157,7 @@ def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.nd
     nb = cKDTree(objective.points_m).query(objective.points_m, k=min(SMOOTH_K, n))[1]
     films = np.median(best[:, nb.reshape(n, -1)], axis=2)
     for spec, mask in zip(objective.specs, objective.spec_masks):
-        band_lo, band_hi = spec.plan_band_um
+        band_lo, band_hi = (v / objective.dft_scale for v in spec.plan_band_um)  # sim. film
         total = films.sum(axis=0)
         none = mask & (total <= 0)
         films[:, none] = 0.5 * (band_lo + band_hi) / n_pass  # wanted in spec, not by color
@@ -401,7 +401,8 @@ CV_PENALTY = 1e3
 def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
           strategy: str = "full", n_seeds: int | None = None, refine_iter: int = 40,
           client: Any = None, time_budget_s: float | None = None,
-          show_progress: bool = False) -> tuple[OptimizationResult, SolveInfo]:
+          show_progress: bool = False, free_share: float = FREE_SHARE
+          ) -> tuple[OptimizationResult, SolveInfo]:
     """NSGA-II on the case, optionally seeded from the target and refined afterwards.
 
     Args:
@@ -409,8 +410,9 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
             a seeded population) or ``"full"`` (seeded, then :func:`refine` of the chosen
             solution, which joins the front before the final choice).
         n_seeds: seeded individuals (default a quarter of the population).
-        client, time_budget_s: as for :func:`spcp.planning.optimize.optimize` (with a budget
-            the refinement keeps to it: solutions over the budget are not refined into).
+        client, time_budget_s, free_share: as for :func:`spcp.planning.optimize.optimize`
+            (with a budget the refinement keeps to it: solutions over the budget are not
+            refined into).
 
     Returns:
         (:class:`spcp.planning.optimize.OptimizationResult`, :class:`SolveInfo`).
@@ -428,7 +430,7 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
     obj = case.objective
     res = optimize(obj, case.x_initial, pop_size=pop_size, n_gen=n_gen, seed=seed,
                    show_progress=show_progress, extra_initial=extra, client=client,
-                   time_budget_s=time_budget_s)
+                   time_budget_s=time_budget_s, free_share=free_share)
     info.nsga_s = res.wall_s
     info.nsga_chosen_f1 = float(res.F_chosen[0])
     if strategy == "full":

@@ -82,6 +82,10 @@ class FilmSpec:
         margin: share of the thickness by which the planner narrows the band at both ends
             (plans to ``[min (1 + margin), max (1 - margin)]``); 0 plans to the band itself.
             Reports always use the band.
+        share: the share of the region's points that must be in the band (1: every point;
+            0.9 is a "90 %" acceptance rule of the kind paint-line specs state for gauge
+            readings). The planner's constraints then leave the worst ``1 - share`` of the
+            points out.
     """
 
     min_um: float
@@ -89,6 +93,7 @@ class FilmSpec:
     region: str | np.ndarray = "target"
     name: str = ""
     margin: float = 0.0
+    share: float = 1.0
 
     def __post_init__(self) -> None:
         lo, hi = self.min_um, self.max_um
@@ -100,6 +105,8 @@ class FilmSpec:
                                      f"{lo:g} {hi:g}")
         if not (np.isfinite(self.margin) and 0 <= self.margin < 0.5):
             raise InputError("spec_margin", f"must be in [0, 0.5), got {self.margin}")
+        if not (np.isfinite(self.share) and 0.5 <= self.share <= 1.0):
+            raise InputError("spec_share", f"must be in [0.5, 1], got {self.share}")
         if (hi * (1 - self.margin)) <= lo * (1 + self.margin):
             raise InputError("spec_margin", f"a margin of {self.margin:g} leaves no band of "
                                             f"{lo:g}-{hi:g} um")
@@ -129,7 +136,7 @@ class FilmSpec:
         region = (self.region if isinstance(self.region, str)
                   else f"cloud of {len(self.region)} points")
         return {"name": self.name, "min_um": self.min_um, "max_um": self.max_um,
-                "region": region, "margin": self.margin}
+                "region": region, "margin": self.margin, "share": self.share}
 
 
 def region_mask(spec: FilmSpec, points_m: np.ndarray, base_rgb: np.ndarray,
@@ -173,7 +180,8 @@ def constraint_values(thickness_um: np.ndarray, specs: Sequence[FilmSpec],
     ``lo`` is 0) and the mean of ``max(0, t - hi) / hi`` (too thick). Both are 0 exactly when
     every region point is in the band, and grow smoothly with how far and how many points
     are out of it, which gives NSGA-II's constraint domination and the refinement a
-    direction.
+    direction. With ``share < 1`` the ``floor((1 - share) n)`` points farthest out of the
+    band are left out of both means (0 then when no more points than that are out).
 
     Args:
         thickness_um: (N, P) total film per point and individual, points first, um.
@@ -186,11 +194,17 @@ def constraint_values(thickness_um: np.ndarray, specs: Sequence[FilmSpec],
     cols = []
     for spec, mask in zip(specs, masks):
         lo, hi = spec.plan_band_um
-        tr = t[np.asarray(mask)]
-        thin = (np.maximum(0.0, lo - tr).mean(axis=0, dtype=np.float64) / lo if lo > 0
-                else np.zeros(t.shape[1]))
-        thick = np.maximum(0.0, tr - hi).mean(axis=0, dtype=np.float64) / hi
-        cols += [thin, thick]
+        tr = t[np.asarray(mask)].astype(np.float64)
+        thin = np.maximum(0.0, lo - tr) / lo if lo > 0 else np.zeros_like(tr)
+        thick = np.maximum(0.0, tr - hi) / hi
+        n = len(tr)
+        drop = int(np.floor((1.0 - spec.share) * n + 1e-9))
+        if drop > 0 and n > drop:
+            # keep the n - drop points nearest the band (per individual)
+            keep = np.argpartition(thin + thick, n - drop - 1, axis=0)[:n - drop]
+            thin = np.take_along_axis(thin, keep, axis=0)
+            thick = np.take_along_axis(thick, keep, axis=0)
+        cols += [thin.mean(axis=0), thick.mean(axis=0)]
     return np.column_stack(cols) if cols else np.zeros((t.shape[1], 0))
 
 
@@ -245,6 +259,7 @@ class SpecReport:
         n: points in its region.
         in_spec, too_thin, too_thick: shares of them (add up to 1).
         median_um, p05_um, p95_um: the film's median and 5th / 95th percentiles there.
+        share: the spec's required share in the band; meets: ``in_spec >= share``.
     """
 
     name: str
@@ -257,9 +272,14 @@ class SpecReport:
     median_um: float
     p05_um: float
     p95_um: float
+    share: float = 1.0
+
+    @property
+    def meets(self) -> bool:
+        return bool(self.in_spec >= self.share - 1e-12)
 
     def to_dict(self) -> dict[str, Any]:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        return {**{k: getattr(self, k) for k in self.__dataclass_fields__}, "meets": self.meets}
 
 
 def spec_report(thickness_um: np.ndarray, specs: Sequence[FilmSpec],
@@ -276,5 +296,5 @@ def spec_report(thickness_um: np.ndarray, specs: Sequence[FilmSpec],
         thick = float(np.mean(tr > spec.max_um))
         q = np.percentile(tr, [5, 50, 95])
         out.append(SpecReport(spec.name, spec.min_um, spec.max_um, n, 1.0 - thin - thick,
-                              thin, thick, float(q[1]), float(q[0]), float(q[2])))
+                              thin, thick, float(q[1]), float(q[0]), float(q[2]), spec.share))
     return out
