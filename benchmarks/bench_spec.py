@@ -9,8 +9,8 @@ on a plate, the search plans on predicted color from the default layouts, the ch
 trajectory is painted in the booth and scored) once without a spec and once per variant with
 the spec over the target's painted region (:func:`spcp.experiments.spec_loop.run_spec_case`:
 a gauged test painting first scales the simulated film to dry film). A variant
-``mM:sS:fF[:nocal]`` is the planning margin M, the required share S, NSGA-II's free share F
-and, with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
+``eE:mM:sS:fF[:nocal]`` is the region's edge allowance E (mm), the planning margin M, the
+required share S, NSGA-II's free share F and, with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
 share of the target's region within the spec as predicted and as the booth laid it (its
 answer sheet: scoring only), and the path time.
 """
@@ -54,9 +54,10 @@ def main() -> None:
         print(format_summary(s), flush=True)
     for v in a.variants.split(","):
         parts = dict((p[0], p[1:]) for p in v.split(":") if p and p != "nocal")
-        margin, share, free = (float(parts.get(k, d)) for k, d in (("m", 0), ("s", 1),
-                                                                   ("f", 0.5)))
-        spec = FilmSpec(a.spec[0], a.spec[1], "target", margin=margin, share=share)
+        margin, share, free, edge_mm = (float(parts.get(k, d)) for k, d in (
+            ("m", 0), ("s", 1), ("f", 0.5), ("e", 0)))
+        spec = FilmSpec(a.spec[0], a.spec[1], "target", margin=margin, share=share,
+                        edge_m=edge_mm * 1e-3)
         t = time.perf_counter()
         s, cal = run_spec_case(root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}", model,
                                a.case, spec, replace(base, free_share=free),

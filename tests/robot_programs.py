@@ -393,6 +393,8 @@ def abc_matrix(a_deg: float, b_deg: float, c_deg: float) -> list[list[float]]:
 
 
 def angle_deg(r1, r2) -> float:
-    """The angle of the rotation between two rotation matrices, degrees."""
-    tr = sum(r1[k][i] * r2[k][i] for i in range(3) for k in range(3))  # trace(R1^T R2)
-    return math.degrees(math.acos(max(-1.0, min(1.0, (tr - 1.0) / 2.0))))
+    """The angle of the rotation between two rotation matrices, degrees, from
+    ||R1 - R2||_F = 2 sqrt(2) sin(angle / 2) (well conditioned for small angles, unlike the
+    arc cosine of the trace)."""
+    fro = math.sqrt(sum((r1[i][j] - r2[i][j]) ** 2 for i in range(3) for j in range(3)))
+    return math.degrees(2.0 * math.asin(min(1.0, fro / (2.0 * math.sqrt(2.0)))))

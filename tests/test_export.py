@@ -117,7 +117,7 @@ def test_program_round_trips_through_an_independent_reader(fmt):
     else:
         assert [prog.tool[k] for k in "XYZ"] == pytest.approx([0.0, 12.5, 180.0])
         r = abc_matrix(prog.tool["A"], prog.tool["B"], prog.tool["C"])
-        assert angle_deg(r, quat_matrix((0.9659258, 0.0, 0.258819, 0.0))) < 0.02
+        assert angle_deg(r, quat_matrix((0.9659258, 0.0, 0.258819, 0.0))) < 1e-3
         assert [prog.base[k] for k in "XYZ"] == pytest.approx([850.0, -120.0, 640.5])
     # the header says what is not checked
     assert "NOT CHECKED" in text and "singularities" in text and "collisions" in text
@@ -244,3 +244,33 @@ def test_write_program_is_atomic_and_names_the_program(tmp_path):
     p = write_program(traj, tmp_path / "cell_7.src", "krl")
     assert read_krl(p.read_text()).name == "cell_7"
     assert sorted(x.name for x in tmp_path.iterdir()) == ["cell_7.src"]
+
+
+@pytest.fixture(scope="module")
+def lure_trajectory():
+    """The lure case 1's optimized trajectory, a small search with the shipped reference
+    model (the full-size one is measured in docs/optimization.md)."""
+    from spcp.experiments.lure_cases import lure_sample, prepare_case
+    from spcp.experiments.reference import reference_model
+    from spcp.planning.plan import PlanOptions, plan_on
+
+    sample = lure_sample("case1", n_points=1500, seed=0)
+    case, _ = prepare_case(reference_model(), sample, show_progress=False)
+    found = plan_on(case, PlanOptions(pop_size=12, n_gen=4, seed=0, refine_iter=4))
+    (traj,) = found.trajectories()
+    assert traj is not None and len(traj) > 100 and (~traj.on).any() and traj.on.any()
+    return traj
+
+
+@pytest.mark.parametrize("fmt", ["rapid", "krl"])
+def test_the_lure_trajectory_round_trips(lure_trajectory, fmt):
+    traj = lure_trajectory
+    opts = ExportOptions(tool=Frame((0.0, 0.0, 180.0)), wobj=Frame((900.0, 0.0, 400.0)),
+                         standoff_m=0.08)
+    text = program_text(traj, fmt, opts, name="lure1")
+    prog = read_rapid(text) if fmt == "rapid" else read_krl(text)
+    err = check_round_trip(traj, prog, axis="z" if fmt == "rapid" else "x",
+                           standoff_mm=80.0, approach_mm_s=200.0)
+    print(fmt, f"{len(traj)} poses, {len(prog.events)} gun switches", err)
+    assert err["pos_mm"] < POS_TOL_MM and err["angle_deg"] < ANGLE_TOL_DEG
+    assert err["speed"] < SPEED_TOL

@@ -147,4 +147,7 @@ def test_a_spec_changes_the_plan_and_the_plan_meets_it():
     print(f"unconstrained: f1 {res_free.F_chosen[0]:.4f}, {100 * rep_free.in_spec:.1f} % in "
           f"spec; with the spec: f1 {res.F_chosen[0]:.4f}, {100 * rep.in_spec:.1f} % in spec")
     assert res.cv_chosen == 0 and rep.in_spec == 1.0
+    cls = case.objective.spec_classes(res.x_chosen)  # the editor's view of the same film
+    np.testing.assert_array_equal(cls, classify(t, [spec], case.objective.spec_masks))
+    assert set(np.unique(cls)) <= {IN_SPEC, OUTSIDE}
     assert res.F_chosen[0] >= res_free.F_chosen[0] - 0.01  # the spec costs color, if any

@@ -69,7 +69,9 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     then a blue stripe along the top edge overlapping its right end. These two were used
     while developing the search; ``held-one`` (blue over the right half) and ``held-two``
     (green on the left, then a red stripe across the top) were fixed before any run and
-    measured only at the end. ``held-one-b`` (green over the lower right) and ``held-two-b``
+    measured only at the end; ``coat`` (green in three overlapping rows: a full coat, the
+    development case of the film-thickness spec) was added with the spec. ``held-one-b``
+    (green over the lower right) and ``held-two-b``
     (blue across the middle, then a green stripe above its left part, overlapping it) were
     fixed after those had been measured, before the search was changed in response to them,
     and measured only after that change.
@@ -81,6 +83,8 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     if case == "two":
         blue = ("blue", _plate_path(work, (0.035,), (-0.02, 0.085), 0.12, 0.06))
         return [red, blue]
+    if case == "coat":  # development case of the film-thickness spec (issue 22): a full coat
+        return [("green", _plate_path(work, (-0.03, -0.005, 0.02), (-0.06, 0.04), 0.12, 0.06))]
     # held out: fixed before any measurement on them, never used while developing
     if case == "held-one":
         return [("blue", _plate_path(work, (0.0, 0.03), (-0.01, 0.075), 0.14, 0.07))]
@@ -95,7 +99,7 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
         blue = ("blue", _plate_path(work, (-0.03, -0.005), (-0.03, 0.07), 0.12, 0.07))
         return [blue, ("green", _plate_path(work, (0.02,), (-0.07, 0.01), 0.11, 0.08))]
     raise InputError("case", f"unknown closed-loop case {case!r} "
-                             f"(one, two, held-one, held-two, held-one-b, held-two-b)")
+                             f"(one, two, coat, held-one, held-two, held-one-b, held-two-b)")
 
 
 def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = "spcp-ann",

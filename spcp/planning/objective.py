@@ -42,7 +42,7 @@ from spcp.physics.guns import Gun
 from spcp.physics.trajectory import Samples, discretize
 from spcp.planning.prediction import Predictor, predict_colors
 from spcp.planning.raster import ControlPath, PathSamples
-from spcp.planning.spec import FilmSpec, constraint_values, region_mask
+from spcp.planning.spec import OUTSIDE, FilmSpec, classify, constraint_values, region_mask
 
 #: default number of nozzle heights tabulated between the height bounds
 HEIGHT_LEVELS = 9
@@ -415,6 +415,16 @@ class ColorObjective:
         """(P, N) the total simulated film of all passes, um (the model's thickness)."""
         t, _, _ = self.simulate(X)
         return np.asarray(t.sum(axis=0))
+
+    def spec_classes(self, x: np.ndarray) -> np.ndarray:
+        """(N,) each point's class against the specs under one decision vector (n_var,):
+        :data:`spcp.planning.spec.IN_SPEC`, ``TOO_THIN``, ``TOO_THICK`` or ``OUTSIDE``
+        (:func:`spcp.planning.spec.classify` of the predicted dry film; the editor's spec
+        view). Without specs every point is ``OUTSIDE``."""
+        film = self.dry_film_um(np.asarray(x, dtype=np.float64).reshape(1, -1))[0]
+        if not self.specs:
+            return np.full(len(film), OUTSIDE, dtype=np.int8)
+        return classify(film, self.specs, self.spec_masks)
 
     def dry_film_um(self, X: np.ndarray) -> np.ndarray:
         """(P, N) the dry film a gauge would read, um: ``dft_scale`` times the total film

@@ -86,6 +86,9 @@ class FilmSpec:
             0.9 is a "90 %" acceptance rule of the kind paint-line specs state for gauge
             readings). The planner's constraints then leave the worst ``1 - share`` of the
             points out.
+        edge_m: leave out the region's points within this distance of its edge, metres
+            (where a sprayed coat tapers to nothing and a gauge is not put; 0: none). The
+            edge is where the region meets the part's points outside it.
     """
 
     min_um: float
@@ -94,6 +97,7 @@ class FilmSpec:
     name: str = ""
     margin: float = 0.0
     share: float = 1.0
+    edge_m: float = 0.0
 
     def __post_init__(self) -> None:
         lo, hi = self.min_um, self.max_um
@@ -105,6 +109,8 @@ class FilmSpec:
                                      f"{lo:g} {hi:g}")
         if not (np.isfinite(self.margin) and 0 <= self.margin < 0.5):
             raise InputError("spec_margin", f"must be in [0, 0.5), got {self.margin}")
+        if not (np.isfinite(self.edge_m) and 0 <= self.edge_m <= 1.0):
+            raise InputError("spec_edge", f"must be in [0, 1] m, got {self.edge_m}")
         if not (np.isfinite(self.share) and 0.5 <= self.share <= 1.0):
             raise InputError("spec_share", f"must be in [0.5, 1], got {self.share}")
         if (hi * (1 - self.margin)) <= lo * (1 + self.margin):
@@ -136,7 +142,8 @@ class FilmSpec:
         region = (self.region if isinstance(self.region, str)
                   else f"cloud of {len(self.region)} points")
         return {"name": self.name, "min_um": self.min_um, "max_um": self.max_um,
-                "region": region, "margin": self.margin, "share": self.share}
+                "region": region, "margin": self.margin, "share": self.share,
+                "edge_m": self.edge_m}
 
 
 def region_mask(spec: FilmSpec, points_m: np.ndarray, base_rgb: np.ndarray,
@@ -165,6 +172,11 @@ def region_mask(spec: FilmSpec, points_m: np.ndarray, base_rgb: np.ndarray,
         tol = 1.5 * max(point_spacing_m(pts), point_spacing_m(spec.region), 1e-6)
         d, _ = cKDTree(spec.region).query(pts, k=1)
         mask = np.asarray(d <= tol)
+    if spec.edge_m > 0 and mask.any() and not mask.all():
+        d, _ = cKDTree(pts[~mask]).query(pts[mask], k=1)
+        core = np.zeros(len(pts), dtype=bool)
+        core[np.flatnonzero(mask)[d > spec.edge_m]] = True
+        mask = core
     if not mask.any():
         raise InputError("spec", f"the {spec.name} region covers none of the part's "
                                  f"{len(pts)} points")
