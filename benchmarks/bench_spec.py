@@ -8,9 +8,12 @@ Runs the closed loop (:mod:`spcp.experiments.closed_loop`: the booth paints the 
 on a plate, the search plans on predicted color from the default layouts, the chosen
 trajectory is painted in the booth and scored) once without a spec and once per variant with
 the spec over the target's painted region (:func:`spcp.experiments.spec_loop.run_spec_case`:
-a gauged test painting first scales the simulated film to dry film). A variant
-``eE:mM:sS:fF[:nocal]`` is the region's edge allowance E (mm), the planning margin M, the
-required share S, NSGA-II's free share F and, with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
+a film gun fitted to a gauged test painting gives the dry film; the "gauge" column is its
+relative misfit to the readings). A variant
+``[area:]eE:mM:sS:fF[:nocal]`` is the region (``area``: the case's coat area,
+:data:`spcp.experiments.spec_loop.COAT_AREAS`; else the target's painted region), its edge
+allowance E (mm), the planning margin M (``MX``: X at the band's top), the required share S, NSGA-II's free share F and,
+with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
 share of the target's region within the spec as predicted and as the booth laid it (its
 answer sheet: scoring only), and the path time.
 """
@@ -37,7 +40,7 @@ def main() -> None:
     from dataclasses import replace
 
     from spcp.experiments.closed_loop import LOOP_OPTIONS, build_model, format_summary, run_case
-    from spcp.experiments.spec_loop import run_spec_case
+    from spcp.experiments.spec_loop import coat_area, run_spec_case
     from spcp.planning.spec import FilmSpec
 
     root = Path(a.root)
@@ -53,20 +56,23 @@ def main() -> None:
         rows.append(("free", time.perf_counter() - t, s, None))
         print(format_summary(s), flush=True)
     for v in a.variants.split(","):
-        parts = dict((p[0], p[1:]) for p in v.split(":") if p and p != "nocal")
+        parts = dict((p[0], p[1:]) for p in v.split(":") if p and p not in ("nocal", "area"))
         margin, share, free, edge_mm = (float(parts.get(k, d)) for k, d in (
             ("m", 0), ("s", 1), ("f", 0.5), ("e", 0)))
-        spec = FilmSpec(a.spec[0], a.spec[1], "target", margin=margin, share=share,
+        margin_max = float(parts["M"]) if "M" in parts else None
+        region = coat_area(a.case) if "area" in v.split(":") else "target"
+        spec = FilmSpec(a.spec[0], a.spec[1], region, name="coat area" if "area" in v else "",
+                        margin=margin, margin_max=margin_max, share=share,
                         edge_m=edge_mm * 1e-3)
         t = time.perf_counter()
         s, cal = run_spec_case(root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}", model,
                                a.case, spec, replace(base, free_share=free),
                                calibrate="nocal" not in v)
         rows.append((v, time.perf_counter() - t, s, cal))
-        print(format_summary(s), f"dft_scale {cal['scale']:.3f}", flush=True)
+        print(format_summary(s), f"film gun {cal['film_gun']}", flush=True)
     print(f"\ncase {a.case}, spec {a.spec[0]:g}-{a.spec[1]:g} um over the target's region, "
           f"pop {a.pop} x {a.gens}, seed {a.seed}")
-    print(f"{'run':16s} {'wall s':>7s} {'dft sc':>6s} {'pred f1':>8s} {'painted f1':>10s} "
+    print(f"{'run':16s} {'wall s':>7s} {'gauge':>6s} {'pred f1':>8s} {'painted f1':>10s} "
           f"{'IoU':>5s} {'f2 s':>6s} {'pred in spec':>12s} {'painted in spec':>15s}")
     free_f1 = rows[0][2].chosen.scores.painted_f1 if not a.skip_free else None
     out = {}
@@ -74,7 +80,8 @@ def main() -> None:
         c = s.chosen.scores
         pis = ",".join(f"{v:.3f}" for v in c.predicted_in_spec) or "-"
         gis = ",".join(f"{v:.3f}" for v in c.painted_in_spec) or "-"
-        sc = "-" if cal is None else f"{cal['scale']:.3f}"
+        sc = "-" if cal is None or cal.get("rms_rel_after") is None \
+            else f"{cal['rms_rel_after']:.3f}"
         print(f"{name:16s} {wall:7.0f} {sc:>6s} {c.predicted_f1:8.3f} {c.painted_f1:10.3f} "
               f"{c.painted_iou:5.2f} {c.f2_s:6.1f} {pis:>12s} {gis:>15s}")
         out[name] = {"predicted_f1": c.predicted_f1, "painted_f1": c.painted_f1,

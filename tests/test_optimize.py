@@ -220,7 +220,7 @@ def test_cli_with_a_spec_and_a_mesh_workpiece(cli_files, capsys):
     from spcp.ingest.mesh import sample_mesh, save_stl
 
     d = cli_files
-    assert _cli(d, "--spec", "0", "40", "--spec-margin", "0.05", out="out-spec") == 0
+    assert _cli(d, "--spec", "0", "40", "--spec-margin", "0.05", out="out-spec") == 0  # both ends
     out = d / "out-spec"
     summary = json.loads((out / "summary.json").read_text())
     sp = summary["spec"]

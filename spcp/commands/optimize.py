@@ -49,9 +49,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--spec-region", nargs=3, action="append", default=None,
                    metavar=("CLOUD", "MIN", "MAX"),
                    help="dry film spec over the part's points near CLOUD, um (repeatable)")
-    p.add_argument("--spec-margin", type=float, default=None, metavar="F",
-                   help="plan to the spec narrowed by this share of the thickness at both "
-                        "ends (default spcp.planning.spec.DEFAULT_MARGIN)")
+    p.add_argument("--spec-margin", type=float, nargs="+", default=None, metavar="F",
+                   help="plan to the spec narrowed by this share of the thickness at its "
+                        "lower end (and a second value at its upper end; default 0.2 0)")
+    p.add_argument("--spec-edge", type=float, default=0.0, metavar="M",
+                   help="leave the spec region's points within this distance of its edge "
+                        "out, m (default 0)")
     p.add_argument("--target", required=True, metavar="CLOUD",
                    help="the sample: a colored cloud of how the workpiece should look")
     p.add_argument("--paint", required=True, nargs="+", metavar="NAME",
@@ -120,7 +123,8 @@ FLAGS = {"paints": "--paint", "pop_size": "--pop", "n_gen": "--gens", "seed": "-
          "height_bounds": "--height-bounds", "speed_bounds": "--speed-bounds", "gun": "--gun",
          "strategy": "--search", "scheduler": "--scheduler", "workers": "--workers",
          "workpiece": "--workpiece", "target": "--target", "trajectory": "--trajectory",
-         "spec": "--spec", "spec_margin": "--spec-margin", "spacing": "--mesh-spacing",
+         "spec": "--spec", "spec_margin": "--spec-margin", "spec_edge": "--spec-edge",
+         "spec_share": "--spec", "spacing": "--mesh-spacing",
          "view_from": "--view-from", "base_color": "--base-color", "units": "--units"}
 
 
@@ -128,17 +132,22 @@ def specs_from_args(args: argparse.Namespace) -> tuple:
     """The film-thickness specs the flags state (:class:`spcp.planning.spec.FilmSpec`)."""
     from spcp._plumbing.validate import number
     from spcp.ingest.clouds import load_cloud
-    from spcp.planning.spec import DEFAULT_MARGIN, FilmSpec
+    from spcp.planning.spec import DEFAULT_MARGIN, DEFAULT_MARGIN_MAX, FilmSpec
 
-    margin = DEFAULT_MARGIN if args.spec_margin is None else args.spec_margin
+    given = args.spec_margin
+    if given is not None and len(given) > 2:
+        raise InputError("--spec-margin", "give one or two margins (lower end, upper end)")
+    margin = DEFAULT_MARGIN if given is None else given[0]
+    top = DEFAULT_MARGIN_MAX if given is None else given[-1]
+    kw = {"margin": margin, "margin_max": top, "edge_m": args.spec_edge}
     specs = []
     if args.spec is not None:
-        specs.append(FilmSpec(args.spec[0], args.spec[1], "target", margin=margin))
+        specs.append(FilmSpec(args.spec[0], args.spec[1], "target", **kw))
     for cloud, lo, hi in args.spec_region or []:
         lo_v = number(lo, "MIN", "--spec-region", lo=0.0)
         hi_v = number(hi, "MAX", "--spec-region", lo=0.0)
         region = load_cloud(cloud).points_m
-        specs.append(FilmSpec(lo_v, hi_v, region, name=Path(cloud).stem, margin=margin))
+        specs.append(FilmSpec(lo_v, hi_v, region, name=Path(cloud).stem, **kw))
     return tuple(specs)
 
 

@@ -15,6 +15,7 @@ from spcp._plumbing.fileio import atomic_path, write_text
 from spcp.figures import optimization as figs
 from spcp.figures import render, thickness
 from spcp.planning.case import OptimizationCase
+from spcp.physics.guns import gun_to_dict
 from spcp.planning.optimize import OptimizationResult
 from spcp.planning.spec import spec_report
 
@@ -92,7 +93,8 @@ def write_outputs(out_dir: str | os.PathLike, case: OptimizationCase, res: Optim
         films = [("predicted, chosen", t_chosen)]
         if painted_thickness_um is not None:
             films.append(("painted in the booth", np.asarray(painted_thickness_um)))
-        spec = {"specs": [sp.to_dict() for sp in obj.specs], "dft_scale": obj.dft_scale,
+        spec = {"specs": [sp.to_dict() for sp in obj.specs],
+                "film_gun": None if obj.film_gun is None else gun_to_dict(obj.film_gun),
                 "chosen_cv": res.cv_chosen, "chosen_feasible": bool(res.cv_chosen <= 0),
                 "initial_cv": float(np.maximum(res.G_initial, 0).sum()),
                 "feasible_on_front": int(res.feasible.sum()),

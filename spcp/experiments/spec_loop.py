@@ -6,11 +6,11 @@ fits it only relative; the model's gun keeps capture.json's rate). So, as a pain
 the booth first sprays a test painting on the bare workpiece (the part's slicing raster, gun
 on everywhere, at the gun's height and the middle of the speed bounds: a path any plan starts
 from, chosen without the target), a dry film gauge reads it at a few points
-(:mod:`spcp.booth.gauge`, ``dft.csv``), the gun's rate is scaled to the readings
-(the dry film per um of simulated film, :func:`spcp.planning.recalibrate.fit_flow_scale`: the
-planner's ``dft_scale``; colors keep the model's own thickness unit), and the closed loop
-(:func:`spcp.experiments.closed_loop.run_case`) plans to the spec, paints the choice and
-reports the share of the target's region in spec as the booth laid it.
+(:mod:`spcp.booth.gauge`, ``dft.csv``), a film gun is fitted to the readings (its rate,
+footprint size and profile exponent, :func:`spcp.planning.recalibrate.fit_dft_gun`: the
+planner's ``film_gun`` for the spec; colors keep the model's own gun and thickness unit), and
+the closed loop (:func:`spcp.experiments.closed_loop.run_case`) plans to the spec, paints the
+choice and reports the share of the target's region in spec as the booth laid it.
 
 Wiring only (booth, core, scoring).
 """
@@ -34,16 +34,39 @@ from spcp.ingest.capture import load_capture
 from spcp.ingest.dft import write_readings
 from spcp.ingest.normals import estimate_normals
 from spcp.models.gun import resolve_gun
-from spcp.physics.guns import Gun
+from spcp.physics.guns import Gun, gun_to_dict
 from spcp.physics.trajectory import Trajectory
 from spcp.planning.objective import SAMPLE_STEP, Bounds
 from spcp.planning.plan import PlanOptions
 from spcp.planning.raster import slice_cloud
-from spcp.planning.recalibrate import fit_flow_scale
+from spcp.planning.recalibrate import fit_dft_gun
 from spcp.planning.spec import FilmSpec
 
 #: gauge readings of the test painting
-GAUGE_READINGS = 30
+GAUGE_READINGS = 40
+
+#: the coat areas of the closed-loop cases the spec is measured on: (u_min, u_max, v_min,
+#: v_max) in the plate's frame, m. A spec applies where the part is to be coated, as a CAD
+#: drawing marks it, not to the tinted fringe a spray leaves around it (the film there falls
+#: to nothing while the color still changes): "coat" is the area between its outer rows'
+#: centre lines, 1 cm in from the rows' ends, fixed with the case before its first run.
+COAT_AREAS = {"coat": (-0.05, 0.03, -0.03, 0.02)}
+
+
+def coat_area(case: str, *, step_m: float = 0.002) -> np.ndarray:
+    """(R, 3) a grid of points over a case's coat area on the plate (the spec's region
+    cloud, :class:`spcp.planning.spec.FilmSpec`), camera frame, m."""
+    from spcp.booth import protocols
+
+    if case not in COAT_AREAS:
+        raise InputError("case", f"no coat area for case {case!r} (one of "
+                                 f"{', '.join(COAT_AREAS)})")
+    u0, u1, v0, v1 = COAT_AREAS[case]
+    work = protocols.workpiece("B")
+    gu, gv = np.meshgrid(np.arange(u0, u1 + 1e-9, step_m), np.arange(v0, v1 + 1e-9, step_m),
+                         indexing="ij")
+    return np.asarray(work.center_m + gu.reshape(-1, 1) * work.axes[:, 0]
+                      + gv.reshape(-1, 1) * work.axes[:, 1])
 
 
 def gauge_raster(points_m: np.ndarray, normals: np.ndarray, gun: Gun, bounds: Bounds
@@ -58,15 +81,15 @@ def gauge_raster(points_m: np.ndarray, normals: np.ndarray, gun: Gun, bounds: Bo
     return raster.trajectory(gun.height_m, speed, True)
 
 
-def calibrate_flow(out_dir: str | os.PathLike, workpiece_dir: str | os.PathLike, gun: Gun,
+def calibrate_film(out_dir: str | os.PathLike, workpiece_dir: str | os.PathLike, gun: Gun,
                    paint: str, bounds: Bounds, *, readings: int = GAUGE_READINGS,
-                   seed: int = 0) -> tuple[float, dict[str, Any]]:
-    """Paint the test raster on a booth workpiece, gauge it, fit the gun's flow scale.
+                   seed: int = 0) -> tuple[Gun, dict[str, Any]]:
+    """Paint the test raster on a booth workpiece, gauge it, fit the film gun.
 
     Writes ``out_dir/test-painting`` (the capture) and ``out_dir/dft.csv`` (the readings).
 
     Returns:
-        (scale, the fit's info with the test painting's path).
+        (the film gun, the fit's info with the test painting's path).
     """
     out = Path(out_dir)
     work = load_capture(workpiece_dir)
@@ -80,17 +103,17 @@ def calibrate_flow(out_dir: str | os.PathLike, workpiece_dir: str | os.PathLike,
     write_readings(out / "dft.csv", gauge)
     from scipy.spatial import cKDTree
     near = cKDTree(pts).query(gauge.points_m, k=1)[1]
-    scale, info = fit_flow_scale(gauge, normals[near], [traj], gun)
-    return scale, {**info, "scale": scale, "test_painting": str(panel),
-                   "test_path_s": traj.duration_s()}
+    film_gun, info = fit_dft_gun(gauge, normals[near], [traj], gun)
+    return film_gun, {**info, "film_gun": gun_to_dict(film_gun), "test_painting": str(panel),
+                      "test_path_s": traj.duration_s()}
 
 
 def run_spec_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str,
                   spec: FilmSpec, options: PlanOptions = LOOP_OPTIONS, *,
                   gun: str | None = None, readings: int = GAUGE_READINGS,
                   calibrate: bool = True) -> tuple[LoopSummary, dict[str, Any]]:
-    """One closed-loop case planned to a spec, the gun's flow scaled to a gauged test
-    painting first (``calibrate``; without it the model's gun as it is).
+    """One closed-loop case planned to a spec, its dry film from a film gun fitted to a
+    gauged test painting first (``calibrate``; without it the model's gun as it is).
 
     Returns:
         (the :class:`spcp.experiments.closed_loop.LoopSummary`, the calibration's info);
@@ -103,11 +126,12 @@ def run_spec_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case
         raise InputError(workpiece, "missing; run spcp.experiments.closed_loop.build_model first")
     paints = [p for p, _ in target_passes(case)]
     model_gun = resolve_gun(model_dir, gun)
-    scale, info = 1.0, {"scale": 1.0}
+    film_gun: Gun | None = None
+    info: dict[str, Any] = {"film_gun": None}
     if calibrate:
-        scale, info = calibrate_flow(out, workpiece, model_gun, paints[0], options.bounds,
-                                     readings=readings, seed=options.seed)
-    summary = run_case(out, model_dir, case, replace(options, specs=(spec,), dft_scale=scale),
+        film_gun, info = calibrate_film(out, workpiece, model_gun, paints[0], options.bounds,
+                                        readings=readings, seed=options.seed)
+    summary = run_case(out, model_dir, case, replace(options, specs=(spec,), film_gun=film_gun),
                        gun=gun)
     doc = {"spec": spec.to_dict(), "calibration": info, "loop": summary.to_dict()}
     write_text(out / "spec_loop.json", json.dumps(doc, indent=1) + "\n")

@@ -184,7 +184,8 @@ def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str
               *, bounds: Bounds | None = None, path: PathOptions | None = None,
               trajectory: Trajectory | None = None, pass_guns: Sequence[Gun] | None = None,
               chunk: int = 100, show_progress: bool = True,
-              specs: Sequence[FilmSpec] = (), dft_scale: float = 1.0) -> OptimizationCase:
+              specs: Sequence[FilmSpec] = (), film_gun: Gun | None = None
+              ) -> OptimizationCase:
     """Set up Eq. 26 for a part, a target sample and a list of paints.
 
     Without ``trajectory`` the initial path is the slicing raster of the part
@@ -208,8 +209,8 @@ def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str
             share one deposition table.
         chunk, show_progress: as for :class:`ColorObjective`.
         specs: film-thickness specs, the objective's constraints
-            (:class:`spcp.planning.spec.FilmSpec`); dft_scale: dry film per um of simulated
-            film (:class:`spcp.planning.objective.ColorObjective`).
+            (:class:`spcp.planning.spec.FilmSpec`); film_gun: the gun of the dry film they
+            constrain (:class:`spcp.planning.objective.ColorObjective`).
 
     Raises:
         InputError: empty clouds, unknown paints, bad bounds, a trajectory that misses the
@@ -258,6 +259,6 @@ def make_case(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str
     passes = [PaintPass(p, control, g) for p, g in zip(paints, guns)]
     obj = ColorObjective(model, points_m, normals, base_rgb, target_rgb, passes, bounds,
                          chunk=chunk, show_progress=show_progress, specs=specs,
-                         dft_scale=dft_scale)
+                         film_gun=film_gun)
     x0 = np.clip(np.tile(x_pass, len(passes)), obj.xl, obj.xu)
     return OptimizationCase(obj, x0, dist)

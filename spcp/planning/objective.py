@@ -30,7 +30,7 @@ model) that the fast path is tested and benchmarked against.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -232,13 +232,13 @@ class ColorObjective:
             (local or on a Dask cluster) runs identical arithmetic and gives identical F.
         show_progress: progress bars while tabulating.
         specs: film-thickness specs (:class:`spcp.planning.spec.FilmSpec`): two inequality
-            constraints each (:func:`spcp.planning.spec.constraint_values`) on the dry film,
-            the total film of all passes times ``dft_scale``.
-        dft_scale: dry film (um, as a gauge reads it) per um of the film the gun simulates
-            (the model's thickness unit, in which its colors are learned): 1 unless a test
-            painting's gauge readings say otherwise
-            (:func:`spcp.planning.recalibrate.fit_flow_scale`). Colors always use the
-            simulated film.
+            constraints each (:func:`spcp.planning.spec.constraint_values`) on the dry film
+            of all passes.
+        film_gun: the gun that simulates the dry film as a gauge reads it, for the specs
+            (fitted to a test painting's gauge readings,
+            :func:`spcp.planning.recalibrate.fit_dft_gun`); None: the passes' own guns.
+            Colors always use the passes' guns: the model learned its colors against the
+            film its dataset's gun simulated, which need not be the absolute one.
     """
 
     def __init__(self, model: ColorModel, points_m: np.ndarray, normals: np.ndarray,
@@ -247,7 +247,7 @@ class ColorObjective:
                  height_levels: int = HEIGHT_LEVELS, color_levels: int | None = None,
                  thickness_cap_um: float | None = None, chunk: int = 100,
                  show_progress: bool = True, specs: Sequence[FilmSpec] = (),
-                 dft_scale: float = 1.0):
+                 film_gun: Gun | None = None):
         self.points_m = np.asarray(points_m, dtype=np.float64)
         self.normals = np.asarray(normals, dtype=np.float64)
         self.base_rgb = np.asarray(base_rgb, dtype=np.float64)
@@ -300,9 +300,21 @@ class ColorObjective:
         self.xu = np.concatenate([b[1] for b in bx])
         self._offsets = np.cumsum([0] + [p.path.n_var for p in self.passes])
         self.specs = list(specs)
-        if not (np.isfinite(dft_scale) and 0 < dft_scale <= 100):
-            raise InputError("dft_scale", f"must be in (0, 100], got {dft_scale}")
-        self.dft_scale = float(dft_scale)
+        self.film_gun = film_gun
+        # per pass: the dry film as a scale of its color film (a film gun that differs from
+        # the pass's gun only in rate), or a deposition table of the film gun on its path
+        self._film: list[tuple[float, DepositionTable | None]] = []
+        if film_gun is not None:
+            film_tabs: dict[int, DepositionTable] = {}
+            for p in self.passes:
+                if replace(film_gun, rate_um_s=p.gun.rate_um_s) == p.gun:
+                    self._film.append((film_gun.rate_um_s / p.gun.rate_um_s, None))
+                    continue
+                if id(p.path) not in film_tabs:
+                    film_tabs[id(p.path)] = DepositionTable(film_gun, self.points_m,
+                                                            self.normals, p.path,
+                                                            bounds.height_m, height_levels)
+                self._film.append((1.0, film_tabs[id(p.path)]))
         self.spec_masks = [region_mask(sp, self.points_m, self.base_rgb, self.target_rgb)
                            for sp in self.specs]
 
@@ -348,8 +360,9 @@ class ColorObjective:
             raise ValueError(f"expected {self.n_var} variables, got {X.shape[1]}")
         return [X[:, a:b] for a, b in zip(self._offsets[:-1], self._offsets[1:])]
 
-    def _simulate_points_first(self, X: np.ndarray
-                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _simulate_points_first(self, X: np.ndarray, *, dry: bool = False
+                               ) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                          np.ndarray | None]:
         blocks = self.split(X)
         n = len(blocks[0])
         weights, time_s = [], np.zeros(n)
@@ -373,21 +386,36 @@ class ColorObjective:
                 m, inverse = len(weights[j]), expand[j]
                 t[j] = prod[:, col:col + m] if inverse is None else prod[:, col + inverse]
                 col += m
-        return t, self.predictor.colors_points_first(t), time_s
+        film = self._dry_film(t, weights, expand) if dry else None
+        return t, self.predictor.colors_points_first(t), time_s, film
+
+    def _dry_film(self, t: np.ndarray, weights: list[np.ndarray],
+                  expand: list[np.ndarray | None]) -> np.ndarray:
+        """(N, P) the dry film of all passes (the film gun's, else the color films' sum)."""
+        if self.film_gun is None:
+            return np.asarray(t.sum(axis=0))
+        out = np.zeros(t.shape[1:], dtype=np.float32)
+        for j, (scale, tab) in enumerate(self._film):
+            if tab is None:
+                out += np.float32(scale) * t[j]
+            else:  # the same heights and samples as the color table: the same weights
+                prod = tab.rates_t @ weights[j].T
+                out += prod if expand[j] is None else prod[:, expand[j]]
+        return out
 
     def simulate(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Thickness (L, P, N) um, colors (P, N, 3) and spray time (P,) s, one batch."""
-        t, colors, time_s = self._simulate_points_first(X)
+        """Thickness (L, P, N) um, colors (P, N, 3) and path time (P,) s, one batch."""
+        t, colors, time_s, _ = self._simulate_points_first(X)
         return t.transpose(0, 2, 1), colors.transpose(1, 0, 2), time_s
 
     def evaluate_chunk(self, X: np.ndarray) -> np.ndarray:
         """(P, 2 + n_constr): [f1, f2] and the specs' constraints of one batch."""
-        t, d, time_s = self._simulate_points_first(X)  # colors (N, P, 3)
+        _, d, time_s, film = self._simulate_points_first(X, dry=bool(self.specs))
         d -= self._target32[:, None, :]  # in place: the colors are not needed after
         f1 = np.sqrt(np.einsum("npc,npc->p", d, d, dtype=np.float64) / len(d))  # Eq. 26
-        if not self.specs:
+        if film is None:
             return np.column_stack([f1, time_s])
-        g = constraint_values(self.dft_scale * t.sum(axis=0), self.specs, self.spec_masks)
+        g = constraint_values(film, self.specs, self.spec_masks)
         return np.column_stack([f1, time_s, g])
 
     def chunks(self, X: np.ndarray) -> list[np.ndarray]:
@@ -427,9 +455,10 @@ class ColorObjective:
         return classify(film, self.specs, self.spec_masks)
 
     def dry_film_um(self, X: np.ndarray) -> np.ndarray:
-        """(P, N) the dry film a gauge would read, um: ``dft_scale`` times the total film
-        (what the specs constrain)."""
-        return self.dft_scale * self.total_thickness_um(X)
+        """(P, N) the dry film a gauge would read, um (the film gun's, else the total
+        simulated film): what the specs constrain."""
+        out = [self._simulate_points_first(c, dry=True)[3] for c in self.chunks(X)]
+        return np.vstack([np.asarray(f).T for f in out])
 
     def evaluate_reference(self, x: np.ndarray, *, step_m: float = 1e-3) -> np.ndarray:
         """[f1, f2, *G] of one individual the straightforward way: its trajectories, Eq. 4
@@ -443,12 +472,14 @@ class ColorObjective:
             _, _, on = p.path.at_anchors(xb)
             if on[0, :-1].any():
                 traj = p.path.trajectory(xb[0])
-                t = thickness_um(p.gun, self.points_m, self.normals, discretize(traj, step_m))
+                samples = discretize(traj, step_m)
+                t = thickness_um(p.gun, self.points_m, self.normals, samples)
+                total += t if self.film_gun is None else thickness_um(
+                    self.film_gun, self.points_m, self.normals, samples)
                 time_s += traj.duration_s()
             else:  # the gun never opens: no trajectory to build, no paint
                 t = np.zeros(len(self.points_m))
-            total += t
             colors = predict_colors(self.model, colors, np.minimum(t, self.thickness_cap_um),
                                     p.paint)
-        g = constraint_values(self.dft_scale * total[:, None], self.specs, self.spec_masks)[0]
+        g = constraint_values(total[:, None], self.specs, self.spec_masks)[0]
         return np.concatenate([[float(rms_color_error(colors, self.target_rgb)), time_s], g])

@@ -247,6 +247,8 @@ class OptimizationResult:
         seed: the seed.
         G: (S, C) the film-thickness constraints of the front (C = 0 without specs);
         G_initial: (C,) the initial trajectory's.
+        x_free: with constraints, the lowest-f1 solution of the generations run without them
+            (a start for the refinement, :func:`spcp.planning.search.refine_chosen`), or None.
     """
 
     X: np.ndarray
@@ -261,6 +263,7 @@ class OptimizationResult:
     seed: int = 0
     G: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     G_initial: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    x_free: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.G.shape[0] != len(self.F):  # no constraints: (S, 0)
@@ -375,6 +378,7 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
     problem = TrajectoryProblem(objective, client)
     callback = ProgressCallback(int(n_gen), show_progress)
     n_eval, eval_s = 0, 0.0
+    x_free = None
     t0 = time.perf_counter()
     try:
         if n_free > 0:
@@ -384,6 +388,8 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
                              ("n_gen", n_free), seed=int(seed), callback=callback,
                              verbose=False, copy_algorithm=False)
             init = np.asarray(first.pop.get("X"))
+            F_free = np.asarray(first.pop.get("F"))
+            x_free = init[int(np.lexsort((F_free[:, 1], F_free[:, 0]))[0])].copy()
             n_eval, eval_s = free.n_evaluations, free.evaluation_s
             callback.gen_offset = n_free
         res = minimize(problem, NSGA2(pop_size=int(pop_size), sampling=init,
@@ -403,7 +409,7 @@ def optimize(objective: ColorObjective, x_initial: np.ndarray, *, pop_size: int 
                     cv=constraint_violation(G) if objective.n_constr else None)
     return OptimizationResult(X, F, x0, F0[0], chosen, n_eval + problem.n_evaluations, wall,
                               eval_s + problem.evaluation_s, callback.records, int(seed), G,
-                              G0[0])
+                              G0[0], x_free)
 
 
 def front(X: np.ndarray, F: np.ndarray, G: np.ndarray | None

@@ -50,8 +50,9 @@ class PlanOptions:
             the search; the choice meets them when any solution found does.
         free_share: with specs, the share of NSGA-II's generations run on color and time
             alone first (:data:`spcp.planning.optimize.FREE_SHARE`).
-        dft_scale: dry film (as a gauge reads it) per um of the film the gun simulates, for
-            the specs (:func:`spcp.planning.recalibrate.fit_flow_scale`; 1: the gun's own).
+        film_gun: the gun that simulates the dry film the specs constrain, fitted to a test
+            painting's gauge readings (:func:`spcp.planning.recalibrate.fit_dft_gun`); None:
+            the planning gun's own film.
     """
 
     bounds: Bounds = field(default_factory=Bounds)
@@ -68,7 +69,7 @@ class PlanOptions:
     show_progress: bool = False
     specs: tuple[FilmSpec, ...] = ()
     free_share: float = FREE_SHARE
-    dft_scale: float = 1.0
+    film_gun: Gun | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "specs", tuple(self.specs))
@@ -89,8 +90,6 @@ class PlanOptions:
         if self.polish_iter > 0 and self.strategy != "full":
             raise InputError("polish_iter", f"refines the full search's choice; the "
                                             f"{self.strategy} strategy has no refinement")
-        if not (np.isfinite(self.dft_scale) and 0 < self.dft_scale <= 100):
-            raise InputError("dft_scale", f"must be in (0, 100], got {self.dft_scale}")
         if not (np.isfinite(self.free_share) and 0 <= self.free_share < 1):
             raise InputError("free_share", f"must be in [0, 1), got {self.free_share}")
         b = self.time_budget_s
@@ -135,8 +134,8 @@ class Plan:
         return np.asarray(colors[0])
 
     def thickness_um(self) -> np.ndarray:
-        """(N,) the chosen solution's predicted dry film on the part, um (the total
-        simulated film times the objective's ``dft_scale``)."""
+        """(N,) the chosen solution's predicted dry film on the part, um (the objective's
+        film gun's, else the total simulated film)."""
         return np.asarray(self.objective.dry_film_um(self.result.x_chosen[None])[0])
 
     def spec_reports(self) -> list[SpecReport]:
@@ -175,7 +174,7 @@ def plan(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gu
         return make_case(model, part, target, paints, gun, bounds=opts.bounds, path=path,
                          trajectory=trajectory, pass_guns=pass_guns, chunk=opts.chunk,
                          show_progress=opts.show_progress, specs=opts.specs,
-                         dft_scale=opts.dft_scale)
+                         film_gun=opts.film_gun)
 
     kw = opts.solve_kwargs()
     if trajectory is not None:

@@ -13,9 +13,10 @@ booth's truth.
 
 Color does not say how thick a film is where it has hidden the base, nor, from the dataset's
 sprayings alone, the gun's absolute flow. A film-thickness spec needs it: a test painting's
-dry film gauge readings (``dft.csv``, :mod:`spcp.ingest.dft`) give it: :func:`fit_flow_scale`
-is the dry film per um of the film the gun simulates (the planner's ``dft_scale``; the color
-model keeps its own thickness unit, the one its dataset was simulated in).
+dry film gauge readings (``dft.csv``, :mod:`spcp.ingest.dft`) give it: :func:`fit_dft_gun`
+fits the gun (rate, footprint size, profile exponent) whose film matches them, the planner's
+``film_gun`` for the specs; :func:`fit_flow_scale` is the simpler rate-only ratio. The color
+model keeps its own thickness unit, the one its dataset was simulated in.
 """
 from __future__ import annotations
 
@@ -137,3 +138,73 @@ def fit_flow_scale(readings: GaugeReadings, normals: np.ndarray, trajectories: l
     return scale, {"readings": int(len(pts)), "used": int(use.sum()),
                    "ratio_p10": float(q10), "ratio_p90": float(q90),
                    "rms_rel_before": misfit(1.0), "rms_rel_after": misfit(scale)}
+
+
+def fit_dft_gun(readings: GaugeReadings, normals: np.ndarray, trajectories: list[Trajectory],
+                gun: Gun, *, step_m: float = 1e-3) -> tuple[Gun, dict[str, Any]]:
+    """The gun whose simulated film best matches gauge readings of a test painting: its rate,
+    footprint size (both radii, or the Gaussian's sigma, by one factor) and profile exponent
+    (beta) fitted by least squares to the readings, each weighted by a gauge's error
+    (2 % + 1 um); its shape's roll and height kept.
+
+    Color fixes a spray's footprint but not its absolute film, nor, where the film hides the
+    base, how it falls off inside it; the readings tell both. The planner's film-thickness
+    constraints use this gun (``PlanOptions.film_gun``), its colors the model's own.
+
+    Args:
+        readings: the gauge readings (:class:`spcp.ingest.dft.GaugeReadings`), at least 8.
+        normals: (n, 3) the part's unit normals at the probed points.
+        trajectories: the test painting's passes.
+        gun: the gun to start from (the model's).
+
+    Returns:
+        (the fitted gun, {"readings", "rms_rel_before", "rms_rel_after", "rate_factor",
+        "size_factor", "beta"}).
+    """
+    from scipy.optimize import least_squares
+
+    pts = np.asarray(readings.points_m, dtype=np.float64)
+    nrm = np.asarray(normals, dtype=np.float64)
+    dft = np.asarray(readings.dft_um, dtype=np.float64)
+    if len(pts) < 8:
+        raise InputError("readings", f"need at least 8 gauge readings, got {len(pts)}")
+    samples = [discretize(tr, step_m) for tr in trajectories]
+    size_fields = [f for f in ("radius_m", "radius_minor_m", "sigma_m") if hasattr(gun, f)]
+    has_beta = hasattr(gun, "beta")
+    beta0 = float(getattr(gun, "beta", 2.0))
+
+    def make(theta: np.ndarray) -> Gun:
+        kw: dict[str, float] = {"rate_um_s": float(gun.rate_um_s) * float(np.exp(theta[0]))}
+        for f in size_fields:
+            kw[f] = float(getattr(gun, f)) * float(np.exp(theta[1]))
+        if has_beta:
+            kw["beta"] = 1.0 + (beta0 - 1.0 + 1e-3) * float(np.exp(theta[2]))
+        return replace(gun, **kw)  # type: ignore[arg-type]
+
+    def film(g: Gun) -> np.ndarray:
+        return np.asarray(sum(simulate_film_um(g, pts, nrm, s) for s in samples))
+
+    sigma = 0.02 * dft + 1.0
+
+    def residual(theta: np.ndarray) -> np.ndarray:
+        return np.asarray((film(make(theta)) - dft) / sigma)
+
+    n_par = 3 if has_beta else 2
+    lo = np.array([np.log(0.05), np.log(0.5), np.log(0.2)][:n_par])
+    hi = np.array([np.log(20.0), np.log(2.0), np.log(5.0)][:n_par])
+    theta0 = np.zeros(n_par)
+    # start at the median film ratio, which least squares then refines with the shape
+    s0 = film(gun)
+    ok = s0 > MIN_SIMULATED_UM
+    if ok.sum() >= 3:
+        theta0[0] = float(np.clip(np.log(np.median(dft[ok] / s0[ok])), lo[0], hi[0]))
+    fit = least_squares(residual, theta0, bounds=(lo, hi), x_scale=1.0, max_nfev=200)
+    fitted = make(fit.x)
+
+    def rms_rel(g: Gun) -> float:
+        return float(np.sqrt(np.mean(((film(g) - dft) / np.maximum(dft, 1.0)) ** 2)))
+
+    return fitted, {"readings": int(len(pts)), "rms_rel_before": rms_rel(gun),
+                    "rms_rel_after": rms_rel(fitted), "rate_factor": float(np.exp(fit.x[0])),
+                    "size_factor": float(np.exp(fit.x[1])),
+                    "beta": float(getattr(fitted, "beta", float("nan")))}

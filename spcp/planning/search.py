@@ -124,14 +124,17 @@ def _sample_s(path: ControlPath) -> np.ndarray:
     return np.asarray(0.5 * (s[1:] + s[:-1]))
 
 
-def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.ndarray:
+def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS,
+                  x_ref: np.ndarray | None = None) -> np.ndarray:
     """(L, N) film thickness per pass and point that best reproduces the target, um.
 
     Every combination of per-pass films on a grid (0 and ``levels - 1`` log-spaced films up
     to each pass's tabulated maximum) is looked up in the objective's color table; each
     point takes the combination nearest its target color, then the median over its
     :data:`SMOOTH_K` nearest neighbours. Inside a film-thickness spec's region the passes'
-    films are then scaled together so that their total lies in the spec's planning band.
+    films are then scaled together so that their total lies in the spec's planning band
+    (converted to the color gun's film by the objective's dry-to-color film ratio under
+    ``x_ref``, when it has a film gun).
     """
     from scipy.spatial import cKDTree
 
@@ -156,8 +159,16 @@ def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.nd
         best[:, better] = combo[:, i[better]]
     nb = cKDTree(objective.points_m).query(objective.points_m, k=min(SMOOTH_K, n))[1]
     films = np.median(best[:, nb.reshape(n, -1)], axis=2)
+    film_ratio = 1.0
+    if objective.specs and objective.film_gun is not None and x_ref is not None:
+        # dry film per um of color film, over the points the reference sprays
+        dry = objective.dry_film_um(x_ref[None])[0]
+        sim = objective.total_thickness_um(x_ref[None])[0]
+        wet = sim > 0.05 * max(float(sim.max()), 1e-12)
+        film_ratio = float(np.median(dry[wet] / sim[wet])) if wet.any() else 1.0
     for spec, mask in zip(objective.specs, objective.spec_masks):
-        band_lo, band_hi = (v / objective.dft_scale for v in spec.plan_band_um)  # sim. film
+        # the band in simulated film (the desired films are the color gun's)
+        band_lo, band_hi = (v / film_ratio for v in spec.plan_band_um)
         total = films.sum(axis=0)
         none = mask & (total <= 0)
         films[:, none] = 0.5 * (band_lo + band_hi) / n_pass  # wanted in spec, not by color
@@ -257,7 +268,7 @@ def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict[str, n
         ``{"films", "wish", "factor", "knots_m"}`` for :func:`seed_population`.
     """
     obj = case.objective
-    films = desired_films(obj)
+    films = desired_films(obj, x_ref=case.x_initial)
     wish, factor = sample_wishes(obj, films, case.x_initial)
     path = obj.passes[0].path
     same_path = all(p.path is path for p in obj.passes)
@@ -309,7 +320,8 @@ def seed_population(case: OptimizationCase, wishes: dict[str, np.ndarray], n: in
 
 def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
            time_s: float | None = None, time_weight: float = 1e-4,
-           time_budget_s: float | None = None) -> tuple[np.ndarray, RefineInfo]:
+           time_budget_s: float | None = None, cv_penalty: float | None = None
+           ) -> tuple[np.ndarray, RefineInfo]:
     """Vectorized compass search on ``f1 + time_weight * f2`` from ``x``.
 
     Each iteration evaluates, in one population call, every height and speed moved by
@@ -330,6 +342,7 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
         (refined x, :class:`RefineInfo`).
     """
     t0 = time.perf_counter()
+    penalty = CV_PENALTY if cv_penalty is None else float(cv_penalty)
     x = np.clip(np.asarray(x, dtype=np.float64), objective.xl, objective.xu)
     span = objective.xu - objective.xl
     conf = objective.confidence_index
@@ -338,7 +351,7 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
 
     def score(X: np.ndarray) -> np.ndarray:
         F, G = objective.evaluate_fg(X)
-        f = F[:, 0] + time_weight * F[:, 1] + CV_PENALTY * constraint_violation(G)
+        f = F[:, 0] + time_weight * F[:, 1] + penalty * constraint_violation(G)
         if time_budget_s is not None:
             f = np.where(F[:, 1] <= time_budget_s, f, np.inf)
         return np.asarray(f)
@@ -393,9 +406,13 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     return x, RefineInfo(it, n_eval, time.perf_counter() - t0, f_start, f)
 
 
-#: weight of the constraint violation in :func:`refine`'s score: f1 is at most about 1 and a
-#: violation of 1e-3 (a mean shortfall of 0.1 % of the band's end) then outweighs any f1 gain
-CV_PENALTY = 1e3
+#: weight of the constraint violation in :func:`refine`'s score: f1 is at most about 1, so a
+#: violation of 1e-6 (one point in a thousand short by 0.1 % of the band's end) outweighs any
+#: f1 gain, and a refinement that starts feasible stays so
+CV_PENALTY = 1e6
+#: the violation's weights :func:`refine_chosen` steps through with constraints: the last
+#: closes what is left of the violation (a weight of 1e3 leaves a few 1e-6 against f1)
+PENALTY_STEPS = (1.0, 10.0, 100.0, 1e3, CV_PENALTY)
 
 
 def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
@@ -444,10 +461,45 @@ def refine_chosen(objective: ColorObjective, res: OptimizationResult, *, max_ite
                   time_budget_s: float | None = None
                   ) -> tuple[OptimizationResult, RefineInfo]:
     """:func:`refine` from a result's chosen solution; the refined solution joins the front
-    and the choice is made again. Returns (the new result, the refinement's info)."""
-    x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter, time_budget_s=time_budget_s)
-    F_ref, G_ref = objective.evaluate_fg(x_ref[None])
-    X, F, G = front(np.vstack([res.X, x_ref[None]]), np.vstack([res.F, F_ref]),
+    and the choice is made again. Returns (the new result, the refinement's info).
+
+    With film-thickness constraints the refinement also starts from the lowest-f1 solution
+    of NSGA-II's unconstrained generations (``res.x_free``, first refined on color and time
+    alone for ``max_iter`` iterations), and from each start it raises the violation's weight
+    step by step (:data:`PENALTY_STEPS`, a fifth of the iterations each): a start that
+    misses the spec first trades a little color for much of the violation, and only the last
+    step insists on meeting it. Both refined solutions join the front; the info is the
+    better one's (feasible first, then the score)."""
+    if not objective.n_constr:
+        x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter,
+                          time_budget_s=time_budget_s)
+        refined = [x_ref]
+    else:
+        starts = [res.x_chosen] + ([res.x_free] if res.x_free is not None else [])
+        refined, infos = [], []
+        per = max(3, int(max_iter) // len(PENALTY_STEPS))
+        for k, x0 in enumerate(starts):
+            x, steps = np.asarray(x0, dtype=np.float64), []
+            if k == 1:  # the color-first start: refined on color and time alone first
+                x, ri = refine(objective, x, max_iter=max_iter, time_budget_s=time_budget_s,
+                               cv_penalty=0.0)
+                steps.append(ri)
+            for lam in PENALTY_STEPS:
+                x, ri = refine(objective, x, max_iter=per, time_budget_s=time_budget_s,
+                               cv_penalty=lam)
+                steps.append(ri)
+            refined.append(x)
+            infos.append(RefineInfo(sum(s.iterations for s in steps),
+                                    sum(s.evaluations for s in steps),
+                                    sum(s.wall_s for s in steps), steps[0].f_start,
+                                    steps[-1].f_end))
+        Fr, Gr = objective.evaluate_fg(np.vstack(refined))
+        cvr = constraint_violation(Gr)
+        best = int(np.lexsort((Fr[:, 0] + 1e-4 * Fr[:, 1], cvr > 0))[0])
+        r = RefineInfo(sum(i.iterations for i in infos), sum(i.evaluations for i in infos),
+                       sum(i.wall_s for i in infos), infos[best].f_start, infos[best].f_end)
+    F_ref, G_ref = objective.evaluate_fg(np.vstack(refined))
+    X, F, G = front(np.vstack([res.X, *[x[None] for x in refined]]), np.vstack([res.F, F_ref]),
                     np.vstack([res.G, G_ref]))
     chosen = choose(F, time_budget_s=time_budget_s,
                     coverage=None if time_budget_s is not None

@@ -49,9 +49,12 @@ CLASS_COLORS = np.array([[0.17, 0.63, 0.17], [0.12, 0.47, 0.71], [0.84, 0.15, 0.
 #: the largest film a spec may state, um (a coat of paint, not a casting)
 MAX_SPEC_UM = 10_000.0
 
-#: the planning margin ``spcp optimize --spec`` uses by default (:attr:`FilmSpec.margin`;
-#: chosen on the development case, docs/optimization.md)
-DEFAULT_MARGIN = 0.0
+#: the planning margins ``spcp optimize --spec`` uses by default at the band's lower and
+#: upper end (:attr:`FilmSpec.margin`, :attr:`FilmSpec.margin_max`): chosen on the closed
+#: loop's development case "coat", where every painted point out of the spec was too thin
+#: (docs/optimization.md)
+DEFAULT_MARGIN = 0.2
+DEFAULT_MARGIN_MAX = 0.0
 
 
 def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray,
@@ -80,8 +83,9 @@ class FilmSpec:
             1.5 point spacings of one of them).
         name: a label for reports (default: the region's kind).
         margin: share of the thickness by which the planner narrows the band at both ends
-            (plans to ``[min (1 + margin), max (1 - margin)]``); 0 plans to the band itself.
-            Reports always use the band.
+            (plans to ``[min (1 + margin), max (1 - margin_max)]``); 0 plans to the band
+            itself. Reports always use the band.
+        margin_max: the margin at the band's upper end (None: ``margin``).
         share: the share of the region's points that must be in the band (1: every point;
             0.9 is a "90 %" acceptance rule of the kind paint-line specs state for gauge
             readings). The planner's constraints then leave the worst ``1 - share`` of the
@@ -98,6 +102,7 @@ class FilmSpec:
     margin: float = 0.0
     share: float = 1.0
     edge_m: float = 0.0
+    margin_max: float | None = None
 
     def __post_init__(self) -> None:
         lo, hi = self.min_um, self.max_um
@@ -107,13 +112,16 @@ class FilmSpec:
         if not (np.isfinite(lo) and np.isfinite(hi) and 0 <= lo < hi <= MAX_SPEC_UM):
             raise InputError("spec", f"need 0 <= MIN < MAX <= {MAX_SPEC_UM:g} um, got "
                                      f"{lo:g} {hi:g}")
-        if not (np.isfinite(self.margin) and 0 <= self.margin < 0.5):
-            raise InputError("spec_margin", f"must be in [0, 0.5), got {self.margin}")
+        if self.margin_max is None:
+            object.__setattr__(self, "margin_max", self.margin)
+        for m in (float(self.margin), float(self.margin_max or 0.0)):
+            if not (np.isfinite(m) and 0 <= m < 0.5):
+                raise InputError("spec_margin", f"must be in [0, 0.5), got {m}")
         if not (np.isfinite(self.edge_m) and 0 <= self.edge_m <= 1.0):
             raise InputError("spec_edge", f"must be in [0, 1] m, got {self.edge_m}")
         if not (np.isfinite(self.share) and 0.5 <= self.share <= 1.0):
             raise InputError("spec_share", f"must be in [0.5, 1], got {self.share}")
-        if (hi * (1 - self.margin)) <= lo * (1 + self.margin):
+        if (hi * (1 - float(self.margin_max or 0.0))) <= lo * (1 + self.margin):
             raise InputError("spec_margin", f"a margin of {self.margin:g} leaves no band of "
                                             f"{lo:g}-{hi:g} um")
         object.__setattr__(self, "min_um", float(lo))
@@ -134,15 +142,18 @@ class FilmSpec:
 
     @property
     def plan_band_um(self) -> tuple[float, float]:
-        """The band the planner plans to: narrowed by ``margin`` at both ends, um."""
-        return self.min_um * (1 + self.margin), self.max_um * (1 - self.margin)
+        """The band the planner plans to: narrowed by ``margin`` (``margin_max`` at the top),
+        um."""
+        top = float(self.margin_max or 0.0)
+        return self.min_um * (1 + self.margin), self.max_um * (1 - top)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (summary.json): the band, the region's kind and size, the margin."""
         region = (self.region if isinstance(self.region, str)
                   else f"cloud of {len(self.region)} points")
         return {"name": self.name, "min_um": self.min_um, "max_um": self.max_um,
-                "region": region, "margin": self.margin, "share": self.share,
+                "region": region, "margin": self.margin, "margin_max": self.margin_max,
+                "share": self.share,
                 "edge_m": self.edge_m}
 
 
