@@ -18,10 +18,10 @@ uses share the functions here:
 - the editor's and the figures' spec view (:func:`classify`: each point in spec, too thin,
   too thick or outside every region; :data:`CLASS_NAMES`, :data:`CLASS_COLORS`).
 
-The planner may plan to a band narrower than the tolerance (``margin``, a share of the
-thickness cut off both ends), since the film it predicts comes from a calibrated nominal gun
-and the booth's or the line's real spray differs from it by a few to 20 %
-(docs/optimization.md says how the default was chosen).
+The planner may plan to a band narrower than the tolerance (``margin`` at its lower end,
+``margin_max`` at its upper, shares of the thickness), since the film it predicts comes from a
+gun fitted to a few gauge readings and the real spray, with its aim and flow errors, differs
+from it by about 10 % (docs/optimization.md says how ``spcp optimize``'s defaults were chosen).
 """
 from __future__ import annotations
 
