@@ -58,7 +58,7 @@ def main() -> None:
                           layouts=tuple(a.layouts.split(",")) if a.layouts else None,
                           **({"refine_iter": a.refine_iter} if a.refine_iter is not None
                              else {}))
-        s = run_case(root / name, model, a.case, options, rounds=a.rounds)
+        s = run_case(root / name, model, a.case, options, rounds=a.rounds, points=a.points)
         first = s.rounds[0]
         if strat == "full" and first.search.refine is not None:
             budget = first.search.refine.evaluations

@@ -31,3 +31,41 @@ def test_closed_loop_small(tmp_path):
     for name in ("target", "painted-initial", "painted-chosen-2", "painted-repeat"):
         assert (tmp_path / "one" / name / "truth.npz").is_file()
     assert json.loads((tmp_path / "one" / "closed_loop.json").read_text())["case"] == "one"
+
+
+def test_new_base_case_paints_a_base_no_training_capture_has():
+    from spcp.booth import protocols
+    from spcp.experiments.closed_loop import NEW_BASE, loop_case
+
+    case = loop_case("new-base")
+    group, capture_id = case.workpiece
+    assert group == "C" and NEW_BASE in protocols.C_TEST_BASES
+    assert protocols.table_c().set_index("id").loc[capture_id, "base"] == NEW_BASE
+    seen = {s.base for g in ("A", "B") for s in protocols.steps(g)}
+    assert NEW_BASE not in seen and not any(NEW_BASE in b for b in seen)
+    # the target's passes lie over the 14 cm plate of group C
+    work = protocols.workpiece("C")
+    for _, traj in case.passes:
+        uv = (traj.position_m - work.center_m) @ work.axes[:, :2]
+        assert (abs(uv) < 0.07).all()
+    assert loop_case("one").workpiece == ("B", "2-1a")
+
+
+@pytest.mark.slow
+def test_closed_loop_new_base_writes_its_workpiece(tmp_path):
+    from dataclasses import replace
+
+    import numpy as np
+
+    from spcp.experiments.closed_loop import LOOP_OPTIONS, build_model, run_case
+    from spcp.ingest.capture import load_capture
+
+    model = build_model(tmp_path, points=400, kind="lr", calibrate=False)
+    options = replace(LOOP_OPTIONS, pop_size=8, n_gen=2, strategy="nsga", layouts=("raster",))
+    s = run_case(tmp_path / "nb", model, "new-base", options, points=400)
+    work = load_capture(next((tmp_path / "booth" / "C").glob("3-*")))
+    # an orange-yellow plate, not the white one; the target was painted on it
+    assert np.median(work.pre.colors, axis=0)[2] < 0.5 < np.median(work.pre.colors, axis=0)[0]
+    target = load_capture(tmp_path / "nb" / "target")
+    assert target.meta.extra["booth"]["group"] == "C" and s.case == "new-base"
+    assert 0 < s.repeat_f1 < s.nothing_f1

@@ -37,19 +37,21 @@ from spcp.booth import protocols
 from spcp.booth.deposition import SprayPattern, realize
 from spcp.booth.generate import (camera_json, layer_thickness_um, npz_bytes, spraying, step_rng,
                                  surface_colors)
+from spcp.booth.mesh import paint_mesh
 from spcp.booth.paints import booth_paint
 from spcp.booth.sensor import D435I, sense
 from spcp.ingest.capture import CaptureMeta, load_capture, write_capture
 from spcp.ingest.clouds import Cloud
+from spcp.ingest.mesh import capture_mesh
 
 
-def _truth(folder: Path) -> dict:
+def _truth(folder: Path, extra: tuple[str, ...] = ()) -> dict:
     path = folder / "truth.npz"
     try:
         input_stat(path, "the booth's truth.npz")
         with np.load(path, allow_pickle=False) as z:
             out = {k: np.asarray(z[k]) for k in ("surface_m", "normals", "pre_surface_m",
-                                                 "pre_rgb")}
+                                                 "pre_rgb", *extra)}
     except InputError:
         raise
     except Exception:  # noqa: BLE001 - any damage: a zip, a member's header, a pickle
@@ -108,6 +110,23 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
         raise InputError(out, "already exists; a capture is never overwritten")
     cap = load_capture(folder)
     booth = (cap.meta.extra or {}).get("booth")
+    if isinstance(booth, dict) and booth.get("group") == "mesh":
+        # a mesh part (spcp.booth.mesh): its own mesh, scans and streams, repainted bare
+        mesh = capture_mesh(folder, cap.meta.extra)
+        if mesh is None:
+            raise InputError(folder / "capture.json", "a mesh booth capture without its "
+                                                      "'workpiece' mesh")
+        if pattern is not None:
+            raise InputError("pattern", "a mesh part is sprayed by the booth's usual gun only")
+        t = _truth(folder, ("pre_normals",))
+        return paint_mesh(mesh, trajectories, paints, out,
+                          coat=str(booth.get("coat", "white")), seed=int(booth.get("seed", 0)),
+                          points=int(booth.get("points", 6000)),
+                          capture_id=capture_id or f"{cap.meta.id}+painted",
+                          stream_id=str(booth.get("streams", cap.meta.id))
+                          + ("" if stream is None else f"/{stream}"),
+                          surfaces=(t["pre_surface_m"], t["pre_normals"], t["surface_m"],
+                                    t["normals"]))
     if not isinstance(booth, dict) or booth.get("group") not in protocols.GROUPS:
         raise InputError(folder / "capture.json", "not a booth capture (no 'booth' entry)")
     for p in paints:

@@ -3,7 +3,10 @@
 Writes the thickness in um at each point of the capture's post cloud (or pre cloud with
 ``--cloud pre``), in file order, as a float64 ``.npy`` array, using the gun in capture.json and
 the capture's trajectory (or ``--trajectory CSV``). Points the reader dropped as outliers
-(:func:`spcp.ingest.clouds.drop_outliers`) get 0 and are counted in the output line.
+(:func:`spcp.ingest.clouds.drop_outliers`) get 0 and are counted in the output line. The
+cloud's normals are estimated toward the camera, or, for a capture whose capture.json names its
+workpiece mesh (``"workpiece": {"mesh": FILE}``, as ``spcp booth paint`` writes for a mesh
+part), taken from the mesh's faces (:func:`spcp.ingest.mesh.normals_at`).
 """
 from __future__ import annotations
 
@@ -58,6 +61,7 @@ def run(args: argparse.Namespace) -> int:
 
     from spcp.ingest.capture import load_capture
     from spcp.ingest.dataset import capture_thickness_um
+    from spcp.ingest.mesh import capture_mesh, normals_at
     from spcp.ingest.palette import load_palette
     from spcp.physics.trajectory import Trajectory
 
@@ -65,8 +69,13 @@ def run(args: argparse.Namespace) -> int:
     check_output(out, [Path(args.capture)])
     capture = load_capture(args.capture, load_palette(args.palette))
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
+    mesh = capture_mesh(capture.path, capture.meta.extra)
+    normals = None
+    if mesh is not None:
+        normals = normals_at(mesh, (capture.post if args.cloud == "post" else capture.pre)
+                             .points_m)
     t = capture_thickness_um(capture, cloud=args.cloud, trajectory=traj,
-                             trajectory_source=args.trajectory)
+                             trajectory_source=args.trajectory, normals=normals)
     kept = (capture.post if args.cloud == "post" else capture.pre).kept
     if kept is not None:  # outliers dropped on reading: 0 there, the file's order kept
         full = np.zeros(len(kept))

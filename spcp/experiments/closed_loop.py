@@ -49,6 +49,11 @@ from spcp.planning.search import SolveInfo
 
 #: the workpiece: group B's first capture, a bare white 16 cm plate in its pre state
 WORKPIECE_ID = "2-1a"
+#: the new-base case's workpiece base: a group C test base (spcp.booth.protocols.C_TEST_BASES),
+#: no color of the closed loop's training captures (groups A and B)
+NEW_BASE = "orange yellow"
+#: points per booth capture of the closed loop (its model's captures and its workpieces)
+LOOP_POINTS = 3000
 
 
 def _plate_path(work: Workpiece, rows_v_m: Sequence[float],
@@ -71,7 +76,9 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     then a blue stripe along the top edge overlapping its right end. These two were used
     while developing the search; ``held-one`` (blue over the right half) and ``held-two``
     (green on the left, then a red stripe across the top) were fixed before any run and
-    measured only at the end. ``held-one-b`` (green over the lower right) and ``held-two-b``
+    measured only at the end; ``coat`` (green in three overlapping rows: a full coat, the
+    development case of the film-thickness spec) was added with the spec. ``held-one-b``
+    (green over the lower right) and ``held-two-b``
     (blue across the middle, then a green stripe above its left part, overlapping it) were
     fixed after those had been measured, before the search was changed in response to them,
     and measured only after that change.
@@ -83,6 +90,8 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     if case == "two":
         blue = ("blue", _plate_path(work, (0.035,), (-0.02, 0.085), 0.12, 0.06))
         return [red, blue]
+    if case == "coat":  # development case of the film-thickness spec (issue 22): a full coat
+        return [("green", _plate_path(work, (-0.03, -0.005, 0.02), (-0.06, 0.04), 0.12, 0.06))]
     # held out: fixed before any measurement on them, never used while developing
     if case == "held-one":
         return [("blue", _plate_path(work, (0.0, 0.03), (-0.01, 0.075), 0.14, 0.07))]
@@ -100,11 +109,17 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     # the upper left of the plate
     if case == "foreign-gun":
         return [("red", _plate_path(work, (0.02, 0.045), (-0.075, 0.0), 0.13, 0.075))]
+    # fixed 2026-12-20 before any run on it, for the new-base case (loop_case): blue in two
+    # rows across the middle of a 14 cm orange-yellow plate (group C's frame)
+    if case == "new-base":
+        plate_c = protocols.workpiece("C")
+        return [("blue", _plate_path(plate_c, (-0.02, 0.005), (-0.05, 0.04), 0.12, 0.07))]
     raise InputError("case", f"unknown closed-loop case {case!r} (one of {', '.join(CASES)})")
 
 
 #: the closed-loop cases (:func:`target_passes`)
-CASES = ("one", "two", "held-one", "held-two", "held-one-b", "held-two-b", "foreign-gun")
+CASES = ("one", "two", "coat", "held-one", "held-two", "held-one-b", "held-two-b", "foreign-gun",
+         "new-base")
 
 
 @dataclass(frozen=True)
@@ -116,22 +131,31 @@ class LoopCase:
         passes: the target's (paint, trajectory) passes on the plate.
         pattern: the booth's true gun for the target and every painting (None: its usual
             one, the gun the booth's captures and so the model's calibration come from).
+        workpiece: the booth capture (group, id) whose bare part is painted.
     """
 
     name: str
     passes: tuple[tuple[str, Trajectory], ...]
     pattern: SprayPattern | None = None
+    workpiece: tuple[str, str] = ("B", WORKPIECE_ID)
 
 
 def loop_case(case: str) -> LoopCase:
     """The case ``case``: ``foreign-gun`` is sprayed (target and paintings) by the held-out
     gun :data:`spcp.booth.deposition.HELD_OUT_PATTERN`, a single tapered Gaussian the model
-    was never calibrated on; every other case by the booth's usual gun."""
+    was never calibrated on; every other case by the booth's usual gun. ``new-base`` paints
+    the bare plate of group C's first capture on :data:`NEW_BASE`, a base color none of the
+    model's captures has; every other case the white plate :data:`WORKPIECE_ID`."""
     pattern = HELD_OUT_PATTERN if case == "foreign-gun" else None
-    return LoopCase(case, tuple(target_passes(case)), pattern)
+    passes = tuple(target_passes(case))
+    if case == "new-base":
+        first = next(r.id for r in protocols.table_c().itertuples() if r.base == NEW_BASE)
+        return LoopCase(case, passes, pattern, ("C", first))
+    return LoopCase(case, passes, pattern)
 
 
-def build_model(folder: str | os.PathLike, *, points: int = 3000, kind: str = PRODUCT_KIND,
+def build_model(folder: str | os.PathLike, *, points: int = LOOP_POINTS,
+                kind: str = PRODUCT_KIND,
                 epochs: int | None = None, seed: int = 0, groups: Sequence[str] = ("A", "B"),
                 calibrate: bool | str = "profile") -> Path:
     """The closed loop's model: booth captures of ``groups`` (``folder/booth/``), their dataset
@@ -163,7 +187,9 @@ class Painted:
     Attributes:
         predicted_f1, predicted_iou: of the model's prediction (Eq. 26's f1, region IoU).
         painted_f1, painted_iou: of the booth's painting.
-        f2_s: its spray time, s.
+        f2_s: its path time, s (Eq. 26's f2).
+        predicted_in_spec, painted_in_spec: per film-thickness spec of the run, the share of
+            its region in spec, predicted and as the booth laid it (empty without specs).
     """
 
     predicted_f1: float
@@ -171,6 +197,8 @@ class Painted:
     predicted_iou: float
     painted_iou: float
     f2_s: float
+    predicted_in_spec: tuple[float, ...] = ()
+    painted_in_spec: tuple[float, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -278,7 +306,7 @@ class LoopSummary:
 
 def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str,
              options: PlanOptions = LOOP_OPTIONS, *, gun: str | None = None,
-             rounds: int = 1) -> LoopSummary:
+             rounds: int = 1, points: int = LOOP_POINTS) -> LoopSummary:
     """One closed-loop case: target, optimize, paint the choice in the booth, score.
 
     Every painting is a session of its own (``spcp.booth.paint.paint_capture``'s ``stream``):
@@ -298,16 +326,21 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
         rounds: optimize-and-paint rounds; after each but the last, the gun's rate is
             rescaled from the painting's measured colors (:mod:`spcp.planning.recalibrate`)
             and the optimization runs again; the last round's choice is the result.
+        points: points per capture of a workpiece the case writes (``new-base``'s plate;
+            as many as :func:`build_model`'s captures).
 
     Returns:
         The :class:`LoopSummary` (also ``out_dir/closed_loop.json``).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    workpiece = out.parent / "booth" / "B" / WORKPIECE_ID
+    spec = loop_case(case)
+    group, work_id = spec.workpiece
+    workpiece = out.parent / "booth" / group / work_id
+    if group != "B":  # written beside the model's captures (the booth's seed 0)
+        booth_captures(out.parent / "booth", {group: [work_id]}, points=points)
     if not workpiece.is_dir():
         raise InputError(workpiece, "missing; run build_model first")
-    spec = loop_case(case)
     paints = [p for p, _ in spec.passes]
     target_dir = out / "target"
     if not target_dir.exists():
@@ -323,7 +356,7 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
                            match_target(part.points_m, target.points_m, target.colors)[0])
 
     def paint(trajectories: Sequence[Trajectory | None], name: str
-              ) -> tuple[dict[str, float], Path | None]:
+              ) -> tuple[dict[str, Any], Path | None]:
         use = [(t, p) for t, p in zip(trajectories, paints) if t is not None]
         folder = out / name
         if folder.exists():
@@ -332,10 +365,11 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
             return dict(nothing), None
         paint_capture(workpiece, [t for t, _ in use], [p for _, p in use], folder,
                       capture_id=f"{case}-{name}", stream=name, pattern=spec.pattern)
-        return score_capture(folder, target.points_m, target.colors), folder
+        return score_capture(folder, target.points_m, target.colors,
+                             specs=options.specs), folder
 
     def painted(oc: OptimizationCase, x: np.ndarray, name: str
-                ) -> tuple[dict[str, float], Path | None]:
+                ) -> tuple[dict[str, Any], Path | None]:
         return paint(oc.trajectories(x), name)
 
     repeat, _ = paint([t for _, t in spec.passes], "painted-repeat")
@@ -363,6 +397,8 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
                               float(first.objective.evaluate(first.x_initial[None])[0, 1]))
         chosen, folder = painted(found.case, res.x_chosen, f"painted-chosen-{r + 1}")
         pred = score_colors(c_pred[1], obj.base_rgb, obj.target_rgb)
+        in_spec = (tuple(rep.in_spec for rep in found.spec_reports()),
+                   tuple(float(d["in_spec"]) for d in chosen.get("spec", [])))
         fit = None
         if folder is not None and r + 1 < int(rounds):
             # the next round's gun: rescaled so the model predicts this painting's measured
@@ -377,7 +413,7 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
         done.append(LoopRound(r + 1, tuple(float(v) for v in scale), setup_s, search_s,
                               found.info,
                               Painted(pred["f1"], chosen["f1"], pred["iou"], chosen["iou"],
-                                      float(res.F_chosen[1])),
+                                      float(res.F_chosen[1]), *in_spec),
                               tuple(t is not None for t in found.trajectories()), fit))
         if fit is not None:
             scale = scale * np.asarray(fit["scale"])

@@ -22,9 +22,10 @@ from spcp.physics.guns import Gun
 from spcp.physics.trajectory import Trajectory
 from spcp.planning.case import OptimizationCase, Part, PathOptions, make_case
 from spcp.planning.objective import Bounds, ColorObjective
-from spcp.planning.optimize import OptimizationResult
+from spcp.planning.optimize import FREE_SHARE, OptimizationResult
 from spcp.planning.search import (STRATEGIES, SolveInfo, check_layouts, polish, solve,
                                   solve_layouts)
+from spcp.planning.spec import FilmSpec, SpecReport, spec_report
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,13 @@ class PlanOptions:
         time_budget_s: the lowest f1 within this spray time (None: color first).
         chunk: individuals per batched evaluation.
         show_progress: progress bars.
+        specs: film-thickness specs (:class:`spcp.planning.spec.FilmSpec`): constraints of
+            the search; the choice meets them when any solution found does.
+        free_share: with specs, the share of NSGA-II's generations run on color and time
+            alone first (:data:`spcp.planning.optimize.FREE_SHARE`).
+        film_gun: the gun that simulates the dry film the specs constrain, fitted to a test
+            painting's gauge readings (:func:`spcp.planning.recalibrate.fit_dft_gun`); None:
+            the planning gun's own film.
     """
 
     bounds: Bounds = field(default_factory=Bounds)
@@ -59,8 +67,15 @@ class PlanOptions:
     time_budget_s: float | None = None
     chunk: int = 100
     show_progress: bool = False
+    specs: tuple[FilmSpec, ...] = ()
+    free_share: float = FREE_SHARE
+    film_gun: Gun | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "specs", tuple(self.specs))
+        for sp in self.specs:
+            if not isinstance(sp, FilmSpec):
+                raise InputError("specs", f"expected FilmSpec entries, got {type(sp).__name__}")
         if self.strategy not in STRATEGIES:
             raise InputError("strategy", f"unknown strategy {self.strategy!r} "
                                          f"(one of {', '.join(STRATEGIES)})")
@@ -75,6 +90,8 @@ class PlanOptions:
         if self.polish_iter > 0 and self.strategy != "full":
             raise InputError("polish_iter", f"refines the full search's choice; the "
                                             f"{self.strategy} strategy has no refinement")
+        if not (np.isfinite(self.free_share) and 0 <= self.free_share < 1):
+            raise InputError("free_share", f"must be in [0, 1), got {self.free_share}")
         b = self.time_budget_s
         if b is not None and not (np.isfinite(b) and 0 < b <= 1e6):
             raise InputError("time_budget_s", f"must be > 0 and at most 1e6 s, got {b}")
@@ -82,7 +99,8 @@ class PlanOptions:
     def solve_kwargs(self) -> dict[str, Any]:
         return {"pop_size": self.pop_size, "n_gen": self.n_gen, "seed": self.seed,
                 "strategy": self.strategy, "refine_iter": self.refine_iter,
-                "time_budget_s": self.time_budget_s, "show_progress": self.show_progress}
+                "time_budget_s": self.time_budget_s, "show_progress": self.show_progress,
+                "free_share": self.free_share}
 
 
 @dataclass
@@ -115,6 +133,16 @@ class Plan:
         _, colors, _ = self.objective.simulate(self.result.x_chosen[None])
         return np.asarray(colors[0])
 
+    def thickness_um(self) -> np.ndarray:
+        """(N,) the chosen solution's predicted dry film on the part, um (the objective's
+        film gun's, else the total simulated film)."""
+        return np.asarray(self.objective.dry_film_um(self.result.x_chosen[None])[0])
+
+    def spec_reports(self) -> list[SpecReport]:
+        """How the chosen solution's predicted film meets each spec (empty without specs)."""
+        obj = self.objective
+        return spec_report(self.thickness_um(), obj.specs, obj.spec_masks) if obj.specs else []
+
 
 def plan(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gun: Gun,
          options: PlanOptions | None = None, *, trajectory: Trajectory | None = None,
@@ -145,7 +173,8 @@ def plan(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gu
         path = replace(opts.path, sweep=sweep, spacing_m=spacing_m)
         return make_case(model, part, target, paints, gun, bounds=opts.bounds, path=path,
                          trajectory=trajectory, pass_guns=pass_guns, chunk=opts.chunk,
-                         show_progress=opts.show_progress)
+                         show_progress=opts.show_progress, specs=opts.specs,
+                         film_gun=opts.film_gun)
 
     kw = opts.solve_kwargs()
     if trajectory is not None:
@@ -164,12 +193,16 @@ def plan_on(case: OptimizationCase, options: PlanOptions | None = None, *,
 
     Args:
         case: the case (:func:`spcp.planning.case.make_case`).
-        options: the search settings (its ``path`` and ``layouts`` do not apply: the case's
-            path is the one searched).
+        options: the search settings (its ``path``, ``layouts`` and ``specs`` do not apply:
+            the case's path and its objective's specs are the ones searched).
         start: (n_var,) the decision vector to start from (default the case's initial one).
         client: optional Dask client.
     """
     opts = options or PlanOptions()
+    if opts.specs and any(a is not b for a, b in zip(opts.specs, case.objective.specs)) \
+            or len(opts.specs) not in (0, len(case.objective.specs)):
+        raise InputError("specs", "plan_on searches the case's own specs; give them to "
+                                  "make_case")
     if start is not None:
         x = np.clip(np.asarray(start, dtype=np.float64).reshape(-1), case.objective.xl,
                     case.objective.xu)

@@ -380,7 +380,6 @@ class Predictor:
             block in cache while all P individuals read it (about twice as fast as (P, N)).
         """
         t = thickness_um
-        g = self.levels
         n_pass = len(self.paints)
         if self._coef is not None:
             # in blocks of points, so that each block's gathered coefficients stay in cache

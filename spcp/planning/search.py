@@ -31,8 +31,8 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 from spcp.planning.case import OptimizationCase
 from spcp.planning.objective import ColorObjective
-from spcp.planning.optimize import (OptimizationResult, choose, non_dominated, optimize,
-                                    target_coverage)
+from spcp.planning.optimize import (FREE_SHARE, OptimizationResult, choose,
+                                    constraint_violation, front, optimize, target_coverage)
 from spcp.planning.raster import ON_THRESHOLD, ControlPath, hat_weights
 
 @dataclass(frozen=True)
@@ -60,7 +60,8 @@ class LayoutTrial:
     Attributes:
         setup_s: seconds to build its case (tables); search_s: seconds of its search.
         samples: path samples of its first pass.
-        predicted_f1, f2_s: its chosen solution's predicted f1 and spray time (s).
+        predicted_f1, f2_s: its chosen solution's predicted f1 and path time (s).
+        cv: its constraint violation (0: it meets every film-thickness spec).
     """
 
     setup_s: float
@@ -68,6 +69,7 @@ class LayoutTrial:
     samples: int
     predicted_f1: float
     f2_s: float
+    cv: float = 0.0
 
 
 @dataclass
@@ -122,13 +124,17 @@ def _sample_s(path: ControlPath) -> np.ndarray:
     return np.asarray(0.5 * (s[1:] + s[:-1]))
 
 
-def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.ndarray:
+def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS,
+                  x_ref: np.ndarray | None = None) -> np.ndarray:
     """(L, N) film thickness per pass and point that best reproduces the target, um.
 
     Every combination of per-pass films on a grid (0 and ``levels - 1`` log-spaced films up
     to each pass's tabulated maximum) is looked up in the objective's color table; each
     point takes the combination nearest its target color, then the median over its
-    :data:`SMOOTH_K` nearest neighbours.
+    :data:`SMOOTH_K` nearest neighbours. Inside a film-thickness spec's region the passes'
+    films are then scaled together so that their total lies in the spec's planning band
+    (converted to the color gun's film by the objective's dry-to-color film ratio under
+    ``x_ref``, when it has a film gun).
     """
     from scipy.spatial import cKDTree
 
@@ -152,7 +158,24 @@ def desired_films(objective: ColorObjective, levels: int = FILM_LEVELS) -> np.nd
         best_err[better] = e[better]
         best[:, better] = combo[:, i[better]]
     nb = cKDTree(objective.points_m).query(objective.points_m, k=min(SMOOTH_K, n))[1]
-    return np.median(best[:, nb.reshape(n, -1)], axis=2)
+    films = np.median(best[:, nb.reshape(n, -1)], axis=2)
+    film_ratio = 1.0
+    if objective.specs and objective.film_gun is not None and x_ref is not None:
+        # dry film per um of color film, over the points the reference sprays
+        dry = objective.dry_film_um(x_ref[None])[0]
+        sim = objective.total_thickness_um(x_ref[None])[0]
+        wet = sim > 0.05 * max(float(sim.max()), 1e-12)
+        film_ratio = float(np.median(dry[wet] / sim[wet])) if wet.any() else 1.0
+    for spec, mask in zip(objective.specs, objective.spec_masks):
+        # the band in simulated film (the desired films are the color gun's)
+        band_lo, band_hi = (v / film_ratio for v in spec.plan_band_um)
+        total = films.sum(axis=0)
+        none = mask & (total <= 0)
+        films[:, none] = 0.5 * (band_lo + band_hi) / n_pass  # wanted in spec, not by color
+        total = films.sum(axis=0)
+        scale = np.where(mask, np.clip(total, band_lo, band_hi) / np.maximum(total, 1e-12), 1.0)
+        films *= scale[None]
+    return np.asarray(films)
 
 
 def _sample_rates(objective: ColorObjective, j: int, height_m: float) -> np.ndarray:
@@ -245,7 +268,7 @@ def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict[str, n
         ``{"films", "wish", "factor", "knots_m"}`` for :func:`seed_population`.
     """
     obj = case.objective
-    films = desired_films(obj)
+    films = desired_films(obj, x_ref=case.x_initial)
     wish, factor = sample_wishes(obj, films, case.x_initial)
     path = obj.passes[0].path
     same_path = all(p.path is path for p in obj.passes)
@@ -297,7 +320,8 @@ def seed_population(case: OptimizationCase, wishes: dict[str, np.ndarray], n: in
 
 def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
            time_s: float | None = None, time_weight: float = 1e-4,
-           time_budget_s: float | None = None) -> tuple[np.ndarray, RefineInfo]:
+           time_budget_s: float | None = None, cv_penalty: float | None = None
+           ) -> tuple[np.ndarray, RefineInfo]:
     """Vectorized compass search on ``f1 + time_weight * f2`` from ``x``.
 
     Each iteration evaluates, in one population call, every height and speed moved by
@@ -309,12 +333,16 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     the flips again after an iteration without improvement) are not evaluated again, which
     leaves the search's path as it was (the scores are the same). ``time_s`` bounds its own
     wall time; with
-    ``time_budget_s`` moves that spray longer than the budget count as no improvement.
+    ``time_budget_s`` moves that spray longer than the budget count as no improvement. With
+    film-thickness specs the score adds :data:`CV_PENALTY` times the constraint violation:
+    from an infeasible start the search first reduces the violation, and from a feasible one
+    it never leaves the feasible set.
 
     Returns:
         (refined x, :class:`RefineInfo`).
     """
     t0 = time.perf_counter()
+    penalty = CV_PENALTY if cv_penalty is None else float(cv_penalty)
     x = np.clip(np.asarray(x, dtype=np.float64), objective.xl, objective.xu)
     span = objective.xu - objective.xl
     conf = objective.confidence_index
@@ -322,8 +350,8 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     step = 0.15 * span
 
     def score(X: np.ndarray) -> np.ndarray:
-        F = objective.evaluate(X)
-        f = F[:, 0] + time_weight * F[:, 1]
+        F, G = objective.evaluate_fg(X)
+        f = F[:, 0] + time_weight * F[:, 1] + penalty * constraint_violation(G)
         if time_budget_s is not None:
             f = np.where(F[:, 1] <= time_budget_s, f, np.inf)
         return np.asarray(f)
@@ -381,10 +409,20 @@ def refine(objective: ColorObjective, x: np.ndarray, *, max_iter: int = 40,
     return x, RefineInfo(it, n_eval, time.perf_counter() - t0, f_start, f)
 
 
+#: weight of the constraint violation in :func:`refine`'s score: f1 is at most about 1, so a
+#: violation of 1e-6 (one point in a thousand short by 0.1 % of the band's end) outweighs any
+#: f1 gain, and a refinement that starts feasible stays so
+CV_PENALTY = 1e6
+#: the violation's weights :func:`refine_chosen` steps through with constraints: the last
+#: closes what is left of the violation (a weight of 1e3 leaves a few 1e-6 against f1)
+PENALTY_STEPS = (1.0, 10.0, 100.0, 1e3, CV_PENALTY)
+
+
 def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
           strategy: str = "full", n_seeds: int | None = None, refine_iter: int = 40,
           client: Any = None, time_budget_s: float | None = None,
-          show_progress: bool = False) -> tuple[OptimizationResult, SolveInfo]:
+          show_progress: bool = False, free_share: float = FREE_SHARE
+          ) -> tuple[OptimizationResult, SolveInfo]:
     """NSGA-II on the case, optionally seeded from the target and refined afterwards.
 
     Args:
@@ -392,8 +430,9 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
             a seeded population) or ``"full"`` (seeded, then :func:`refine` of the chosen
             solution, which joins the front before the final choice).
         n_seeds: seeded individuals (default a quarter of the population).
-        client, time_budget_s: as for :func:`spcp.planning.optimize.optimize` (with a budget
-            the refinement keeps to it: solutions over the budget are not refined into).
+        client, time_budget_s, free_share: as for :func:`spcp.planning.optimize.optimize`
+            (with a budget the refinement keeps to it: solutions over the budget are not
+            refined into).
 
     Returns:
         (:class:`spcp.planning.optimize.OptimizationResult`, :class:`SolveInfo`).
@@ -411,7 +450,7 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
     obj = case.objective
     res = optimize(obj, case.x_initial, pop_size=pop_size, n_gen=n_gen, seed=seed,
                    show_progress=show_progress, extra_initial=extra, client=client,
-                   time_budget_s=time_budget_s)
+                   time_budget_s=time_budget_s, free_share=free_share)
     info.nsga_s = res.wall_s
     info.nsga_chosen_f1 = float(res.F_chosen[0])
     if strategy == "full":
@@ -425,18 +464,51 @@ def refine_chosen(objective: ColorObjective, res: OptimizationResult, *, max_ite
                   time_budget_s: float | None = None
                   ) -> tuple[OptimizationResult, RefineInfo]:
     """:func:`refine` from a result's chosen solution; the refined solution joins the front
-    and the choice is made again. Returns (the new result, the refinement's info)."""
-    x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter, time_budget_s=time_budget_s)
-    X = np.vstack([res.X, x_ref[None]])
-    F = np.vstack([res.F, objective.evaluate(x_ref[None])])
-    keep = non_dominated(F)
-    X, F = X[keep], F[keep]
-    order = np.lexsort((F[:, 0], F[:, 1]))
-    X, F = X[order], F[order]
+    and the choice is made again. Returns (the new result, the refinement's info).
+
+    With film-thickness constraints the refinement also starts from the lowest-f1 solution
+    of NSGA-II's unconstrained generations (``res.x_free``, first refined on color and time
+    alone for ``max_iter`` iterations), and from each start it raises the violation's weight
+    step by step (:data:`PENALTY_STEPS`, a fifth of the iterations each): a start that
+    misses the spec first trades a little color for much of the violation, and only the last
+    step insists on meeting it. Both refined solutions join the front; the info is the
+    better one's (feasible first, then the score)."""
+    if not objective.n_constr:
+        x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter,
+                          time_budget_s=time_budget_s)
+        refined = [x_ref]
+    else:
+        starts = [res.x_chosen] + ([res.x_free] if res.x_free is not None else [])
+        refined, infos = [], []
+        per = max(3, int(max_iter) // len(PENALTY_STEPS))
+        for k, x0 in enumerate(starts):
+            x, steps = np.asarray(x0, dtype=np.float64), []
+            if k == 1:  # the color-first start: refined on color and time alone first
+                x, ri = refine(objective, x, max_iter=max_iter, time_budget_s=time_budget_s,
+                               cv_penalty=0.0)
+                steps.append(ri)
+            for lam in PENALTY_STEPS:
+                x, ri = refine(objective, x, max_iter=per, time_budget_s=time_budget_s,
+                               cv_penalty=lam)
+                steps.append(ri)
+            refined.append(x)
+            infos.append(RefineInfo(sum(s.iterations for s in steps),
+                                    sum(s.evaluations for s in steps),
+                                    sum(s.wall_s for s in steps), steps[0].f_start,
+                                    steps[-1].f_end))
+        Fr, Gr = objective.evaluate_fg(np.vstack(refined))
+        cvr = constraint_violation(Gr)
+        best = int(np.lexsort((Fr[:, 0] + 1e-4 * Fr[:, 1], cvr > 0))[0])
+        r = RefineInfo(sum(i.iterations for i in infos), sum(i.evaluations for i in infos),
+                       sum(i.wall_s for i in infos), infos[best].f_start, infos[best].f_end)
+    F_ref, G_ref = objective.evaluate_fg(np.vstack(refined))
+    X, F, G = front(np.vstack([res.X, *[x[None] for x in refined]]), np.vstack([res.F, F_ref]),
+                    np.vstack([res.G, G_ref]))
     chosen = choose(F, time_budget_s=time_budget_s,
                     coverage=None if time_budget_s is not None
-                    else target_coverage(objective, X))
-    return replace(res, X=X, F=F, chosen=chosen,
+                    else target_coverage(objective, X),
+                    cv=constraint_violation(G) if objective.n_constr else None)
+    return replace(res, X=X, F=F, G=G, chosen=chosen,
                    n_evaluations=res.n_evaluations + r.evaluations), r
 
 
@@ -488,9 +560,12 @@ def polish(objective: ColorObjective, res: OptimizationResult, info: SolveInfo,
     return res
 
 
-def _rank(f_chosen: np.ndarray, budget_s: float | None) -> tuple[bool, float]:
-    """Sort key of a layout's chosen (f1, f2): within the time budget first, then f1."""
-    return (budget_s is not None and float(f_chosen[1]) > budget_s, float(f_chosen[0]))
+def _rank(f_chosen: np.ndarray, budget_s: float | None, cv: float = 0.0
+          ) -> tuple[float, bool, float]:
+    """Sort key of a layout's chosen (f1, f2) and its constraint violation: meeting the specs
+    first (the lower violation), then within the time budget, then f1."""
+    return (float(cv), budget_s is not None and float(f_chosen[1]) > budget_s,
+            float(f_chosen[0]))
 
 
 #: builds a layout's case: (sweep, raster pitch in metres) -> a fresh case
@@ -502,7 +577,8 @@ def solve_layouts(build: CaseBuilder, radius_m: float, *, layouts: Sequence[str]
                   ) -> tuple[OptimizationCase, OptimizationResult, SolveInfo, OptimizationCase]:
     """:func:`solve` from each initial path of ``layouts`` (names of :data:`LAYOUTS`, default
     :data:`DEFAULT_LAYOUTS`); the result whose chosen solution has the lowest predicted f1
-    wins (with a ``time_budget_s``, a choice within the budget beats any over it).
+    wins (with a ``time_budget_s``, a choice within the budget beats any over it; with
+    film-thickness specs, one that meets them beats any that does not).
 
     Args:
         build: ``build(sweep, spacing_m)`` -> a fresh
@@ -535,8 +611,9 @@ def solve_layouts(build: CaseBuilder, radius_m: float, *, layouts: Sequence[str]
         f = res.F_chosen
         tried[name] = LayoutTrial(setup_s, info.total_s,
                                   int(case.objective.passes[0].path.n_samples), float(f[0]),
-                                  float(f[1]))
-        if best is None or _rank(f, budget) < _rank(best[1].F_chosen, budget):
+                                  float(f[1]), res.cv_chosen)
+        if best is None or (_rank(f, budget, res.cv_chosen)
+                            < _rank(best[1].F_chosen, budget, best[1].cv_chosen)):
             info.layout = name
             best = (case, res, info)
     assert best is not None and first is not None  # check_layouts gives at least one
