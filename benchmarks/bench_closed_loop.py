@@ -2,7 +2,9 @@
 same wall time, each choice painted in the booth and scored (issue 14).
 
     python benchmarks/bench_closed_loop.py --root /tmp/closed-loop [--case one] [--pop 100]
-        [--gens 50] [--rounds 1] [--points 1500] [--model spcp-ann] [--calibrate profile]
+        [--gens 50] [--rounds 1] [--points 1500] [--model KIND] [--calibrate profile]
+
+``--model`` defaults to the product's kind (spcp.models.protocol.PRODUCT_KIND, ``km``).
 
 The budget of ``full`` (seeding + NSGA-II + refinement) sets the others': ``nsga`` and
 ``seeded`` get as many more generations as its refinement's evaluations are worth (equal
@@ -27,7 +29,7 @@ def main() -> None:
     ap.add_argument("--gens", type=int, default=50)
     ap.add_argument("--rounds", type=int, default=1)
     ap.add_argument("--points", type=int, default=1500)
-    ap.add_argument("--model", default="spcp-ann")
+    ap.add_argument("--model", default=None, help="model kind (default: the product's)")
     ap.add_argument("--strategies", default="full,seeded,nsga")
     ap.add_argument("--refine-iter", type=int, default=None)
     ap.add_argument("--layouts", default=None, help="comma-separated spcp.planning.search.LAYOUTS")
@@ -38,10 +40,12 @@ def main() -> None:
     from dataclasses import replace
 
     from spcp.experiments.closed_loop import LOOP_OPTIONS, build_model, format_summary, run_case
+    from spcp.models.protocol import PRODUCT_KIND
 
     root = Path(a.root)
     t = time.perf_counter()
-    model = build_model(root, points=a.points, kind=a.model, calibrate=a.calibrate)
+    model = build_model(root, points=a.points, kind=a.model or PRODUCT_KIND,
+                        calibrate=a.calibrate)
     print(f"model {model} ({time.perf_counter() - t:.0f} s)", flush=True)
     budget = None
     rows = []
