@@ -17,11 +17,13 @@ import shutil
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import write_bytes, write_text
 from spcp._plumbing.validate import describe_os_error, read_json
-from spcp.ingest.clouds import CLOUD_SUFFIXES, Cloud, load_cloud, save_cloud
+from spcp.ingest.clouds import CLOUD_SUFFIXES, Cloud, load_cloud_frames, save_cloud
+from spcp.ingest.frames import DEFAULT_FRAMES, FrameStats
 from spcp.ingest.palette import Palette, load_palette
 from spcp.physics.guns import Gun, gun_from_dict, gun_to_dict
 from spcp.physics.trajectory import Trajectory
@@ -51,15 +53,32 @@ class CaptureMeta:
     extra: dict = field(default_factory=dict)
 
 
+class RigRecord(Protocol):
+    """What :func:`spcp.ingest.rig.check_capture` leaves on a capture (its ``RigCheck``)."""
+
+    @property
+    def changed(self) -> bool: ...
+
+    def to_dict(self) -> dict: ...
+
+
 @dataclass(frozen=True)
 class Capture:
-    """One loaded and validated capture folder."""
+    """One loaded and validated capture folder.
+
+    ``frames`` says, per cloud (``"pre"``, ``"post"``), how many frames were averaged into it
+    and what noise they showed (:class:`~spcp.ingest.frames.FrameStats`); ``rig`` is set by
+    :func:`spcp.ingest.rig.check_capture` once the post cloud is registered onto the pre cloud
+    and its exposure corrected (a :class:`~spcp.ingest.rig.RigCheck`).
+    """
 
     path: Path
     meta: CaptureMeta
     pre: Cloud
     post: Cloud
     trajectory: Trajectory
+    frames: dict[str, FrameStats] = field(default_factory=dict)
+    rig: RigRecord | None = None
 
 
 # --------------------------------------------------------------------------- capture.json
@@ -94,28 +113,64 @@ def meta_to_json(meta: CaptureMeta) -> str:
 
 def find_cloud(folder: str | os.PathLike, stem: str) -> Path:
     """The one file ``<stem>.<suffix>`` of a capture folder (suffix in CLOUD_SUFFIXES)."""
-    folder = Path(folder)
-    try:
-        found = sorted(p for p in folder.iterdir() if p.stem == stem
-                       and p.suffix.lower() in CLOUD_SUFFIXES and p.is_file())
-    except OSError as e:
-        raise InputError(folder, f"cannot list the capture folder ({describe_os_error(e)})") \
-            from None
-    if not found:
-        raise InputError(folder / f"{stem}.ply", f"no such file (capture needs {stem}.ply, "
-                                                 f"{stem}.pcd or {stem}.bag)")
+    found = find_frames(folder, stem)
     if len(found) > 1:
-        raise InputError(folder, f"more than one {stem} cloud: "
-                                 f"{', '.join(p.name for p in found)}")
+        raise InputError(folder, f"{stem} is recorded as {len(found)} frames "
+                                 f"({found[0].name}, ...); load the capture to average them")
     return found[0]
 
 
-def load_capture(folder: str | os.PathLike, palette: Palette | None = None) -> Capture:
+def _frame_number(p: Path, stem: str) -> int | None:
+    """N of a frame file ``<stem>.<N>.<suffix>``, else None."""
+    head = p.name[:len(p.name) - len(p.suffix)]
+    if not head.startswith(stem + "."):
+        return None
+    digits = head[len(stem) + 1:]
+    return int(digits) if digits.isdigit() else None
+
+
+def find_frames(folder: str | os.PathLike, stem: str) -> list[Path]:
+    """The cloud files of one stem: ``[<stem>.<suffix>]``, or the frames of a still part
+    ``<stem>.000.ply``, ``<stem>.001.ply``, ... in frame order (one suffix for all).
+
+    Raises:
+        InputError: no file; two single files; a single file beside frames; frames of
+            different formats or two frames with one number.
+    """
+    folder = Path(folder)
+    try:
+        files = sorted(p for p in folder.iterdir()
+                       if p.suffix.lower() in CLOUD_SUFFIXES and p.is_file())
+    except OSError as e:
+        raise InputError(folder, f"cannot list the capture folder ({describe_os_error(e)})") \
+            from None
+    single = [p for p in files if p.stem == stem]
+    frames = [(n, p) for p in files if (n := _frame_number(p, stem)) is not None]
+    if not single and not frames:
+        raise InputError(folder / f"{stem}.ply", f"no such file (capture needs {stem}.ply, "
+                                                 f"{stem}.pcd or {stem}.bag)")
+    if len(single) > 1 or (single and frames):
+        names = [p.name for p in single] + [p.name for _, p in frames[:2]]
+        raise InputError(folder, f"more than one {stem} cloud: {', '.join(names)}")
+    if single:
+        return single
+    if len({p.suffix.lower() for _, p in frames}) > 1 or \
+            len({n for n, _ in frames}) < len(frames):
+        raise InputError(folder, f"the {stem} frames mix formats or repeat a number "
+                                 f"({', '.join(p.name for _, p in frames[:4])}, ...)")
+    return [p for _, p in sorted(frames)]
+
+
+def load_capture(folder: str | os.PathLike, palette: Palette | None = None, *,
+                 frames: int = DEFAULT_FRAMES) -> Capture:
     """Load and validate a ``spcp-capture/1`` folder.
 
     Args:
         folder: the capture folder.
         palette: paint registry to check ``paint`` against (default palette if None).
+        frames: average at most this many frames of each cloud (a RealSense bag's, or the
+            numbered frame files ``pre.000.ply``, ...; :func:`find_frames`); 1 reads the
+            first frame only. A single-frame cloud is read as it is.
 
     Raises:
         InputError: naming the offending file: missing folder or file, bad ``capture.json``
@@ -127,18 +182,19 @@ def load_capture(folder: str | os.PathLike, palette: Palette | None = None) -> C
     if not folder.is_dir():
         raise InputError(folder, "not a folder (a capture is a folder with capture.json)")
     meta = _parse_meta(folder / "capture.json", palette or load_palette())
-    pre = load_cloud(find_cloud(folder, "pre"))
-    post = load_cloud(find_cloud(folder, "post"))
+    pre, pre_stats = load_cloud_frames(find_frames(folder, "pre"), frames)
+    post, post_stats = load_cloud_frames(find_frames(folder, "post"), frames)
     traj_path = folder / "trajectory.csv"
     if not traj_path.is_file():
         raise InputError(traj_path, "no such file")
     trajectory = Trajectory.from_csv(traj_path)
-    return Capture(path=folder, meta=meta, pre=pre, post=post, trajectory=trajectory)
+    return Capture(path=folder, meta=meta, pre=pre, post=post, trajectory=trajectory,
+                   frames={"pre": pre_stats, "post": post_stats})
 
 
-def write_capture(folder: str | os.PathLike, meta: CaptureMeta, pre: Cloud, post: Cloud,
-                  trajectory: Trajectory, *, extra_files: dict[str, bytes] | None = None
-                  ) -> Path:
+def write_capture(folder: str | os.PathLike, meta: CaptureMeta, pre: Cloud | list[Cloud],
+                  post: Cloud | list[Cloud], trajectory: Trajectory, *,
+                  extra_files: dict[str, bytes] | None = None) -> Path:
     """Write a ``spcp-capture/1`` folder, all at once.
 
     The files are written into a hidden sibling folder that is renamed onto ``folder`` at
@@ -147,7 +203,8 @@ def write_capture(folder: str | os.PathLike, meta: CaptureMeta, pre: Cloud, post
     Args:
         folder: the capture folder to create (it may exist only if empty).
         meta: written as ``capture.json``.
-        pre, post: written as ``pre.ply`` and ``post.ply`` (:func:`save_cloud`).
+        pre, post: written as ``pre.ply`` and ``post.ply`` (:func:`save_cloud`); a list of
+            clouds is written as frames ``pre.000.ply``, ``pre.001.ply``, ...
         trajectory: written as ``trajectory.csv``.
         extra_files: more files for the folder, name -> bytes (e.g. ``truth.npz``).
 
@@ -164,7 +221,8 @@ def write_capture(folder: str | os.PathLike, meta: CaptureMeta, pre: Cloud, post
         raise InputError(folder, "already exists; a capture is never overwritten")
     reserved = {"capture.json", "pre.ply", "post.ply", "trajectory.csv"}
     for name in extra_files:
-        if name in reserved or Path(name).name != name or name.startswith("."):
+        if name in reserved or Path(name).name != name or name.startswith(".") or any(
+                _frame_number(Path(name), stem) is not None for stem in ("pre", "post")):
             raise InputError(name, "not allowed as an extra file name in a capture")
     text = meta_to_json(meta)
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -172,8 +230,12 @@ def write_capture(folder: str | os.PathLike, meta: CaptureMeta, pre: Cloud, post
                                     dir=folder.parent))
     try:
         write_text(staging / "capture.json", text)
-        save_cloud(staging / "pre.ply", pre)
-        save_cloud(staging / "post.ply", post)
+        for stem, cloud in (("pre", pre), ("post", post)):
+            if isinstance(cloud, Cloud):
+                save_cloud(staging / f"{stem}.ply", cloud)
+            else:
+                for i, frame in enumerate(cloud):
+                    save_cloud(staging / f"{stem}.{i:03d}.ply", frame)
         trajectory.to_csv(staging / "trajectory.csv")
         for name, data in extra_files.items():
             write_bytes(staging / name, data)

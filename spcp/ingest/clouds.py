@@ -1,7 +1,9 @@
 """Colored point clouds: :class:`Cloud` and the readers and writer of every format a capture may
 hold (binary PLY read by numpy; ASCII PLY, PCD, XYZRGB, PTS by open3d; RealSense ``.bag`` by
 open3d's librealsense reader), each checked before anything is allocated
-(:func:`spcp._plumbing.validate.check_ply`) and refused with one :class:`InputError` line.
+(:func:`spcp._plumbing.validate.check_ply`) and refused with one :class:`InputError` line;
+:func:`load_cloud_frames` averages several frames of a still part (a bag's, or one file per
+frame) into one cloud (:mod:`spcp.ingest.frames`).
 """
 from __future__ import annotations
 
@@ -21,6 +23,8 @@ from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import atomic_path
 from spcp._plumbing.lazy_open3d import import_open3d
 from spcp._plumbing.validate import check_ply, clean, describe_os_error, finite_array, input_stat
+from spcp.ingest.frames import (DEFAULT_FRAMES, FrameStats, average_stack, pixel_stacks,
+                                single_frame)
 
 #: cloud file suffixes accepted under the stems ``pre`` and ``post`` (lower case)
 CLOUD_SUFFIXES = (".ply", ".pcd", ".xyzrgb", ".pts", ".bag")
@@ -221,8 +225,10 @@ def _from_file(path: Path, points: np.ndarray, colors: np.ndarray | None) -> Clo
     return _validated(path, points, colors)
 
 
-def _read_bag(path: Path) -> Cloud:
-    """First frame of a RealSense bag, back-projected with the recorded intrinsics.
+def _read_bag(path: Path, frames: int = 1) -> tuple[Cloud, FrameStats]:
+    """The first ``frames`` frames of a RealSense bag, averaged per pixel
+    (:func:`spcp.ingest.frames.average_stack`) and back-projected with the recorded
+    intrinsics.
 
     open3d's RSBagReader aligns depth to the color stream (rs2::align to color), so the
     intrinsics it reports are the color camera's and both images share its pixel grid.
@@ -237,46 +243,84 @@ def _read_bag(path: Path) -> Cloud:
             opened = False
     if not opened:
         raise InputError(path, f"not a readable RealSense bag{_quote(said)}")
+    depths: list[np.ndarray] = []
+    colors: list[np.ndarray] = []
     try:
         with _native_output() as said:
             meta = reader.metadata
-            frame = reader.next_frame()
-            depth = np.asarray(frame.depth) if not frame.is_empty() else np.zeros((0, 0))
-            color = np.asarray(frame.color) if not frame.is_empty() else np.zeros((0, 0, 3))
+            while len(depths) < max(1, frames) and not reader.is_eof():
+                frame = reader.next_frame()
+                if frame.is_empty():
+                    break
+                depth = np.asarray(frame.depth)
+                depths.append(depth.reshape(depth.shape[0], depth.shape[1]) if depth.size
+                              else depth)
+                colors.append(np.asarray(frame.color))
     except RuntimeError:
         raise InputError(path, f"not a readable RealSense bag{_quote(said)}") from None
     finally:
         with _native_output():
             reader.close()
-    depth = depth.reshape(depth.shape[0], depth.shape[1]) if depth.size else depth
-    if depth.size == 0:
+    if not depths or depths[0].size == 0:
         raise InputError(path, "bag holds no depth frame")
-    if color.ndim != 3 or color.shape[:2] != depth.shape:
-        raise InputError(path, "bag holds no color frame aligned to its depth frame")
+    for depth, color in zip(depths, colors):
+        if color.ndim != 3 or color.shape[:2] != depths[0].shape or depth.shape != depths[0].shape:
+            raise InputError(path, "bag holds no color frame aligned to its depth frame")
     k = np.asarray(meta.intrinsics.intrinsic_matrix, dtype=np.float64)
     fx, fy, cx, cy = k[0, 0], k[1, 1], k[0, 2], k[1, 2]
-    v, u = np.nonzero(depth)  # zero depth = no measurement: dropped
-    z = depth[v, u].astype(np.float64) / float(meta.depth_scale)  # depth units per metre
-    points = np.column_stack([(u - cx) * z / fx, (v - cy) * z / fy, z])
-    colors = _colors_unit(color[v, u, :3])
-    return _validated(path, points, colors)
+    # zero depth = no measurement; only pixels measured in some frame enter the stack
+    seen = np.flatnonzero(np.any([d.ravel() > 0 for d in depths], axis=0))
+    z = np.stack([d.ravel()[seen] for d in depths]).astype(np.float64) / float(meta.depth_scale)
+    rgb = np.stack([_colors_unit(c[..., :3].reshape(-1, 3)[seen]) for c in colors])
+    avg = average_stack(z, rgb)
+    v, u = np.divmod(seen[avg.keep], depths[0].shape[1])
+    zk = avg.depth_m[avg.keep]
+    points = np.column_stack([(u - cx) * zk / fx, (v - cy) * zk / fy, zk])
+    return _validated(path, points, avg.colors[avg.keep]), avg.stats
 
 
-def load_cloud(path: str | os.PathLike) -> Cloud:
-    """Load a colored point cloud.
-
-    Args:
-        path: ``.ply`` / ``.pcd`` / ``.xyzrgb`` / ``.pts`` (read by open3d) or a RealSense
-            ``.bag`` (first frame, zero-depth pixels dropped).
+def load_cloud_frames(paths: str | os.PathLike | list, frames: int = DEFAULT_FRAMES
+                      ) -> tuple[Cloud, FrameStats]:
+    """One cloud from several frames of a still part: a RealSense bag (its first ``frames``
+    frames) or a list of cloud files, one frame each (the first ``frames`` of them), averaged
+    per pixel with outliers rejected (:mod:`spcp.ingest.frames`). A single cloud file is read
+    as it is (one frame).
 
     Returns:
-        The cloud: ``points_m`` (N, 3) float64 metres in the camera frame, ``colors`` (N, 3)
-        float64 in [0, 1].
+        The averaged cloud and its :class:`~spcp.ingest.frames.FrameStats`.
 
     Raises:
-        InputError: missing file, unreadable or empty cloud, no colors, NaN/inf coordinates.
+        InputError: as :func:`load_cloud`, naming the file; frames of different formats.
     """
-    p = Path(path)
+    if isinstance(frames, bool) or not isinstance(frames, (int, np.integer)) or frames < 1:
+        raise InputError("frames", f"must be a whole number >= 1, got {frames!r}")
+    files = [Path(p) for p in paths] if isinstance(paths, (list, tuple)) else [Path(paths)]
+    if len(files) == 1:
+        p = files[0]
+        if p.suffix.lower() == ".bag":
+            return _read_bag(_checked(p), int(frames))
+        cloud = load_cloud(p)
+        return cloud, single_frame(len(cloud), float(np.median(cloud.points_m[:, 2])))
+    files = files[:int(frames)]
+    if any(p.suffix.lower() == ".bag" for p in files):
+        raise InputError(files[0], "a bag holds its own frames; give one bag, not several")
+    clouds = [load_cloud(p) for p in files]
+    behind = [p for p, c in zip(files, clouds) if (c.points_m[:, 2] <= 0).any()]
+    if behind:
+        raise InputError(behind[0], "frame has points at or behind the camera (z <= 0); "
+                                    "frames are matched by their pixel rays")
+    if len(clouds) == 1:
+        c = clouds[0]
+        return c, single_frame(len(c), float(np.median(c.points_m[:, 2])))
+    rays, depth, cols = pixel_stacks([c.points_m for c in clouds], [c.colors for c in clouds])
+    avg = average_stack(depth, cols)
+    zk = avg.depth_m[avg.keep]
+    points = np.column_stack([rays[avg.keep] * zk[:, None], zk])
+    return _validated(files[0], points, avg.colors[avg.keep]), avg.stats
+
+
+def _checked(p: Path) -> Path:
+    """The path of a cloud file that exists, has a known suffix and can be read."""
     st = input_stat(p, "a point cloud")
     if p.suffix.lower() not in CLOUD_SUFFIXES:
         raise InputError(p, f"unsupported cloud format '{p.suffix}' "
@@ -288,7 +332,26 @@ def load_cloud(path: str | os.PathLike) -> Cloud:
             f.read(1)
     except OSError as e:
         raise InputError(p, f"cannot read ({describe_os_error(e)})") from None
-    return _read_bag(p) if p.suffix.lower() == ".bag" else _read_open3d(p)
+    return p
+
+
+def load_cloud(path: str | os.PathLike) -> Cloud:
+    """Load a colored point cloud.
+
+    Args:
+        path: ``.ply`` / ``.pcd`` / ``.xyzrgb`` / ``.pts`` (read by open3d) or a RealSense
+            ``.bag`` (first frame, zero-depth pixels dropped; :func:`load_cloud_frames`
+            averages several).
+
+    Returns:
+        The cloud: ``points_m`` (N, 3) float64 metres in the camera frame, ``colors`` (N, 3)
+        float64 in [0, 1].
+
+    Raises:
+        InputError: missing file, unreadable or empty cloud, no colors, NaN/inf coordinates.
+    """
+    p = _checked(Path(path))
+    return _read_bag(p)[0] if p.suffix.lower() == ".bag" else _read_open3d(p)
 
 
 def save_cloud(path: str | os.PathLike, cloud: Cloud) -> None:
