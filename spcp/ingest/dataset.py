@@ -295,6 +295,10 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
             cols, infos[cid] = _capture_rows(cap, palette, gun, traj, normals[cid], overlap)
             parts.append(cols)
         infos[cid]["calibration"] = calib.to_dict() if calib is not None else None
+        if cap.rig is not None and cap.rig.changed:
+            # registered, re-exposed or averaged (spcp.ingest.rig); a capture left as it was
+            # records nothing, so such datasets keep their bytes
+            infos[cid]["rig"] = cap.rig.to_dict()
         if isinstance(calib, ProfileFit):
             infos[cid]["pooled_gun"] = gun_to_dict(calib.pooled_gun)
     merged = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
