@@ -29,6 +29,8 @@ from spcp.booth import protocols, spectra
 from spcp.booth.deposition import Spraying, SprayPattern, realize, true_thickness_um
 from spcp.booth.paints import booth_paint
 from spcp.booth.render import render_srgb
+from spcp.booth.rig import RealRig, apply_gains, exposure_gains, moved_workpiece, part_motion, \
+    sense_frames
 from spcp.booth.sensor import D435I, Camera, grid_step_px, raycasting_scene, scan, sense
 from spcp.booth.workpieces import Workpiece
 from spcp.ingest.capture import CaptureMeta, write_capture
@@ -95,6 +97,8 @@ class Shot:
         pre_points_m, post_points_m: (N, 3), (N', 3) measured points, m.
         pre_rgb8, post_rgb8: (N, 3), (N', 3) uint8 measured colors.
         truth: arrays for ``truth.npz`` (see :func:`simulate_step`).
+        pre_frames, post_frames: with a real rig, the frames the camera recorded (then the
+            single-frame arrays above are empty).
     """
 
     step: protocols.Step
@@ -104,11 +108,13 @@ class Shot:
     post_points_m: np.ndarray
     post_rgb8: np.ndarray
     truth: dict
+    pre_frames: list[Cloud] | None = None
+    post_frames: list[Cloud] | None = None
 
 
 def simulate_step(step: protocols.Step, work: Workpiece, step_px: float, *, seed: int = 0,
                   camera: Camera = D435I, scene=None,
-                  pattern: SprayPattern | None = None) -> Shot:
+                  pattern: SprayPattern | None = None, rig: RealRig | None = None) -> Shot:
     """Spray one protocol step and capture the part before and after.
 
     ``pattern`` is the true gun of this step's spraying and of those below it (None: the
@@ -125,6 +131,9 @@ def simulate_step(step: protocols.Step, work: Workpiece, step_px: float, *, seed
     by_id = {s.id: s for s in protocols.steps(step.group)}
     below = [spraying(by_id[i], work, seed, pattern) for i in step.below]
     this = spraying(step, work, seed, pattern)
+    if rig is not None:
+        return _real_rig_step(step, work, step_px, seed, camera, scene, pattern, rig, below,
+                              this)
     pre = scan(camera, work, step_px, step_rng(seed, "pre", step.id), scene)
     post = scan(camera, work, step_px, step_rng(seed, "post", step.id), scene)
     pre_rgb = surface_colors(step.coat, below,
@@ -142,6 +151,42 @@ def simulate_step(step: protocols.Step, work: Workpiece, step_px: float, *, seed
     if pattern is not None:   # the answer sheet says which gun made it (scoring only)
         truth["spray_pattern"] = np.array(json.dumps(asdict(pattern), sort_keys=True))
     return Shot(step, this, pre_pts, pre8, post_pts, post8, truth)
+
+
+def _real_rig_step(step: protocols.Step, work: Workpiece, step_px: float, seed: int,
+                   camera: Camera, scene, pattern: SprayPattern | None, rig: RealRig,
+                   below: list[Spraying], this: Spraying) -> Shot:
+    """:func:`simulate_step` on a real rig (:mod:`spcp.booth.rig`): the part sprayed where
+    the pre capture sees it, then moved; the post capture re-exposed; frames of D435 noise."""
+    motion = step_rng(seed, "rig", step.id)
+    rot, trans = part_motion(rig, work, motion)
+    gains = exposure_gains(rig, motion)
+    moved = moved_workpiece(work, rot, trans)
+    pre = scan(camera, work, step_px, step_rng(seed, "pre", step.id), scene)
+    post = scan(camera, moved, step_px, step_rng(seed, "post", step.id),
+                raycasting_scene(moved))
+    part_m = (post.surface_m - trans) @ rot          # where each post pixel's point was sprayed
+    part_n = post.normals @ rot
+    pre_rgb = surface_colors(step.coat, below,
+                             layer_thickness_um(below, pre.surface_m, pre.normals))
+    thick = layer_thickness_um(below + [this], part_m, part_n)
+    base_rgb = surface_colors(step.coat, below, thick)
+    painted_rgb = surface_colors(step.coat, below + [this], thick)
+    noise = step_rng(seed, "sense", step.id)
+    pre_frames = sense_frames(rig, camera, pre, pre_rgb, step_px, noise)
+    post_frames = sense_frames(rig, camera, post, apply_gains(painted_rgb, gains), step_px,
+                               noise)
+    truth = {"thickness_um": thick[:, -1], "painted_rgb": painted_rgb, "base_rgb": base_rgb,
+             "surface_m": post.surface_m, "part_m": part_m, "normals": post.normals,
+             "pre_rgb": pre_rgb, "pre_surface_m": pre.surface_m,
+             "flow_factor": np.float64(this.flow_factor), "offset_m": this.offset_m,
+             "tilt": this.tilt, "rig_rotation": rot, "rig_translation_m": trans,
+             "rig_gains": gains, "rig": np.array(rig.to_json())}
+    if pattern is not None:
+        truth["spray_pattern"] = np.array(json.dumps(asdict(pattern), sort_keys=True))
+    empty = np.zeros((0, 3))
+    return Shot(step, this, empty, empty.astype(np.uint8), empty, empty.astype(np.uint8),
+                truth, pre_frames, post_frames)
 
 
 def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
@@ -171,21 +216,27 @@ def camera_json(camera: Camera) -> dict:
 
 
 def write_shot(shot: Shot, folder: Path, *, seed: int, camera: Camera = D435I) -> Path:
-    """Write a simulated capture as a ``spcp-capture/1`` folder with ``truth.npz``."""
+    """Write a simulated capture as a ``spcp-capture/1`` folder with ``truth.npz`` (a real
+    rig's as frames ``pre.000.ply``, ...)."""
     st = shot.step
     extra: dict = {"camera": camera_json(camera),
                    "booth": {"group": st.group, "experiment": st.experiment,
                              "height_cm": st.height_cm, "coat": st.coat,
                              "below": list(st.below), "seed": int(seed),
                              "truth": "truth.npz"}}
+    if shot.pre_frames is not None:
+        extra["camera"]["frames"] = len(shot.pre_frames)
+        extra["booth"]["rig"] = "real"
     if st.below:
         # what any rig knows: which of its sprayings lie under this one (Fig. 7's gradient);
         # the dataset keeps only the overlap from it (spcp.ingest.dataset.layers_below)
         extra["layers_below"] = list(st.below)
     meta = CaptureMeta(id=st.id, paint=st.paint, base=st.base,
                        gun=protocols.nominal_gun(st.height_cm / 100.0), extra=extra)
-    pre = Cloud(shot.pre_points_m, shot.pre_rgb8 / 255.0)
-    post = Cloud(shot.post_points_m, shot.post_rgb8 / 255.0)
+    pre: Cloud | list[Cloud] = Cloud(shot.pre_points_m, shot.pre_rgb8 / 255.0)
+    post: Cloud | list[Cloud] = Cloud(shot.post_points_m, shot.post_rgb8 / 255.0)
+    if shot.pre_frames is not None and shot.post_frames is not None:
+        pre, post = shot.pre_frames, shot.post_frames
     return write_capture(folder, meta, pre, post, shot.spraying.trajectory,
                          extra_files={"truth.npz": npz_bytes(shot.truth)})
 
@@ -222,7 +273,8 @@ def _write_index(out_dir: Path, rows: list[dict]) -> None:
 
 def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
                 points: int | None = None, only: list[str] | None = None,
-                pattern: SprayPattern | None = None) -> list[Path]:
+                pattern: SprayPattern | None = None, rig: RealRig | None = None
+                ) -> list[Path]:
     """Run a protocol in the booth and write one capture folder per spraying step.
 
     Args:
@@ -237,6 +289,11 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
             :class:`~spcp.booth.deposition.SprayPattern`, the gun of every capture the project
             ships); another one makes captures whose true profile the simulation does not
             share (benchmarks/bench_heldout.py). It is recorded only in ``truth.npz``.
+        rig: None (the booth's ideal rig: part still, one exposure, one frame) or a
+            :class:`~spcp.booth.rig.RealRig`: the part moved between the captures, the post
+            capture re-exposed, D435 depth noise and holes, several frames
+            (:mod:`spcp.booth.rig`). Its draws come from their own stream, so the spraying
+            is the same as without it.
     Returns:
         The capture folders written, in protocol order.
     Raises:
@@ -268,7 +325,8 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
     scene = raycasting_scene(work)
     written = []
     for st in pbar(todo, total=len(todo), desc=f"booth {group}"):
-        shot = simulate_step(st, work, step_px, seed=seed, scene=scene, pattern=pattern)
+        shot = simulate_step(st, work, step_px, seed=seed, scene=scene, pattern=pattern,
+                             rig=rig)
         written.append(write_shot(shot, out / st.id, seed=seed))
         # After each capture, so that the index lists exactly the captures that exist.
         _write_index(out, [{"id": st.id, "base": st.base, "paint": st.paint,

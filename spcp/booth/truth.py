@@ -7,7 +7,9 @@ No calibration and no model reads this module: only experiments and benchmarks s
 A perfect predictor would output the noiseless color; its error against the *captured*
 painted color (sensor noise, 8-bit quantization) is the floor under every model's RMSE / MRE /
 Delta E. Dataset rows are matched to the capture's post points by their coordinates (a
-kd-tree; the dataset keeps the post points' coordinates, so the distance is ~0).
+kd-tree; the dataset keeps the post points' coordinates, so the distance is ~0); rows of a
+capture that ingest registered or averaged over frames (``spcp booth --rig real``) by their
+pixel rays, through the registration the dataset recorded.
 """
 from __future__ import annotations
 
@@ -51,9 +53,13 @@ def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
     from scipy.spatial import cKDTree
 
 
+    infos = (df.attrs.get("spcp") or {}).get("captures") or {}
     by_id = {}
     for d in capture_dirs:
         cap = load_capture(d)
+        rig = (infos.get(cap.meta.id) or {}).get("rig")
+        if rig and rig["frames"]["post"]["frames"] != cap.frames["post"].frames:
+            cap = load_capture(d, frames=int(rig["frames"]["post"]["frames"]))
         by_id[cap.meta.id] = cap
     if len(df) == 0:
         raise InputError(None, "no dataset rows to match")
@@ -71,19 +77,46 @@ def match_truth(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
             if key not in z:
                 raise InputError(tpath, f"no array '{key}'")
             values = np.asarray(z[key], dtype=np.float64)
-        if values.shape[0] != len(cap.post.points_m):
+        rig = (infos.get(cid) or {}).get("rig")
+        if not rig and values.shape[0] != len(cap.post.points_m):
             raise InputError(tpath, f"{key} has {values.shape[0]} rows, the post cloud "
                                     f"{len(cap.post.points_m)} points")
         if truth is None:
             truth = np.full((len(df),) + values.shape[1:], np.nan)
         xyz = df.iloc[idx][["x", "y", "z"]].to_numpy(np.float64)
-        dist, nearest = cKDTree(cap.post.points_m).query(xyz)
-        if np.any(dist > MATCH_TOL_M):
-            raise InputError(tpath, f"{int((dist > MATCH_TOL_M).sum())} dataset rows have no "
-                                    f"post point at their coordinates")
+        if rig:
+            nearest = _match_rays(tpath, xyz, rig, values.shape[0])
+        else:
+            dist, nearest = cKDTree(cap.post.points_m).query(xyz)
+            if np.any(dist > MATCH_TOL_M):
+                raise InputError(tpath, f"{int((dist > MATCH_TOL_M).sum())} dataset rows have "
+                                        f"no post point at their coordinates")
         truth[pos[idx]] = values[nearest]
     assert truth is not None  # df has rows, so some capture matched
     return truth
+
+
+def _match_rays(tpath: Path, xyz: np.ndarray, rig: dict | None, n_truth: int) -> np.ndarray:
+    """Truth rows (per pixel of the post scan) of dataset rows of a capture ingest registered
+    or averaged over frames: the rows' points taken back through the registration the dataset
+    recorded lie on the pixel rays of the truth's ``surface_m`` (depth noise moves a point
+    along its ray, averaging frames keeps it there)."""
+    from scipy.spatial import cKDTree
+
+    with np.load(tpath, allow_pickle=False) as z:
+        if "surface_m" not in z or len(z["surface_m"]) != n_truth:
+            raise InputError(tpath, "no per-pixel surface_m to match rows by their rays")
+        surface = np.asarray(z["surface_m"], dtype=np.float64)
+    reg = (rig or {}).get("registration") or {}
+    raw = xyz
+    if reg.get("applied"):
+        rot = np.asarray(reg["rotation"], dtype=np.float64)
+        raw = (xyz - np.asarray(reg["translation_m"], dtype=np.float64)) @ rot  # R^T (x - t)
+    dist, nearest = cKDTree(surface[:, :2] / surface[:, 2:]).query(raw[:, :2] / raw[:, 2:])
+    if np.any(dist > MATCH_TOL_M):
+        raise InputError(tpath, f"{int((dist > MATCH_TOL_M).sum())} dataset rows lie on no "
+                                f"pixel ray of the capture")
+    return np.asarray(nearest)
 
 
 def noise_floor(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
@@ -139,7 +172,12 @@ def capture_noise_floor(folder: str | os.PathLike) -> dict:
             thick, truth = z["thickness_um"], z["painted_rgb"]
     except (OSError, KeyError, ValueError, zipfile.BadZipFile):
         raise InputError(path, "no readable booth truth (thickness_um, painted_rgb)") from None
-    post = load_cloud(folder / "post.ply")
+    if (folder / "post.ply").is_file():
+        post = load_cloud(folder / "post.ply")
+    else:   # a real rig's frames (spcp booth --rig real): their average, matched by pixel ray
+        post = load_capture(folder).post
+        nearest = _match_rays(path, post.points_m, None, len(thick))
+        thick, truth = thick[nearest], truth[nearest]
     if len(post) != len(thick):
         raise InputError(path, f"{len(thick)} truth rows for {len(post)} post points")
     painted = thick > PAINTED_EPS_UM

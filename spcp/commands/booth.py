@@ -1,9 +1,11 @@
-"""``spcp booth {A,B,lure} --out DIR [--seed N] [--points N] [--only IDS]`` and
+"""``spcp booth {A,B,lure} --out DIR [--seed N] [--points N] [--only IDS] [--rig real
+[--frames N]]`` and
 ``spcp booth paint WORKPIECE_CAPTURE --trajectory CSV [CSV ...] --paint NAME [NAME ...]
 --out DIR``.
 
 The first runs a protocol in the virtual spray booth and writes one ``spcp-capture/1`` folder
-per spraying step (with the booth's ``truth.npz``) plus ``DIR/index.csv``. ``paint`` sprays
+per spraying step (with the booth's ``truth.npz``) plus ``DIR/index.csv``; ``--rig real``
+records them as a real rig would (:mod:`spcp.booth.rig`). ``paint`` sprays
 trajectories (in order, one paint each) on a booth capture's workpiece with the booth's true
 physics and writes one new capture folder ``DIR`` (:mod:`spcp.booth.paint`). Existing capture
 folders are never overwritten.
@@ -39,6 +41,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="(paint) trajectories, sprayed in order")
     parser.add_argument("--paint", nargs="+", metavar="NAME",
                         help="(paint) the paint of each trajectory")
+    parser.add_argument("--rig", choices=("ideal", "real"), default="ideal",
+                        help="ideal (default: the paper's assumptions, the part still, one "
+                             "exposure, one frame) or real: the part moved between pre and "
+                             "post, the post re-exposed, D435 depth noise and holes, several "
+                             "frames (docs/booth.md)")
+    parser.add_argument("--frames", type=int, default=None, metavar="N",
+                        help="(--rig real) frames per cloud (default 10)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,10 +71,22 @@ def run(args: argparse.Namespace) -> int:
     if args.workpiece or args.trajectory or args.paint:
         raise InputError(args.group, "WORKPIECE_CAPTURE, --trajectory and --paint are for "
                                      "'spcp booth paint'")
+    if args.frames is not None and args.rig != "real":
+        raise InputError("--frames", "only with --rig real (the ideal rig records one frame)")
     from spcp.booth.generate import write_group
+    from spcp.booth.rig import RealRig
 
+    rig = None
+    if args.rig == "real":
+        frames = RealRig().frames if args.frames is None else args.frames
+        if not 1 <= frames <= 100:
+            raise InputError("--frames", f"must be from 1 to 100, got {frames}")
+        rig = RealRig(frames=frames)
     only = None if args.only is None else [s for s in args.only.split(",") if s.strip()]
-    folders = write_group(args.group, args.out, seed=args.seed, points=args.points, only=only)
+    folders = write_group(args.group, args.out, seed=args.seed, points=args.points, only=only,
+                          rig=rig)
     print(f"wrote {len(folders)} capture(s) of group {args.group} to {args.out} "
-          f"(index: {args.out}/index.csv)")
+          f"(index: {args.out}/index.csv)"
+          + (f"; real rig: part moved, re-exposed, {rig.frames} frames per cloud"
+             if rig is not None else ""))
     return 0
