@@ -10,6 +10,12 @@ brings SPCP-ANN from about 6x the sensor's noise floor to about 1.2x (README).
 ``--calibrate coverage`` fits only each capture's aim shift and spray radius to the region whose
 color changed (step b as the paper does it, ``spcp.ingest.coverage``); ``--calibrate none`` simulates
 with capture.json's gun and trajectory as recorded.
+
+Before any of that, as a real rig needs (``spcp.ingest.rig``): each cloud is averaged over up
+to ``--frames`` frames, the post cloud is registered onto the pre cloud (``--register none``
+turns it off) and its exposure fitted to the pre cloud's where the spray cannot have reached
+(``--exposure``); a table says per capture what was found, and ``<out stem>.rig.json`` /
+``.rig.md`` beside the dataset hold the rig report.
 """
 from __future__ import annotations
 
@@ -41,6 +47,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "sprayed too, and no rows of those layers themselves")
     parser.add_argument("--palette", metavar="FILE", default=None,
                         help="palette JSON with extra paint names (default: built-in paints)")
+    parser.add_argument("--register", choices=("auto", "none"), default="auto",
+                        help="align each post cloud onto its pre cloud first (auto, the "
+                             "default: kept as it is when the motion is below noise) or not")
+    parser.add_argument("--exposure", choices=("gain", "gain-offset", "matrix", "none"),
+                        default="gain",
+                        help="fit the post exposure to the pre exposure where the spray cannot "
+                             "have reached: per-channel gain in linear light (default), gain "
+                             "and offset, a 3x3 matrix, or none")
+    parser.add_argument("--frames", type=int, default=10, metavar="N",
+                        help="average up to N frames of each cloud (a RealSense .bag's, or "
+                             "pre.000.ply, pre.001.ply, ...; default 10)")
 
 
 def _calibrate_mode(args: argparse.Namespace) -> tuple[str, list[str]]:
@@ -61,18 +78,27 @@ def _calibrate_mode(args: argparse.Namespace) -> tuple[str, list[str]]:
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp._plumbing.errors import InputError
     from spcp.ingest.capture import load_capture
     from spcp.ingest.dataset import SPLITS, build_dataset, write_dataset
     from spcp.ingest.palette import load_palette
+    from spcp.ingest.rig import check_captures
+    from spcp.ingest.rig_report import report_paths, report_rows, rig_table, write_rig_report
 
     mode, folders = _calibrate_mode(args)
     out = Path(args.out)
     check_output(out, [Path(c) for c in folders])
+    for p in report_paths(out):
+        check_output(p, [Path(c) for c in folders])
+    if args.frames < 1:
+        raise InputError("--frames", f"must be at least 1, got {args.frames}")
     palette = load_palette(args.palette)
-    captures = [load_capture(c, palette) for c in folders]
+    captures = [load_capture(c, palette, frames=args.frames) for c in folders]
+    captures = check_captures(captures, register=args.register, exposure=args.exposure)
     df, norm = build_dataset(captures, seed=args.seed, calibrate=mode,
                              palette=palette, overlap_only=args.overlap_only)
     write_dataset(out, df, norm, palette)
+    report = write_rig_report(out, captures, df.attrs["spcp"])
     counts = df["split"].value_counts()
     print(f"wrote {out}: {len(df)} painted points from {len(captures)} capture(s)")
     print("rows per split: " + ", ".join(f"{s} {int(counts.get(s, 0))}" for s in SPLITS))
@@ -90,6 +116,9 @@ def run(args: argparse.Namespace) -> int:
                   f"{c['value_after']:.4g} m, shift ({shift_mm[0]:+.2f}, {shift_mm[1]:+.2f}, "
                   f"{shift_mm[2]:+.2f}) mm (|{math.hypot(*shift_mm):.2f}| mm), "
                   f"IoU {c['iou_before']:.3f} -> {c['iou_after']:.3f}")
+    print("rig check (post onto pre, exposure, noise):")
+    print(rig_table(report_rows(captures, df.attrs["spcp"])))
+    print(f"rig report: {report[0]}, {report[1]}")
     return 0
 
 

@@ -31,6 +31,7 @@ from spcp.figures.tables import (CLASSICAL, LABELS, NETWORKS, dataset_note, fig1
 from spcp.ingest.capture import load_capture
 from spcp.ingest.coverage import calibration_summary
 from spcp.ingest.dataset import build_dataset, read_dataset, split_labels, write_dataset
+from spcp.ingest.rig import check_captures
 from spcp.ingest.palette import load_palette
 from spcp.ingest.schema import SPLITS
 from spcp.models.evaluation import evaluate_model
@@ -114,7 +115,10 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
         # fitted to its color change (spcp.ingest.profile: aim, flow, footprint, beta) before the
         # rows are taken.
         # Group B keeps only the crossed sprays' points over the gradient (Fig. 7 g).
-        df, norm = build_dataset([load_capture(d, palette) for d in capture_dirs], seed=seed,
+        # registered and exposure-checked first, as spcp ingest does (spcp.ingest.rig); the
+        # booth's own captures come back unchanged
+        caps = check_captures([load_capture(d, palette) for d in capture_dirs])
+        df, norm = build_dataset(caps, seed=seed,
                                  calibrate=GROUP_CALIBRATION, palette=palette,
                                  overlap_only=True)
         dataset_path = out / "dataset.parquet"

@@ -13,6 +13,7 @@ from spcp.experiments.stages import Context
 from spcp.ingest.capture import load_capture
 from spcp.ingest.dataset import build_dataset, read_dataset, write_dataset
 from spcp.ingest.palette import load_palette
+from spcp.ingest.rig import check_captures
 from spcp.models.evaluation import evaluate_model
 from spcp.models.train import train_model
 
@@ -41,7 +42,10 @@ def datasets_stage(ctx: Context) -> dict:
     """The ``datasets`` stage: one dataset per group and one over every capture."""
     root = ctx.fresh("datasets")
     palette = load_palette()
-    caps = {g: [load_capture(d, palette) for d in capture_dirs(ctx, g)] for g in GROUPS}
+    # registered and exposure-checked first, as spcp ingest does (spcp.ingest.rig); the
+    # booth's own captures come back unchanged
+    caps = {g: check_captures([load_capture(d, palette) for d in capture_dirs(ctx, g)])
+            for g in GROUPS}
     info = {}
     # One dataset per group (Sec. 2.4; the lure's trains Figs. 14-15's model), and one over
     # everything for the optimization's model (Figs. 16-18): its second case sprays blue, which
