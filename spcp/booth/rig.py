@@ -43,6 +43,7 @@ from spcp.booth.sensor import Camera, Scan
 from spcp.booth.workpieces import Workpiece
 from spcp.ingest.clouds import Cloud
 from spcp.physics.color import linear_to_srgb, srgb_to_linear
+from spcp.physics.rigid import rodrigues
 
 
 @dataclass(frozen=True)
@@ -94,9 +95,7 @@ def part_motion(rig: RealRig, work: Workpiece, rng: np.random.Generator
     """``(R, t)`` of the part's motion between the captures: ``p_post = R p_pre + t``."""
     axis = rng.normal(size=3)
     angle = math.radians(rng.uniform(*rig.rotation_deg))
-    k = axis / np.linalg.norm(axis)
-    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    rot = np.eye(3) + math.sin(angle) * kx + (1.0 - math.cos(angle)) * (kx @ kx)
+    rot = rodrigues(angle * axis / np.linalg.norm(axis))
     direction = rng.normal(size=3)
     shift = rng.uniform(*rig.translation_m) * direction / np.linalg.norm(direction)
     c = work.center_m

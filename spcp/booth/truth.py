@@ -119,6 +119,29 @@ def _match_rays(tpath: Path, xyz: np.ndarray, rig: dict | None, n_truth: int) ->
     return np.asarray(nearest)
 
 
+def post_truth(capture, key: str = "painted_rgb") -> np.ndarray:
+    """A ``truth.npz`` array for each post point of a loaded booth capture, in the order of
+    ``capture.post`` (matched by coordinates, or for a real rig's averaged frames by pixel ray;
+    a capture registered by :func:`spcp.ingest.rig.check_capture` is taken back first).
+
+    Raises:
+        InputError: no truth.npz, no such array, or a post point on no pixel ray.
+    """
+    tpath = Path(capture.path) / "truth.npz"
+    if not tpath.is_file():
+        raise InputError(tpath, "no truth.npz (only booth captures have one)")
+    with np.load(tpath, allow_pickle=False) as z:
+        if key not in z:
+            raise InputError(tpath, f"no array '{key}'")
+        values = np.asarray(z[key], dtype=np.float64)
+    rig = capture.rig.to_dict() if capture.rig is not None else None
+    frames = capture.frames.get("post") if capture.frames else None
+    if rig is None and (frames is None or frames.frames == 1) \
+            and len(values) == len(capture.post.points_m):
+        return values
+    return values[_match_rays(tpath, capture.post.points_m, rig, len(values))]
+
+
 def noise_floor(df: pd.DataFrame, capture_dirs: list[str | os.PathLike],
                 split: str | None = "test") -> dict[str, float | int]:
     """Metrics of a perfect predictor (truth painted color vs the captured one) on a split.

@@ -10,7 +10,9 @@ or the same rows), the trajectory is shifted by the aim shift the calibration fo
 as the dataset simulated it (recorded in ``gun.json``, :func:`spcp.models.gun.capture_aim_shift`);
 captures are matched by id. A new trajectory gets no shift. Thickness is normalized with
 the model's own dataset normalization (Eq. 11); thicker films than the model was trained on
-are clipped to 1, and points the spray does not reach keep their color.
+are clipped to 1, and points the spray does not reach keep their color. A pre cloud recorded
+as several frames is averaged over up to ``--frames`` of them (``spcp.ingest.frames``); the
+post cloud plays no part, so predict has nothing to register.
 """
 from __future__ import annotations
 
@@ -31,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "ids (default: MODEL_DIR/gun.json)")
     parser.add_argument("--out", required=True, metavar="PLY",
                         help="output cloud (.ply): pre points, predicted colors")
+    parser.add_argument("--frames", type=int, default=10, metavar="N",
+                        help="average up to N frames of the pre cloud (a RealSense .bag's, or "
+                             "pre.000.ply, ...; default 10)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -52,7 +57,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(args.model, "model has no thickness normalization (train it on a "
                                      "dataset with spcp train)")
     gun = resolve_gun(args.model, args.gun)
-    capture = load_capture(args.capture, model.palette)
+    if args.frames < 1:
+        raise InputError("--frames", f"must be at least 1, got {args.frames}")
+    # the prediction is made on the pre cloud, the frame the trajectory is recorded in: the
+    # post cloud takes no part, so there is nothing to register (spcp ingest and spcp score do)
+    capture = load_capture(args.capture, model.palette, frames=args.frames)
     paint = model.palette.code(capture.meta.paint, source=Path(args.capture) / "capture.json")
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
     shift = capture_aim_shift(args.model, capture, traj)

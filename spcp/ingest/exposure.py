@@ -12,8 +12,8 @@ light, where exposure time and white balance act (the camera's gamma comes after
 - ``"matrix"``: a 3x3 matrix (9).
 
 A gain is identifiable from a single surface color, which is what an unpainted base coat
-offers; offsets and cross terms need several colors, so they are fitted with a weak prior
-toward the identity (sd :data:`PRIOR_SD` per parameter) and otherwise stay where it puts them.
+offers; offsets and cross terms need several colors, so they are fitted with priors
+(:data:`PRIOR_SD`) that hold them near 0 where the colors say nothing.
 The default, ``"gain"``, was chosen by measuring all three on the booth's real-rig captures
 (docs/capture-format.md, benchmarks/bench_rig.py).
 
@@ -39,8 +39,10 @@ MIN_POINTS = 50
 MIN_CHANGE = 0.002
 #: chi-square of the three gains, 1e-4 tail
 CHI2_3_1E4 = 21.11
-#: prior sd of offsets and cross terms (linear light) for the underdetermined models
-PRIOR_SD = 0.05
+#: prior sds (linear light) of the models a single surface color cannot determine: a gain
+#: (around 1) is left nearly free, an offset (a black level; a camera's barely moves) and a
+#: cross term (white balance acts per channel) are held near 0
+PRIOR_SD = {"gain": 0.5, "offset": 0.01, "cross": 0.02}
 #: channel values at or beyond these (8-bit) are clipped and never fitted
 CLIP_LOW, CLIP_HIGH = 1.5 / 255, 253.5 / 255
 
@@ -126,11 +128,13 @@ def _with_prior(a: np.ndarray, b: np.ndarray, w: np.ndarray, model: str, sigma: 
         if model == "gain-offset":
             x = np.column_stack([b[:, c], np.ones(len(b))])
             prior = np.array([1.0, 0.0])
+            sd = np.array([PRIOR_SD["gain"], PRIOR_SD["offset"]])
         else:
             x = b
             prior = np.eye(3)[c]
-        xtx = (x * w[:, None]).T @ x / sigma ** 2 + np.eye(x.shape[1]) / PRIOR_SD ** 2
-        xty = (x * w[:, None]).T @ a[:, c] / sigma ** 2 + prior / PRIOR_SD ** 2
+            sd = np.where(prior > 0, PRIOR_SD["gain"], PRIOR_SD["cross"])
+        xtx = (x * w[:, None]).T @ x / sigma ** 2 + np.diag(1.0 / sd ** 2)
+        xty = (x * w[:, None]).T @ a[:, c] / sigma ** 2 + prior / sd ** 2
         sol = np.linalg.solve(xtx, xty)
         if model == "gain-offset":
             mat[c, c], off[c] = sol

@@ -178,7 +178,7 @@ def check_capture(capture: Capture, *, register: str = "auto", exposure: str = D
         reg = register_clouds(pre, post, pre_free=free, pre_normals=pre_normals,
                               source=_post_file(capture))
     points = reg.apply(post.points_m)
-    pairs_pre, pairs_post = _unreached_pairs(pre, free, points)
+    pairs_pre, pairs_post = _pairs(pre, free, points)
     if exposure == "none":
         expo = unchanged(("not corrected (exposure='none')",), len(pairs_pre))
     elif widening == 0.0:
@@ -216,10 +216,17 @@ def _post_file(capture: Capture) -> str:
     return str(files[0]) if len(files) == 1 else f"{files[0]} (and {len(files) - 1} frames)"
 
 
-def _unreached_pairs(pre: Cloud, free: np.ndarray, post_points: np.ndarray
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Indices (pre, post) of post points whose nearest pre point is out of the spray's
-    reach and within two point spacings."""
+def unreached_pairs(capture: Capture, free: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Indices (pre, post) of the capture's post points whose nearest pre point is out of the
+    spray's reach (``free``, default :func:`unreached`) and within two point spacings: the
+    pairs the exposure is fitted on (the post cloud registered onto the pre cloud first)."""
+    free = unreached(capture)[0] if free is None else free
+    return _pairs(capture.pre, free, capture.post.points_m)
+
+
+def _pairs(pre: Cloud, free: np.ndarray, post_points: np.ndarray
+           ) -> tuple[np.ndarray, np.ndarray]:
     if not free.any():
         return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
     spacing = point_spacing_m(pre.points_m)
