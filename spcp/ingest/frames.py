@@ -98,8 +98,8 @@ def average_stack(depth_m: np.ndarray, colors: np.ndarray, valid: np.ndarray | N
     """Average F frames of M pixels, rejecting outliers.
 
     The depth noise is taken as one relative sigma for the whole stack, scaled by z^2 (the
-    stereo error model), estimated robustly from every sample's distance to its pixel's
-    median; the color sigma likewise, one per channel. A sample is an outlier when its depth
+    stereo error model), estimated robustly from the differences of consecutive frames of a
+    pixel; the color sigma likewise, one per channel. A sample is an outlier when its depth
     or any channel lies beyond :data:`OUTLIER_SIGMAS` sigmas from the pixel's median.
 
     Args:
@@ -128,12 +128,15 @@ def average_stack(depth_m: np.ndarray, colors: np.ndarray, valid: np.ndarray | N
     z_med[seen] = med
     scale = np.where(seen, z_med, 1.0) ** 2
     dev = np.abs(z - z_med[None, :]) / scale[None, :]
-    rel_sigma = _robust_sigma(dev[ok], f)
+    # sigmas from differences of consecutive frames of one pixel (both measured): unbiased
+    # for any number of frames, where deviations from a median of a few shrink
+    pair = ok[1:] & ok[:-1]
+    rel_sigma = _pair_sigma(((z[1:] - z[:-1]) / scale[None, :])[pair])
     cn = np.where(ok[..., None], c, np.nan)
     c_med = np.zeros((m, 3), dtype=np.float32)
     c_med[seen] = np.nanmedian(cn[:, seen], axis=0)
     cdev = np.abs(c - c_med[None])
-    c_sigma = np.array([_robust_sigma(cdev[..., j][ok], f) for j in range(3)])
+    c_sigma = np.array([_pair_sigma((c[1:, :, j] - c[:-1, :, j])[pair]) for j in range(3)])
     c_limit = np.maximum(OUTLIER_SIGMAS * c_sigma, COLOR_FLOOR)
     inlier = ok & (dev <= OUTLIER_SIGMAS * max(rel_sigma, 1e-12))
     inlier &= (cdev <= c_limit[None, None, :]).all(axis=2)
@@ -155,14 +158,11 @@ def average_stack(depth_m: np.ndarray, colors: np.ndarray, valid: np.ndarray | N
     return StackAverage(depth, col, keep, count.astype(np.int64), stats)
 
 
-def _robust_sigma(abs_dev: np.ndarray, frames: int) -> float:
-    """Sigma from absolute deviations from per-pixel medians: 1.4826 MAD, with the small-
-    sample shrinkage of a deviation from a median of ``frames`` values undone."""
-    if len(abs_dev) == 0:
+def _pair_sigma(diff: np.ndarray) -> float:
+    """Sigma of one sample from differences of two independent samples: 1.4826 MAD / sqrt 2."""
+    if len(diff) == 0:
         return 0.0
-    # the deviation from the median of n samples has variance (1 - ~1/n) sigma^2 for the
-    # others and 0 for the median itself: n / (n - 1) restores it on average
-    return float(1.4826 * np.median(abs_dev) * math.sqrt(frames / max(frames - 1, 1)))
+    return float(1.4826 * np.median(np.abs(diff)) / math.sqrt(2.0))
 
 
 def pixel_stacks(points: list[np.ndarray], colors: list[np.ndarray]
