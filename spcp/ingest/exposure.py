@@ -122,19 +122,34 @@ def _gains(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.
 
 def _with_prior(a: np.ndarray, b: np.ndarray, w: np.ndarray, model: str, sigma: float
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted least squares of ``a = M b + o`` per channel, a prior toward M = I, o = 0."""
+    """Weighted least squares of ``a = M b + o`` per channel, with priors toward M = I, o = 0,
+    on the means of color bins.
+
+    Regressed point by point, a cloud of one surface color would fit its slope to the noise
+    of ``b`` (errors in both variables: the slope goes to 0, the offset takes the color); the
+    means of pairs binned by their pre color (1/16 of the sRGB range) average that noise out,
+    and within one color the priors decide what the data cannot.
+    """
+    pre_srgb = linear_to_srgb(a)
+    key = np.floor(pre_srgb * 16).astype(np.int64) @ np.array([256, 16, 1])
+    _, inv, count = np.unique(key, return_inverse=True, return_counts=True)
+    wsum = np.bincount(inv, weights=w)
+    ok = wsum > 0
+    am = np.column_stack([np.bincount(inv, weights=w * a[:, c]) for c in range(3)])[ok]
+    bm = np.column_stack([np.bincount(inv, weights=w * b[:, c]) for c in range(3)])[ok]
+    am, bm, n = am / wsum[ok, None], bm / wsum[ok, None], wsum[ok]
     mat, off = np.eye(3), np.zeros(3)
     for c in range(3):
         if model == "gain-offset":
-            x = np.column_stack([b[:, c], np.ones(len(b))])
+            x = np.column_stack([bm[:, c], np.ones(len(bm))])
             prior = np.array([1.0, 0.0])
             sd = np.array([PRIOR_SD["gain"], PRIOR_SD["offset"]])
         else:
-            x = b
+            x = bm
             prior = np.eye(3)[c]
             sd = np.where(prior > 0, PRIOR_SD["gain"], PRIOR_SD["cross"])
-        xtx = (x * w[:, None]).T @ x / sigma ** 2 + np.diag(1.0 / sd ** 2)
-        xty = (x * w[:, None]).T @ a[:, c] / sigma ** 2 + prior / sd ** 2
+        xtx = (x * n[:, None]).T @ x / sigma ** 2 + np.diag(1.0 / sd ** 2)
+        xty = (x * n[:, None]).T @ am[:, c] / sigma ** 2 + prior / sd ** 2
         sol = np.linalg.solve(xtx, xty)
         if model == "gain-offset":
             mat[c, c], off[c] = sol

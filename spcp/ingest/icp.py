@@ -20,8 +20,10 @@ from spcp.physics.rigid import rodrigues
 #: a direction is free when the surface's information there is below this fraction of its
 #: largest, the information taken with the shape's normals (:func:`spcp.ingest.local_fits.shape_normals`)
 FREE_SHAPE = 1e-3
-#: relative eigenvalue below which the outline and color leave a free direction unfixed
-DEGENERATE = 1e-2
+#: relative eigenvalue below which the outline and color leave a free direction unfixed: a
+#: disc's outline tells its spin only through the noise of its edge normals, a few % of what
+#: it tells of its slide; a square's tells it a third as well
+DEGENERATE = 0.1
 #: outline sectors of the jackknife, and the tail of the free directions' significance
 JACKKNIFE_SECTORS = 16
 FREE_ALPHA = 1e-3
@@ -140,7 +142,7 @@ def solve_step(surface: Term, others: list[Term], scale: np.ndarray,
            basis: tuple[np.ndarray, np.ndarray]
            ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """One Gauss-Newton step: the surface's constrained directions (``basis``: from
-    :func:`_split`) from the surface alone, the free ones from outline and color. Returns
+    :func:`split_directions`) from the surface alone, the free ones from outline and color. Returns
     delta (6,), its surface and free parts in scaled coordinates, and how many free directions
     the others fix."""
     uc, uf = basis
@@ -149,7 +151,7 @@ def solve_step(surface: Term, others: list[Term], scale: np.ndarray,
     gs = surface.g * inv
     xc = np.zeros(6)
     if uc.shape[1]:
-        a = np.linalg.solve(uc.T @ hs @ uc, -(uc.T @ gs))
+        a = np.linalg.lstsq(uc.T @ hs @ uc, -(uc.T @ gs), rcond=None)[0]
         xc = uc @ a
     xf = np.zeros(6)
     free = free_basis(others, scale, basis)
@@ -158,7 +160,7 @@ def solve_step(surface: Term, others: list[Term], scale: np.ndarray,
         ho = sum(t.h for t in others) * np.outer(inv, inv)
         go = sum(t.g for t in others) * inv
         rhs = -(free.T @ (go + ho @ xc))
-        xf = free @ np.linalg.solve(free.T @ ho @ free, rhs)
+        xf = free @ np.linalg.lstsq(free.T @ ho @ free, rhs, rcond=None)[0]
     x = xc + xf
     return x * inv, xc, xf, fixed
 

@@ -18,6 +18,8 @@ from spcp.physics.color import srgb_to_linear
 
 #: neighbours of the local fits (noise, outline, color gradient)
 NEIGHBOURS = 12
+#: boundary points whose principal axis gives an edge's direction
+EDGE_NEIGHBOURS = 15
 #: the shape's normals: plane fits over this many neighbours, within this many spacings or
 #: this fraction of the depth (16 pixels of a D435 at 640 px), whichever is larger
 SHAPE_NEIGHBOURS = 80
@@ -90,7 +92,7 @@ def outline(points_m: np.ndarray, normals: np.ndarray, *, k: int = NEIGHBOURS,
     bpts, bn = pts[mask], n[mask]
     if len(bpts) < 3:
         return mask, out
-    kb = min(7, len(bpts))
+    kb = min(EDGE_NEIGHBOURS, len(bpts))
     bn_idx = neighbours(cKDTree(bpts), bpts, kb)
     db = bpts[bn_idx] - bpts[bn_idx].mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", db, db)

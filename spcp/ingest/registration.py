@@ -256,8 +256,8 @@ def register_clouds(pre: Cloud, post: Cloud, *, pre_free: np.ndarray | None = No
     spacing = max(point_spacing_m(pre.points_m), point_spacing_m(post.points_m))
     pre_normals = estimate_normals(pre.points_m) if pre_normals is None else pre_normals
     noise = math.hypot(surface_noise_m(pre.points_m), surface_noise_m(post.points_m))
-    if not np.isfinite(noise):
-        noise = spacing
+    # noiseless clouds (synthetic ones) still get a noise: a thousandth of their spacing
+    noise = max(noise, 1e-3 * spacing) if np.isfinite(noise) else spacing
     prob = Target(pre, pre_normals, shape_normals(pre.points_m, spacing), pre_free)
     src_all = post.points_m
     pick = np.arange(len(src_all))
@@ -338,7 +338,7 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
     if n_c:
         hb = before.h / np.outer(st.scale, st.scale)
         gb = uc.T @ (before.g / st.scale)
-        chi2 = float(gb @ np.linalg.solve(uc.T @ hb @ uc, gb))
+        chi2 = float(gb @ np.linalg.lstsq(uc.T @ hb @ uc, gb, rcond=None)[0])
     center = st.src.mean(axis=0)
     x = np.concatenate([rotation_vector(rot), rot @ center + trans - center]) * st.scale
     xc = uc @ (uc.T @ x) if uc.shape[1] else np.zeros(6)
@@ -356,9 +356,9 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
             b = free.T @ x
             free_sd = float(np.sqrt(max(np.linalg.eigvalsh(cov)[-1], 0.0)))
             free_t2 = float(b @ np.linalg.lstsq(cov, b, rcond=None)[0])
-            k_eff = JACKKNIFE_SECTORS
-            free_sig = (free_t2 > hotelling_limit(fixed, k_eff)
-                        and free_motion > FREE_RESOLUTION * st.spacing)
+            free_sig = (free_t2 > hotelling_limit(fixed, JACKKNIFE_SECTORS)
+                        and free_motion > FREE_RESOLUTION * st.spacing
+                        * _outline_share(others, free, st.scale))
     significant = n_c > 0 and chi2 > CHI2_1E4[n_c - 1]
     applied = bool(significant or free_sig)
     warnings = []
@@ -380,6 +380,20 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
                         outline_points=int(others["outline"].n) if "outline" in others else 0,
                         color_points=int(others["color"].n) if "color" in others else 0,
                         iterations=int(iters), method=method, warnings=tuple(warnings))
+
+
+def _outline_share(others: dict, free: np.ndarray, scale: np.ndarray) -> float:
+    """The outline's share of the free directions' information (the rest is color's): the
+    quantization floor :data:`FREE_RESOLUTION` concerns what the outline fixes, not a texture."""
+    if "outline" not in others or not free.shape[1]:
+        return 0.0
+    inv = 1.0 / scale
+
+    def info(t) -> float:
+        return float(np.trace(free.T @ (t.h * np.outer(inv, inv)) @ free))
+
+    total = sum(info(t) for t in others.values())
+    return info(others["outline"]) / total if total > 0 else 1.0
 
 
 def _unconverged(rot, trans, surface, noise, overlap, iters, method) -> Registration:
