@@ -21,3 +21,15 @@ def jsonable(o: Any) -> Any:
     if isinstance(o, PurePath):
         return str(o)
     raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def finite_or_none(o: Any) -> Any:
+    """``o`` (dicts, lists, tuples, numbers) with every NaN or infinite float as None, so that
+    the JSON is strict (no NaN / Infinity literals, which the project's readers refuse)."""
+    if isinstance(o, dict):
+        return {k: finite_or_none(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [finite_or_none(v) for v in o]
+    if isinstance(o, (float, np.floating)) and not np.isfinite(o):
+        return None
+    return o

@@ -47,6 +47,10 @@ PRIOR_SD = {"gain": 0.5, "offset": 0.01, "cross": 0.02}
 CLIP_LOW, CLIP_HIGH = 1.5 / 255, 253.5 / 255
 
 
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
 @dataclass(frozen=True)
 class Exposure:
     """A linear-light color transform of the post capture onto the pre capture's exposure:
@@ -100,8 +104,8 @@ class Exposure:
                    offset=np.asarray(d["offset"], dtype=np.float64), applied=bool(d["applied"]),
                    gains=np.asarray(d["gains"], dtype=np.float64),
                    gain_se=np.asarray(d["gain_se"], dtype=np.float64), points=int(d["points"]),
-                   residual=float(d["residual"]), residual_before=float(d["residual_before"]),
-                   significance=float(d["significance"]), warnings=tuple(d.get("warnings", ())))
+                   residual=_num(d["residual"]), residual_before=_num(d["residual_before"]),
+                   significance=_num(d["significance"]), warnings=tuple(d.get("warnings", ())))
 
 
 def unchanged(warnings: tuple[str, ...] = (), points: int = 0) -> Exposure:
@@ -112,11 +116,12 @@ def unchanged(warnings: tuple[str, ...] = (), points: int = 0) -> Exposure:
 
 
 def _gains(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-channel gains g = sum(w a) / sum(w b) and their delta-method standard errors."""
-    sb = (w[:, None] * b).sum(axis=0)
-    g = (w[:, None] * a).sum(axis=0) / np.maximum(sb, 1e-12)
+    """Per-channel gains g = sum(w a) / sum(w b) (w: (n, 3) per channel weights) and their
+    delta-method standard errors."""
+    sb = (w * b).sum(axis=0)
+    g = (w * a).sum(axis=0) / np.maximum(sb, 1e-12)
     e = a - g * b
-    se = np.sqrt((w[:, None] ** 2 * e ** 2).sum(axis=0)) / np.maximum(sb, 1e-12)
+    se = np.sqrt((w ** 2 * e ** 2).sum(axis=0)) / np.maximum(sb, 1e-12)
     return g, se
 
 
@@ -179,34 +184,46 @@ def fit_exposure(pre_colors: np.ndarray, post_colors: np.ndarray, *, model: str 
         raise InputError("exposure", f"must be one of {', '.join(MODELS)}, got {model!r}")
     pre = np.asarray(pre_colors, dtype=np.float64).reshape(-1, 3)
     post = np.asarray(post_colors, dtype=np.float64).reshape(-1, 3)
-    usable = ((pre > CLIP_LOW) & (pre < CLIP_HIGH) & (post > CLIP_LOW)
-              & (post < CLIP_HIGH)).all(axis=1)
-    if usable.sum() < MIN_POINTS:
-        return unchanged((f"{int(usable.sum())} unclipped point pairs where the spray cannot "
+    # a channel clipped (at 0 or 255) in either capture says nothing about its gain; each
+    # channel is fitted on its own unclipped pairs (a green surface has blue at 0)
+    ok = (pre > CLIP_LOW) & (pre < CLIP_HIGH) & (post > CLIP_LOW) & (post < CLIP_HIGH)
+    counts = ok.sum(axis=0)
+    if counts.max() < MIN_POINTS:
+        return unchanged((f"{int(counts.max())} unclipped point pairs where the spray cannot "
                           f"have reached (need {MIN_POINTS}): exposure not fitted",),
-                         int(usable.sum()))
-    a, b = srgb_to_linear(pre[usable]), srgb_to_linear(post[usable])
-    w = np.ones(len(a))
-    g = np.ones(3)
-    sigma = 1.0
+                         int(counts.max()))
+    a, b = srgb_to_linear(pre), srgb_to_linear(post)
+    w = ok.astype(np.float64)                        # (n, 3): per channel weights
     for _ in range(6):   # Tukey-reweighted: a missed fleck of paint or a glint is dropped
         g, se = _gains(a, b, w)
-        e = np.linalg.norm(a - g * b, axis=1)
-        sigma = max(1.4826 * float(np.median(e)), 1e-6)
-        u = e / (4.685 * sigma)
-        w = np.where(u < 1.0, (1.0 - u * u) ** 2, 0.0)
+        e = np.abs(a - g * b)
+        for c in range(3):
+            sig = max(1.4826 * float(np.median(e[ok[:, c], c])) if counts[c] else 1.0, 1e-6)
+            u = e[:, c] / (4.685 * sig)
+            w[:, c] = np.where(ok[:, c] & (u < 1.0), (1.0 - u * u) ** 2, 0.0)
     g, se = _gains(a, b, w)
+    fitted_ch = counts >= MIN_POINTS
+    g = np.where(fitted_ch, g, 1.0)
+    se = np.where(fitted_ch, se, np.inf)
+    sigma = max(1.4826 * float(np.median(np.linalg.norm(a - g * b, axis=1))), 1e-6)
+    rows = (w > 0).all(axis=1)
     chi2 = float(np.sum(((g - 1.0) / np.maximum(se, 1e-12)) ** 2))
     applied = chi2 > CHI2_3_1E4 and float(np.max(np.abs(g - 1.0))) > MIN_CHANGE
-    if model == "gain":
-        mat, off = np.diag(g), np.zeros(3)
-    else:
-        mat, off = _with_prior(a, b, w, model, sigma)
-    keep = w > 0
-    before = float(np.sqrt(np.mean(np.sum((pre[usable] - post[usable]) ** 2, axis=1)[keep])))
-    fitted = linear_to_srgb(b @ mat.T + off)
-    after = float(np.sqrt(np.mean(np.sum((pre[usable] - fitted) ** 2, axis=1)[keep])))
     warnings = []
+    if model == "gain" or rows.sum() < MIN_POINTS:
+        mat, off = np.diag(g), np.zeros(3)
+        if model != "gain":
+            warnings.append(f"{int(rows.sum())} pairs unclipped in every channel: the "
+                            f"{model} model fell back to per-channel gains")
+    else:
+        mat, off = _with_prior(a[rows], b[rows], np.ones(int(rows.sum())), model, sigma)
+    if not fitted_ch.all():
+        warnings.append(f"channel(s) {', '.join('RGB'[c] for c in np.flatnonzero(~fitted_ch))} "
+                        f"clipped at too many unreached points: gain kept at 1")
+    keep = rows if rows.any() else (w > 0).any(axis=1)
+    before = float(np.sqrt(np.mean(np.sum((pre[keep] - post[keep]) ** 2, axis=1))))
+    fitted = linear_to_srgb(b[keep] @ mat.T + off)
+    after = float(np.sqrt(np.mean(np.sum((pre[keep] - fitted) ** 2, axis=1))))
     if applied and float(np.max(np.abs(g - 1.0))) > 0.15:
         warnings.append(f"exposure changed by up to {100 * float(np.max(np.abs(g - 1))):.0f} % "
                         f"between pre and post: lock the camera's exposure and white balance")

@@ -65,7 +65,8 @@ class FrameStats:
 
     @classmethod
     def from_dict(cls, d: dict) -> "FrameStats":
-        return cls(**{k: d[k] for k in cls.__dataclass_fields__})
+        return cls(**{k: (float("nan") if d[k] is None else d[k])
+                      for k in cls.__dataclass_fields__})
 
 
 def single_frame(points: int, median_depth_m: float) -> FrameStats:

@@ -88,6 +88,10 @@ MAX_ROTATION_DEG = 10.0
 MAX_TRANSLATION_M = 0.03
 
 
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
 @dataclass(frozen=True)
 class Registration:
     """Rigid motion of the post cloud onto the pre cloud: ``p_pre = rotation @ p_post +
@@ -180,14 +184,14 @@ class Registration:
                    estimate_rotation=np.asarray(d["estimate_rotation"], dtype=np.float64),
                    estimate_translation_m=np.asarray(d["estimate_translation_m"],
                                                      dtype=np.float64),
-                   residual_m=float(d["residual_m"]),
-                   residual_before_m=float(d["residual_before_m"]),
-                   noise_m=float(d["noise_m"]), overlap=float(d["overlap"]),
+                   residual_m=_num(d["residual_m"]),
+                   residual_before_m=_num(d["residual_before_m"]),
+                   noise_m=_num(d["noise_m"]), overlap=_num(d["overlap"]),
                    surface_dof=int(d["surface_dof"]), free_dof_fixed=int(d["free_dof_fixed"]),
-                   significance=float(d["significance"]),
-                   free_motion_m=float(d["free_motion_m"]),
-                   free_sd_m=float(d["free_sd_m"]),
-                   free_significance=float(d["free_significance"]),
+                   significance=_num(d["significance"]),
+                   free_motion_m=_num(d["free_motion_m"]),
+                   free_sd_m=_num(d["free_sd_m"]),
+                   free_significance=_num(d["free_significance"]),
                    outline_points=int(d["outline_points"]),
                    color_points=int(d["color_points"]), iterations=int(d["iterations"]),
                    method=str(d.get("method", "local")),

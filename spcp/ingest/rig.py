@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from spcp._plumbing.errors import InputError
+from spcp._plumbing.jsonable import finite_or_none
 from spcp._plumbing.progress import pbar
 from spcp.ingest.capture import Capture, find_frames
 from spcp.ingest.clouds import Cloud
@@ -86,13 +87,15 @@ class RigCheck:
                     or any(f.frames > 1 for f in self.frames.values()))
 
     def to_dict(self) -> dict:
-        return {"capture": self.capture, "registration": self.registration.to_dict(),
+        """Strict JSON: NaN (a value not measured) as None; :meth:`from_dict` reads it back."""
+        return finite_or_none({"capture": self.capture,
+                               "registration": self.registration.to_dict(),
                 "exposure": self.exposure.to_dict(),
                 "frames": {k: v.to_dict() for k, v in self.frames.items()},
                 "depth_noise_m": {k: float(v) for k, v in self.depth_noise_m.items()},
                 "color_noise": float(self.color_noise),
                 "unreached_points": int(self.unreached_points),
-                "widening": float(self.widening), "warnings": list(self.warnings)}
+                "widening": float(self.widening), "warnings": list(self.warnings)})
 
     @classmethod
     def from_dict(cls, d: dict) -> "RigCheck":
@@ -100,10 +103,14 @@ class RigCheck:
                    registration=Registration.from_dict(d["registration"]),
                    exposure=Exposure.from_dict(d["exposure"]),
                    frames={k: FrameStats.from_dict(v) for k, v in d["frames"].items()},
-                   depth_noise_m={k: float(v) for k, v in d["depth_noise_m"].items()},
-                   color_noise=float(d["color_noise"]),
+                   depth_noise_m={k: _num(v) for k, v in d["depth_noise_m"].items()},
+                   color_noise=_num(d["color_noise"]),
                    unreached_points=int(d["unreached_points"]), widening=float(d["widening"]),
                    warnings=tuple(d.get("warnings", ())))
+
+
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
 
 
 def check_modes(register: str, exposure: str) -> None:

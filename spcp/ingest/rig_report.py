@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from spcp._plumbing.fileio import write_text
-from spcp._plumbing.jsonable import jsonable
+from spcp._plumbing.jsonable import finite_or_none, jsonable
 from spcp._plumbing.validate import output_file
 from spcp.ingest.capture import Capture
 from spcp.ingest.registration import rotation_angle_deg
@@ -147,6 +147,7 @@ def write_rig_report(dataset_path: str | os.PathLike, captures: list[Capture],
     js, md = report_paths(dataset_path)
     for p in (js, md):
         output_file(p)
-    write_text(js, json.dumps(doc, indent=1, default=jsonable) + "\n")
+    write_text(js, json.dumps(finite_or_none(doc), indent=1, default=jsonable,
+                              allow_nan=False) + "\n")
     write_text(md, rig_markdown(rows))
     return js, md
