@@ -12,6 +12,7 @@ from spcp._plumbing.errors import InputError
 from spcp.ingest.clouds import Cloud, load_cloud
 from spcp.ingest.registration import Registration, register_clouds
 from spcp.physics.rigid import invert, rigid_motion, rotation_angle_deg, rotation_vector
+from spcp.physics.spacing import point_spacing_m
 
 
 def _booth(tmp_path_factory, group, ids, points, seed=0, rig=None):
@@ -79,7 +80,10 @@ def test_a_moved_post_cloud_is_brought_back(ideal, name):
     else:
         assert reg.surface_dof == 3 and reg.free_dof_fixed == 3
         assert e["tilt"] < 0.05 and e["normal_mm"] < 0.05, e
-        assert e["spin"] < 0.5 and e["inplane_mm"] < 0.6, e   # 2,000 points: 2.5 mm spacing
+        # the outline resolves about a point spacing (2.5 mm here): the in-plane part is
+        # either its estimate or, below that, left as it was
+        s = point_spacing_m(cap.pre.points_m)
+        assert e["inplane_mm"] < 1e3 * 1.2 * s and e["spin"] < math.degrees(1.2 * s / 0.07), e
 
 
 def _disc(rng, motion=None, spacing=1.0e-3, radius=0.05, z=0.35, lum=None):

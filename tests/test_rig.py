@@ -22,6 +22,7 @@ from spcp.ingest.rig import RigCheck, check_capture
 from spcp.ingest.rig_report import report_rows, rig_table
 from spcp.physics.guns import BetaGun
 from spcp.physics.rigid import rigid_motion, rotation_angle_deg, rotation_vector
+from spcp.physics.spacing import point_spacing_m
 from spcp.physics.trajectory import Trajectory
 
 SPCP = [sys.executable, "-m", "spcp.cli"]
@@ -93,13 +94,15 @@ def test_ingest_undoes_the_rig_on_the_lure(rig_captures):
 def test_ingest_undoes_the_rig_on_a_plate(rig_captures):
     """A plate's surface fixes its tilt and its normal translation (within 0.1 deg and 0.3 mm);
     its spin and in-plane shift come from its outline, sampled every 1.8 mm here, to what that
-    sampling resolves (benchmarks/bench_rig.py: 0.7 deg and 0.6 mm at worst over 24 plates)."""
+    sampling resolves: about a spacing (docs/capture-format.md, benchmarks/bench_rig.py)."""
     for folder in rig_captures["plates"]:
         cap, e = _recovery(folder)
         reg = cap.rig.registration
         assert reg.applied and reg.surface_dof == 3 and reg.free_dof_fixed == 3
         assert e["tilt"] < 0.1 and e["normal_mm"] < 0.3, (folder.name, e)
-        assert e["spin"] < 1.0 and e["inplane_mm"] < 1.0, (folder.name, e)
+        s = point_spacing_m(cap.pre.points_m)
+        assert e["inplane_mm"] < 1e3 * 1.2 * s and e["spin"] < math.degrees(1.2 * s / 0.07), \
+            (folder.name, e)
         assert e["gain_err"].max() < 0.01, (folder.name, e)
         assert cap.frames["post"].frames == 10
         assert cap.frames["post"].averaged_depth_noise_m < 0.4 * cap.frames["post"].depth_noise_m

@@ -85,6 +85,10 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
     booth = (cap.meta.extra or {}).get("booth")
     if not isinstance(booth, dict) or booth.get("group") not in protocols.GROUPS:
         raise InputError(folder / "capture.json", "not a booth capture (no 'booth' entry)")
+    if booth.get("rig") == "real":
+        raise InputError(folder / "capture.json", "a real-rig capture (spcp booth --rig real): "
+                                                  "booth paint sprays the ideal rig's "
+                                                  "captures only")
     for p in paints:
         booth_paint(p)  # InputError for a paint the booth has no spectrum for
     truth = _truth(folder)

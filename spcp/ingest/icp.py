@@ -218,10 +218,25 @@ class Target:
                      else np.asarray(pre_free, dtype=bool))
         self.lum = linear_luminance(pre.colors)
         self.grad = np.zeros_like(self.points)
-        if self.free.sum() > NEIGHBOURS + 1:
+        self.textured = textured(self.points, self.lum, self.free)
+        if self.textured:
             idx = np.flatnonzero(self.free)
             self.grad[idx] = luminance_gradient(self.points[idx], self.normals[idx],
                                                  self.lum[idx])
+
+
+def textured(points: np.ndarray, lum: np.ndarray, free: np.ndarray) -> bool:
+    """Whether the luminance of the free points varies beyond its noise: their robust spread
+    above 3x the noise seen between nearest neighbours. A uniform coat has only noise for a
+    gradient, and a color term on it would only add noise to the free directions."""
+    idx = np.flatnonzero(free)
+    if len(idx) <= NEIGHBOURS + 1:
+        return False
+    _, nn = cKDTree(points[idx]).query(points[idx], k=2)
+    noise = 1.4826 * float(np.median(np.abs(lum[idx] - lum[idx][nn[:, 1]]))) / math.sqrt(2.0)
+    v = lum[idx]
+    spread = 1.4826 * float(np.median(np.abs(v - np.median(v))))
+    return spread > 3.0 * max(noise, 1e-6)
 
 
 def terms(prob: Target, src: np.ndarray, src_edge: np.ndarray, src_lum: np.ndarray,
@@ -294,8 +309,10 @@ def iterate(prob: Target, src: np.ndarray, src_edge: np.ndarray, src_lum: np.nda
             if surface.inliers < 6:
                 return rot, trans, iters, False, basis
             delta, _, _, _ = solve_step(surface, list(others.values()), scale, basis)
-            if i >= MAX_ITERATIONS // 3:   # correspondences flipping between two sets: damp
-                delta = delta * 0.5
+            if i >= MAX_ITERATIONS // 3:
+                # a point entering and leaving a term's weights can flip the step between two
+                # poses; ever shorter steps end the see-saw between them
+                delta = delta / (2 + i - MAX_ITERATIONS // 3)
             center = moved.mean(axis=0)
             dr = rodrigues(delta[:3])
             rot = dr @ rot

@@ -33,8 +33,9 @@ by the noise's texture.
 The result keeps the identity when the motion is below noise: ``R = I, t = 0`` and
 :attr:`Registration.applied` False, unless
 
-- the surface's score test at the identity (its gradient there against its information) has a
-  chi-square above the 1e-4 tail (:data:`CHI2_1E4`), or
+- the estimate's part in the directions the surface fixes, weighed by the surface's
+  information at the alignment found, has a chi-square above the 1e-4 tail
+  (:data:`CHI2_1E4`), or
 - in the free directions, the estimate is significant against a jackknife over 16 angular
   sectors of the outline (Hotelling's T^2, 1e-3 tail) *and* moves some point by more than
   :data:`FREE_RESOLUTION` point spacings: an outline sampled on a pixel grid is quantized by
@@ -68,7 +69,7 @@ from spcp.ingest.icp import (JACKKNIFE_SECTORS, Target, free_basis, free_jackkni
 from spcp.ingest.local_fits import NEIGHBOURS, linear_luminance, outline, shape_normals, \
     surface_noise_m
 from spcp.ingest.normals import estimate_normals
-from spcp.physics.rigid import rotation_angle_deg, rotation_vector
+from spcp.physics.rigid import rodrigues, rotation_angle_deg, rotation_vector
 from spcp.physics.spacing import point_spacing_m
 
 #: at most this many post points enter the iterations (a fixed, seeded subsample above it)
@@ -283,7 +284,7 @@ def register_clouds(pre: Cloud, post: Cloud, *, pre_free: np.ndarray | None = No
         levels.append(d)
         d /= 2.0
     levels.append(d_final)
-    color = use_color and int(prob.free.sum()) > 50
+    color = use_color and prob.textured and int(prob.free.sum()) > 50
     setup = _Setup(prob, src, src_edge, src_lum, floors, color, scale, noise, spacing, d_final)
 
     def attempt(rot0, trans0, method):
@@ -335,46 +336,63 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
     if not converged:
         return _unconverged(rot, trans, surface, st.noise, overlap, iters, method)
     uc, uf = basis
-    # significance: the score test at the identity (the surface's gradient there against its
-    # information), so that what the outline found in the free directions does not leak in
+    # significance: the estimate's part in the directions the surface fixes, against the
+    # surface's information at the alignment found (where the residuals are noise; at the
+    # identity a moved part's residuals would all be outliers to the robust weights)
     n_c = uc.shape[1]
-    chi2 = 0.0
-    if n_c:
-        hb = before.h / np.outer(st.scale, st.scale)
-        gb = uc.T @ (before.g / st.scale)
-        chi2 = float(gb @ np.linalg.lstsq(uc.T @ hb @ uc, gb, rcond=None)[0])
     center = st.src.mean(axis=0)
     x = np.concatenate([rotation_vector(rot), rot @ center + trans - center]) * st.scale
-    xc = uc @ (uc.T @ x) if uc.shape[1] else np.zeros(6)
+    xc = uc @ (uc.T @ x) if n_c else np.zeros(6)
+    chi2 = 0.0
+    if n_c:
+        hs = surface.h / np.outer(st.scale, st.scale)
+        a = uc.T @ x
+        chi2 = float(a @ (uc.T @ hs @ uc) @ a)
     free_motion, free_sd, free_t2 = 0.0, float("nan"), 0.0
     olist = list(others.values())
     free = free_basis(olist, st.scale, basis)
     fixed = free.shape[1]
+    significant = n_c > 0 and chi2 > CHI2_1E4[n_c - 1]
     free_sig = False
+    floor = 0.0
     if uf.shape[1]:
         d_free = (x - xc) / st.scale
         disp = np.cross(d_free[:3], st.src - center) + d_free[3:]
         free_motion = float(np.max(np.linalg.norm(disp, axis=1)))
         cov = free_jackknife(olist, st.scale, free)
+        # the outline's quantization: an in-plane motion below FREE_RESOLUTION spacings is
+        # no motion when nothing else moved; once the surface has seen the part move, the
+        # outline's estimate is used where it is above one spacing (its error is about half)
+        floor = (FREE_RESOLUTION if not significant else 1.0) * st.spacing \
+            * _outline_share(others, free, st.scale)
         if cov is not None:
             b = free.T @ x
             free_sd = float(np.sqrt(max(np.linalg.eigvalsh(cov)[-1], 0.0)))
             free_t2 = float(b @ np.linalg.lstsq(cov, b, rcond=None)[0])
             free_sig = (free_t2 > hotelling_limit(fixed, JACKKNIFE_SECTORS)
-                        and free_motion > FREE_RESOLUTION * st.spacing
-                        * _outline_share(others, free, st.scale))
-    significant = n_c > 0 and chi2 > CHI2_1E4[n_c - 1]
+                        and free_motion > floor)
     applied = bool(significant or free_sig)
     warnings = []
     if uf.shape[1] and fixed < uf.shape[1]:
         warnings.append(f"{uf.shape[1] - fixed} of 6 directions fixed neither by the surface "
                         f"nor by its outline or color: kept as they were")
-    if fixed and applied and np.isfinite(free_sd) and free_sd > 0.3e-3:
+    if significant and fixed and not free_sig:
+        warnings.append(f"in-plane motion ({1e3 * free_motion:.2f} mm at most) below what the "
+                        f"outline resolves ({1e3 * floor:.2f} mm): kept as it was (the "
+                        f"calibration's aim shift takes it)")
+    elif fixed and free_sig and np.isfinite(free_sd) and free_sd > 0.3e-3:
         warnings.append(f"the in-plane position is known to +-{1e3 * free_sd:.2f} mm only "
                         f"(from the outline; the calibration's aim shift takes the rest)")
     eye, zero = np.eye(3), np.zeros(3)
-    return Registration(rotation=rot if applied else eye,
-                        translation_m=trans if applied else zero, applied=applied,
+    r_app, t_app = (rot, trans) if (significant or not uf.shape[1]) and (free_sig or not fixed) \
+        else (eye, zero)
+    if applied and (r_app is eye):
+        # only one part moved: the surface's (the in-plane part below resolution) or the
+        # outline's (a pure slide)
+        part = xc if significant else x - xc
+        r_app = rodrigues(part[:3] / st.scale[:3])
+        t_app = center - r_app @ center + part[3:]
+    return Registration(rotation=r_app, translation_m=t_app, applied=applied,
                         estimate_rotation=rot, estimate_translation_m=trans,
                         residual_m=surface.rms(), residual_before_m=before.rms(),
                         noise_m=float(st.noise), overlap=overlap, surface_dof=int(uc.shape[1]),

@@ -47,8 +47,8 @@ EXPOSURE_MODES = (*MODELS, "none")
 #: the nominal cone's radius is widened by these factors, in turn, until enough pre points
 #: lie outside it (at least MIN_UNREACHED and this fraction of the cloud)
 WIDENING = (1.5, 1.25, 1.1)
-MIN_UNREACHED = 100
-MIN_UNREACHED_FRACTION = 0.03
+MIN_UNREACHED = 50
+MIN_UNREACHED_FRACTION = 0.01
 
 
 @dataclass(frozen=True)
