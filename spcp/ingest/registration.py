@@ -40,12 +40,12 @@ The result keeps the identity when the motion is below noise: ``R = I, t = 0`` a
   sectors of the outline (Hotelling's T^2, 1e-3 tail) *and* moves some point by more than
   :data:`FREE_RESOLUTION` point spacings: an outline sampled on a pixel grid is quantized by
   the grid, coherently along each edge, so below that an in-plane slide cannot be told from
-  two samplings of one plate.
+  two samplings of one plate. Once the surface has seen the part move, the free part is
+  applied above :data:`MOVED_RESOLUTION` spacings (and kept as it was below).
 
 So a capture that did not move (the booth's own captures) is left exactly as it was; a
-motion found by the surface is applied whole, its in-plane part as well as the outline knows
-it (on a plate sampled every 1.8 mm, to about 0.2-0.5 mm and 0.1-0.4 deg of spin; the
-calibration's aim shift takes up what is left, docs/capture-format.md).
+plate's in-plane position is known only as well as its outline resolves it (about a point
+spacing; the calibration's aim shift takes up what is left, docs/capture-format.md).
 
 It refuses (:class:`InputError`) an alignment it cannot trust: less than
 :data:`MIN_OVERLAP` of the post points near the pre surface, a residual above
@@ -82,6 +82,10 @@ CHI2_1E4 = (15.14, 18.42, 21.11, 23.51, 25.74, 27.86)
 #: that), and a step of the grid along an edge turns it by up to a spacing over its length:
 #: unmoved booth plates showed up to 1.55 spacings (500 to 6,000 points, seeds 0-1)
 FREE_RESOLUTION = 2.0
+#: once the surface has seen the part move, the free part is applied above this many spacings
+#: (chosen on booth group A's real-rig captures, seed 0: in-plane error median 0.29 mm with
+#: 0.5 against 0.46 mm with 1.0 at 6,000 points, 1.12 against 1.05 mm at 1,500)
+MOVED_RESOLUTION = 0.5
 #: refusal thresholds
 MIN_OVERLAP = 0.5
 MAX_RESIDUAL_SIGMAS = 3.0
@@ -305,8 +309,7 @@ def register_clouds(pre: Cloud, post: Cloud, *, pre_free: np.ndarray | None = No
     problem = _refusal(reg)
     if problem is not None:
         raise InputError(source, f"registration of post onto pre is not trustworthy: {problem} "
-                                 f"(turn it off with register='none' / --register none if the "
-                                 f"part did not move)")
+                                 f"(if the part did not move, register='none' skips it)")
     return reg
 
 
@@ -362,8 +365,8 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
         cov = free_jackknife(olist, st.scale, free)
         # the outline's quantization: an in-plane motion below FREE_RESOLUTION spacings is
         # no motion when nothing else moved; once the surface has seen the part move, the
-        # outline's estimate is used where it is above one spacing (its error is about half)
-        floor = (FREE_RESOLUTION if not significant else 1.0) * st.spacing \
+        # outline's estimate is used above MOVED_RESOLUTION spacings
+        floor = (FREE_RESOLUTION if not significant else MOVED_RESOLUTION) * st.spacing \
             * _outline_share(others, free, st.scale)
         if cov is not None:
             b = free.T @ x

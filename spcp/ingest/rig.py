@@ -45,8 +45,10 @@ REGISTER_MODES = ("auto", "none")
 #: ``exposure``: a model of :data:`spcp.ingest.exposure.MODELS`, or "none"
 EXPOSURE_MODES = (*MODELS, "none")
 #: the nominal cone's radius is widened by these factors, in turn, until enough pre points
-#: lie outside it (at least MIN_UNREACHED and this fraction of the cloud)
-WIDENING = (1.5, 1.25, 1.1)
+#: lie outside it (at least MIN_UNREACHED and this fraction of the cloud). Not less: on the
+#: booth's crossed passes (group B) the points outside 1.1 R still showed the spray's fringe,
+#: gains 0.5-1.8 % off 1 on captures whose exposure had not changed
+WIDENING = (1.5, 1.25)
 MIN_UNREACHED = 50
 MIN_UNREACHED_FRACTION = 0.01
 
