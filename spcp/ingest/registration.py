@@ -387,9 +387,9 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
         warnings.append(f"the in-plane position is known to +-{1e3 * free_sd:.2f} mm only "
                         f"(from the outline; the calibration's aim shift takes the rest)")
     eye, zero = np.eye(3), np.zeros(3)
-    r_app, t_app = (rot, trans) if (significant or not uf.shape[1]) and (free_sig or not fixed) \
-        else (eye, zero)
-    if applied and (r_app is eye):
+    whole = applied and (significant or not uf.shape[1]) and (free_sig or not fixed)
+    r_app, t_app = (rot, trans) if whole else (eye, zero)
+    if applied and not whole:
         # only one part moved: the surface's (the in-plane part below resolution) or the
         # outline's (a pure slide)
         part = xc if significant else x - xc
