@@ -110,7 +110,7 @@ def _registration_errors(cap) -> dict:
             "translation_err_mm": 1e3 * float(np.linalg.norm(err)),
             "normal_err_mm": 1e3 * abs(float(err @ n)),
             "inplane_err_mm": 1e3 * float(np.linalg.norm(err - (err @ n) * n)),
-            "surface_dof": reg.surface_dof, "seconds": None}
+            "surface_dof": reg.surface_dof}
 
 
 def _exposure_errors(cap, raw) -> dict:
@@ -225,8 +225,9 @@ def main(argv=None) -> int:
         for k in ("ideal", "rig", "raw"):
             d = entry["datasets"][k]
             print(f"  dataset {k}: {d['rows']} rows, calibration residual "
-                  f"{d['calibration_residual_mean']:.4f}, noise floor {d['noise_floor_test_rmse']:.4f}"
-                  f", rig check {d['seconds']['rig_check']:.1f} s")
+                  f"{d['calibration_residual_mean']:.4f}, noise floor "
+                  f"{d['noise_floor_test_rmse']:.4f}, rig check "
+                  f"{d['seconds']['rig_check']:.1f} s")
         print(f"  model: {entry['model']}")
     path = root / "bench_rig.json"
     path.write_text(json.dumps(report, indent=1, default=float) + "\n", encoding="utf-8")

@@ -18,7 +18,8 @@ from spcp.ingest.local_fits import NEIGHBOURS, linear_luminance, luminance_gradi
 from spcp.physics.rigid import rodrigues
 
 #: a direction is free when the surface's information there is below this fraction of its
-#: largest, the information taken with the shape's normals (:func:`spcp.ingest.local_fits.shape_normals`)
+#: largest, the information taken with the shape's normals
+#: (:func:`spcp.ingest.local_fits.shape_normals`)
 FREE_SHAPE = 1e-3
 #: relative eigenvalue below which the outline and color leave a free direction unfixed: a
 #: disc's outline tells its spin only through the noise of its edge normals, a few % of what
