@@ -15,11 +15,13 @@ from conftest import REALSENSE
 
 from spcp.booth import write_group
 from spcp.booth.rig import RealRig
-from spcp.ingest.capture import CaptureMeta, load_capture, write_capture
-from spcp.ingest.clouds import Cloud, load_cloud
-from spcp.ingest.dataset import build_dataset
+from spcp.booth.truth import noise_floor
+from spcp.ingest.capture import CaptureMeta, load_capture, meta_to_json, write_capture
+from spcp.ingest.clouds import Cloud, load_cloud, save_cloud
+from spcp.ingest.dataset import build_dataset, read_dataset
 from spcp.ingest.rig import RigCheck, check_capture
 from spcp.ingest.rig_report import report_rows, rig_table
+from spcp.physics.color import linear_to_srgb, srgb_to_linear
 from spcp.physics.guns import BetaGun
 from spcp.physics.rigid import rigid_motion, rotation_angle_deg, rotation_vector
 from spcp.physics.spacing import point_spacing_m
@@ -133,14 +135,10 @@ def test_ingest_command_prints_and_writes_the_rig_report(rig_captures, tmp_path)
     assert doc["captures"]["1-9"]["registration"]["applied"]
     md = (tmp_path / "ds.rig.md").read_text()
     assert md.startswith("# Rig report") and "| 1-9 |" in md
-    from spcp.ingest.dataset import read_dataset
-
     df, _, _ = read_dataset(out)
     rec = df.attrs["spcp"]["captures"]["1-9"]["rig"]
     assert rec["registration"]["applied"] and rec["frames"]["post"]["frames"] == 10
     # the booth's answer sheet finds every row of the registered, averaged captures
-    from spcp.booth.truth import noise_floor
-
     floor = noise_floor(df, plates, None)
     assert floor["n"] == len(df) and floor["rmse"] < 0.01       # 10 frames: below one frame's
     # without the check: neither registered nor corrected, one frame
@@ -160,8 +158,6 @@ def test_an_untrustworthy_alignment_stops_ingest_with_one_line(rig_captures, tmp
     for p in folder.glob("post.*.ply"):
         p.unlink()
     lure = load_capture(rig_captures["lure"])
-    from spcp.ingest.clouds import save_cloud
-
     save_cloud(folder / "post.ply", lure.post)
     r = _run("ingest", folder, "--out", tmp_path / "ds.parquet")
     assert r.returncode == 2
@@ -200,8 +196,6 @@ def test_real_recording_goes_through_registration_and_the_report(tmp_path):
     pre = load_cloud(REALSENSE / "green_object_0p2m.ply")
     center = pre.points_m.mean(axis=0)
     rot, trans = rigid_motion(1.5, (0.3, 1.0, -0.2), (1.5e-3, -1e-3, 0.5e-3), center)
-    from spcp.physics.color import linear_to_srgb, srgb_to_linear
-
     gains = np.array([1.05, 0.97, 0.94])
     post = Cloud(pre.points_m @ rot.T + trans,
                  np.round(linear_to_srgb(srgb_to_linear(pre.colors) * gains) * 255) / 255)
@@ -222,3 +216,39 @@ def test_real_recording_goes_through_registration_and_the_report(tmp_path):
     back = r_found @ (rot @ center + trans) + np.asarray(reg["translation_m"])
     assert 1e3 * np.linalg.norm(back - center) < 0.01
     np.testing.assert_allclose(np.asarray(expo["gains"]) * gains, 1.0, atol=0.01)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (REALSENSE / "single_depth_color_640x480.bag").exists(),
+                    reason="shared RealSense data not present")
+def test_real_bag_goes_through_registration_and_the_report(tmp_path):
+    """The real bag as pre (linked, not copied), a moved and re-exposed copy of its cloud as
+    post, a small spot sprayed: ingest recovers the motion and writes the report."""
+    bag = REALSENSE / "single_depth_color_640x480.bag"
+    pre = load_cloud(bag)
+    center = pre.points_m.mean(axis=0)
+    rot, trans = rigid_motion(0.8, (1.0, 0.2, -0.3), (3e-3, -2e-3, 1e-3), center)
+    gains = np.array([0.95, 1.02, 1.04])
+    folder = tmp_path / "bag"
+    folder.mkdir()
+    (folder / "pre.bag").symlink_to(bag)
+    save_cloud(folder / "post.ply", Cloud(pre.points_m @ rot.T + trans,
+                                          linear_to_srgb(srgb_to_linear(pre.colors) * gains)))
+    spot = pre.points_m[len(pre) // 2]
+    nozzle = [spot[0], spot[1], spot[2] - 0.2]
+    Trajectory.from_axis([0.0, 0.5], [nozzle] * 2, [[0.0, 0.0, 1.0]] * 2,
+                         [True, False]).to_csv(folder / "trajectory.csv")
+    meta = CaptureMeta(id="bag", paint="red", base="the real recording",
+                       gun=BetaGun(rate_um_s=40.0, radius_m=0.02, height_m=0.2))
+    (folder / "capture.json").write_text(meta_to_json(meta))
+    r = _run("ingest", folder, "--out", tmp_path / "ds.parquet", "--calibrate", "none")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "ds.rig.json").read_text())["captures"]["bag"]
+    reg, expo = doc["registration"], doc["exposure"]
+    assert reg["applied"] and expo["applied"] and reg["surface_dof"] == 6
+    r_found = np.asarray(reg["rotation"])
+    assert rotation_angle_deg(r_found @ rot) < 0.01
+    back = r_found @ (rot @ center + trans) + np.asarray(reg["translation_m"])
+    assert 1e3 * np.linalg.norm(back - center) < 0.1
+    np.testing.assert_allclose(np.asarray(expo["gains"]) * gains, 1.0, atol=0.01)
+    assert (tmp_path / "ds.rig.md").read_text().startswith("# Rig report")
