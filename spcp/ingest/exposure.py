@@ -137,12 +137,12 @@ def _with_prior(a: np.ndarray, b: np.ndarray, w: np.ndarray, model: str, sigma: 
     """
     pre_srgb = linear_to_srgb(a)
     key = np.floor(pre_srgb * 16).astype(np.int64) @ np.array([256, 16, 1])
-    _, inv, count = np.unique(key, return_inverse=True, return_counts=True)
-    wsum = np.bincount(inv, weights=w)
+    inv = np.unique(key, return_inverse=True)[1]
+    wsum = np.bincount(inv, weights=w).astype(np.float64)
     ok = wsum > 0
-    am = np.column_stack([np.bincount(inv, weights=w * a[:, c]) for c in range(3)])[ok]
-    bm = np.column_stack([np.bincount(inv, weights=w * b[:, c]) for c in range(3)])[ok]
-    am, bm, n = am / wsum[ok, None], bm / wsum[ok, None], wsum[ok]
+    n = wsum[ok]
+    am = np.column_stack([np.bincount(inv, weights=w * a[:, c]) for c in range(3)])[ok] / n[:, None]
+    bm = np.column_stack([np.bincount(inv, weights=w * b[:, c]) for c in range(3)])[ok] / n[:, None]
     mat, off = np.eye(3), np.zeros(3)
     for c in range(3):
         if model == "gain-offset":

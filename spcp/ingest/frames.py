@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -65,8 +66,9 @@ class FrameStats:
 
     @classmethod
     def from_dict(cls, d: dict) -> "FrameStats":
-        return cls(**{k: (float("nan") if d[k] is None else d[k])
-                      for k in cls.__dataclass_fields__})
+        values: dict[str, Any] = {k: (float("nan") if d[k] is None else d[k])
+                                  for k in cls.__dataclass_fields__}
+        return cls(**values)
 
 
 def single_frame(points: int, median_depth_m: float) -> FrameStats:
