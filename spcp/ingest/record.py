@@ -30,6 +30,8 @@ class CaptureRecord:
         base_of: for a gradient base of a layered dataset, the captures sprayed over it (it
             gives no rows); None otherwise.
         overlap: for a capture sprayed over others, its layers below and the points kept.
+        rig: the rig check's record (:meth:`spcp.ingest.rig.RigCheck.to_dict`) for a capture
+            it changed (registered, re-exposed or averaged over frames); None otherwise.
     """
 
     path: str | None = None
@@ -40,6 +42,7 @@ class CaptureRecord:
     pooled_gun: dict[str, Any] | None = None
     base_of: tuple[str, ...] | None = None
     overlap: dict[str, Any] | None = None
+    rig: dict[str, Any] | None = None
 
     @property
     def shift_m(self) -> tuple[float, float, float] | None:
@@ -60,7 +63,8 @@ class CaptureRecord:
                    calibration=dict(d["calibration"]) if d.get("calibration") else None,
                    pooled_gun=dict(d["pooled_gun"]) if d.get("pooled_gun") else None,
                    base_of=None if base_of is None else tuple(base_of),
-                   overlap=dict(d["overlap"]) if d.get("overlap") else None)
+                   overlap=dict(d["overlap"]) if d.get("overlap") else None,
+                   rig=dict(d["rig"]) if d.get("rig") else None)
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON form (keys absent where the dataset never wrote them)."""
@@ -71,6 +75,8 @@ class CaptureRecord:
         if self.overlap is not None:
             out["overlap"] = self.overlap
         out["calibration"] = self.calibration
+        if self.rig is not None:
+            out["rig"] = self.rig
         if self.pooled_gun is not None:
             out["pooled_gun"] = self.pooled_gun
         return out

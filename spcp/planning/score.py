@@ -106,7 +106,8 @@ def score_capture(capture_dir: str | os.PathLike[str], target_points_m: np.ndarr
                   target_rgb: np.ndarray, *, delta: float = PAINTED_DELTA,
                   target_source: str | os.PathLike[str] | None = None,
                   specs: Sequence[FilmSpec] = (),
-                  thickness_um: np.ndarray | None = None) -> dict[str, Any]:
+                  thickness_um: np.ndarray | None = None,
+                  capture: Capture | None = None) -> dict[str, Any]:
     """Score a capture's post cloud against a target cloud.
 
     Args:
@@ -117,6 +118,9 @@ def score_capture(capture_dir: str | os.PathLike[str], target_points_m: np.ndarr
         specs: film-thickness specs to report (their regions on the post points).
         thickness_um: (N',) the film at each post point, um (default: the booth's answer
             sheet, else simulated; the module text).
+        capture: the capture as checked (:func:`spcp.ingest.rig.check_capture`: its post cloud
+            registered, re-exposed or averaged over frames) to score instead of its files; the
+            booth's per-point answer sheet (noise floor, true film) then does not apply.
 
     Returns:
         :func:`score_colors`'s dict plus ``target_match_median_mm`` (how far the target's
@@ -131,7 +135,7 @@ def score_capture(capture_dir: str | os.PathLike[str], target_points_m: np.ndarr
             capture (:func:`check_target_near`); a thickness of the wrong length, a spec
             region that covers no point.
     """
-    cap = load_capture(capture_dir)
+    cap = load_capture(capture_dir) if capture is None else capture
     post = cap.post
     check_target_near(post.points_m, target_points_m, target_source,
                       part=f"the capture {cap.meta.id!r}")
@@ -140,10 +144,10 @@ def score_capture(capture_dir: str | os.PathLike[str], target_points_m: np.ndarr
     out: dict[str, Any] = dict(score_colors(post.colors, base, want, delta=delta))
     out["target_match_median_mm"] = float(1e3 * np.median(dist))
     truth = Path(capture_dir) / "truth.npz"
-    floor = noise_floor_f1(truth, post.colors)
+    floor = noise_floor_f1(truth, post.colors) if capture is None else None
     if floor is not None:
         out["noise_floor_f1"] = floor
-    booth_film = booth_film_um(truth, len(post.points_m))
+    booth_film = booth_film_um(truth, len(post.points_m)) if capture is None else None
     if specs:
         if thickness_um is not None:
             film, source = np.asarray(thickness_um, dtype=np.float64).reshape(-1), "given"
