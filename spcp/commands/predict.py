@@ -12,7 +12,9 @@ or the same rows), the trajectory is shifted by the aim shift the calibration fo
 as the dataset simulated it (recorded in ``gun.json``, :func:`spcp.models.gun.capture_aim_shift`);
 captures are matched by id. A new trajectory gets no shift. Points the spray does not
 reach keep their color; how a kind treats films thicker than its training data is its own
-(:meth:`spcp.models.base.ColorModel.predict_painted`).
+(:meth:`spcp.models.base.ColorModel.predict_painted`). A pre cloud recorded
+as several frames is averaged over up to ``--frames`` of them (``spcp.ingest.frames``); the
+post cloud plays no part, so predict has nothing to register.
 """
 from __future__ import annotations
 
@@ -33,6 +35,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "ids (default: MODEL_DIR/gun.json)")
     parser.add_argument("--out", required=True, metavar="PLY",
                         help="output cloud (.ply): pre points, predicted colors")
+    parser.add_argument("--frames", type=int, default=10, metavar="N",
+                        help="average up to N frames of the pre cloud (a RealSense .bag's, or "
+                             "pre.000.ply, ...; default 10)")
 
 
 #: the library's parameter names and the flags they come from (errors name the flag)
@@ -40,6 +45,7 @@ FLAGS = {"gun": "--gun"}
 
 
 def run(args: argparse.Namespace) -> int:
+    from spcp._plumbing.errors import InputError
     from spcp._plumbing.validate import clean
     from spcp.commands.simulate import check_output
     from spcp.ingest.capture import load_capture
@@ -51,7 +57,11 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     check_output(out, [Path(args.capture)])
     model = load_model(args.model)
-    capture = load_capture(args.capture, model.palette)
+    if args.frames < 1:
+        raise InputError("--frames", f"must be at least 1, got {args.frames}")
+    # the prediction is made on the pre cloud, the frame the trajectory is recorded in: the
+    # post cloud takes no part, so there is nothing to register (spcp ingest and spcp score do)
+    capture = load_capture(args.capture, model.palette, frames=args.frames)
     traj = Trajectory.from_csv(args.trajectory) if args.trajectory else None
     pred = predict_capture(args.model, capture, model=model, gun=args.gun, trajectory=traj,
                            trajectory_source=args.trajectory)

@@ -2,11 +2,14 @@
 
 Scores any capture (booth or real) against a target cloud with the optimizer's own f1
 (:mod:`spcp.planning.score`): the capture's post colors against the target matched by nearest
-neighbour. A target may be another capture folder (its post cloud is used). ``--spec MIN MAX``
-(um) adds the share of the target's painted region whose dry film is in spec, too thin and too
-thick (``--spec-region CLOUD MIN MAX`` for the post points near a region cloud); the film is
-``--thickness FILE.npy`` (per post point, e.g. ``spcp simulate``'s or a gauge's), else the
-booth's answer sheet, else simulated from the capture's trajectories and gun.
+neighbour. A target may be another capture folder (its post cloud is used). The post cloud is
+first registered onto the pre cloud (the frame the target and the trajectory are in) and its
+exposure corrected, as ``spcp ingest`` does (``spcp.ingest.rig``; ``--register none``,
+``--exposure none``); clouds recorded as frames are averaged (``--frames``). ``--spec MIN
+MAX`` (um) adds the share of the target's painted region whose dry film is in spec, too thin
+and too thick (``--spec-region CLOUD MIN MAX`` for the post points near a region cloud); the
+film is ``--thickness FILE.npy`` (per post point, e.g. ``spcp simulate``'s or a gauge's), else
+the booth's answer sheet, else simulated from the capture's trajectories and gun.
 """
 from __future__ import annotations
 
@@ -28,6 +31,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the film at each post point, um (.npy; default: the booth's "
                              "truth.npz, else simulated)")
     parser.add_argument("--json", action="store_true", help="print JSON")
+    parser.add_argument("--register", choices=("auto", "none"), default="auto",
+                        help="align the post cloud onto the pre cloud first (auto, the "
+                             "default: kept as it is when the motion is below noise) or not")
+    parser.add_argument("--exposure", choices=("gain", "gain-offset", "matrix", "none"),
+                        default="gain",
+                        help="fit the post exposure to the pre exposure where the spray "
+                             "cannot have reached (default gain) or not")
+    parser.add_argument("--frames", type=int, default=10, metavar="N",
+                        help="average up to N frames of each cloud (default 10)")
 
 
 #: the library's parameter names and the flags they come from (errors name the flag)
@@ -39,17 +51,20 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from spcp._plumbing.errors import InputError
+    from spcp._plumbing.validate import number
     from spcp.ingest.capture import load_capture
     from spcp.ingest.clouds import load_cloud
-    from spcp._plumbing.validate import number
+    from spcp.ingest.rig import check_capture
     from spcp.planning.score import PAINTED_DELTA, score_capture
     from spcp.planning.spec import FilmSpec
 
     delta = PAINTED_DELTA if args.delta is None else args.delta
     if not 0 < delta < 2:  # (NaN fails this too)
         raise InputError("--delta", f"must be in (0, 2), got {delta}")
+    if args.frames < 1:
+        raise InputError("--frames", f"must be at least 1, got {args.frames}")
     t = Path(args.target)
-    target = load_capture(t).post if t.is_dir() else load_cloud(t)
+    target = load_capture(t, frames=args.frames).post if t.is_dir() else load_cloud(t)
     if len(target.points_m) == 0:
         raise InputError(t, "the target cloud is empty")
     specs = []
@@ -64,9 +79,14 @@ def run(args: argparse.Namespace) -> int:
         if not specs:
             raise InputError("--thickness", "is read to score a --spec; give one")
         film = read_npy(Path(args.thickness))
+    cap = check_capture(load_capture(args.capture, frames=args.frames),
+                        register=args.register, exposure=args.exposure)
+    # the post cloud registered, re-exposed or averaged (spcp.ingest.rig) is scored as checked;
     # a target that does not lie on the capture's part is refused (score_capture checks)
+    checked = cap if cap.rig is not None and cap.rig.changed else None
     s = score_capture(args.capture, target.points_m, target.colors, delta=delta,
-                      target_source=t, specs=specs, thickness_um=film)
+                      target_source=t, specs=specs, thickness_um=film, capture=checked)
+    s["registered"] = bool(cap.rig is not None and cap.rig.to_dict()["registration"]["applied"])
     if args.json:
         print(json.dumps(s, indent=1))
     else:
@@ -80,6 +100,8 @@ def run(args: argparse.Namespace) -> int:
                      f"{100 * r['in_spec']:.1f} % in spec ({100 * r['too_thin']:.1f} % thin, "
                      f"{100 * r['too_thick']:.1f} % thick, median {r['median_um']:.1f} um, "
                      f"{r['n']} points, film: {s['thickness_source']})")
+        if s["registered"]:
+            line += "; post registered onto pre"
         print(line)
     return 0
 

@@ -329,10 +329,13 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
             overlap = [(i, sims[i][0], sims[i][1]) for i in below[cid]]
             cols, infos[cid] = _capture_rows(cap, palette, gun, traj, normals[cid], overlap)
             parts.append(cols)
+        # a capture the rig check changed (registered, re-exposed or averaged: spcp.ingest.rig)
+        # records it; one left as it was records nothing, so such datasets keep their bytes
+        rig = cap.rig.to_dict() if cap.rig is not None and cap.rig.changed else None
         infos[cid] = replace(infos[cid],
                              calibration=calib.to_dict() if calib is not None else None,
                              pooled_gun=gun_to_dict(calib.pooled_gun)
-                             if isinstance(calib, ProfileFit) else None)
+                             if isinstance(calib, ProfileFit) else None, rig=rig)
     if not parts:
         raise InputError(None, "no rows: every capture given lies below another one "
                                "(layers_below), and only the top layers make rows")
