@@ -4,8 +4,11 @@ about a point, inverses. ``p -> R p + t`` throughout, metres and radians unless 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+
+Vector = np.ndarray | Sequence[float]
 
 
 def rotation_angle_deg(rotation: np.ndarray) -> float:
@@ -21,11 +24,12 @@ def rodrigues(omega: np.ndarray) -> np.ndarray:
         return np.eye(3)
     k = np.asarray(omega, dtype=np.float64) / theta
     kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * (kx @ kx)
+    out: np.ndarray = np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * (kx @ kx)
+    return out
 
 
-def rigid_motion(rotation_deg: float, axis, translation_m, center_m=(0.0, 0.0, 0.0)
-                 ) -> tuple[np.ndarray, np.ndarray]:
+def rigid_motion(rotation_deg: float, axis: Vector, translation_m: Vector,
+                 center_m: Vector = (0.0, 0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
     """``(R, t)`` of a turn by ``rotation_deg`` about ``axis`` through ``center_m`` followed by
     a translation: ``p -> R (p - c) + c + translation``."""
     a = np.asarray(axis, dtype=np.float64)
