@@ -29,8 +29,10 @@ and measures, against the booth's answer sheet (``truth.npz``, read here for sco
 Writes ``OUT/bench_rig.json``; the captures and datasets stay in OUT and are reused.
 
 The issue's model criterion (a model trained through ingest on rig captures predicts new
-captures within 1.05x of one trained on the ideal captures, three seeds) needs the evaluation
-of a model on new captures that issue 20 builds: see MODEL COMPARISON below, where it plugs in.
+captures within 1.05x of one trained on the ideal captures, three seeds): the product's kind
+is trained on each seed's three datasets and scored on group C's seven held-out test captures
+(ideal, booth seed 0: whole captures no dataset had; ``compare_models``). ``--no-model`` skips
+it.
 """
 from __future__ import annotations
 
@@ -148,13 +150,45 @@ def _summary(values: list[float]) -> dict:
 
 
 # ----------------------------------------------------------------------- MODEL COMPARISON
-#: Plug-in point for the issue's model criterion, to be filled in once issue 20's evaluation
-#: protocol (a model evaluated on new captures) is merged: a callable
-#: ``compare(ideal_dataset: Path, rig_dataset: Path, seed: int) -> dict`` that trains the
-#: project's default model on each dataset and evaluates both on the same new captures,
-#: returning at least {"ideal_rmse", "rig_rmse"}. The issue's goal: rig_rmse / ideal_rmse
-#: <= 1.05 over the three seeds, with their spread. None: not measured here.
-MODEL_COMPARISON = None
+def compare_models(datasets: dict[str, Path], test_dirs: list[Path], out: Path, seed: int
+                   ) -> dict:
+    """The issue's model criterion: the product's kind (spcp.models.protocol.PRODUCT_KIND)
+    trained on each dataset (its seed) and scored on the same new captures with its own
+    gun.json (spcp.experiments.new_parts.score_captures: whole captures no dataset had, their
+    truly painted points against the clean painted color, beside the booth's physics floor).
+    Returns per dataset the pooled RMSE and its floor, and ``rig_over_ideal`` (the goal: at
+    most 1.05) and ``raw_over_ideal``."""
+    from spcp.experiments.new_parts import score_captures
+    from spcp.ingest.dataset import read_dataset
+    from spcp.models.gun import write_model_gun
+    from spcp.models.protocol import PRODUCT_KIND
+    from spcp.models.train import train_model
+
+    res: dict = {"kind": PRODUCT_KIND, "test_captures": [d.name for d in test_dirs]}
+    for name, path in datasets.items():
+        df, norm, pal = read_dataset(path)
+        t0 = time.perf_counter()
+        model, _ = train_model(PRODUCT_KIND, df, norm, pal, seed=seed)
+        folder = out / f"model-{name}"
+        model.save(folder)
+        write_model_gun(folder, df.attrs.get("spcp"))
+        sc = score_captures(folder, test_dirs, model=model)
+        res[name] = {"rmse": sc["rmse"], "floor_rmse": sc["floor_rmse"], "ratio": sc["ratio"],
+                     "n": sc["n"], "train_s": time.perf_counter() - t0}
+    for name in ("rig", "raw"):
+        if name in res and "ideal" in res:
+            res[f"{name}_over_ideal"] = res[name]["rmse"] / res["ideal"]["rmse"]
+    return res
+
+
+def _test_captures(root: Path, points: int | None) -> list[Path]:
+    """The new captures both models are scored on: group C's held-out test captures (seed 0,
+    ideal; development bases, none of them in group A's datasets)."""
+    from spcp.booth import protocols
+    from spcp.experiments.booth_model import booth_captures
+
+    return booth_captures(root / "booth", {"C": list(protocols.c_split("test-captures"))},
+                          points=points)
 # ------------------------------------------------------------------------------------------
 
 
@@ -166,6 +200,8 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=None, help="points per capture "
                     "(default: the booth's)")
     ap.add_argument("--only", default=None, help="capture ids, comma-separated")
+    ap.add_argument("--no-model", dest="model", action="store_false",
+                    help="skip the model comparison (training and scoring)")
     a = ap.parse_args(argv)
     from spcp.ingest.capture import load_capture
     from spcp.ingest.rig import check_capture
@@ -206,11 +242,12 @@ def main(argv=None) -> int:
                                                      for f in frames]),
             },
         }
-        if MODEL_COMPARISON is not None:
-            entry["model"] = MODEL_COMPARISON(root / f"{a.group}-seed{seed}-ideal.parquet",
-                                              root / f"{a.group}-seed{seed}-rig.parquet", seed)
+        if a.model:
+            entry["model"] = compare_models(
+                {k: root / f"{a.group}-seed{seed}-{k}.parquet" for k in ("ideal", "rig", "raw")},
+                _test_captures(root, a.points), root / f"models-seed{seed}", seed)
         else:
-            entry["model"] = "not measured: plugs in at MODEL_COMPARISON (issue 20's protocol)"
+            entry["model"] = "not measured (--no-model)"
         report["seeds"][seed] = entry
         s = entry["summary"]
         print(f"seed {seed}: ideal captures changed by the rig check: {changed or 'none'}")
@@ -228,7 +265,20 @@ def main(argv=None) -> int:
                   f"{d['calibration_residual_mean']:.4f}, noise floor "
                   f"{d['noise_floor_test_rmse']:.4f}, rig check "
                   f"{d['seconds']['rig_check']:.1f} s")
-        print(f"  model: {entry['model']}")
+        m = entry["model"]
+        if isinstance(m, dict):
+            print(f"  model {m['kind']} on {len(m['test_captures'])} new captures: RMSE "
+                  + ", ".join(f"{k} {m[k]['rmse']:.4f}" for k in ("ideal", "rig", "raw"))
+                  + f" (floor {m['ideal']['floor_rmse']:.4f}); rig/ideal "
+                  f"{m['rig_over_ideal']:.3f}, raw/ideal {m['raw_over_ideal']:.3f}")
+        else:
+            print(f"  model: {m}")
+    models = [e["model"] for e in report["seeds"].values() if isinstance(e["model"], dict)]
+    if models:
+        r = [m["rig_over_ideal"] for m in models]
+        report["rig_over_ideal"] = _summary(r)
+        print(f"rig/ideal over {len(r)} seeds: mean {np.mean(r):.3f}, min {min(r):.3f}, "
+              f"max {max(r):.3f} (goal: at most 1.05)")
     path = root / "bench_rig.json"
     path.write_text(json.dumps(report, indent=1, default=float) + "\n", encoding="utf-8")
     print(f"wrote {path}")
