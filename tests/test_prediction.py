@@ -65,6 +65,24 @@ def test_lattice_tabulation_matches_direct(model):
     assert not np.array_equal(direct, lattice)  # the lattice path did run
 
 
+def test_progress_total_is_the_rows_tabulated(model):
+    """The bar's total (tabulated_rows) is what tabulate asks the model for, both ways."""
+    from spcp.planning.prediction import tabulated_rows
+
+    class Counter:
+        n = 0
+
+        def update(self, k):
+            self.n += k
+
+    base = _bases(2000, seed=4)
+    nodes = adaptive_nodes(model, base[:8], "blue", T_MAX_UM, 9)
+    for kw in ({"exact_rows": 10 ** 9}, {"exact_rows": 100, "rgb_step": 1 / 16}):
+        bar = Counter()
+        tabulate(model, base, nodes, "blue", bar=bar, **kw)
+        assert bar.n == tabulated_rows(base, len(nodes), **kw) > 0
+
+
 def test_zero_thickness_is_the_base_and_beyond_max_saturates(model):
     base = _bases(50)
     pred = Predictor(model, base, "blue", thickness_max_um=T_MAX_UM, show_progress=False)

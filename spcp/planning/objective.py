@@ -288,23 +288,37 @@ class ColorObjective:
         return int(self._offsets[-1])
 
     def with_paint(self, paint: str) -> "ColorObjective":
-        """The same single-pass problem sprayed with another paint.
-
-        The points, colors, path, gun, bounds and deposition table (the expensive part) are
-        shared; only the pass and the color table (:class:`Predictor`, same thickness range
-        and levels, built now) are the new paint's.
+        """The same single-pass problem sprayed with another paint (:meth:`with_paints`).
 
         Raises:
             InputError: the objective has several passes, or the model does not know the paint.
         """
         if len(self.passes) != 1:
             raise InputError("passes", f"with_paint needs one paint pass, got {len(self.passes)}")
-        p = self.passes[0]
+        return self.with_paints([paint])
+
+    def with_paints(self, paints: Sequence[str], *,
+                    show_progress: bool = True) -> "ColorObjective":
+        """The same problem with each pass sprayed in another paint.
+
+        The points, colors, paths, guns, bounds and deposition tables (the expensive part) are
+        shared; only the passes and the color table (:class:`Predictor`, same thickness
+        ranges and levels, built now) are new.
+
+        Raises:
+            InputError: not one paint per pass, or the model does not know a paint.
+        """
+        paints = list(paints)
+        if len(paints) != len(self.passes):
+            raise InputError("paints", f"give one paint per pass ({len(self.passes)}), "
+                                       f"got {len(paints)}")
         other = copy.copy(self)
-        other.passes = [PaintPass(paint, p.path, p.gun)]
-        other.predictor = Predictor(self.model, self.base_rgb, paint,
-                                    thickness_max_um=self.predictor.nodes_um[0][-1],
-                                    levels=self.predictor.levels)
+        other.passes = [PaintPass(paint, p.path, p.gun) for paint, p in zip(paints, self.passes)]
+        t_max = [float(n[-1]) for n in self.predictor.nodes_um]
+        other.predictor = Predictor(self.model, self.base_rgb,
+                                    paints[0] if len(paints) == 1 else paints,
+                                    thickness_max_um=t_max if len(t_max) > 1 else t_max[0],
+                                    levels=self.predictor.levels, show_progress=show_progress)
         return other
 
     @property

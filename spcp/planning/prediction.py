@@ -127,6 +127,26 @@ def _predict_rows(model: ColorModel, base: np.ndarray, nodes_um: np.ndarray, pai
     return out.reshape(len(base), g, 3)
 
 
+def _lattice(base: np.ndarray, rgb_step: float) -> tuple[np.ndarray, np.ndarray]:
+    """The lattice's low corner (3,) and its nodes per axis (3,) over the bases' box."""
+    lo = np.floor(base.min(axis=0) / rgb_step) * rgb_step
+    n_ax = np.maximum(np.ceil((base.max(axis=0) - lo) / rgb_step - 1e-9).astype(int), 1) + 1
+    return lo, n_ax
+
+
+def _direct(base: np.ndarray, g: int, n_ax: np.ndarray, exact_rows: int) -> bool:
+    return len(base) * g <= exact_rows or int(np.prod(n_ax)) >= len(base)
+
+
+def tabulated_rows(base_rgb: np.ndarray, n_nodes: int, *, rgb_step: float = RGB_STEP,
+                   exact_rows: int = EXACT_ROWS) -> int:
+    """How many model rows :func:`tabulate` asks for (a progress bar's total)."""
+    base = np.asarray(base_rgb, dtype=np.float64).reshape(-1, 3)
+    _, n_ax = _lattice(base, rgb_step)
+    return int((len(base) if _direct(base, n_nodes, n_ax, exact_rows) else int(np.prod(n_ax)))
+               * n_nodes)
+
+
 def tabulate(model: ColorModel, base_rgb: np.ndarray, nodes_um: np.ndarray, paint: str | int, *,
              rgb_step: float = RGB_STEP, exact_rows: int = EXACT_ROWS, bar: Any = None
              ) -> np.ndarray:
@@ -152,9 +172,8 @@ def tabulate(model: ColorModel, base_rgb: np.ndarray, nodes_um: np.ndarray, pain
     """
     base = np.asarray(base_rgb, dtype=np.float64)
     g = len(nodes_um)
-    lo = np.floor(base.min(axis=0) / rgb_step) * rgb_step
-    n_ax = np.maximum(np.ceil((base.max(axis=0) - lo) / rgb_step - 1e-9).astype(int), 1) + 1
-    if len(base) * g <= exact_rows or int(np.prod(n_ax)) >= len(base):
+    lo, n_ax = _lattice(base, rgb_step)
+    if _direct(base, g, n_ax, exact_rows):
         return _predict_rows(model, base, nodes_um, paint, bar)
     axes = [lo[i] + rgb_step * np.arange(n_ax[i]) for i in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
@@ -292,6 +311,10 @@ class Predictor:
             for j, paint in enumerate(self.paints):
                 nodes = adaptive_nodes(model, reps, paint, float(t_max[j]), g)
                 self.nodes_um.append(nodes)
+                if bar is not None:  # a later pass's rows are known once the one before ran
+                    bar.total = (bar.total or 0) + tabulated_rows(
+                        colors, g, rgb_step=self.rgb_step, exact_rows=self.exact_rows)
+                    bar.refresh()
                 nxt = tabulate(model, colors, nodes, paint, rgb_step=self.rgb_step,
                                exact_rows=self.exact_rows, bar=bar)
                 # the next pass's representatives: this pass's colors over its ladder
