@@ -100,7 +100,7 @@ class _Timed:
 async def _edits(editor, n: int, rng) -> tuple[np.ndarray, np.ndarray]:
     win = editor.viewer.window
     scene, total = [], []
-    k = editor.case.n_control
+    k = editor.case.n_control()
     lo, hi = editor.height.min, editor.height.max
     for _ in range(n):
         editor.point.value = int(rng.integers(1, k + 1))
@@ -127,15 +127,16 @@ def main() -> None:
 
     from spcp._plumbing.progress import set_enabled
     from widgets import viewer as V
-    from widgets.editor import EditState, TrajectoryEditor
+    from widgets.editor import TrajectoryEditor
+    from widgets.state import EditState
 
     set_enabled(False)
     t0 = time.perf_counter()
     case = build_case(args.points, args.samples)
     setup_s = time.perf_counter() - t0
     obj = case.objective
-    print(f"workpiece {len(obj.points_m)} points, path {case.path.n_samples} samples, "
-          f"{case.n_control} control points; setup (booth, tables) {setup_s:.1f} s")
+    print(f"workpiece {len(obj.points_m)} points, path {case.path().n_samples} samples, "
+          f"{case.n_control()} control points; setup (booth, tables) {setup_s:.1f} s")
 
     live = V.get_viewer()
     try:

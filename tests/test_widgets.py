@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,8 +26,8 @@ from widgets import viewer as V
 from widgets.editor import TrajectoryEditor
 from widgets.scene import draw_scene, gun_pose, view_colors
 from widgets.server import RecordingWindow
-from widgets.state import (EditorCase, EditState, History, controls_path, export_trajectory,
-                           load_trajectory, set_control)
+from widgets.files import controls_path, export_trajectory, load_trajectory
+from widgets.state import EditorCase, EditState, History, set_control
 
 
 # --------------------------------------------------------------------------------------------
@@ -49,7 +50,7 @@ def plate_case():
     bounds = Bounds(height_m=(0.08, 0.25), speed_m_s=(0.05, 0.5))
     obj = ColorObjective(linear_model(), pts, nrm, base, target, [PaintPass("red", path, gun)], bounds,
                          show_progress=False)
-    case = EditorCase(obj, path.pack(0.15, 0.2, 1.0), paints=["red", "blue"],
+    case = EditorCase(obj, path.pack(0.15, 0.2, 1.0), paint_options=["red", "blue"],
                       faces=wp.triangles, name="plate")
     return case
 
@@ -258,7 +259,7 @@ def test_evaluation_is_the_optimizers_objective(plate_case) -> None:
     t, colors, _ = obj.simulate(x[None])
     np.testing.assert_array_equal(ev.thickness_um, t[0, 0])
     np.testing.assert_array_equal(ev.colors, colors[0])
-    assert len(ev.motion) == len(plate_case.path.raster.s_m)
+    assert len(ev.motions[0]) == len(plate_case.path().raster.s_m)
 
 
 def test_other_paint_matches_a_freshly_built_objective(plate_case) -> None:
@@ -266,13 +267,13 @@ def test_other_paint_matches_a_freshly_built_objective(plate_case) -> None:
 
     obj = plate_case.objective
     fresh = ColorObjective(obj.model, obj.points_m, obj.normals, obj.base_rgb, obj.target_rgb,
-                           [PaintPass("blue", plate_case.path, plate_case.gun)], obj.bounds,
+                           [PaintPass("blue", plate_case.path(), plate_case.gun())], obj.bounds,
                            show_progress=False)
     x = plate_case.x0.copy()
     x[:6] = np.linspace(0.09, 0.2, 6)
     ev = plate_case.evaluate(EditState(x, "blue"))
     np.testing.assert_allclose([ev.f1, ev.f2_s], fresh.evaluate(x[None])[0], rtol=1e-6)
-    assert plate_case.for_paint("blue").tables[0] is obj.tables[0]  # the table is shared
+    assert plate_case.for_paints(["blue"]).tables[0] is obj.tables[0]  # the table is shared
 
 
 # --------------------------------------------------------------------------------------------
@@ -313,15 +314,15 @@ def test_editor_gun_is_the_models_gun_json(plate_model) -> None:
 
     folder, inputs = plate_model
     case = _model_case(folder, inputs, start=lambda path, x: np.where(x > 0, x, 0.0))
-    assert gun_to_dict(case.gun) == gun_to_dict(resolve_gun(folder)) == _GUN
+    assert gun_to_dict(case.gun()) == gun_to_dict(resolve_gun(folder)) == _GUN
     assert all(gun_to_dict(p.gun) == _GUN for p in case.objective.passes)
-    assert case.gun_source.endswith("gun.json")
+    assert case.gun_source == "the model's own gun (model/gun.json)"
     # the evaluation sprays with that gun: a fresh objective with it agrees exactly
     from spcp.planning.objective import ColorObjective, PaintPass
 
     obj = case.objective
     fresh = ColorObjective(obj.model, obj.points_m, obj.normals, obj.base_rgb, obj.target_rgb,
-                           [PaintPass("red", case.path, resolve_gun(folder))], obj.bounds,
+                           [PaintPass("red", case.path(), resolve_gun(folder))], obj.bounds,
                            show_progress=False)
     assert np.array_equal(fresh.evaluate(case.x0[None]), obj.evaluate(case.x0[None]))
 
@@ -333,9 +334,13 @@ def test_editor_gun_override_wins(plate_model, tmp_path) -> None:
     other = dict(_GUN, radius_m=0.05, rate_um_s=20.0)
     (tmp_path / "g.json").write_text(json.dumps({"gun": other}))
     case = _model_case(folder, inputs, gun=str(tmp_path / "g.json"))
-    assert gun_to_dict(case.gun) == other
-    assert case.gun_source == f"the gun named {tmp_path / 'g.json'}"
-    assert gun_to_dict(_model_case(folder, inputs, gun="c2").gun) == _GUN  # a capture id
+    assert gun_to_dict(case.gun()) == other
+    assert case.gun_source == f"the gun file {tmp_path / 'g.json'}"
+    by_id = _model_case(folder, inputs, gun="c2")
+    assert gun_to_dict(by_id.gun()) == _GUN  # a capture id
+    # in words, without command-line flags
+    assert by_id.gun_source == "the model's calibrated gun of capture c2 (model/gun.json)"
+    assert "--" not in by_id.gun_source
 
 
 def test_editor_refuses_a_model_without_gun_json_or_with_mixed_guns(plate_model,
@@ -356,7 +361,7 @@ def test_editor_refuses_a_model_without_gun_json_or_with_mixed_guns(plate_model,
     with pytest.raises(InputError) as e:
         _model_case(mixed, inputs)
     assert "different guns" in str(e.value) and e.value.path == "gun"
-    assert _model_case(mixed, inputs, gun="b").gun.radius_m == 0.06  # naming one resolves it
+    assert _model_case(mixed, inputs, gun="b").gun().radius_m == 0.06  # naming one resolves it
 
 
 def test_view_colors(plate_case) -> None:
@@ -394,7 +399,7 @@ def test_draw_scene_sends_each_part_once_cleared(plate_case) -> None:
 
 def test_gun_pose_follows_the_pass(plate_case) -> None:
     ev = plate_case.evaluate(plate_case.initial_state())
-    traj = ev.motion
+    traj = ev.motions[0]
     for i in (0, len(traj) // 2, len(traj) - 1):
         m = gun_pose(traj, traj.t_s[i])
         np.testing.assert_allclose(m[:3, 3], traj.position_m[i], atol=1e-9)
@@ -447,9 +452,11 @@ def test_paint_view_and_time(editor, plate_case) -> None:
     assert "linear-gradient" in editor.legend.value
     n0 = len(editor.viewer.window.commands)
     editor.time.value = 100
-    (cmd,) = editor.viewer.window.commands[n0:]
+    cmd, shown = editor.viewer.window.commands[n0:]
     assert cmd["type"] == "set_transform" and cmd["path"] == "/meshcat/spcp/gun"
-    traj = editor.evaluation.motion
+    # the cone shows once the time leaves the start (at t = 0 it would cover the part's end)
+    assert (shown["type"], shown["property"], shown["value"]) == ("set_property", "visible", True)
+    traj = editor.evaluation.motions[0]
     t_mid = 0.5 * (traj.t_s[0] + traj.t_s[-1])
     m = np.array(cmd["matrix"]).reshape(4, 4).T
     np.testing.assert_allclose(m[:3, 3], gun_pose(traj, t_mid)[:3, 3], atol=1e-9)
@@ -460,7 +467,7 @@ def test_gun_never_on_still_draws_but_does_not_export(editor, tmp_path) -> None:
     for k in range(1, 7):
         editor.point.value = k
         editor.confidence.value = 0.0
-    assert editor.evaluation.f2_s == 0.0 and not editor.evaluation.gun_ever_on
+    assert editor.evaluation.f2_s == 0.0 and not editor.evaluation.gun_ever_on()
     assert editor.last_error is None
     assert editor.export(tmp_path / "t.csv") is None
     assert "never on" in editor.status.value and not (tmp_path / "t.csv").exists()
@@ -481,11 +488,11 @@ def test_export_and_load_round_trip(editor, plate_case, tmp_path) -> None:
     assert editor.load(path) is not None and editor.state.same(edited)
     # without the sidecar the controls are fitted from the CSV
     controls_path(path).unlink()
-    fitted = load_trajectory(plate_case, path, "red")
-    k = plate_case.n_control
+    fitted = load_trajectory(plate_case, path, ("red",))
+    k = plate_case.n_control()
     np.testing.assert_allclose(fitted.x[:k], edited.x[:k], atol=2e-3)  # heights, m
     np.testing.assert_allclose(fitted.x[k:2 * k], edited.x[k:2 * k], rtol=0.05)  # speeds
-    on = plate_case.path.at_anchors
+    on = plate_case.path().at_anchors
     assert np.mean(on(fitted.x[None])[2] == on(edited.x[None])[2]) > 0.95
 
 
@@ -513,8 +520,8 @@ def test_export_refuses_a_capture_folder_and_load_reports_bad_files(editor, tmp_
 
 def test_optimize_then_adopt(editor) -> None:
     editor.optimize(2)
-    X, F = editor.front
-    assert len(X) == len(editor.solutions.options) > 0
+    X, F, paints = editor.front
+    assert paints == editor.state.paints and len(X) == len(editor.solutions.options) > 0
     assert np.all(np.diff(F[:, 0]) >= 0)
     assert "(chosen)" in editor.solutions.label
     editor.adopt(editor.solutions.value)
@@ -575,7 +582,7 @@ def test_first_draw_frames_the_workpiece_on_a_neutral_background_with_a_scale(pl
     v = V.Viewer(RecordingWindow())
     ev = plate_case.evaluate(plate_case.initial_state())
     n0 = len(v.window.commands)
-    draw_scene(v, plate_case, ev, "predicted", create=True)
+    draw_scene(v, plate_case, ev, "predicted", create=True, beside=False)
     cmds = v.window.commands[n0:]
     props = {(c["path"], c["property"]): c["value"] for c in cmds
              if c["type"] == "set_property"}
@@ -603,8 +610,396 @@ def test_panel_legend_labels_and_plot(editor) -> None:
         assert words in legend
     assert "RGB in 0..1" in editor.f1_label.value and "unpainted part" in editor.f1_label.value
     assert " s</b>" in editor.f2_label.value
-    fig, ax, ax2, *_ = editor._figure_cache()
+    fig, ax, ax2, *_ = editor._figure
     for a in (ax, ax2):
         assert a.yaxis.get_major_formatter().get_useOffset() is False
     from widgets.scene import VIEWS
     assert list(editor.view.options) == list(VIEWS)     # a dropdown: no cut button labels
+
+
+# --------------------------------------------------------------------------------------------
+# Redo, and state that never goes stale (issue 23)
+# --------------------------------------------------------------------------------------------
+def test_history_redo() -> None:
+    s = [EditState(np.full(6, float(i)), "red") for i in range(4)]
+    h = History(s[0])
+    h.push(s[1])
+    h.push(s[2])
+    assert not h.can_redo
+    assert h.undo().same(s[1]) and h.can_redo
+    assert h.redo().same(s[2]) and not h.can_redo
+    assert h.redo().same(s[2])  # nothing to redo: no-op
+    h.undo()
+    h.push(s[3])  # a new step drops what could be redone
+    assert not h.can_redo and h.redo().same(s[3])
+    assert EditState(s[0].x, ("red",)).same(s[0])  # one paint name is one pass
+
+
+def test_redo_button_brings_the_edit_back(editor) -> None:
+    assert editor.redo_button.disabled
+    editor.point.value = 2
+    editor.height.value = 100.0
+    edited = editor.state
+    editor.undo_button.click()
+    assert not editor.redo_button.disabled and editor.height.value == pytest.approx(150.0)
+    editor.redo_button.click()
+    assert editor.state.same(edited) and editor.height.value == pytest.approx(100.0)
+    assert editor.redo_button.disabled and editor.last_error is None
+
+
+def test_paint_switch_clears_the_solution_list(editor) -> None:
+    editor.optimize(2)
+    assert editor.solutions.options and not editor.adopt_button.disabled
+    editor.paint.value = "blue"
+    # the front was found for red: adopting from it now would show another f1 than listed
+    assert editor.front is None and editor.solutions.options == ()
+    assert editor.adopt_button.disabled
+    state = editor.state
+    editor.adopt(0)
+    assert editor.state.same(state) and editor.state.paints == ("blue",)
+    assert editor.progress.outputs == ()  # the color table's bar is gone once it is built
+    editor.optimize(2)  # a new front for the new paint can be adopted
+    X, F, paints = editor.front
+    assert paints == ("blue",)
+    editor.adopt(editor.solutions.value)
+    assert editor.evaluation.f1 == pytest.approx(F[editor.solutions.value, 0], rel=1e-9)
+    assert editor.progress.outputs == () and editor.last_error is None
+
+
+def test_exported_line_clears_after_a_later_edit(editor, tmp_path) -> None:
+    assert editor.export(tmp_path / "a.csv") is not None
+    assert "exported" in editor.status.value
+    editor.point.value = 2
+    editor.height.value = 120.0
+    assert editor.status.value == ""
+    # an error stays until the next edit too, not longer
+    assert editor.export(tmp_path / "a.txt") is None and "csv" in editor.status.value
+    editor.height.value = 130.0
+    assert editor.status.value == ""
+
+
+def test_default_export_is_a_free_name_and_export_never_overwrites(plate_case, tmp_path) -> None:
+    ed = TrajectoryEditor(plate_case, viewer=V.Viewer(RecordingWindow()), workdir=tmp_path)
+    try:
+        default = Path(ed.file.value)
+        assert default.parent == tmp_path and default.name == "edited_trajectory.csv"
+        first = ed.export()
+        assert first == default
+        saved = first.read_bytes(), controls_path(first).read_bytes()
+        ed.point.value = 2
+        ed.height.value = 100.0
+        second = ed.export(first)  # the same name again: a new one is picked and said
+        assert second.name == "edited_trajectory-2.csv" and "was kept" in ed.status.value
+        assert (first.read_bytes(), controls_path(first).read_bytes()) == saved
+        assert ed.file.value == str(second)
+        with pytest.raises(InputError, match="already exists"):
+            export_trajectory(ed.case, ed.state, first)
+        assert export_trajectory(ed.case, ed.state, first, overwrite=True)[0] == first
+        assert first.read_bytes() != saved[0]
+    finally:
+        ed.close()
+    # a later editor (the next Run All) starts on a name nothing has written yet
+    again = TrajectoryEditor(plate_case, viewer=V.Viewer(RecordingWindow()), workdir=tmp_path)
+    try:
+        assert Path(again.file.value).name == "edited_trajectory-3.csv"
+        assert not Path(again.file.value).exists()
+    finally:
+        again.close()
+
+
+# --------------------------------------------------------------------------------------------
+# Every pass of a multi-paint case (issue 23)
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def two_pass_case():
+    from spcp.booth.workpieces import plate
+    from spcp.physics.guns import BetaGun
+    from spcp.planning.objective import Bounds, ColorObjective, PaintPass
+    from spcp.planning.raster import ControlPath, slice_cloud
+
+    wp = plate(cells=24)
+    pts, nrm = wp.points_m, wp.normals
+    base = np.full((len(pts), 3), 0.85)
+    u = (pts - wp.center_m) @ wp.axes[:, 0]
+    target = np.where((u < 0)[:, None], [0.8, 0.1, 0.1], [0.1, 0.2, 0.8])
+    gun = BetaGun(rate_um_s=30.0, radius_m=0.04, height_m=0.15)
+    path = ControlPath(slice_cloud(pts, nrm, spacing_m=0.04, step_m=0.006), 6)
+    obj = ColorObjective(linear_model(), pts, nrm, base, target,
+                         [PaintPass("red", path, gun), PaintPass("blue", path, gun)],
+                         Bounds(height_m=(0.08, 0.25), speed_m_s=(0.05, 0.5)),
+                         show_progress=False)
+    return EditorCase(obj, np.tile(path.pack(0.15, 0.2, 1.0), 2), faces=wp.triangles,
+                      name="plate, two paints")
+
+
+@pytest.fixture
+def two_pass_editor(two_pass_case, tmp_path):
+    ed = TrajectoryEditor(two_pass_case, viewer=V.Viewer(RecordingWindow()), workdir=tmp_path)
+    yield ed
+    ed.close()
+
+
+def test_two_pass_evaluation_is_the_objective(two_pass_case) -> None:
+    obj = two_pass_case.objective
+    rng = np.random.default_rng(5)
+    x = obj.xl + rng.random(obj.n_var) * (obj.xu - obj.xl)
+    ev = two_pass_case.evaluate(EditState(x, ("red", "blue")))
+    np.testing.assert_allclose([ev.f1, ev.f2_s], obj.evaluate(x[None])[0], rtol=1e-12)
+    t, colors, _ = obj.simulate(x[None])
+    assert ev.layers_um.shape == (2, len(obj.points_m)) and len(ev.motions) == 2
+    np.testing.assert_array_equal(ev.thickness_um, t[0, 0] + t[1, 0])
+    assert two_pass_case.block(1) == {"start": 18, "n_control": 6}
+
+
+def test_second_pass_is_editable(two_pass_editor, two_pass_case) -> None:
+    ed = two_pass_editor
+    assert ed.pass_select.layout.display is None and len(ed.pass_select.options) == 2
+    assert "2 paint passes" in ed.title.value
+    x0 = ed.state.x.copy()
+    ed.pass_select.value = 1
+    assert ed.paint.value == "blue"
+    ed.point.value = 3
+    ed.height.value = 100.0
+    changed = np.flatnonzero(ed.state.x != x0)
+    assert list(changed) == [18 + 2]                      # pass 2's third height only
+    assert ed.state.value("height", 2, **two_pass_case.block(1)) == pytest.approx(0.1)
+    ed.confidence.value = 0.0
+    assert ed.state.x[18 + 12 + 2] == 0.0
+    obj = two_pass_case.objective
+    assert ed.evaluation.f1 == pytest.approx(obj.evaluate(ed.state.x[None])[0, 0], rel=1e-12)
+    # the sliders follow the pass: pass 1's third point is untouched
+    ed.pass_select.value = 0
+    assert ed.height.value == pytest.approx(150.0) and ed.paint.value == "red"
+    ed.undo_button.click()
+    ed.undo_button.click()
+    assert ed.state.same(two_pass_case.initial_state()) and ed.last_error is None
+
+
+def test_second_pass_paint_switch_matches_a_fresh_objective(two_pass_editor,
+                                                            two_pass_case) -> None:
+    from spcp.planning.objective import ColorObjective, PaintPass
+
+    ed = two_pass_editor
+    ed.pass_select.value = 1
+    ed.paint.value = "red"
+    assert ed.state.paints == ("red", "red")
+    obj = two_pass_case.objective
+    fresh = ColorObjective(obj.model, obj.points_m, obj.normals, obj.base_rgb, obj.target_rgb,
+                           [PaintPass(p, two_pass_case.path(j), two_pass_case.gun(j))
+                            for j, p in enumerate(("red", "red"))], obj.bounds,
+                           show_progress=False)
+    assert ed.evaluation.f1 == pytest.approx(fresh.evaluate(ed.state.x[None])[0, 0], rel=1e-6)
+    assert ed.pass_select.label == "2: red" and ed.last_error is None
+
+
+def test_two_pass_export_load_and_optimize(two_pass_editor, two_pass_case, tmp_path) -> None:
+    ed = two_pass_editor
+    ed.pass_select.value = 1
+    ed.point.value = 4
+    ed.height.value = 120.0
+    ed.speed.value = 150.0
+    edited = ed.state
+    first = ed.export(tmp_path / "out" / "trajectory.csv")
+    assert first.name == "trajectory.csv"
+    assert (tmp_path / "out" / "trajectory_pass2.csv").is_file()
+    side = json.loads(controls_path(first).read_text())
+    assert side["paints"] == ["red", "blue"] and len(side["x"]) == 36
+    ed.reset_button.click()
+    assert ed.load(first) is not None and ed.state.same(edited)
+    controls_path(first).unlink()  # without the sidecar: both passes fitted from their CSVs
+    fitted = load_trajectory(two_pass_case, first)
+    np.testing.assert_allclose(fitted.x[18:24], edited.x[18:24], atol=2e-3)  # pass 2 heights
+    np.testing.assert_allclose(fitted.x[:6], edited.x[:6], atol=2e-3)
+    ed.optimize(2)
+    X, F, paints = ed.front
+    assert X.shape[1] == 36 and paints == ("red", "blue")
+    ed.adopt(ed.solutions.value)
+    assert ed.evaluation.f1 == pytest.approx(F[ed.solutions.value, 0], rel=1e-9)
+
+
+# --------------------------------------------------------------------------------------------
+# The view: framing, following the edited point, the target beside, the cone
+# --------------------------------------------------------------------------------------------
+def _projected(viewer, points_m):
+    """Normalized device coordinates (x, y) of points under the viewer's last framing."""
+    cam = viewer.camera
+    q = (points_m - cam["centre_m"]) @ V.CAMERA_TO_WORLD.T
+    u = cam["view_dir"]
+    fwd = -u
+    right = np.cross(fwd, [0, 0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    depth = cam["distance_m"] - q @ u
+    tan_v = np.tan(np.radians(cam["fov_deg"]) / 2)
+    return (q @ right) / depth / (tan_v * cam["aspect"]), (q @ up) / depth / tan_v
+
+
+def test_frame_fits_the_points_tightly_in_the_aspect() -> None:
+    rng = np.random.default_rng(7)
+    pts = rng.normal(size=(200, 3)) * [0.1, 0.02, 0.03] + [0.0, 0.1, 0.4]
+    for aspect in (0.75, 4 / 3, 2.0):
+        v = V.Viewer(RecordingWindow())
+        v.frame(pts, view_dir=(0.15, -1.0, 0.35), fov_deg=30.0, aspect=aspect, margin=0.1)
+        x, y = _projected(v, pts)
+        edge = np.maximum(np.abs(x), np.abs(y))
+        assert edge.max() == pytest.approx(0.9, abs=1e-9)   # inside, touching the margin
+        assert v.in_view(pts) and not v.in_view(pts.mean(0) + [1.0, 0.0, 0.0])
+
+
+def test_reframe_and_follow_keep_the_edited_point_in_view(editor) -> None:
+    from widgets.scene import frame_points
+
+    ed = editor
+    ed.beside.value = False              # framed on the part alone
+    ed.point.value = 3
+    hi = ed.case.objective.bounds.height_m[1]
+    x = ed.state.x.copy()
+    x[2] = hi
+    knot = ed.case.knot_positions(x)[2]
+    assert not ed.viewer.in_view(knot)   # the part's framing does not show it raised
+    ed.follow.value = False
+    ed.height.value = 1e3 * hi
+    assert not ed.viewer.in_view(knot)
+    ed.reframe_button.click()            # the part, the path and every control point
+    assert ed.viewer.in_view(frame_points(ed.case, ed.evaluation, beside=True, pass_index=0))
+    ed.undo_button.click()
+    ed._on_beside({"new": False})        # back to the part's framing
+    assert not ed.viewer.in_view(knot)
+    ed.follow.value = True
+    ed.height.value = 1e3 * hi
+    assert ed.viewer.in_view(knot) and ed.viewer.in_view(ed.case.objective.points_m)
+    assert ed.last_error is None
+
+
+def test_target_copy_beside_the_part_and_the_cone_hidden_at_the_start(plate_case) -> None:
+    from widgets.scene import beside_offset_m
+
+    v = V.Viewer(RecordingWindow())
+    ev = plate_case.evaluate(plate_case.initial_state())
+    draw_scene(v, plate_case, ev, "predicted", create=True)
+    cmds = v.window.commands
+    copy = next(c for c in cmds if c["type"] == "set_object"
+                and c["path"] == "/meshcat/spcp/target_beside")
+    geom = copy["object"]["geometries"][0]["data"]["attributes"]
+    pos = np.frombuffer(geom["position"]["array"].data, np.float32).reshape(-1, 3)
+    np.testing.assert_allclose(pos, plate_case.objective.points_m + beside_offset_m(plate_case),
+                               atol=1e-6)
+    col = np.frombuffer(geom["color"]["array"].data, np.float32).reshape(-1, 3)
+    np.testing.assert_allclose(col, plate_case.objective.target_rgb, atol=1e-6)
+    off = np.linalg.norm(beside_offset_m(plate_case))
+    assert off > np.ptp(plate_case.objective.points_m, axis=0).max() * 0.5  # not overlapping
+    assert v.in_view(plate_case.objective.points_m + beside_offset_m(plate_case))
+    vis = [c["value"] for c in cmds if c["type"] == "set_property"
+           and c["path"] == "/meshcat/spcp/gun" and c["property"] == "visible"]
+    assert vis == [False]
+
+
+def test_beside_checkbox_removes_the_copy(editor) -> None:
+    n0 = len(editor.viewer.window.commands)
+    editor.beside.value = False
+    assert ("delete", "/meshcat/spcp/target_beside") in _commands(editor.viewer, n0)
+    assert "the target" not in editor.scene_legend.value
+    editor.beside.value = True
+    assert ("set_object", "/meshcat/spcp/target_beside") in _commands(editor.viewer, n0)
+    assert "below it, the target" in editor.scene_legend.value or \
+        "to the right of it, the target" in editor.scene_legend.value
+
+
+# --------------------------------------------------------------------------------------------
+# Words: the gun in rounded values with units, no command-line flags
+# --------------------------------------------------------------------------------------------
+def test_gun_text_rounds_with_units() -> None:
+    import re
+
+    from spcp.physics.guns import BetaGun, EllipticBetaGun
+    from widgets.state import gun_text
+
+    text = gun_text(BetaGun(rate_um_s=180.0, radius_m=0.020022964001978047, height_m=0.12))
+    assert text == "beta cone, 180 µm/s, radius 20.0 mm, beta 2.00, at 120 mm"
+    text = gun_text(EllipticBetaGun(rate_um_s=95.123456, radius_m=0.031234, radius_minor_m=0.0271,
+                                    roll_deg=25.0123, height_m=0.1, beta=4.1923))
+    assert not re.search(r"\d\.\d{3,}", text) and "roll 25.0°" in text and "mm" in text
+
+
+def test_panel_words_have_no_cli_flags(editor) -> None:
+    import re
+
+    texts = [w.value for w in (editor.title, editor.gun_label, editor.f1_label,
+                               editor.f2_label, editor.scene_legend) if w.value]
+    for t in texts:
+        assert "--" not in t, t
+        assert not re.search(r"\d\.\d{5,}", re.sub(r"<[^>]+>", " ", t)), t
+
+
+# --------------------------------------------------------------------------------------------
+# Opening a part from the panel; painting it in the booth and scoring it (issue 23)
+# --------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def booth_capture(tmp_path_factory):
+    from spcp.booth.generate import write_group
+
+    return write_group("A", tmp_path_factory.mktemp("booth"), only=["1-2"], points=700)[0]
+
+
+@pytest.fixture
+def model_editor(plate_model, tmp_path):
+    folder, inputs = plate_model
+    ed = TrajectoryEditor(_model_case(folder, inputs), viewer=V.Viewer(RecordingWindow()),
+                          workdir=tmp_path)
+    yield ed
+    ed.close()
+
+
+def test_open_a_booth_capture_then_paint_it_in_the_booth_and_score(model_editor, booth_capture,
+                                                                    tmp_path) -> None:
+    from spcp.ingest.capture import load_capture
+    from spcp.planning.score import score_capture
+
+    ed = model_editor
+    assert ed.booth_button.layout.display == "none"   # the plate is no booth part
+    assert ed.paint_in_booth() is None and "booth" in ed.status.value
+    ed.part_file.value = str(booth_capture)           # through the panel's box and button
+    ed.open_button.click()
+    cap = load_capture(booth_capture)
+    assert ed.case.name == f"capture {cap.meta.id}", ed.status.value
+    assert len(ed.case.objective.points_m) == len(cap.pre) and ed.last_error is None
+    assert ed.state.paints == (cap.meta.paint,) and ed.booth_button.layout.display is None
+    assert len(ed.history) == 1 and ed.f_history[-1][0] == ed.evaluation.f1
+    assert ed.progress.outputs == ()
+    painting = ed.paint_in_booth()
+    assert painting is not None and painting.folder.parent == tmp_path / "booth-paintings"
+    obj = ed.case.objective
+    score = score_capture(painting.folder, obj.points_m, obj.target_rgb)
+    assert painting.f1 == score["f1"] and painting.iou == score["iou"]
+    assert painting.predicted_f1 == ed.evaluation.f1
+    assert ed.view.value == "painted" and f"f1 {painting.f1:.4f}" in ed.painted_label.value
+    # the painted view shows what the new capture measured, at the nearest captured point
+    post = load_capture(painting.folder).post
+    near = np.argmin(np.linalg.norm(post.points_m - obj.points_m[0], axis=1))
+    np.testing.assert_allclose(painting.colors[0], post.colors[near], atol=1e-6)
+    # a later edit: the painting is of an earlier trajectory and goes
+    ed.point.value = 2
+    ed.height.value = 100.0
+    assert ed.painting is None and ed.painted_label.value == ""
+    assert "painted" not in ed.view.options and ed.view.value == "predicted"
+    again = ed.paint_in_booth()
+    assert again.folder.name == "painted-2" and painting.folder.is_dir()  # never over one
+    assert ed.last_error is None
+
+
+def test_open_a_cloud_file_with_a_target(model_editor, booth_capture, tmp_path) -> None:
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.clouds import save_cloud
+
+    ed = model_editor
+    cap = load_capture(booth_capture)
+    save_cloud(tmp_path / "part.ply", cap.pre)
+    save_cloud(tmp_path / "target.ply", cap.post)
+    assert ed.open_part(tmp_path / "part.ply") is None
+    assert "needs a target" in ed.status.value and ed.case.name == "workpiece"
+    assert ed.open_part(tmp_path / "missing") is None and "no such" in ed.status.value
+    assert ed.open_part(tmp_path / "part.ply", tmp_path / "target.ply") is not None
+    assert ed.case.name == "part.ply" and ed.case.painter is None
+    assert ed.booth_button.layout.display == "none"
+    np.testing.assert_allclose(ed.case.objective.base_rgb, cap.pre.colors, atol=1e-6)
+    assert ed.last_error is None

@@ -1,17 +1,22 @@
 """The trajectory editor: sliders over Eq. 26's control points, a live meshcat view, f1 / f2.
 
-The editor is three layers, the lower two plain functions that tests call directly:
+The editor is layers, the lower ones plain functions that tests call directly:
 
-* :mod:`widgets.state`: :class:`~widgets.state.EditState` (the decision vector
-  ``x = [H_1..H_K, v_1..v_K, conf_1..conf_K]`` and the paint), ``set_control``, ``History``
-  (undo, reset), the trajectory.csv files, and :class:`~widgets.state.EditorCase`, which
-  evaluates a state with the optimizer's own :class:`spcp.planning.objective.ColorObjective`
-  (f1 = color RMSE to the target, f2 = spray time, Eq. 26);
-* :mod:`widgets.scene`: ``draw_scene`` / ``move_gun`` send an evaluation to a
+* :mod:`widgets.state`: :class:`~widgets.state.EditState` (the decision vector over every
+  paint pass and each pass's paint), ``set_control``, ``History`` (undo, redo, reset) and
+  :class:`~widgets.state.EditorCase`, which evaluates a state with the optimizer's own
+  :class:`spcp.planning.objective.ColorObjective` (f1 = color RMSE to the target, f2 = spray
+  time, Eq. 26); :mod:`widgets.files` (trajectories out and in, parts in) and
+  :mod:`widgets.painting` (paint in the booth and score);
+* :mod:`widgets.scene`: ``draw_scene`` / ``move_gun`` / ``frame_view`` send an evaluation to a
   :class:`widgets.viewer.Viewer`;
 * here, :class:`TrajectoryEditor`, the ipywidgets panel, which only wires widgets to those
   functions: it runs its update once on creation and then from ``observe`` callbacks, so a test
   that sets ``editor.height.value`` walks the same path as a person dragging the slider.
+
+Nothing the panel shows goes stale: a paint switch clears the NSGA-II solutions (they were
+found for the old paints), a message about a file or a booth painting goes once the trajectory
+changes, and an export never replaces an existing file (it picks the next free name).
 """
 from __future__ import annotations
 
@@ -21,7 +26,7 @@ import os
 import threading
 import traceback
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,21 +34,23 @@ from spcp._plumbing.errors import InputError
 from spcp.planning.objective import rms_color_error
 from spcp.planning.optimize import choose
 from widgets import viewer as viewer_mod
-from widgets.scene import (HEAT_MAPS, KNOT_RGB, OFF_RGB, ON_RGB, SCALE_BAR_M, SELECTED_RGB, VIEWS,
-                           draw_path, draw_scene, draw_workpiece, heat, move_gun)
-from widgets.state import (EditorCase, EditState, Evaluation, History, controls_path,
-                           export_trajectory, load_trajectory, run_nsga2, set_control)
+from widgets.files import export_trajectory, free_target, load_part, load_trajectory
+from widgets.panel import EditorPanel, close_tree, scene_legend_html
+from widgets.plots import history_figure, history_png
+from widgets.scene import (PAINTED, VIEWS, draw_gun, draw_path, draw_scene, draw_target_beside,
+                           draw_workpiece, frame_points, frame_view, move_gun)
+from widgets.state import EditorCase, EditState, Evaluation, History, gun_text, run_nsga2, \
+    set_control
 from widgets.viewer import stop_viewer
 
-VIEW_HEIGHT_PX = 520           # the meshcat view
-CONTROLS_WIDTH_PX = 440        # the column of controls beside it
-PLOT_DELAY_S = 0.3               # redraw the history plot once edits pause this long
-PLOT_MAX_WAIT_S = 1.5            # ... or at least this often while a slider is dragged
+if TYPE_CHECKING:
+    from widgets.painting import Painting
+
+PLOT_DELAY_S = 0.3             # redraw the history plot once edits pause this long
+PLOT_MAX_WAIT_S = 1.5          # ... or at least this often while a slider is dragged
+DEFAULT_EXPORT = "edited_trajectory.csv"   # not a name a notebook cell writes
 
 
-# --------------------------------------------------------------------------------------------
-# The panel
-# --------------------------------------------------------------------------------------------
 def _callback(method):
     """Run a widget callback under the editor's lock, reporting failures in its status line.
 
@@ -73,7 +80,7 @@ def _locked(method):
     return run
 
 
-class TrajectoryEditor:
+class TrajectoryEditor(EditorPanel):
     """The ipywidgets editor over an :class:`EditorCase`, with a live meshcat view.
 
     Display it as the last expression of a cell (``editor`` or ``editor.widget``).
@@ -82,14 +89,16 @@ class TrajectoryEditor:
         case: what to edit.
         viewer: a :class:`widgets.viewer.Viewer`; default the kernel's live one
             (:func:`widgets.viewer.get_viewer`), which :meth:`close` then stops.
-        workdir: default folder for the export / load path box.
-        optimizer: ``run(case, x, paint, generations, seed) -> (X (S, 3K), F (S, 2))`` for the
-            "optimize" button; default :func:`run_nsga2`.
+        workdir: default folder for exports, loads and booth paintings.
+        optimizer: ``run(case, x, paints, generations, seed) -> (X (S, n_var), F (S, 2))``
+            for the "run NSGA-II" button; default :func:`widgets.state.run_nsga2`.
+        view: the first coloring of the part (a key of :data:`widgets.scene.VIEWS`).
     """
 
     def __init__(self, case: EditorCase, *, viewer=None, workdir: str | os.PathLike = ".",
                  optimizer=None, view: str = "predicted"):
         self.case = case
+        self.workdir = Path(workdir)
         self._lock = threading.RLock()
         self.last_error: str | None = None
         self._own_viewer = viewer is None
@@ -97,74 +106,27 @@ class TrajectoryEditor:
         self.history = History(case.initial_state())
         self.f_history: list[tuple[float, float]] = []
         self.optimizer = optimizer or run_nsga2
-        self.front: tuple[np.ndarray, np.ndarray] | None = None
+        #: the last NSGA-II front: X (S, n_var), F (S, 2) and the paints it was found for
+        self.front: tuple[np.ndarray, np.ndarray, tuple[str, ...]] | None = None
+        self.painting: "Painting | None" = None
+        self._status_state: EditState | None = None
         self._syncing = False
         self._figure = None
         self._plot_call: Any = None  # an asyncio.TimerHandle while a redraw is pending
         self._plot_time = 0.0
         self._closed = False
         self.evaluation: Evaluation | None = None
-        obj = case.objective
-        # f1's scale: the color error of the unpainted part against the target
-        self.f1_unpainted = float(rms_color_error(obj.base_rgb, obj.target_rgb))
-        self._make_widgets(view, Path(workdir))
+        self._make_widgets(view)
         self._wire()
         self.widget = self._layout()
+        self._show_case()
         # The update runs once now, then from the observe callbacks.
         self._sync_sliders()
         self.refresh(create=True)
 
-    def _make_widgets(self, view: str, workdir: Path) -> None:
-        """Every control of the panel, at the case's bounds."""
-        import ipywidgets as W
-
-        obj = self.case.objective
-        (h_lo, h_hi), (v_lo, v_hi) = obj.bounds.height_m, obj.bounds.speed_m_s
-        slider = dict(continuous_update=True, style={"description_width": "105px"},
-                      layout=W.Layout(width="100%"))
-        self.point = W.IntSlider(1, 1, self.case.n_control, description="control point",
-                                 **slider)
-        self.height = W.FloatSlider(1e3 * h_lo, min=1e3 * h_lo, max=1e3 * h_hi, step=1.0,
-                                    description="height (mm)", **slider)
-        self.speed = W.FloatSlider(1e3 * v_lo, min=1e3 * v_lo, max=1e3 * v_hi, step=5.0,
-                                   description="speed (mm/s)", **slider)
-        self.confidence = W.FloatSlider(0.0, min=0.0, max=1.0, step=0.05,
-                                        description="on confidence", **slider)
-        short = dict(style={"description_width": "105px"}, layout=W.Layout(width="100%"))
-        self.paint = W.Dropdown(options=self.case.paints, value=self.case.paint0,
-                                description="paint", **short)
-        self.view = W.Dropdown(options=list(VIEWS), value=view, description="show", **short)
-        self.time = W.IntSlider(0, 0, 200, description="time", readout=False, **slider)
-        self.play = W.Play(value=0, min=0, max=200, interval=60, description="play the pass")
-        W.jslink((self.play, "value"), (self.time, "value"))
-        self.f1_label = W.HTML()
-        self.f2_label = W.HTML()
-        self.time_label = W.HTML()
-        self.legend = W.HTML()
-        self.scene_legend = W.HTML(scene_legend_html(self.case))
-        self.plot = W.Image(format="png", layout=W.Layout(width="100%"))
-        btn = dict(layout=W.Layout(width="auto", min_width="70px"))
-        self.reset_button = W.Button(description="reset", icon="refresh", **btn)
-        self.undo_button = W.Button(description="undo", icon="undo", **btn)
-        self.file = W.Text(str(workdir / "trajectory.csv"), description="file",
-                           style={"description_width": "40px"}, layout=W.Layout(width="100%"))
-        self.load_button = W.Button(description="load", icon="folder-open", **btn)
-        self.export_button = W.Button(description="export", icon="save", **btn)
-        self.generations = W.BoundedIntText(5, min=1, max=500, description="generations",
-                                            style={"description_width": "80px"},
-                                            layout=W.Layout(width="150px"))
-        self.optimize_button = W.Button(description="run NSGA-II", icon="play", **btn)
-        self.progress = W.Output(layout=W.Layout(width="100%", overflow="hidden"))
-        self.solutions = W.Dropdown(options=[], description="solution",
-                                    style={"description_width": "60px"},
-                                    layout=W.Layout(flex="1 1 auto", width="auto"))
-        self.adopt_button = W.Button(description="adopt", icon="check", disabled=True, **btn)
-        self.status = W.HTML(layout=W.Layout(width="100%"))
-        self.view_html = W.HTML(self.viewer.iframe_html(VIEW_HEIGHT_PX),
-                                layout=W.Layout(width="100%"))
-
     def _wire(self) -> None:
         """Connect the widgets to the callbacks."""
+        self.pass_select.observe(self._on_pass, "value")
         self.point.observe(self._on_point, "value")
         for name, w in (("height", self.height), ("speed", self.speed),
                         ("confidence", self.confidence)):
@@ -172,38 +134,60 @@ class TrajectoryEditor:
         self.paint.observe(self._on_paint, "value")
         self.view.observe(self._on_view, "value")
         self.time.observe(self._on_time, "value")
-        for b in (self.reset_button, self.undo_button, self.load_button, self.export_button,
-                  self.optimize_button, self.adopt_button):
+        self.beside.observe(self._on_beside, "value")
+        for b in (self.reset_button, self.undo_button, self.redo_button, self.reframe_button,
+                  self.load_button, self.export_button, self.open_button,
+                  self.optimize_button, self.adopt_button, self.booth_button):
             b.on_click(self._on_button)
 
-    def _layout(self):
-        """The panel: the 3D view with its legend (left, flexible), the controls (right,
-        fixed width); about 1,000 px wide in all, so it fits a 1,500 px JupyterLab window
-        beside the file browser without scrolling sideways."""
-        import ipywidgets as W
+    def _show_case(self) -> None:
+        """Ranges, options and words that follow the case (on creation and on a new part)."""
+        case = self.case
+        obj = case.objective
+        (h_lo, h_hi), (v_lo, v_hi) = obj.bounds.height_m, obj.bounds.speed_m_s
+        self._syncing = True
+        try:
+            for w, lo, hi in ((self.height, 1e3 * h_lo, 1e3 * h_hi),
+                              (self.speed, 1e3 * v_lo, 1e3 * v_hi)):
+                w.max = max(hi, w.min)
+                w.min = lo
+                w.max = hi
+            self.pass_select.options = [(self._pass_label(j, p), j)
+                                        for j, p in enumerate(case.paints0)]
+            self.pass_select.value = 0
+            self.pass_select.layout.display = None if case.n_passes > 1 else "none"
+            self.point.max = case.n_control(0)
+            self.paint.options = case.paint_options
+        finally:
+            self._syncing = False
+        passes = (f"{case.n_passes} paint passes, " if case.n_passes > 1 else "")
+        self.title.value = (f"<b>{html.escape(case.name)}</b>: {passes}"
+                            f"{case.n_control(0)} control points"
+                            + (" per pass" if case.n_passes > 1 else ""))
+        gun = f"gun: {gun_text(case.gun(0))}"
+        if case.gun_source:
+            gun += f"; {html.escape(case.gun_source)}"
+        self.gun_label.value = f"<small>{gun}</small>"
+        self.booth_button.layout.display = None if case.painter is not None else "none"
+        # f1's scale: the color error of the unpainted part against the target
+        self.f1_unpainted = float(rms_color_error(obj.base_rgb, obj.target_rgb))
+        self.scene_legend.value = scene_legend_html(case, self.beside.value)
+        if not self.file.value or Path(self.file.value).parent != self.workdir:
+            self.file.value = str(self.workdir / DEFAULT_EXPORT)
+        self.file.value = str(free_target(case, case.initial_state(), self.file.value))
 
-        row = dict(layout=W.Layout(width="100%", flex_flow="row wrap", align_items="center"))
-        controls = W.VBox([
-            W.HTML(f"<b>{self.case.name}</b>: {self.case.n_control} control points"
-                   + (f"; gun from <code>{html.escape(self.case.gun_source)}</code>"
-                      if self.case.gun_source else "")),
-            self.f1_label, self.f2_label, self.plot,
-            self.point, self.height, self.speed, self.confidence, self.paint,
-            self.view, self.legend, W.HBox([self.play, self.time_label], **row), self.time,
-            W.HBox([self.reset_button, self.undo_button, self.load_button,
-                    self.export_button], **row), self.file,
-            W.HBox([self.generations, self.optimize_button], **row), self.progress,
-            W.HBox([self.solutions, self.adopt_button], **row), self.status,
-        ], layout=W.Layout(width=f"{CONTROLS_WIDTH_PX}px", min_width=f"{CONTROLS_WIDTH_PX}px",
-                           overflow="hidden"))
-        view = W.VBox([self.view_html, self.scene_legend], layout=W.Layout(
-            flex="1 1 auto", min_width="420px", width="auto"))
-        return W.HBox([view, controls], layout=W.Layout(width="100%", overflow="hidden"))
+    @staticmethod
+    def _pass_label(j: int, paint: str) -> str:
+        return f"{j + 1}: {paint}"
 
     # -- what the callbacks do -----------------------------------------------------------
     @property
     def state(self) -> EditState:
         return self.history.current
+
+    @property
+    def pass_index(self) -> int:
+        return int(self.pass_select.value or 0)
 
     @_callback
     def _on_button(self, button) -> None:
@@ -211,20 +195,42 @@ class TrajectoryEditor:
             self.apply(self.history.reset())
         elif button is self.undo_button:
             self.apply(self.history.undo())
+        elif button is self.redo_button:
+            self.apply(self.history.redo())
+        elif button is self.reframe_button:
+            self.reframe()
         elif button is self.load_button:
             self.load(self.file.value)
         elif button is self.export_button:
             self.export(self.file.value)
+        elif button is self.open_button:
+            self.open_part(self.part_file.value, self.target_file.value or None)
         elif button is self.optimize_button:
             self.optimize(self.generations.value)
         elif button is self.adopt_button:
             self.adopt(self.solutions.value)
+        elif button is self.booth_button:
+            self.paint_in_booth()
+
+    @_callback
+    def _on_pass(self, change) -> None:
+        if self._syncing:
+            return
+        self.point.value = min(self.point.value, self.case.n_control(self.pass_index))
+        self._sync_sliders()
+        self.time.value = 0
+        assert self.evaluation is not None  # evaluated on creation
+        draw_path(self.viewer, self.case, self.evaluation, self.pass_index,
+                  self.point.value - 1)
+        self._draw_gun(create=True)
 
     @_callback
     def _on_point(self, change) -> None:
         self._sync_sliders()
         if self.evaluation is not None:
-            draw_path(self.viewer, self.case, self.evaluation, self.point.value - 1)
+            draw_path(self.viewer, self.case, self.evaluation, self.pass_index,
+                      self.point.value - 1)
+            self._follow()
 
     @_callback
     def _on_slider(self, name: str, display_value: float) -> None:
@@ -232,66 +238,124 @@ class TrajectoryEditor:
             return
         value = display_value * (1.0 if name == "confidence" else 1e-3)
         obj = self.case.objective
-        new = set_control(self.state, name, self.point.value - 1, value, obj.xl, obj.xu)
-        self.history.push(new, key=(name, self.point.value))
+        new = set_control(self.state, name, self.point.value - 1, value, obj.xl, obj.xu,
+                          **self.case.block(self.pass_index))
+        self.history.push(new, key=(name, self.pass_index, self.point.value))
         self.refresh()
+        self._follow()
 
     @_callback
     def _on_paint(self, change) -> None:
-        if self._syncing:
+        if self._syncing or change["new"] is None:
             return
-        self.history.push(EditState(self.state.x, change["new"]))
-        self.progress.clear_output()
-        with self.progress:  # a new paint tabulates its colors: the bar shows in the panel
-            self.refresh()
+        self.history.push(self.state.with_paint(self.pass_index, change["new"]))
+        self._sync_sliders()
+        self._step(self.refresh)  # a new paint tabulates its colors: the bar shows in the panel
 
     @_callback
     def _on_view(self, change) -> None:
         assert self.evaluation is not None  # evaluated on creation
-        draw_workpiece(self.viewer, self.case, self.evaluation, change["new"])
+        draw_workpiece(self.viewer, self.case, self.evaluation, change["new"],
+                       self._painted_rgb())
         self._show_legend()
 
     @_callback
     def _on_time(self, change) -> None:
-        self._draw_gun_only()
+        assert self.evaluation is not None
+        move_gun(self.viewer, self.case, self.evaluation, self.time.value / self.time.max,
+                 self.pass_index)
+        self._show_time()
+
+    @_callback
+    def _on_beside(self, change) -> None:
+        draw_target_beside(self.viewer, self.case, bool(change["new"]))
+        frame_view(self.viewer, frame_points(self.case, beside=self.beside.value))
+        self.scene_legend.value = scene_legend_html(self.case, self.beside.value)
 
     @_locked
     def apply(self, state: EditState) -> None:
         """Make ``state`` current (an undo step unless it is the current one) and redraw."""
         self.history.push(state)
         self._sync_sliders()
-        self.refresh()
+        self._step(self.refresh)
+
+    def _step(self, fn, *args, **kwargs):
+        """Run a possibly long step with its progress bars in the panel, removed when done."""
+        self.progress.clear_output()
+        try:
+            with self.progress:
+                return fn(*args, **kwargs)
+        finally:
+            self.progress.clear_output()
 
     def _sync_sliders(self) -> None:
         """Move the sliders to the state without triggering edits."""
-        i = self.point.value - 1
+        i, j = self.point.value - 1, self.pass_index
+        blk = self.case.block(j)
         self._syncing = True
         try:
-            self.height.value = 1e3 * self.state.value("height", i)
-            self.speed.value = 1e3 * self.state.value("speed", i)
-            self.confidence.value = self.state.value("confidence", i)
-            self.paint.value = self.state.paint
+            self.point.max = blk["n_control"]
+            self.height.value = 1e3 * self.state.value("height", i, **blk)
+            self.speed.value = 1e3 * self.state.value("speed", i, **blk)
+            self.confidence.value = self.state.value("confidence", i, **blk)
+            if self.state.paints[j] not in self.paint.options:
+                self.paint.options = list(self.paint.options) + [self.state.paints[j]]
+            self.paint.value = self.state.paints[j]
+            self.pass_select.options = [(self._pass_label(k, p), k)
+                                        for k, p in enumerate(self.state.paints)]
+            self.pass_select.value = j
         finally:
             self._syncing = False
         self.undo_button.disabled = not self.history.can_undo
+        self.redo_button.disabled = not self.history.can_redo
 
     @_locked
     def refresh(self, *, create: bool = False) -> Evaluation:
-        """Evaluate the current state, update the scene first, then labels and plot."""
+        """Evaluate the current state, update the scene first, then labels and plot; drop
+        what the new state makes stale (solutions of other paints, messages and a booth
+        painting of an earlier trajectory)."""
         ev = self.case.evaluate(self.state)
         self.evaluation = ev
-        draw_scene(self.viewer, self.case, ev, self.view.value, selected=self.point.value - 1,
-                   fraction=self.time.value / self.time.max, create=create)
+        if self.front is not None and self.front[2] != self.state.paints:
+            self._clear_front()
+        if self.painting is not None and not self.painting.state.same(self.state):
+            self._clear_painting()
+        if self._status_state is not None and not self._status_state.same(self.state):
+            self.status.value = ""
+            self._status_state = None
+        draw_scene(self.viewer, self.case, ev, self.view.value, pass_index=self.pass_index,
+                   selected=self.point.value - 1, fraction=self.time.value / self.time.max,
+                   beside=self.beside.value, painted_rgb=self._painted_rgb(), create=create)
         self.f_history.append((ev.f1, ev.f2_s))
         self.f1_label.value = (
             f"f1 color RMSE to the target: <b>{ev.f1:.4f}</b> <small>(RGB in 0..1, Eq. 26; "
             f"0 = the target, unpainted part {self.f1_unpainted:.4f})</small>")
-        self.f2_label.value = (f"f2 spray time (gun on): <b>{ev.f2_s:.2f} s</b>")
+        self.f2_label.value = f"f2 spray time (gun on): <b>{ev.f2_s:.2f} s</b>"
         self.undo_button.disabled = not self.history.can_undo
+        self.redo_button.disabled = not self.history.can_redo
         self._show_time()
         self._show_legend()
         self._schedule_plot(now=create)
         return ev
+
+    def _follow(self) -> None:
+        """Keep the edited control point in view: reframe when it left the frame."""
+        if not self.follow.value or self.evaluation is None:
+            return
+        knot = self.case.knot_positions(self.state.x, self.pass_index)[self.point.value - 1]
+        if not self.viewer.in_view(knot):
+            frame_view(self.viewer, frame_points(self.case, self.evaluation,
+                                                 beside=self.beside.value,
+                                                 pass_index=self.pass_index,
+                                                 knot=self.point.value - 1))
+
+    @_locked
+    def reframe(self) -> None:
+        """Frame the part (and the target copy), the pass's path and its control points."""
+        assert self.evaluation is not None
+        frame_view(self.viewer, frame_points(self.case, self.evaluation,
+                                             beside=self.beside.value,
+                                             pass_index=self.pass_index))
 
     def _schedule_plot(self, now: bool = False) -> None:
         """Redraw the history plot once edits pause (matplotlib takes ~70 ms here, too long
@@ -316,65 +380,81 @@ class TrajectoryEditor:
         import time
         self._plot_call = None
         if not self._closed:
-            self.plot.value = history_png(self.f_history, self._figure_cache())
+            if self._figure is None:
+                self._figure = history_figure()
+            self.plot.value = history_png(self.f_history, self._figure)
             self._plot_time = time.monotonic()
 
-    def _draw_gun_only(self) -> None:
-        assert self.evaluation is not None  # evaluated on creation
-        move_gun(self.viewer, self.case, self.evaluation, self.time.value / self.time.max)
+    def _draw_gun(self, create: bool = False) -> None:
+        assert self.evaluation is not None
+        draw_gun(self.viewer, self.case, self.evaluation, self.time.value / self.time.max,
+                 pass_index=self.pass_index, create=create)
         self._show_time()
 
     def _show_time(self) -> None:
         assert self.evaluation is not None  # evaluated on creation
-        traj = self.evaluation.motion
+        traj = self.evaluation.motions[self.pass_index]
         total = traj.t_s[-1] - traj.t_s[0]
         self.time_label.value = f"t = {self.time.value / self.time.max * total:.2f} / " \
                                 f"{total:.2f} s"
 
     def _show_legend(self) -> None:
         view = self.view.value
-        if view not in HEAT_MAPS:
-            self.legend.value = ""
-            return
-        lut = heat(np.linspace(0, 1, 8), 1.0, HEAT_MAPS[view])
-        stops = ",".join(f"rgb({r * 255:.0f},{g * 255:.0f},{b * 255:.0f})" for r, g, b in lut)
-        hi = (f"{self.case.error_scale:.2f} (RGB distance)" if view == "error"
-              else f"{self.case.thickness_scale_um:.0f} µm")
-        self.legend.value = (f'<div style="display:flex;gap:6px;align-items:center">0'
-                             f'<div style="width:160px;height:10px;background:linear-gradient('
-                             f'90deg,{stops})"></div>{hi}</div>')
+        self.legend.value = VIEWS[view].legend(self.case) if view in VIEWS else \
+            "<small>the last booth painting, as the sensor measured it</small>"
 
-    def _figure_cache(self):
-        if self._figure is None:
-            self._figure = _history_figure()
-        return self._figure
+    def _painted_rgb(self) -> np.ndarray | None:
+        return None if self.painting is None else self.painting.colors
 
-    # -- buttons -------------------------------------------------------------------------
+    # -- stale state -----------------------------------------------------------------------
+    def _clear_front(self) -> None:
+        self.front = None
+        self.solutions.options = []
+        self.adopt_button.disabled = True
+
+    def _clear_painting(self) -> None:
+        self.painting = None
+        self.painted_label.value = ""
+        if self.view.value == PAINTED:
+            self.view.value = "predicted"
+        self.view.options = list(VIEWS)
+
     def _report(self, message: str, error: bool = False) -> None:
+        """A message in the status line; it goes once the trajectory changes."""
         color = "#b00020" if error else "#1b5e20"
         self.status.value = (f'<div style="color:{color};overflow-wrap:anywhere;'
-                             f'line-height:1.3">{message}</div>')
+                             f'line-height:1.3">{html.escape(message)}</div>')
+        self._status_state = self.state
 
+    # -- buttons -------------------------------------------------------------------------
     @_locked
-    def export(self, target: str | os.PathLike) -> Path | None:
-        """Export the current trajectory.csv; bad paths are reported, not raised."""
+    def export(self, target: str | os.PathLike | None = None, *, overwrite: bool = False,
+               format_name: str | None = None) -> Path | None:
+        """Export the current trajectory (the file box's name by default) in the format
+        chosen; an existing file is never replaced unless ``overwrite`` (the next free name
+        is used and said). Bad paths are reported, not raised. Returns the first file."""
+        fmt = format_name or self.format.value
+        asked = Path(target if target is not None else self.file.value)
         try:
-            path = export_trajectory(self.case, self.state, target)
+            path = asked if overwrite else free_target(self.case, self.state, asked, fmt)
+            written = export_trajectory(self.case, self.state, path, format_name=fmt,
+                                        overwrite=overwrite)
         except InputError as e:
             self._report(str(e), error=True)
             return None
-        self._report(f"exported {path}")
-        return path
+        more = f" (+ {', '.join(p.name for p in written[1:])})" if len(written) > 1 else ""
+        kept = f"; {asked.name} exists and was kept" if path != asked else ""
+        self._report(f"exported {written[0]}{more}{kept}")
+        self.file.value = str(path)
+        return written[0]
 
     @_locked
     def load(self, source: str | os.PathLike) -> EditState | None:
         """Load a trajectory.csv (an undoable step); bad files are reported, not raised."""
         try:
-            state = load_trajectory(self.case, source, self.state.paint)
-            self.case.objective.model.palette.code(state.paint, source=controls_path(source))
-            if state.paint not in self.case.paints:
-                self.case.paints.append(state.paint)
-                self.paint.options = self.case.paints
+            state = load_trajectory(self.case, source, self.state.paints)
+            for p in state.paints:
+                self.case.objective.model.palette.code(p, source=str(source))
         except InputError as e:
             self._report(str(e), error=True)
             return None
@@ -383,15 +463,56 @@ class TrajectoryEditor:
         return state
 
     @_locked
+    def open_part(self, source: str | os.PathLike, target: str | os.PathLike | None = None
+                  ) -> EditorCase | None:
+        """Edit another part: a capture folder (its pre cloud; the target defaults to its
+        post cloud) or a cloud file with a target cloud, with this case's model, gun, bounds
+        and path layout. A booth capture can then be painted in the booth. Bad files are
+        reported, not raised."""
+        try:
+            files = load_part(source, target, max_points=self.case.recipe.max_points
+                              if self.case.recipe is not None else 20000)
+            painter = None
+            from widgets.painting import (  # deferred: colour-science (spcp.booth), seconds
+                CapturePainter, is_booth_capture)
+            if files.capture is not None and is_booth_capture(files.capture):
+                painter = CapturePainter(files.capture.path, self.workdir / "booth-paintings")
+            paints = [files.paint] * self.case.n_passes if files.paint and \
+                self.case.n_passes == 1 else list(self.state.paints)
+            case = self._step(self.case.with_part, files.part, files.target, paints,
+                              name=files.name, painter=painter)
+        except InputError as e:
+            self._report(str(e), error=True)
+            return None
+        self.set_case(case)
+        self._report(f"opened {files.name}: {len(files.part)} points"
+                     + ("; it can be painted in the booth" if painter is not None else ""))
+        return case
+
+    @_locked
+    def set_case(self, case: EditorCase) -> None:
+        """Edit another case from its initial state (history, solutions and painting go)."""
+        self.case = case
+        self.history = History(case.initial_state())
+        self.f_history = []
+        self._clear_front()
+        self._clear_painting()
+        self.time.value = 0
+        self.point.value = 1
+        self._show_case()
+        self._sync_sliders()
+        self.refresh(create=True)
+
+    @_locked
     def optimize(self, generations: int, seed: int = 0) -> None:
-        """Run a few NSGA-II generations from the current trajectory; list the front by f1
-        and preselect the color-first choice (:func:`spcp.planning.optimize.choose`)."""
-        self.progress.clear_output()
-        with self.progress:
-            X, F = self.optimizer(self.case, self.state.x, self.state.paint, int(generations),
-                                  seed)
+        """Run a few NSGA-II generations from the current trajectory (every pass); list the
+        front by f1 and preselect the color-first choice
+        (:func:`spcp.planning.optimize.choose`)."""
+        paints = self.state.paints
+        X, F = self._step(self.optimizer, self.case, self.state.x, paints, int(generations),
+                          seed)
         order = np.argsort(F[:, 0], kind="stable")
-        self.front = (X[order], F[order])
+        self.front = (X[order], F[order], paints)
         chosen = int(np.flatnonzero(order == choose(F))[0]) if len(order) else None
         self.solutions.options = [
             (f"f1 {f1:.4f}, f2 {f2:.2f} s" + (" (chosen)" if i == chosen else ""), i)
@@ -405,7 +526,33 @@ class TrajectoryEditor:
         """Adopt solution ``index`` of the last front as the current trajectory."""
         if self.front is None or index is None:
             return
-        self.apply(EditState(self.front[0][int(index)], self.state.paint))
+        X, _, paints = self.front
+        if paints != self.state.paints:  # cleared on a paint switch; never adopt across one
+            self._clear_front()
+            return
+        self.apply(EditState(X[int(index)], paints))
+
+    @_locked
+    def paint_in_booth(self) -> "Painting | None":
+        """Spray the current trajectory in the booth (a booth part only) and score it; the
+        painting is shown as the "painted" view until the trajectory changes."""
+        if self.case.painter is None:
+            self._report("this part does not come from the booth; nothing can paint it",
+                         error=True)
+            return None
+        assert self.evaluation is not None
+        try:
+            painting = self._step(self.case.painter.paint, self.case, self.state,
+                                  self.evaluation.f1)
+        except InputError as e:
+            self._report(str(e), error=True)
+            return None
+        self.painting = painting
+        self.painted_label.value = f"<small>{html.escape(painting.summary())}</small>"
+        self.view.options = list(VIEWS) + [PAINTED]
+        self.view.value = PAINTED
+        self._report(painting.summary())
+        return painting
 
     @_locked
     def save_html(self, target: str | os.PathLike) -> Path:
@@ -417,74 +564,10 @@ class TrajectoryEditor:
         self._closed = True
         if self._plot_call is not None:
             self._plot_call.cancel()
-        _close_tree(self.widget)
+        close_tree(self.widget)
         if self._own_viewer:
             stop_viewer()
 
     def _ipython_display_(self) -> None:
         from IPython.display import display
         display(self.widget)
-
-
-def scene_legend_html(case: EditorCase) -> str:
-    """What the 3D view's colors and the scale bar mean (HTML, under the view)."""
-    def swatch(rgb, label: str, round_: bool = False) -> str:
-        css = "rgb({:.0f},{:.0f},{:.0f})".format(*(255 * np.asarray(rgb)))
-        shape = "border-radius:50%;width:10px;height:10px" if round_ else "width:18px;height:4px"
-        return (f'<span style="display:inline-flex;align-items:center;gap:4px;'
-                f'margin-right:12px"><span style="display:inline-block;background:{css};'
-                f'{shape}"></span>{label}</span>')
-    return ('<div style="font-size:12px;line-height:1.8">'
-            + swatch(ON_RGB, "path, gun on") + swatch(OFF_RGB, "path, gun off")
-            + swatch(KNOT_RGB, "control point", True)
-            + swatch(SELECTED_RGB, "control point being edited", True)
-            + swatch((0.1, 0.1, 0.1), f"scale bar {SCALE_BAR_M * 1e3:.0f} mm")
-            + "<br>seen from the camera's side; drag to orbit, scroll to zoom</div>")
-
-
-def _close_tree(widget) -> None:
-    """Close a widget and its descendants (``Widget.close_all`` would close every widget of
-    the kernel)."""
-    for child in getattr(widget, "children", ()):
-        _close_tree(child)
-    widget.close()
-
-
-def _history_figure():
-    from matplotlib.figure import Figure
-    fig = Figure(figsize=(4.6, 2.1), dpi=90)
-    fig.subplots_adjust(left=0.17, right=0.83, bottom=0.22, top=0.86)  # fixed: layout is slow
-    ax = fig.add_subplot()
-    ax2 = ax.twinx()
-    (l1,) = ax.plot([], [], "o-", color="tab:red", ms=3, label="f1")
-    (l2,) = ax2.plot([], [], "s-", color="tab:blue", ms=3, label="f2")
-    from matplotlib.ticker import MaxNLocator
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_xlabel("update #")
-    ax.set_ylabel("f1 color RMSE (RGB)", color="tab:red")
-    ax2.set_ylabel("f2 spray time (s)", color="tab:blue")
-    ax.set_title("objectives while editing", fontsize=9)
-    for a in (ax, ax2):
-        a.ticklabel_format(axis="y", useOffset=False)  # plain values, no "1e-8+7.3788e-1"
-        a.tick_params(labelsize=7)
-        a.yaxis.label.set_size(8)
-    ax.xaxis.label.set_size(8)
-    return fig, ax, ax2, l1, l2
-
-
-def history_png(f_history: list[tuple[float, float]], cache=None) -> bytes:
-    """A small PNG of f1 and f2 over the edits (matplotlib, Agg)."""
-    import io
-    fig, ax, ax2, l1, l2 = cache or _history_figure()
-    f = np.asarray(f_history, dtype=float).reshape(-1, 2)
-    i = np.arange(1, len(f) + 1)
-    l1.set_data(i, f[:, 0])
-    l2.set_data(i, f[:, 1])
-    for a, col in ((ax, f[:, 0]), (ax2, f[:, 1])):
-        lo, hi = (col.min(), col.max()) if len(col) else (0.0, 1.0)
-        pad = 0.08 * (hi - lo) or 0.05 * abs(hi) or 0.05
-        a.set_ylim(lo - pad, hi + pad)
-    ax.set_xlim(0.5, max(2, len(f)) + 0.5)
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return buf.getvalue()

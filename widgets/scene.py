@@ -1,20 +1,23 @@
 """The editor's scene: an :class:`widgets.state.Evaluation` sent to a
 :class:`widgets.viewer.Viewer`.
 
-:func:`draw_scene` draws everything (:func:`draw_workpiece`, :func:`draw_path`,
-:func:`draw_gun`); :func:`move_gun` only moves the spray cone (a time scrub);
-:func:`view_colors` colors the workpiece for one of :data:`VIEWS`. Plain functions over a
-viewer, so tests run them against a recording window.
+:func:`draw_scene` draws everything (:func:`draw_workpiece`, :func:`draw_target_beside`,
+:func:`draw_path`, :func:`draw_gun`); :func:`move_gun` only moves the spray cone (a time
+scrub); :func:`frame_view` aims the camera so that the part (and what else is asked) is in
+view. The workpiece is colored by one of :data:`VIEWS` (name -> :class:`View`; another view,
+e.g. a film-thickness spec, is one more entry). Plain functions over a viewer, so tests run
+them against a recording window.
 """
 from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
 from spcp.physics.trajectory import slerp
 from widgets.state import EditorCase, Evaluation
 from widgets.viewer import pose_matrix
-
-VIEWS = ("predicted", "base", "target", "error", "thickness")
 
 ON_RGB = (1.0, 0.45, 0.0)       # gun-on spans of the path
 OFF_RGB = (0.55, 0.55, 0.6)     # gun-off spans
@@ -28,6 +31,15 @@ SCALE_BAR_M = 0.02              # its length
 #: side): nearly square to the painted face, a little from the right and above, so the path
 #: between camera and part separates from it.
 VIEW_DIR = (0.15, -1.0, 0.35)
+#: the 3D view's width / height (the panel keeps its frame at this ratio, so framing knows it)
+VIEW_ASPECT = 4.0 / 3.0
+#: the camera's vertical field of view, deg: narrow, so that the nozzle path between the camera
+#: and the part is not blown up by perspective
+VIEW_FOV_DEG = 30.0
+#: the target copy sits this many part extents away from the part (beside it, not touching)
+BESIDE_GAP = 1.15
+#: the spray cone's opacity (it is shown only while the time slider is off the start)
+CONE_OPACITY = 0.15
 
 
 def _lut(name: str) -> np.ndarray:
@@ -46,47 +58,109 @@ def heat(values: np.ndarray, vmax: float, cmap: str) -> np.ndarray:
     return _LUTS[cmap][i.astype(np.int64)]
 
 
-HEAT_MAPS = {"error": "magma", "thickness": "viridis"}
+def heat_legend(cmap: str, high: str) -> str:
+    """HTML of a heat-map legend: 0, the colormap's gradient, ``high``."""
+    lut = heat(np.linspace(0, 1, 8), 1.0, cmap)
+    stops = ",".join(f"rgb({r * 255:.0f},{g * 255:.0f},{b * 255:.0f})" for r, g, b in lut)
+    return (f'<div style="display:flex;gap:6px;align-items:center;flex-wrap:wrap">0'
+            f'<div style="width:140px;height:10px;background:linear-gradient('
+            f'90deg,{stops})"></div>{high}</div>')
 
 
-def view_colors(case: EditorCase, ev: Evaluation, view: str) -> np.ndarray:
-    """(N, 3) float32 colors of the workpiece for one of :data:`VIEWS`."""
-    obj = case.objective
-    if view == "predicted":
-        return ev.colors
-    if view == "base":
-        return obj.base_rgb.astype(np.float32)
-    if view == "target":
-        return obj.target_rgb.astype(np.float32)
-    if view == "error":
-        return heat(np.linalg.norm(ev.colors - obj.target_rgb, axis=1), case.error_scale,
-                    HEAT_MAPS["error"])
-    if view == "thickness":
-        return heat(ev.thickness_um, case.thickness_scale_um, HEAT_MAPS["thickness"])
-    raise ValueError(f"view must be one of {VIEWS}, got {view!r}")
+@dataclass(frozen=True)
+class View:
+    """One way to color the workpiece.
+
+    Attributes:
+        colors: ``colors(case, evaluation)`` -> (N, 3) float32 in [0, 1].
+        legend: ``legend(case)`` -> HTML shown under the view selector ("" for none).
+    """
+
+    colors: Callable[[EditorCase, Evaluation], np.ndarray]
+    legend: Callable[[EditorCase], str] = lambda case: ""
 
 
-def draw_workpiece(viewer, case: EditorCase, ev: Evaluation, view: str) -> None:
+def _error(case: EditorCase, ev: Evaluation) -> np.ndarray:
+    return heat(np.linalg.norm(ev.colors - case.objective.target_rgb, axis=1), case.error_scale,
+                "magma")
+
+
+def _thickness(case: EditorCase, ev: Evaluation) -> np.ndarray:
+    return heat(ev.thickness_um, case.thickness_scale_um, "viridis")
+
+
+#: name -> :class:`View`, in the order the panel lists them
+VIEWS: dict[str, View] = {
+    "predicted": View(lambda case, ev: ev.colors),
+    "base": View(lambda case, ev: case.objective.base_rgb.astype(np.float32)),
+    "target": View(lambda case, ev: case.objective.target_rgb.astype(np.float32)),
+    "error": View(_error, lambda case: heat_legend(
+        "magma", f"{case.error_scale:.2f} RGB distance to the target")),
+    "thickness": View(_thickness, lambda case: heat_legend(
+        "viridis", f"{case.thickness_scale_um:.0f} µm film, all passes")),
+}
+#: the view of the last booth painting (offered once there is one)
+PAINTED = "painted"
+
+
+def view_colors(case: EditorCase, ev: Evaluation, view: str,
+                painted_rgb: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) float32 colors of the workpiece for one of :data:`VIEWS` (or :data:`PAINTED`,
+    with ``painted_rgb``)."""
+    if view == PAINTED and painted_rgb is not None:
+        return np.asarray(painted_rgb, dtype=np.float32)
+    if view not in VIEWS:
+        raise ValueError(f"view must be one of {list(VIEWS)}, got {view!r}")
+    return VIEWS[view].colors(case, ev)
+
+
+def draw_workpiece(viewer, case: EditorCase, ev: Evaluation, view: str,
+                   painted_rgb: np.ndarray | None = None) -> None:
     """The workpiece colored for ``view``: a mesh when the case has faces, else points."""
-    colors = view_colors(case, ev, view)
-    pts = case.objective.points_m
+    _draw_cloud(viewer, case, "workpiece", case.objective.points_m,
+                view_colors(case, ev, view, painted_rgb))
+
+
+def _draw_cloud(viewer, case: EditorCase, node: str, points_m: np.ndarray,
+                colors: np.ndarray) -> None:
     if case.faces is not None:
-        viewer.mesh("workpiece", pts, case.faces, colors)
+        viewer.mesh(node, points_m, case.faces, colors)
     else:
-        viewer.points("workpiece", pts, colors, size_m=POINT_SCALE * case.point_size_m)
+        viewer.points(node, points_m, colors, size_m=POINT_SCALE * case.point_size_m)
 
 
-def draw_path(viewer, case: EditorCase, ev: Evaluation, selected: int | None = None) -> None:
-    """The nozzle path (gun-on spans highlighted) and its control points."""
-    seg_on = ev.on[:-1]
+def beside_offset_m(case: EditorCase) -> np.ndarray:
+    """(3,) where the target copy sits relative to the part, camera frame: below it (camera
+    y points down) for a part wider than tall, else to its right."""
+    ext = np.ptp(case.objective.points_m, axis=0)
+    off = np.zeros(3)
+    axis = 1 if ext[0] >= ext[1] else 0
+    off[axis] = BESIDE_GAP * max(float(ext[axis]), 1e-3)
+    return off
+
+
+def draw_target_beside(viewer, case: EditorCase, show: bool) -> None:
+    """A copy of the part colored by the target, beside it (:func:`beside_offset_m`)."""
+    if show:
+        _draw_cloud(viewer, case, "target_beside", case.objective.points_m + beside_offset_m(case),
+                    case.objective.target_rgb.astype(np.float32))
+    else:
+        viewer.delete("target_beside")
+
+
+def draw_path(viewer, case: EditorCase, ev: Evaluation, pass_index: int = 0,
+              selected: int | None = None) -> None:
+    """The nozzle path of one pass (gun-on spans highlighted) and its control points."""
+    seg_on = ev.ons[pass_index][:-1]
     colors = np.where(seg_on[:, None], np.asarray(ON_RGB, np.float32),
                       np.asarray(OFF_RGB, np.float32))
-    viewer.polyline("path", ev.motion.position_m, colors)
-    knots = case.knot_positions(ev.state.x)
+    viewer.polyline("path", ev.motions[pass_index].position_m, colors)
+    knots = case.knot_positions(ev.state.x, pass_index)
     kc = np.tile(np.asarray(KNOT_RGB, np.float32), (len(knots), 1))
     if selected is not None:
         kc[int(selected)] = SELECTED_RGB
-    viewer.points("control_points", knots, kc, size_m=0.08 * float(case.gun.radius_m) + 0.003)
+    viewer.points("control_points", knots, kc,
+                  size_m=0.08 * float(case.gun(pass_index).radius_m) + 0.003)
 
 
 def gun_pose(traj, t_s: float) -> np.ndarray:
@@ -99,44 +173,48 @@ def gun_pose(traj, t_s: float) -> np.ndarray:
     return pose_matrix(p, q)
 
 
-def move_gun(viewer, case: EditorCase, ev: Evaluation, fraction: float) -> None:
-    """Put the spray cone at ``fraction`` (0..1) of the pass's duration (a time scrub)."""
-    traj = ev.motion
-    h = _height_at(case, traj)
-    t = traj.t_s[0] + float(np.clip(fraction, 0.0, 1.0)) * (traj.t_s[-1] - traj.t_s[0])
+def move_gun(viewer, case: EditorCase, ev: Evaluation, fraction: float,
+             pass_index: int = 0) -> None:
+    """Put the spray cone at ``fraction`` (0..1) of the pass's duration (a time scrub); at 0
+    it is hidden, so that it does not cover the part's end where the pass starts."""
+    traj = ev.motions[pass_index]
+    h = _height_at(case, traj, pass_index)
+    f = float(np.clip(fraction, 0.0, 1.0))
+    t = traj.t_s[0] + f * (traj.t_s[-1] - traj.t_s[0])
     s = float(np.interp(t, traj.t_s, h))
     viewer.transform("gun", gun_pose(traj, t) @ np.diag([s, s, s, 1.0]))
+    viewer.visible("gun", f > 0.0)
 
 
 def draw_gun(viewer, case: EditorCase, ev: Evaluation, fraction: float, *,
-             create: bool = False, max_frames: int = 150) -> None:
+             pass_index: int = 0, create: bool = False, max_frames: int = 150) -> None:
     """The spray cone at ``fraction`` (0..1) of the pass, and the pass as a meshcat animation.
 
     Args:
-        create: (re)create the cone geometry first (once per scene).
+        create: (re)create the cone geometry first (once per scene, or when the pass changes).
     """
-    traj = ev.motion
-    gun = case.gun
+    traj = ev.motions[pass_index]
+    gun = case.gun(pass_index)
     if create:
         # Unit length; the pose's scale stretches it to the current nozzle height.
-        viewer.cone("gun", length_m=1.0, radius_m=gun.tan_half_angle, opacity=0.2)
-    move_gun(viewer, case, ev, fraction)
-    h = _height_at(case, traj)
+        viewer.cone("gun", length_m=1.0, radius_m=gun.tan_half_angle, opacity=CONE_OPACITY)
+    move_gun(viewer, case, ev, fraction, pass_index)
+    h = _height_at(case, traj, pass_index)
     idx = np.unique(np.linspace(0, len(traj) - 1, min(len(traj), max_frames)).astype(int))
     viewer.animate("gun", traj.t_s[idx], traj.position_m[idx], traj.quat_wxyz[idx], h[idx])
 
 
-def _height_at(case: EditorCase, traj) -> np.ndarray:
+def _height_at(case: EditorCase, traj, pass_index: int = 0) -> np.ndarray:
     """(M,) nozzle height above the raster anchors, m."""
-    r = case.path.raster
+    r = case.path(pass_index).raster
     return np.einsum("ij,ij->i", traj.position_m - r.anchor_m, r.normal)
 
 
 def draw_scale_bar(viewer, case: EditorCase) -> None:
-    """A :data:`SCALE_BAR_M` bar along camera x just below the workpiece (camera y is down),
-    at its mean depth."""
+    """A :data:`SCALE_BAR_M` bar along camera x just above the workpiece (camera y is down;
+    the target copy sits below or to the right), at its mean depth."""
     pts = case.objective.points_m
-    y = pts[:, 1].max() + 0.1 * np.ptp(pts[:, 1]) + 0.003
+    y = pts[:, 1].min() - 0.1 * np.ptp(pts[:, 1]) - 0.003
     x0 = pts[:, 0].min()
     z = float(np.median(pts[:, 2]))
     ends = np.array([[x0, y, z], [x0 + SCALE_BAR_M, y, z]])
@@ -146,22 +224,42 @@ def draw_scale_bar(viewer, case: EditorCase) -> None:
     viewer.segments("scale_bar", starts, stops, np.tile(np.asarray(SCALE_RGB, np.float32), (3, 1)))
 
 
-def frame_on_workpiece(viewer, case: EditorCase) -> None:
-    """Aim the camera at the workpiece from the capturing camera's side (:data:`VIEW_DIR`)
-    with a 30 deg field of view, from where the part fills about two thirds of the view's
-    width; the path may run out of it."""
-    viewer.frame(case.objective.points_m, view_dir=VIEW_DIR, distance_factor=2.3, fov_deg=30.0)
+def frame_points(case: EditorCase, ev: Evaluation | None = None, *, beside: bool = False,
+                 pass_index: int | None = None, knot: int | None = None) -> np.ndarray:
+    """(P, 3) what a framing keeps in view: the part, the target copy when ``beside``, and with
+    ``ev`` the nozzle path and control points of pass ``pass_index`` (all of them: ``knot`` =
+    None) or just control point ``knot`` of it."""
+    pts = case.objective.points_m
+    out = [pts]
+    if beside:
+        out.append(pts + beside_offset_m(case))
+    if ev is not None and pass_index is not None:
+        knots = case.knot_positions(ev.state.x, pass_index)
+        if knot is None:
+            out += [ev.motions[pass_index].position_m, knots]
+        else:
+            out.append(knots[int(knot)][None])
+    return np.vstack(out)
 
 
-def draw_scene(viewer, case: EditorCase, ev: Evaluation, view: str, *,
-               selected: int | None = None, fraction: float = 0.0,
-               create: bool = False) -> None:
-    """Everything: workpiece, path, control points, gun. ``create`` also frames the camera,
-    sets a neutral background and draws the scale bar."""
+def frame_view(viewer, points_m: np.ndarray, aspect: float = VIEW_ASPECT) -> None:
+    """Aim the camera from the capturing camera's side (:data:`VIEW_DIR`, a
+    :data:`VIEW_FOV_DEG` field of view) so that every point is in view in a frame of this
+    aspect (width / height), with a margin."""
+    viewer.frame(points_m, view_dir=VIEW_DIR, fov_deg=VIEW_FOV_DEG, aspect=aspect)
+
+
+def draw_scene(viewer, case: EditorCase, ev: Evaluation, view: str, *, pass_index: int = 0,
+               selected: int | None = None, fraction: float = 0.0, beside: bool = True,
+               painted_rgb: np.ndarray | None = None, create: bool = False) -> None:
+    """Everything: workpiece, target copy, path, control points, gun. ``create`` also frames
+    the camera on the part (and the copy), sets a neutral background and draws the scale
+    bar."""
     if create:
-        frame_on_workpiece(viewer, case)
+        frame_view(viewer, frame_points(case, beside=beside))
         viewer.background()
         draw_scale_bar(viewer, case)
-    draw_workpiece(viewer, case, ev, view)
-    draw_path(viewer, case, ev, selected)
-    draw_gun(viewer, case, ev, fraction, create=create)
+        draw_target_beside(viewer, case, beside)
+    draw_workpiece(viewer, case, ev, view, painted_rgb)
+    draw_path(viewer, case, ev, pass_index, selected)
+    draw_gun(viewer, case, ev, fraction, pass_index=pass_index, create=create)

@@ -88,6 +88,26 @@ def pose_matrix(position_m, quat_wxyz) -> np.ndarray:
     return m[0] if single else m
 
 
+def fit_distance(q: np.ndarray, view_dir: np.ndarray, fov_deg: float, aspect: float,
+                 margin: float) -> float:
+    """The camera distance along ``view_dir`` (unit, world) from the origin at which every
+    point ``q`` (P, 3, world, relative to the origin the camera looks at) projects inside a
+    perspective frame of vertical field of view ``fov_deg`` and ``aspect`` (width / height),
+    ``margin`` of the half frame from its edges. The camera's up is world z (meshcat's orbit
+    camera)."""
+    u = np.asarray(view_dir, dtype=float)
+    fwd = -u
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= max(np.linalg.norm(right), 1e-12)
+    up = np.cross(right, fwd)
+    tan_v = np.tan(np.radians(fov_deg) / 2) * (1.0 - margin)
+    tan_h = tan_v * aspect
+    q = np.atleast_2d(q)
+    # a point at depth (d - q.u) in front of the camera is inside where |x| <= tan_h * depth
+    need = q @ u + np.maximum(np.abs(q @ right) / tan_h, np.abs(q @ up) / tan_v)
+    return float(max(need.max(), 1e-3))
+
+
 class Viewer:
     """Draws SPCP scenes in meshcat. Use :func:`get_viewer` for the kernel's live one.
 
@@ -106,6 +126,7 @@ class Viewer:
         self.window = window
         self._vis = meshcat.Visualizer(window=window)
         self.closed = False
+        self.camera: dict | None = None  # what the last frame() set up
         # meshcat's own grid and axes sit at the world origin, i.e. through the centred workpiece.
         for node in ("/Grid", "/Axes"):
             self._vis[node].set_property("visible", False)
@@ -126,15 +147,19 @@ class Viewer:
         """The viewer page served on 127.0.0.1."""
         return self.window.web_url
 
-    def iframe_html(self, height_px: int = 480) -> str:
-        """An HTML snippet that shows the live viewer (for an ipywidgets.HTML)."""
-        return (f'<div class="spcp-meshcat" style="height:{int(height_px)}px;width:100%;'
-                f'resize:both;overflow:hidden"><iframe src="{self.url}" '
-                f'style="width:100%;height:100%;border:none"></iframe></div>')
+    def iframe_html(self, height_px: int | None = 480, *, aspect: float | None = None) -> str:
+        """An HTML snippet that shows the live viewer (for an ipywidgets.HTML): the full
+        width, ``height_px`` tall, or with ``aspect`` (width / height) kept at any width."""
+        size = (f"aspect-ratio:{float(aspect):.4f}" if aspect is not None
+                else f"height:{int(height_px or 480)}px")
+        return (f'<div class="spcp-meshcat" style="{size};width:100%;overflow:hidden">'
+                f'<iframe src="{self.url}" style="width:100%;height:100%;border:none;'
+                f'display:block"></iframe></div>')
 
     # -- framing -----------------------------------------------------------------------------
     def frame(self, points_m, *, view_dir=(0.8, -1.0, 0.6),
-              distance_factor: float = 1.2, fov_deg: float | None = None) -> None:
+              distance_factor: float = 1.2, fov_deg: float | None = None,
+              aspect: float | None = None, margin: float = 0.08) -> None:
         """Centre the scene on ``points_m`` and aim the orbit camera at them.
 
         Args:
@@ -143,10 +168,14 @@ class Viewer:
             view_dir: (3,) direction from the scene centre to the camera in meshcat's world
                 (z up; -y is toward the capturing camera, so the default looks at the painted
                 face obliquely, from the right and above).
-            distance_factor: camera distance as a multiple of the points' extent.
+            distance_factor: camera distance as a multiple of the points' extent (without
+                ``aspect``).
             fov_deg: the camera's vertical field of view (meshcat's default 75 deg); a narrower
                 one from farther away frames the same with less perspective, so that what
                 lies between the camera and the points (a nozzle path) is not blown up.
+            aspect: the view's width / height: the camera then backs off just far enough
+                that every point projects inside the frame, ``margin`` (a share of the half
+                width / height) from its edges.
         """
         p = np.asarray(points_m, dtype=float)
         centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
@@ -155,13 +184,33 @@ class Viewer:
         root[:3, :3] = CAMERA_TO_WORLD
         root[:3, 3] = -CAMERA_TO_WORLD @ centre
         self._node("").set_transform(root)
-        d = distance_factor * extent * np.asarray(view_dir, dtype=float) / np.linalg.norm(view_dir)
+        u = np.asarray(view_dir, dtype=float) / np.linalg.norm(view_dir)
+        if aspect is None:
+            dist = distance_factor * extent
+        else:
+            dist = fit_distance((p - centre) @ CAMERA_TO_WORLD.T, u,
+                                fov_deg if fov_deg is not None else 75.0, aspect, margin)
+        d = dist * u
+        self.camera = {"centre_m": centre, "view_dir": u, "distance_m": dist,
+                       "fov_deg": fov_deg if fov_deg is not None else 75.0, "aspect": aspect,
+                       "margin": margin}
         # The default camera sits in meshcat's y-up "rotated" frame: world (x, y, z) is
         # (x, z, -y) there.
         cam = self._vis["/Cameras/default/rotated/<object>"]
         cam.set_property("position", [float(d[0]), float(d[2]), float(-d[1])])
         if fov_deg is not None:  # the viewer updates the projection on every render
             cam.set_property("fov", float(fov_deg))
+
+    def in_view(self, points_m) -> bool:
+        """Whether points (camera frame) project inside the frame the last :meth:`frame`
+        with an ``aspect`` set up (False when none did; a person may have orbited since)."""
+        cam = getattr(self, "camera", None)
+        if not cam or cam["aspect"] is None:
+            return False
+        q = (np.atleast_2d(np.asarray(points_m, dtype=float)) - cam["centre_m"]) \
+            @ CAMERA_TO_WORLD.T
+        need = fit_distance(q, cam["view_dir"], cam["fov_deg"], cam["aspect"], 0.0)
+        return bool(need <= cam["distance_m"])
 
     def background(self, top_rgb=(0.74, 0.75, 0.76), bottom_rgb=(0.56, 0.57, 0.58)) -> None:
         """A neutral grey background (meshcat's default is a sky-blue gradient), dark enough
