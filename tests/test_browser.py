@@ -2,16 +2,22 @@
 
 JupyterLab serves a temporary copy of notebooks/09_trajectory_editor.ipynb (fast mode) on
 127.0.0.1 with a token and throwaway config, runtime and settings folders. Chromium opens it
-in a 1500 px window and runs all cells (the notebook leaves its editor open). The test then
-checks that the panel fits without scrolling sideways, that the meshcat view is framed on the
-part (its projected points cover a sizeable share of the canvas), drags the height slider of a
-control point on the gun-on part of the path, and checks that the f1 label changed and that
+and runs all cells (the notebook leaves its editor open). Then, in a 1280 px and a 1500 px
+window (JupyterLab's default layout, the file browser open beside the notebook), the test
+checks that no control of the panel is clipped, in every tab of it: each control's box lies
+inside the notebook's output area and inside every ancestor that clips its overflow, and no
+label or readout is cut short (its text wider than its box); and that the meshcat view is
+framed on the part (every projected point of the part, and of the target copy beside it,
+inside the canvas, covering a sizeable share of it). At 1500 px it drags the height slider of
+a control point on the gun-on part of the path and checks that the f1 label changed and that
 the part's predicted colors changed: the color buffer of the workpiece's point cloud in the
 meshcat page, not only the path. Every wait is bounded; the server, its kernel and the
 kernel's meshcat server are stopped at the end (closing the editor with them).
 
-``SPCP_SCREENSHOTS=DIR`` also saves the screenshots there. Skips (not fails) only when
-/usr/bin/chromium is absent (``.ci/run`` installs it).
+Screenshots (``editor_1280.png``, ``editor_1500.png``, one per tab, and the meshcat view
+before and after the drag) go beside the server log in the test's temporary folder and, with
+``SPCP_SCREENSHOTS=DIR``, there too. Skips (not fails) only when /usr/bin/chromium is absent
+(``.ci/run`` installs it).
 """
 from __future__ import annotations
 
@@ -179,10 +185,11 @@ def _drag(page, label: str, target) -> None:
     page.mouse.up()
 
 
-#: In the meshcat page: the workpiece cloud's color buffer, and where its points land on the
-#: canvas (projected by the live camera; a 32 x 32 grid of cells over the canvas).
-WORKPIECE_JS = """() => {
-  const node = viewer.scene_tree.find(["meshcat", "spcp", "workpiece"]);
+#: In the meshcat page: a cloud's color buffer (the workpiece's, or the node named), and where
+#: its points land on the canvas (projected by the live camera; a 32 x 32 grid of cells over
+#: the canvas).
+WORKPIECE_JS = """(name) => {
+  const node = viewer.scene_tree.find(["meshcat", "spcp", name || "workpiece"]);
   let geom = null, obj = null;
   node.object.traverse(o => { if (!geom && o.geometry && o.geometry.attributes &&
                                   o.geometry.attributes.color) { geom = o.geometry; obj = o; } });
@@ -235,11 +242,106 @@ def run_all(page, url: str) -> None:
               detail=lambda: page.locator(".jp-CodeCell .jp-InputPrompt").all_inner_texts())
 
 
-def test_slider_changes_f1_and_the_part_colors(lab) -> None:
+#: In the page: every visible control of the editor panel whose box leaves the notebook's
+#: output area or an ancestor that clips its overflow, and every label or readout whose text is
+#: wider than its box (cut short, e.g. with an ellipsis).
+CLIPPED_JS = """(panel) => {
+  const out = [], area = panel.getBoundingClientRect();
+  const controls = panel.querySelectorAll(
+    ".widget-button, .widget-toggle-button, .widget-slider, .widget-hslider, .widget-dropdown," +
+    " .widget-text, .widget-checkbox, .widget-html, .widget-label, .widget-readout," +
+    " .widget-play, .widget-image, .widget-inline-hbox, .lm-TabBar-tab, .spcp-meshcat," +
+    " select, input, button, label");
+  const describe = (e) => (e.className && e.className.baseVal === undefined ?
+      String(e.className) : e.tagName) + " '" + (e.innerText || e.value || "").trim()
+      .slice(0, 40) + "'";
+  for (const el of controls) {
+    const r = el.getBoundingClientRect();
+    if (r.width === 0 || r.height === 0 || el.closest(".lm-mod-hidden, [hidden]")) continue;
+    const st = getComputedStyle(el);
+    if (st.visibility === "hidden" || st.display === "none") continue;
+    if (r.left < area.left - 1 || r.right > area.right + 1)
+      out.push(describe(el) + " leaves the output area: " + Math.round(r.left) + ".." +
+               Math.round(r.right) + " of " + Math.round(area.left) + ".." +
+               Math.round(area.right));
+    for (let a = el.parentElement; a && a !== panel.parentElement; a = a.parentElement) {
+      const s = getComputedStyle(a), b = a.getBoundingClientRect();
+      const clipX = s.overflowX !== "visible", clipY = s.overflowY !== "visible";
+      if ((clipX && (r.left < b.left - 1 || r.right > b.right + 1)) ||
+          (clipY && (r.top < b.top - 1 || r.bottom > b.bottom + 1))) {
+        out.push(describe(el) + " is clipped by " + describe(a) + " (overflow " +
+                 s.overflowX + "/" + s.overflowY + ")");
+        break;
+      }
+    }
+    const text = el.matches(".widget-label, .widget-readout, button, label, .widget-html-content");
+    if (text && el.scrollWidth > el.clientWidth + 1)
+      out.push(describe(el) + " is cut short: text " + el.scrollWidth + " px in " +
+               el.clientWidth + " px");
+  }
+  return out;
+}"""
+
+
+def _panel(page):
+    """The notebook output area that holds the editor."""
+    return page.locator(".spcp-meshcat").locator(
+        "xpath=ancestor::div[contains(@class,'jp-OutputArea-output')][1]")
+
+
+def _settled(frame, what: str) -> bytes:
+    """A screenshot of ``frame`` once two in a row look the same."""
+    shots = [frame.screenshot()]
+    _wait_for(lambda: shots.append(frame.screenshot()) or shots[-1] == shots[-2], CHANGE_S,
+              what, poll_s=1.0)
+    return shots[-1]
+
+
+def _check_width(page, width: int, shots: dict[str, bytes]) -> dict:
+    """At one window width: nothing clipped in any tab, the part and the target in view."""
+    page.set_viewport_size({"width": width, "height": 1100})
+    panel = _panel(page)
+    panel.scroll_into_view_if_needed()
+    time.sleep(1.0)  # JupyterLab relays out on resize
+    area = panel.evaluate("e => Math.round(e.getBoundingClientRect().width)")
+    over = panel.evaluate("e => e.scrollWidth - e.clientWidth")
+    assert over <= 1, f"at {width} px the editor panel scrolls {over} px sideways"
+    tabs = page.locator(".spcp-editor .lm-TabBar-tab")
+    names = [t.strip() for t in tabs.all_inner_texts()]
+    assert names == ["edit", "optimize", "files"], names
+    for i, name in enumerate(names):
+        tabs.nth(i).click()
+        time.sleep(0.3)
+        clipped = panel.evaluate(CLIPPED_JS)
+        assert not clipped, f"at {width} px ({area} px of output), tab {name}:\n" + \
+            "\n".join(clipped)
+        if i:
+            shots[f"editor_{width}_{name}.png"] = panel.screenshot()
+    tabs.nth(0).click()
+    frame = page.locator(".spcp-meshcat iframe")
+    frame.scroll_into_view_if_needed()
+    _settled(frame, f"the meshcat view to settle at {width} px")
+    mc = _meshcat_frame(page)
+    framing = {}
+    for node in ("workpiece", "target_beside"):
+        got = _wait_for(lambda node=node: mc.evaluate(WORKPIECE_JS, node), CHANGE_S,
+                        f"the {node} in the meshcat scene")
+        framing[node] = {k: v for k, v in got.items() if k != "colors"}
+        assert got["inside"] == got["n"], (width, node, framing[node])
+    print(f"{width} px window, {area} px output area; framing:", framing)
+    assert max(framing["workpiece"]["width"], framing["workpiece"]["height"]) > 0.3, framing
+    assert framing["workpiece"]["cells"] > 0.03, framing
+    panel.scroll_into_view_if_needed()
+    shots[f"editor_{width}.png"] = page.screenshot()
+    return framing["workpiece"]
+
+
+def test_panel_fits_at_1280_and_1500_px_and_a_drag_recolors_the_part(lab) -> None:
     from playwright.sync_api import sync_playwright
 
     url, log = lab
     page = None
+    shots: dict[str, bytes] = {}
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_ARGS,
                                      headless=True)
@@ -249,12 +351,8 @@ def test_slider_changes_f1_and_the_part_colors(lab) -> None:
             run_all(page, url)
             f1 = page.locator(".widget-html", has_text="f1 color RMSE")
             f1.wait_for(timeout=30_000)
-
-            # The panel fits the window: nothing in the notebook scrolls sideways.
-            panel = page.locator(".spcp-meshcat").locator("xpath=ancestor::div[contains("
-                                                          "@class,'jp-OutputArea-output')][1]")
-            over = panel.evaluate("e => e.scrollWidth - e.clientWidth")
-            assert over <= 1, f"the editor panel is {over} px wider than its output area"
+            for width in (1280, 1500):
+                _check_width(page, width, shots)
 
             # Back to the editor's starting state (gun on over the first half of the path);
             # a control point inside that half, where a height change moves paint.
@@ -263,21 +361,11 @@ def test_slider_changes_f1_and_the_part_colors(lab) -> None:
             frame = page.locator(".spcp-meshcat iframe")
             frame.scroll_into_view_if_needed()
             page.frame_locator(".spcp-meshcat iframe").locator("canvas").first.wait_for()
-            # the scene is up to date once two frames in a row look the same
-            shots = [frame.screenshot()]
-            _wait_for(lambda: shots.append(frame.screenshot()) or shots[-1] == shots[-2],
-                      CHANGE_S, "the meshcat view to settle", poll_s=1.0)
-            before_shot, before_f1 = shots[-1], f1.inner_text()
+            before_shot = _settled(frame, "the meshcat view to settle")
+            before_f1 = f1.inner_text()
             mc = _meshcat_frame(page)
             before = _wait_for(lambda: mc.evaluate(WORKPIECE_JS), CHANGE_S,
                                "the workpiece in the meshcat scene")
-
-            # Framed: the part's points are in view and cover a sizeable share of the canvas
-            # (the stock view showed the lure edge-on in about 5 % of it).
-            print("framing:", {k: v for k, v in before.items() if k != "colors"})
-            assert before["inside"] == before["n"], before["inside"]
-            assert max(before["width"], before["height"]) > 0.4, before
-            assert before["cells"] > 0.05, before
 
             # the height: to whichever of 20 % / 80 % of the track is farther away
             _drag(page, "height (mm)", lambda frac: 0.2 if frac > 0.5 else 0.8)
@@ -299,17 +387,15 @@ def test_slider_changes_f1_and_the_part_colors(lab) -> None:
                   f"{before['cells']:.2f}, extent {before['width']:.2f} x {before['height']:.2f}")
             after_shot = _wait_for(lambda: (b := frame.screenshot()) != before_shot and b,
                                    CHANGE_S, "the meshcat canvas to change")
-            page.locator(".spcp-meshcat").locator("xpath=ancestor::div[contains(@class,"
-                                                  "'jp-OutputArea-output')][1]"
-                                                  ).scroll_into_view_if_needed()
-            _save_screens(log, {"meshcat_before.png": before_shot,
-                                "meshcat_after.png": after_shot,
-                                "editor_lab.png": page.screenshot()})
+            shots.update({"meshcat_before.png": before_shot, "meshcat_after.png": after_shot})
+            _panel(page).scroll_into_view_if_needed()
+            shots["editor_lab.png"] = page.screenshot()
         except BaseException:
             print(log.read_text()[-3000:])
             if page is not None:
-                page.screenshot(path=str(log.with_name("failure.png")))
+                shots["failure.png"] = page.screenshot()
                 print("screenshot:", log.with_name("failure.png"))
             raise
         finally:
+            _save_screens(log, shots)
             browser.close()

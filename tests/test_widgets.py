@@ -433,7 +433,7 @@ def test_undo_and_reset_move_the_sliders_back(editor) -> None:
     editor.confidence.value = 0.0
     assert editor.state.value("confidence", 1) == 0.0
     editor.undo_button.click()
-    assert editor.confidence.value == 1.0 and editor.speed.value == pytest.approx(300.0)
+    assert editor.confidence.value == 100 and editor.speed.value == pytest.approx(300.0)
     editor.reset_button.click()
     assert editor.state.same(editor.case.initial_state())
     assert editor.speed.value == pytest.approx(200.0)
@@ -479,7 +479,7 @@ def test_export_and_load_round_trip(editor, plate_case, tmp_path) -> None:
     editor.point.value = 4
     editor.height.value = 120.0
     editor.speed.value = 150.0
-    editor.confidence.value = 0.2
+    editor.confidence.value = 20  # %
     edited = editor.state
     path = editor.export(tmp_path / "out" / "trajectory.csv")
     assert path is not None and Trajectory.from_csv(path).on.sum() > 0
@@ -529,6 +529,27 @@ def test_optimize_then_adopt(editor) -> None:
     assert editor.evaluation.f1 == pytest.approx(F[editor.solutions.value, 0], rel=1e-9)
     editor.undo_button.click()
     assert editor.state.same(editor.case.initial_state())
+
+
+def test_sliders_show_values_on_their_grid_and_keep_the_exact_state(editor) -> None:
+    """An adopted solution's values lie between slider steps: the integer sliders (mm, mm/s,
+    %) show them rounded to their step, the state keeps them exact, and the rounded value
+    coming back from the browser is no edit. (A float slider in the browser snaps a value
+    sent to it with a rounding error of its own and sends that back; measured in JupyterLab 4,
+    it arrived late and edited the control point shown by then.)"""
+    editor.optimize(2)
+    editor.adopt(editor.solutions.value)
+    adopted = editor.state
+    n = len(editor.history)
+    for k in range(1, editor.case.n_control() + 1):
+        editor.point.value = k
+        for w in (editor.height, editor.speed, editor.confidence):
+            assert isinstance(w.value, int) and (w.value - w.min) % w.step == 0, w.description
+        editor.height.set_state({"value": editor.height.value})  # as the browser sends it
+        editor._on_slider("confidence", editor.confidence.value)
+    assert editor.state.same(adopted) and len(editor.history) == n
+    assert not np.allclose(adopted.x, np.round(adopted.x, 3))  # the values are off the grid
+    assert editor.last_error is None
 
 
 def test_callbacks_from_another_thread_and_errors_reported(editor, monkeypatch) -> None:

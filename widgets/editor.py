@@ -24,6 +24,7 @@ import functools
 import html
 import os
 import threading
+import time
 import traceback
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -35,7 +36,7 @@ from spcp.planning.objective import rms_color_error
 from spcp.planning.optimize import choose
 from widgets import viewer as viewer_mod
 from widgets.files import export_trajectory, free_target, load_part, load_trajectory
-from widgets.panel import EditorPanel, close_tree, scene_legend_html
+from widgets.panel import EditorPanel, close_tree, lines, scene_legend_html
 from widgets.plots import history_figure, history_png
 from widgets.scene import (PAINTED, VIEWS, draw_gun, draw_path, draw_scene, draw_target_beside,
                            draw_workpiece, frame_points, frame_view, move_gun)
@@ -48,7 +49,15 @@ if TYPE_CHECKING:
 
 PLOT_DELAY_S = 0.3             # redraw the history plot once edits pause this long
 PLOT_MAX_WAIT_S = 1.5          # ... or at least this often while a slider is dragged
+#: display units of the sliders per SI unit: mm, mm/s, % (integers on the sliders)
+SCALES = {"height": 1e3, "speed": 1e3, "confidence": 100.0}
 DEFAULT_EXPORT = "edited_trajectory.csv"   # not a name a notebook cell writes
+
+
+def on_grid(value: float, lo: int, hi: int, step: int) -> int:
+    """``value`` rounded to an integer slider's grid ``lo + k * step`` within ``[lo, hi]``."""
+    k = round((float(value) - lo) / step)
+    return int(min(max(lo + k * step, lo), hi))
 
 
 def _callback(method):
@@ -111,6 +120,7 @@ class TrajectoryEditor(EditorPanel):
         self.painting: "Painting | None" = None
         self._status_state: EditState | None = None
         self._syncing = False
+        self._shown: dict[str, int] = {}   # what each slider shows (display units)
         self._figure = None
         self._plot_call: Any = None  # an asyncio.TimerHandle while a redraw is pending
         self._plot_time = 0.0
@@ -147,11 +157,12 @@ class TrajectoryEditor(EditorPanel):
         (h_lo, h_hi), (v_lo, v_hi) = obj.bounds.height_m, obj.bounds.speed_m_s
         self._syncing = True
         try:
-            for w, lo, hi in ((self.height, 1e3 * h_lo, 1e3 * h_hi),
-                              (self.speed, 1e3 * v_lo, 1e3 * v_hi)):
-                w.max = max(hi, w.min)
-                w.min = lo
-                w.max = hi
+            for w, lo, hi in ((self.height, h_lo, h_hi), (self.speed, v_lo, v_hi)):
+                scale = SCALES["height"]  # mm and mm/s alike
+                lo_i, hi_i = int(np.ceil(scale * lo - 1e-6)), int(np.floor(scale * hi + 1e-6))
+                w.max = max(hi_i, w.min)
+                w.min = lo_i
+                w.max = hi_i
             self.pass_select.options = [(self._pass_label(j, p), j)
                                         for j, p in enumerate(case.paints0)]
             self.pass_select.value = 0
@@ -161,13 +172,13 @@ class TrajectoryEditor(EditorPanel):
         finally:
             self._syncing = False
         passes = (f"{case.n_passes} paint passes, " if case.n_passes > 1 else "")
-        self.title.value = (f"<b>{html.escape(case.name)}</b>: {passes}"
+        self.title.value = lines(f"<b>{html.escape(case.name)}</b>: {passes}"
                             f"{case.n_control(0)} control points"
                             + (" per pass" if case.n_passes > 1 else ""))
         gun = f"gun: {gun_text(case.gun(0))}"
         if case.gun_source:
             gun += f"; {html.escape(case.gun_source)}"
-        self.gun_label.value = f"<small>{gun}</small>"
+        self.gun_label.value = lines(f"<small>{gun}</small>")
         self.booth_button.layout.display = None if case.painter is not None else "none"
         # f1's scale: the color error of the unpainted part against the target
         self.f1_unpainted = float(rms_color_error(obj.base_rgb, obj.target_rgb))
@@ -233,10 +244,13 @@ class TrajectoryEditor(EditorPanel):
             self._follow()
 
     @_callback
-    def _on_slider(self, name: str, display_value: float) -> None:
+    def _on_slider(self, name: str, display_value: int) -> None:
         if self._syncing:
             return
-        value = display_value * (1.0 if name == "confidence" else 1e-3)
+        if display_value == self._shown.get(name):
+            return  # what the slider shows already (an off-grid value, snapped): not an edit
+        self._shown[name] = display_value
+        value = display_value / SCALES[name]
         obj = self.case.objective
         new = set_control(self.state, name, self.point.value - 1, value, obj.xl, obj.xu,
                           **self.case.block(self.pass_index))
@@ -295,9 +309,13 @@ class TrajectoryEditor(EditorPanel):
         self._syncing = True
         try:
             self.point.max = blk["n_control"]
-            self.height.value = 1e3 * self.state.value("height", i, **blk)
-            self.speed.value = 1e3 * self.state.value("speed", i, **blk)
-            self.confidence.value = self.state.value("confidence", i, **blk)
+            # on the sliders' step grid, where the browser keeps a value as it is (off the
+            # grid it would snap it and send the snapped value back as an edit)
+            # on the sliders' integer grid: the state keeps its exact values
+            for name, w in (("height", self.height), ("speed", self.speed),
+                            ("confidence", self.confidence)):
+                w.value = self._shown[name] = on_grid(
+                    SCALES[name] * self.state.value(name, i, **blk), w.min, w.max, w.step)
             if self.state.paints[j] not in self.paint.options:
                 self.paint.options = list(self.paint.options) + [self.state.paints[j]]
             self.paint.value = self.state.paints[j]
@@ -327,10 +345,10 @@ class TrajectoryEditor(EditorPanel):
                    selected=self.point.value - 1, fraction=self.time.value / self.time.max,
                    beside=self.beside.value, painted_rgb=self._painted_rgb(), create=create)
         self.f_history.append((ev.f1, ev.f2_s))
-        self.f1_label.value = (
+        self.f1_label.value = lines(
             f"f1 color RMSE to the target: <b>{ev.f1:.4f}</b> <small>(RGB in 0..1, Eq. 26; "
             f"0 = the target, unpainted part {self.f1_unpainted:.4f})</small>")
-        self.f2_label.value = f"f2 spray time (gun on): <b>{ev.f2_s:.2f} s</b>"
+        self.f2_label.value = lines(f"f2 spray time (gun on): <b>{ev.f2_s:.2f} s</b>")
         self.undo_button.disabled = not self.history.can_undo
         self.redo_button.disabled = not self.history.can_redo
         self._show_time()
@@ -362,7 +380,6 @@ class TrajectoryEditor(EditorPanel):
         for every slider tick); at least every ``PLOT_MAX_WAIT_S`` while dragging. The
         deferred call runs on the kernel's own event loop, in this thread."""
         import asyncio
-        import time
         try:
             loop = asyncio.get_running_loop()
         except RuntimeError:  # no event loop (a plain script or test): draw now
@@ -377,7 +394,6 @@ class TrajectoryEditor(EditorPanel):
 
     @_callback
     def _draw_plot(self) -> None:
-        import time
         self._plot_call = None
         if not self._closed:
             if self._figure is None:
@@ -548,7 +564,7 @@ class TrajectoryEditor(EditorPanel):
             self._report(str(e), error=True)
             return None
         self.painting = painting
-        self.painted_label.value = f"<small>{html.escape(painting.summary())}</small>"
+        self.painted_label.value = lines(f"<small>{html.escape(painting.summary())}</small>")
         self.view.options = list(VIEWS) + [PAINTED]
         self.view.value = PAINTED
         self._report(painting.summary())
