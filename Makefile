@@ -33,8 +33,10 @@ reproduce: $(STAMP)
 reproduce-quick: $(STAMP)
 	$(BIN)/spcp reproduce --out results-quick --quick
 
+# Not under the Agg backend exported above: a kernel without MPLBACKEND plots inline, so the
+# notebooks' figures show (under Agg they print as "<Figure size ...>").
 lab: $(STAMP)
-	$(BIN)/jupyter lab --ServerApp.ip=127.0.0.1 --notebook-dir=notebooks
+	env -u MPLBACKEND $(BIN)/jupyter lab --ServerApp.ip=127.0.0.1 --notebook-dir=notebooks
 
 clean:
 	rm -rf $(VENV) results results-quick results-notebooks
