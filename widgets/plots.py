@@ -15,8 +15,12 @@ def history_figure():
     fig.subplots_adjust(left=0.19, right=0.81, bottom=0.24, top=0.86)  # fixed: layout is slow
     ax = fig.add_subplot()
     ax2 = ax.twinx()
-    (l1,) = ax.plot([], [], "o-", color="tab:red", ms=3, label="f1")
-    (l2,) = ax2.plot([], [], "s-", color="tab:blue", ms=3, label="f2")
+    # f1 solid on top, f2 dashed with hollow markers under it: each autoscaled axis spans
+    # its own range, so two updates (or any that move both alike) would draw the same line
+    (l1,) = ax.plot([], [], "o-", color="tab:red", ms=3.5, lw=1.4, label="f1")
+    (l2,) = ax2.plot([], [], "s--", color="tab:blue", ms=5, lw=1.1, mfc="none", label="f2")
+    ax.set_zorder(ax2.get_zorder() + 1)
+    ax.patch.set_visible(False)  # the twin's line shows through the f1 axes on top
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("update #")
     ax.set_ylabel("f1 color RMSE (RGB)", color="tab:red")
