@@ -865,6 +865,7 @@ def test_frame_fits_the_points_tightly_in_the_aspect() -> None:
         edge = np.maximum(np.abs(x), np.abs(y))
         assert edge.max() == pytest.approx(0.9, abs=1e-9)   # inside, touching the margin
         assert v.in_view(pts) and not v.in_view(pts.mean(0) + [1.0, 0.0, 0.0])
+        assert v.in_view(pts, margin=0.09) and not v.in_view(pts, margin=0.11)
 
 
 def test_reframe_and_follow_keep_the_edited_point_in_view(editor) -> None:
@@ -889,6 +890,25 @@ def test_reframe_and_follow_keep_the_edited_point_in_view(editor) -> None:
     ed.follow.value = True
     ed.height.value = 1e3 * hi
     assert ed.viewer.in_view(knot) and ed.viewer.in_view(ed.case.objective.points_m)
+    assert ed.last_error is None
+
+
+def test_follow_reframes_a_point_on_the_frames_edge(editor) -> None:
+    from widgets.editor import FOLLOW_MARGIN
+
+    ed = editor
+    ed.beside.value = False
+    ed.point.value = 3
+    ed.height.value = 1e3 * ed.case.objective.bounds.height_m[1]   # followed: in view
+    knot = ed.case.knot_positions(ed.state.x)[2]
+    # a framing with the raised point on its very edge (as a person's zoom may leave it)
+    ed.viewer.frame(np.vstack([ed.case.objective.points_m, knot[None]]),
+                    view_dir=ed.viewer.camera["view_dir"], fov_deg=ed.viewer.camera["fov_deg"],
+                    aspect=ed.viewer.camera["aspect"], margin=0.005)
+    assert ed.viewer.in_view(knot) and not ed.viewer.in_view(knot, margin=FOLLOW_MARGIN)
+    ed.speed.value = ed.speed.value - 10         # an edit that leaves the point where it is
+    np.testing.assert_allclose(ed.case.knot_positions(ed.state.x)[2], knot)
+    assert ed.viewer.in_view(knot, margin=FOLLOW_MARGIN)   # reframed: well inside again
     assert ed.last_error is None
 
 

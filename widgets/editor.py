@@ -52,6 +52,9 @@ PLOT_MAX_WAIT_S = 1.5          # ... or at least this often while a slider is dr
 #: display units of the sliders per SI unit: mm, mm/s, % (integers on the sliders)
 SCALES = {"height": 1e3, "speed": 1e3, "confidence": 100.0}
 DEFAULT_EXPORT = "edited_trajectory.csv"   # not a name a notebook cell writes
+#: follow reframes when the edited point is this share of the half frame from its edge
+#: (a framing leaves 0.08: the point then sits well inside again)
+FOLLOW_MARGIN = 0.04
 
 
 def on_grid(value: float, lo: int, hi: int, step: int) -> int:
@@ -357,11 +360,12 @@ class TrajectoryEditor(EditorPanel):
         return ev
 
     def _follow(self) -> None:
-        """Keep the edited control point in view: reframe when it left the frame."""
+        """Keep the edited control point in view: reframe when it comes within
+        :data:`FOLLOW_MARGIN` of the frame's edge (a marker on the edge is half cut)."""
         if not self.follow.value or self.evaluation is None:
             return
         knot = self.case.knot_positions(self.state.x, self.pass_index)[self.point.value - 1]
-        if not self.viewer.in_view(knot):
+        if not self.viewer.in_view(knot, margin=FOLLOW_MARGIN):
             frame_view(self.viewer, frame_points(self.case, self.evaluation,
                                                  beside=self.beside.value,
                                                  pass_index=self.pass_index,

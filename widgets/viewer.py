@@ -201,15 +201,16 @@ class Viewer:
         if fov_deg is not None:  # the viewer updates the projection on every render
             cam.set_property("fov", float(fov_deg))
 
-    def in_view(self, points_m) -> bool:
+    def in_view(self, points_m, margin: float = 0.0) -> bool:
         """Whether points (camera frame) project inside the frame the last :meth:`frame`
-        with an ``aspect`` set up (False when none did; a person may have orbited since)."""
+        with an ``aspect`` set up, ``margin`` (a share of the half frame) from its edges
+        (False when none did; a person may have orbited since)."""
         cam = getattr(self, "camera", None)
         if not cam or cam["aspect"] is None:
             return False
         q = (np.atleast_2d(np.asarray(points_m, dtype=float)) - cam["centre_m"]) \
             @ CAMERA_TO_WORLD.T
-        need = fit_distance(q, cam["view_dir"], cam["fov_deg"], cam["aspect"], 0.0)
+        need = fit_distance(q, cam["view_dir"], cam["fov_deg"], cam["aspect"], margin)
         return bool(need <= cam["distance_m"])
 
     def background(self, top_rgb=(0.74, 0.75, 0.76), bottom_rgb=(0.56, 0.57, 0.58)) -> None:
