@@ -208,6 +208,10 @@ class Case:
     outputs: tuple[str, ...] = ()
 
 
+#: what spcp ingest writes: the dataset and its rig report beside it
+INGEST_OUTPUTS = ("x.parquet", "x.rig.json", "x.rig.md")
+
+
 def C(name, cls, make, ok=None, outputs=()):  # noqa: N802 - table shorthand
     return Case(name, cls, make, ok, tuple(outputs))
 
@@ -791,18 +795,18 @@ CASES += [
     C("post point 2 km away leaves the dataset's rows as they were", "geometry",
       lambda d: (["ingest", d / "cap", "--out", d / "x.parquet", "--calibrate", "none"],
                  with_outlier(d, 2000.0), "dropped 1 of 901"), ok=rows_as_clean,
-      outputs=("x.parquet",)),
+      outputs=INGEST_OUTPUTS),
     C("cloud in millimetres", "geometry",
       lambda d: (sim(d), set_post(d, lambda p: write_binary_ply(p, plate() * 1000,
                                                                np.full((100, 3), 9))),
                  "metres")),
     C("16-bit binary PLY colors are scaled", "geometry",
       lambda d: (["ingest", d / "cap", "--out", d / "x.parquet", "--calibrate", "none"],
-                 (ply16(d), None)[1], "wrote"), ok=colors16_scaled, outputs=("x.parquet",)),
+                 (ply16(d), None)[1], "wrote"), ok=colors16_scaled, outputs=INGEST_OUTPUTS),
     C("16-bit ASCII PLY colors are scaled", "geometry",
       lambda d: (["ingest", d / "cap", "--out", d / "x.parquet", "--calibrate", "none"],
                  (ply16(d, ascii_=True), None)[1], "wrote"), ok=colors16_scaled,
-      outputs=("x.parquet",)),
+      outputs=INGEST_OUTPUTS),
     C("16-bit ASCII PLY color 70000", "geometry",
       lambda d: (sim(d), ply16(d, ascii_=True, bad=True), "0 to 65535")),
     # 5. metadata values checked by type and range where they are read

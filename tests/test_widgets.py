@@ -634,8 +634,10 @@ def test_panel_legend_labels_and_plot(editor) -> None:
     fig, ax, ax2, *_ = editor._figure
     for a in (ax, ax2):
         assert a.yaxis.get_major_formatter().get_useOffset() is False
-    from widgets.scene import VIEWS
-    assert list(editor.view.options) == list(VIEWS)     # a dropdown: no cut button labels
+    from widgets.scene import views_for
+    # a dropdown: no cut button labels (this case has no spec, so no spec view)
+    assert list(editor.view.options) == views_for(editor.case)
+    assert "spec" not in editor.view.options
 
 
 # --------------------------------------------------------------------------------------------
@@ -1044,3 +1046,66 @@ def test_open_a_cloud_file_with_a_target(model_editor, booth_capture, tmp_path) 
     assert ed.booth_button.layout.display == "none"
     np.testing.assert_allclose(ed.case.objective.base_rgb, cap.pre.colors, atol=1e-6)
     assert ed.last_error is None
+
+
+# --------------------------------------------------------------------------------------------
+# Robot programs and the film-thickness spec in the editor (issue 22)
+# --------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("fmt,reader", [("ABB RAPID (.mod)", "rapid"),
+                                        ("KUKA KRL (.src)", "krl")])
+def test_editor_exports_robot_programs_that_read_back(editor, plate_case, tmp_path, fmt,
+                                                      reader) -> None:
+    from robot_programs import read_krl, read_rapid
+    from test_export import check_round_trip
+
+    from spcp.export import ExportOptions
+
+    editor.point.value = 3
+    editor.confidence.value = 20  # a gun-off span inside the pass
+    editor.format.value = fmt
+    editor.file.value = str(tmp_path / "edited.csv")  # the file box's suffix follows the format
+    first = editor.export()
+    suffix = ".mod" if reader == "rapid" else ".src"
+    assert first == tmp_path / f"edited{suffix}" and first.is_file()
+    traj = plate_case.trajectories(editor.state)[0]
+    prog = (read_rapid if reader == "rapid" else read_krl)(first.read_text())
+    opts = ExportOptions()
+    err = check_round_trip(traj, prog, axis="z" if reader == "rapid" else "x",
+                           standoff_mm=1e3 * opts.standoff_m,
+                           approach_mm_s=1e3 * opts.approach_speed_m_s)
+    assert err["pos_mm"] < 0.1 and err["angle_deg"] < 0.1 and err["speed"] < 0.01
+    # a second export never replaces it; a KRL name stays an identifier (DEF = file name)
+    second = editor.export()
+    assert second == tmp_path / f"edited_2{suffix}" and first.read_text() != ""
+    if reader == "krl":
+        assert read_krl(second.read_text()).name.lower() == "edited_2"
+
+
+def test_spec_view_is_offered_with_a_spec_and_classifies_the_predicted_film(plate_model,
+                                                                             tmp_path) -> None:
+    from spcp.planning.spec import CLASS_COLORS, IN_SPEC, OUTSIDE, TOO_THICK, TOO_THIN, FilmSpec
+    from widgets.scene import views_for
+
+    folder, inputs = plate_model
+    plain = _model_case(folder, inputs)
+    assert "spec" not in views_for(plain)
+    x0 = plain.initial_state().x
+    lo, hi = np.round(np.quantile(plain.objective.dry_film_um(x0[None])[0], [0.3, 0.8]), 1)
+    case = _model_case(folder, inputs, specs=[FilmSpec(float(lo), float(hi), "part")])
+    assert "spec" in views_for(case)
+    ev = case.evaluate(case.initial_state())
+    classes = case.objective.spec_classes(ev.state.x)
+    film = case.objective.dry_film_um(ev.state.x[None])[0]
+    # the classes follow the predicted dry film and the band (the whole part is the region)
+    assert (classes != OUTSIDE).all()
+    np.testing.assert_array_equal(classes == TOO_THIN, film < lo)
+    np.testing.assert_array_equal(classes == TOO_THICK, film > hi)
+    assert set(np.unique(classes).tolist()) == {TOO_THIN, IN_SPEC, TOO_THICK}
+    np.testing.assert_allclose(view_colors(case, ev, "spec"), CLASS_COLORS[classes], atol=1e-6)
+    ed = TrajectoryEditor(case, viewer=V.Viewer(RecordingWindow()), workdir=tmp_path)
+    try:
+        assert "spec" in ed.view.options
+        ed.view.value = "spec"
+        assert f"{lo:g}-{hi:g} µm" in ed.legend.value and "too thin" in ed.legend.value
+    finally:
+        ed.close()

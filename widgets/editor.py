@@ -35,11 +35,12 @@ from spcp._plumbing.errors import InputError
 from spcp.planning.objective import rms_color_error
 from spcp.planning.optimize import choose
 from widgets import viewer as viewer_mod
-from widgets.files import export_trajectory, free_target, load_part, load_trajectory
+from widgets.files import EXPORT_FORMATS, export_trajectory, free_target, load_part, \
+    load_trajectory
 from widgets.panel import EditorPanel, close_tree, lines, scene_legend_html
 from widgets.plots import history_figure, history_png
 from widgets.scene import (PAINTED, VIEWS, draw_gun, draw_path, draw_scene, draw_target_beside,
-                           draw_workpiece, frame_points, frame_view, move_gun)
+                           draw_workpiece, frame_points, frame_view, move_gun, views_for)
 from widgets.state import EditorCase, EditState, Evaluation, History, gun_text, run_nsga2, \
     set_control
 from widgets.viewer import stop_viewer
@@ -172,6 +173,11 @@ class TrajectoryEditor(EditorPanel):
             self.pass_select.layout.display = None if case.n_passes > 1 else "none"
             self.point.max = case.n_control(0)
             self.paint.options = case.paint_options
+            views = views_for(case)  # "spec" only for a case with a film-thickness spec
+            if list(self.view.options) != views:
+                keep = self.view.value if self.view.value in views else views[0]
+                self.view.options = views
+                self.view.value = keep
         finally:
             self._syncing = False
         passes = (f"{case.n_passes} paint passes, " if case.n_passes > 1 else "")
@@ -437,7 +443,7 @@ class TrajectoryEditor(EditorPanel):
         self.painted_label.value = ""
         if self.view.value == PAINTED:
             self.view.value = "predicted"
-        self.view.options = list(VIEWS)
+        self.view.options = views_for(self.case)
 
     def _report(self, message: str, error: bool = False) -> None:
         """A message in the status line; it goes once the trajectory changes."""
@@ -455,6 +461,8 @@ class TrajectoryEditor(EditorPanel):
         is used and said). Bad paths are reported, not raised. Returns the first file."""
         fmt = format_name or self.format.value
         asked = Path(target if target is not None else self.file.value)
+        if target is None and fmt in EXPORT_FORMATS:  # the file box follows the format
+            asked = asked.with_suffix(EXPORT_FORMATS[fmt].suffix)
         try:
             path = asked if overwrite else free_target(self.case, self.state, asked, fmt)
             written = export_trajectory(self.case, self.state, path, format_name=fmt,
@@ -569,7 +577,7 @@ class TrajectoryEditor(EditorPanel):
             return None
         self.painting = painting
         self.painted_label.value = lines(f"<small>{html.escape(painting.summary())}</small>")
-        self.view.options = list(VIEWS) + [PAINTED]
+        self.view.options = views_for(self.case) + [PAINTED]
         self.view.value = PAINTED
         self._report(painting.summary())
         return painting

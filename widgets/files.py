@@ -1,8 +1,9 @@
 """The editor's files: trajectories out and in, and parts (a capture or a cloud file) in.
 
-* Export formats are entries of :data:`EXPORT_FORMATS` (name -> :class:`ExportFormat`): today
+* Export formats are entries of :data:`EXPORT_FORMATS` (name -> :class:`ExportFormat`):
   ``trajectory.csv`` per pass with a ``.controls.json`` sidecar that keeps the exact decision
-  vector (:func:`export_trajectory`); another format (a robot program) is one more entry.
+  vector (:func:`export_trajectory`), and robot programs (ABB RAPID, KUKA KRL, the
+  ``spcp-robot-path/1`` JSON; :mod:`spcp.export`); another format is one more entry.
   Nothing is overwritten unless asked: :func:`free_target` picks the next free name.
 * :func:`load_trajectory` reads a trajectory.csv back (its sidecar when present, else fitted).
 * :func:`load_part` opens a workpiece: a capture folder (its *pre* cloud is the part, its
@@ -22,6 +23,7 @@ import numpy as np
 
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import write_text
+from spcp.export import write_program
 from spcp.ingest.capture import Capture, load_capture
 from spcp.ingest.clouds import CLOUD_SUFFIXES, Cloud, load_cloud
 from spcp.ingest.normals import estimate_normals
@@ -49,10 +51,10 @@ def pass_path(target: str | os.PathLike, pass_index: int) -> Path:
     return p if pass_index == 0 else p.with_name(f"{p.stem}_pass{pass_index + 1}{p.suffix}")
 
 
-def numbered(target: str | os.PathLike, n: int) -> Path:
+def numbered(target: str | os.PathLike, n: int, sep: str = "-") -> Path:
     """``trajectory.csv`` -> ``trajectory-<n>.csv`` (n >= 2; n = 1 is the name itself)."""
     p = Path(target)
-    return p if n <= 1 else p.with_name(f"{p.stem}-{n}{p.suffix}")
+    return p if n <= 1 else p.with_name(f"{p.stem}{sep}{n}{p.suffix}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -68,11 +70,14 @@ class ExportFormat:
             against existing files before anything is written).
         write: ``write(case, state, target)``: writes them atomically and returns them; raises
             :class:`spcp._plumbing.errors.InputError` for a state it cannot write.
+        sep: what joins a free name's number to the stem (``_`` where the name is a program
+            identifier, as a KRL ``DEF``).
     """
 
     suffix: str
     outputs: Callable[[EditorCase, EditState, Path], list[Path]]
     write: Callable[[EditorCase, EditState, Path], list[Path]]
+    sep: str = "-"
 
 
 def _csv_outputs(case: EditorCase, state: EditState, target: Path) -> list[Path]:
@@ -101,9 +106,33 @@ def _write_csv(case: EditorCase, state: EditState, target: Path) -> list[Path]:
     return written + [side]
 
 
-#: name -> format; the panel's format dropdown lists these (a robot program is one more entry)
+def _program_outputs(case: EditorCase, state: EditState, target: Path) -> list[Path]:
+    on = [t is not None for t in case.trajectories(state)]
+    return [pass_path(target, j) for j in range(case.n_passes) if on[j]]
+
+
+def _program_writer(fmt: str) -> Callable[[EditorCase, EditState, Path], list[Path]]:
+    """A writer of robot programs in ``fmt`` (:func:`spcp.export.write_program`): one program
+    per pass whose gun opens, ``<stem>_pass2`` for the second, with the exporter's default
+    frames and stand-off (``spcp export`` takes the robot's; :mod:`spcp.export.program`)."""
+
+    def write(case: EditorCase, state: EditState, target: Path) -> list[Path]:
+        trajectories = case.trajectories(state)
+        if all(t is None for t in trajectories):
+            raise InputError(target, "the gun is never on (every confidence below 0.5); "
+                                     "nothing to export")
+        return [write_program(t, pass_path(target, j), fmt)
+                for j, t in enumerate(trajectories) if t is not None]
+
+    return write
+
+
+#: name -> format; the panel's format dropdown lists these (another format is one more entry)
 EXPORT_FORMATS: dict[str, ExportFormat] = {
     "trajectory.csv": ExportFormat(".csv", _csv_outputs, _write_csv),
+    "ABB RAPID (.mod)": ExportFormat(".mod", _program_outputs, _program_writer("rapid"), "_"),
+    "KUKA KRL (.src)": ExportFormat(".src", _program_outputs, _program_writer("krl"), "_"),
+    "robot path (.json)": ExportFormat(".json", _program_outputs, _program_writer("json")),
 }
 
 
@@ -120,7 +149,7 @@ def free_target(case: EditorCase, state: EditState, target: str | os.PathLike,
     ``<stem>-2``, ``<stem>-3``, ... (so a save never replaces an earlier one)."""
     fmt = EXPORT_FORMATS[format_name]
     for n in range(1, 10_000):
-        cand = numbered(target, n)
+        cand = numbered(target, n, fmt.sep)
         if not any(p.exists() for p in fmt.outputs(case, state, cand)):
             return cand
     raise InputError(target, "no free file name left beside it")

@@ -4,18 +4,21 @@
 :func:`draw_scene` draws everything (:func:`draw_workpiece`, :func:`draw_target_beside`,
 :func:`draw_path`, :func:`draw_gun`); :func:`move_gun` only moves the spray cone (a time
 scrub); :func:`frame_view` aims the camera so that the part (and what else is asked) is in
-view. The workpiece is colored by one of :data:`VIEWS` (name -> :class:`View`; another view,
-e.g. a film-thickness spec, is one more entry). Plain functions over a viewer, so tests run
+view. The workpiece is colored by one of :data:`VIEWS` (name -> :class:`View`; another view
+is one more entry), ``spec`` (in spec / too thin / too thick) offered for a case with a
+film-thickness spec (:func:`views_for`). Plain functions over a viewer, so tests run
 them against a recording window.
 """
 from __future__ import annotations
 
+import html
 from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
 
 from spcp.physics.trajectory import slerp
+from spcp.planning.spec import CLASS_COLORS, CLASS_NAMES, class_colors
 from widgets.state import EditorCase, Evaluation
 from widgets.viewer import pose_matrix
 
@@ -78,6 +81,12 @@ class View:
 
     colors: Callable[[EditorCase, Evaluation], np.ndarray]
     legend: Callable[[EditorCase], str] = lambda case: ""
+    offered: Callable[[EditorCase], bool] = lambda case: True
+
+
+def views_for(case: EditorCase) -> list[str]:
+    """The views the panel offers for a case (the ``spec`` view only with a spec)."""
+    return [k for k, v in VIEWS.items() if v.offered(case)]
 
 
 def _error(case: EditorCase, ev: Evaluation) -> np.ndarray:
@@ -89,6 +98,24 @@ def _thickness(case: EditorCase, ev: Evaluation) -> np.ndarray:
     return heat(ev.thickness_um, case.thickness_scale_um, "viridis")
 
 
+def _spec(case: EditorCase, ev: Evaluation) -> np.ndarray:
+    obj = case.for_paints(ev.state.paints)
+    return class_colors(obj.spec_classes(ev.state.x)).astype(np.float32)
+
+
+def spec_legend(case: EditorCase) -> str:
+    """HTML legend of the spec view: each class's swatch, and the specs' bands."""
+    items = "".join(
+        f'<span style="display:inline-flex;align-items:center;gap:4px">'
+        f'<span style="width:12px;height:12px;background:rgb('
+        f'{",".join(f"{255 * c:.0f}" for c in CLASS_COLORS[k])})"></span>{name}</span>'
+        for k, name in enumerate(CLASS_NAMES))
+    bands = "; ".join(f"{html.escape(str(sp.name))} {sp.min_um:g}-{sp.max_um:g} µm"
+                      for sp in case.objective.specs)
+    return (f'<div style="display:flex;gap:10px;flex-wrap:wrap">{items}</div>'
+            f'<div>predicted dry film against the spec: {bands}</div>')
+
+
 #: name -> :class:`View`, in the order the panel lists them
 VIEWS: dict[str, View] = {
     "predicted": View(lambda case, ev: ev.colors),
@@ -98,6 +125,7 @@ VIEWS: dict[str, View] = {
         "magma", f"{case.error_scale:.2f} RGB distance to the target")),
     "thickness": View(_thickness, lambda case: heat_legend(
         "viridis", f"{case.thickness_scale_um:.0f} µm film, all passes")),
+    "spec": View(_spec, spec_legend, lambda case: bool(case.objective.specs)),
 }
 #: the view of the last booth painting (offered once there is one)
 PAINTED = "painted"

@@ -4,8 +4,8 @@
   ``x = [H_1..H_K, v_1..v_K, conf_1..conf_K]`` per pass, concatenated, and each pass's paint),
   :func:`set_control` and :class:`History` (undo, redo, reset);
 * :class:`EditorCase` evaluates a state with the optimizer's own
-  :class:`spcp.planning.objective.ColorObjective` (f1 = color RMSE to the target, f2 = spray
-  time, Eq. 26; several passes are sprayed in order, each one's predicted color the next one's
+  :class:`spcp.planning.objective.ColorObjective` (f1 = color RMSE to the target, f2 = the
+  whole path's time, Eq. 26; several passes are sprayed in order, each one's predicted color the next one's
   base) into an :class:`Evaluation`; :meth:`EditorCase.from_model` sets one up from a model
   folder with the model's own gun (``gun.json``, :func:`spcp.models.gun.resolve_gun`, with an
   optional ``gun`` override; never a default gun) and keeps the recipe
@@ -37,6 +37,7 @@ from spcp.planning.case import OptimizationCase, Part, PathOptions, make_case
 from spcp.planning.objective import Bounds, ColorObjective, rms_color_error
 from spcp.planning.plan import PlanOptions, plan_on
 from spcp.planning.raster import ControlPath
+from spcp.planning.spec import FilmSpec
 
 FIELDS = ("height", "speed", "confidence")
 
@@ -182,7 +183,7 @@ class Evaluation:
         layers_um: (L, N) float32 simulated film thickness of each pass, um (Eq. 6).
         colors: (N, 3) float32 predicted color in [0, 1] after every pass.
         f1: color RMSE to the target (Eq. 26).
-        f2_s: spray (gun-on) time of all passes, s (Eq. 26).
+        f2_s: the whole path's time of all passes, gun-off moves included, s (Eq. 26).
         motions: per pass, the nozzle's timed poses along its raster, as a
             :class:`spcp.physics.trajectory.Trajectory` with the gun on throughout (a valid
             trajectory needs the gun on somewhere; the real gun states are ``ons``).
@@ -219,6 +220,7 @@ class CaseRecipe:
         bounds, path: Eq. 26's box and the initial path's layout.
         start: the optional ``start(path, x)`` of each pass's initial decision vector.
         max_points: parts with more points are thinned to this many (evenly, deterministic).
+        specs: the film-thickness specs (:class:`spcp.planning.spec.FilmSpec`).
     """
 
     model_dir: Path
@@ -227,6 +229,7 @@ class CaseRecipe:
     path: PathOptions | None = None
     start: Callable[[ControlPath, np.ndarray], np.ndarray] | None = None
     max_points: int = 20000
+    specs: tuple[FilmSpec, ...] = ()
 
 
 @dataclass
@@ -274,7 +277,8 @@ class EditorCase:
                    name: str = "workpiece", point_size_m: float = 0.0,
                    bounds: Bounds | None = None, path: PathOptions | None = None,
                    painter: Any = None, max_points: int = 20000,
-                   show_progress: bool = True) -> "EditorCase":
+                   show_progress: bool = True, specs: Sequence[FilmSpec] = ()
+                   ) -> "EditorCase":
         """The editor's case for a model folder, sprayed with the model's own gun.
 
         The gun is :func:`spcp.models.gun.resolve_gun` of the folder: its ``gun.json`` (the gun
@@ -293,6 +297,9 @@ class EditorCase:
                 initial raster itself); ``path.split`` / ``path.pack`` read and build it.
             paint_options, faces, name, point_size_m, painter: as for :class:`EditorCase`.
             bounds, path, show_progress: as for :func:`spcp.planning.case.make_case`.
+            specs: film-thickness specs (:class:`spcp.planning.spec.FilmSpec`): the
+                objective's constraints and the panel's ``spec`` view (in spec / too thin /
+                too thick).
             max_points: kept in the recipe for parts opened later (this part is used as is).
 
         Raises:
@@ -303,12 +310,13 @@ class EditorCase:
         the_gun = resolve_gun(model_dir, gun)  # before the (slow) tables: refuse early
         model = load_model(model_dir)
         problem = make_case(model, part, target, paints, the_gun, bounds=bounds, path=path,
-                            show_progress=show_progress)
+                            show_progress=show_progress, specs=tuple(specs))
         obj = problem.objective
         blocks = obj.split(problem.x_initial)
         x0 = np.concatenate([b[0] if start is None else start(p.path, b[0].copy())
                              for p, b in zip(obj.passes, blocks)])
-        recipe = CaseRecipe(Path(model_dir), gun, bounds, path, start, int(max_points))
+        recipe = CaseRecipe(Path(model_dir), gun, bounds, path, start, int(max_points),
+                            tuple(specs))
         return cls(obj, x0, paint_options=list(paint_options or []), faces=faces, name=name,
                    point_size_m=point_size_m, gun_source=gun_source_text(model_dir, gun),
                    target_distance_m=problem.target_distance_m, painter=painter,
@@ -331,7 +339,8 @@ class EditorCase:
         return EditorCase.from_model(r.model_dir, part, target, list(paints), gun=r.gun,
                                      start=r.start, paint_options=options, name=name,
                                      bounds=r.bounds, path=r.path, painter=painter,
-                                     max_points=r.max_points, show_progress=show_progress)
+                                     max_points=r.max_points, show_progress=show_progress,
+                                     specs=r.specs)
 
     def __post_init__(self) -> None:
         obj = self.objective
