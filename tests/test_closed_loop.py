@@ -69,3 +69,23 @@ def test_closed_loop_new_base_writes_its_workpiece(tmp_path):
     target = load_capture(tmp_path / "nb" / "target")
     assert target.meta.extra["booth"]["group"] == "C" and s.case == "new-base"
     assert 0 < s.repeat_f1 < s.nothing_f1
+
+
+def test_a_painting_is_replaced_only_when_it_is_the_loops_own(tmp_path):
+    from spcp._plumbing.errors import InputError
+    from spcp.experiments.closed_loop import remove_painting
+
+    own = tmp_path / "painted-chosen-1"
+    own.mkdir()
+    (own / "capture.json").write_text(json.dumps({"id": "one-painted-chosen-1"}))
+    (own / "truth.npz").write_bytes(b"")
+    mine = tmp_path / "painted-initial"
+    mine.mkdir()
+    (mine / "capture.json").write_text(json.dumps({"id": "my-own-plate"}))
+    (mine / "truth.npz").write_bytes(b"")
+    with pytest.raises(InputError, match="never removed"):
+        remove_painting(mine, "one-painted-initial")
+    assert (mine / "capture.json").is_file()
+    remove_painting(own, "one-painted-chosen-1")
+    assert not own.exists()
+    remove_painting(own, "one-painted-chosen-1")  # nothing there: nothing to do

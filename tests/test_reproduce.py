@@ -89,6 +89,36 @@ def test_refuses_a_folder_that_is_not_a_reproduce_run(tmp_path, capsys):
     assert sorted(p.name for p in mine.iterdir()) == ["capture.json"]  # nothing written there
 
 
+def test_a_stage_folder_is_emptied_only_when_its_stage_wrote_everything_in_it(tmp_path):
+    """--force (or a changed option) redoes a stage from an empty folder, but a capture or a
+    file put into the stage's folder is never removed, nor a file changed since (issue 24)."""
+    out = tmp_path / "o"
+    run_stages(out, _toy([]), sizes=Sizes("toy"))
+    assert json.loads((out / "b" / ".spcp-stage").read_text())["files"]["value.txt"]["size"] == 2
+    run_stages(out, _toy([]), sizes=Sizes("toy"), force=True)  # its own files: redone
+    for plant, why in ((lambda: (out / "b" / "notes.txt").write_text("mine"), "did not write"),
+                       (lambda: (out / "b" / "value.txt").write_text("xy"), "changed"),
+                       (lambda: (out / "b" / "cap").mkdir() or
+                        (out / "b" / "cap" / "capture.json").write_text("{}"), "capture")):
+        run_stages(out, _toy([]), sizes=Sizes("toy"), force=True)
+        plant()
+        before = {p: p.read_bytes() for p in (out / "b").rglob("*") if p.is_file()}
+        with pytest.raises(InputError, match=why):
+            run_stages(out, _toy([]), sizes=Sizes("toy"), force=True)
+        assert {p: p.read_bytes() for p in (out / "b").rglob("*") if p.is_file()} == before
+        for p in [*(out / "b").rglob("*")][::-1]:  # the user moves it away
+            if p.name in ("notes.txt", "capture.json"):
+                p.unlink()
+        if (out / "b" / "cap").exists():
+            (out / "b" / "cap").rmdir()
+        (out / "b" / "value.txt").write_text("ab")
+    # an interrupted stage (no record yet) is redone, a booth capture in it too
+    (out / "b" / ".spcp-stage").unlink()
+    (out / "b" / "half.txt").write_text("half")
+    run_stages(out, _toy([]), sizes=Sizes("toy"), force=True)
+    assert not (out / "b" / "half.txt").exists()
+
+
 def test_unknown_sizes_is_input_error(tmp_path):
     with pytest.raises(InputError, match="unknown sizes"):
         reproduce(tmp_path / "o", sizes="huge")

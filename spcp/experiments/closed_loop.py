@@ -117,6 +117,26 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     raise InputError("case", f"unknown closed-loop case {case!r} (one of {', '.join(CASES)})")
 
 
+def remove_painting(folder: Path, capture_id: str) -> None:
+    """Remove an earlier run's booth painting before it is painted again: only a capture the
+    booth painted under this id (its capture.json's id, its ``truth.npz``) and nothing else.
+
+    Raises:
+        InputError: the folder holds anything else (a capture is never removed).
+    """
+    if not folder.exists():
+        return
+    try:
+        meta = json.loads((folder / "capture.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        meta = None
+    if not isinstance(meta, dict) or meta.get("id") != capture_id \
+            or not (folder / "truth.npz").is_file() or not folder.is_dir():
+        raise InputError(folder, f"is in the way of the painting {capture_id!r} and is not "
+                                 f"an earlier one; a capture is never removed (move it)")
+    shutil.rmtree(folder)
+
+
 #: the closed-loop cases (:func:`target_passes`)
 CASES = ("one", "two", "coat", "held-one", "held-two", "held-one-b", "held-two-b", "foreign-gun",
          "new-base")
@@ -359,8 +379,7 @@ def run_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike, case: str
               ) -> tuple[dict[str, Any], Path | None]:
         use = [(t, p) for t, p in zip(trajectories, paints) if t is not None]
         folder = out / name
-        if folder.exists():
-            shutil.rmtree(folder)
+        remove_painting(folder, f"{case}-{name}")
         if not use:  # the gun never opens: the workpiece as it is
             return dict(nothing), None
         paint_capture(workpiece, [t for t, _ in use], [p for _, p in use], folder,

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -31,7 +30,7 @@ from spcp.booth import cad
 from spcp.booth.mesh import paint_mesh
 from spcp.booth.paint import paint_capture
 from spcp.booth.protocols import polyline
-from spcp.experiments.closed_loop import LOOP_OPTIONS, Painted
+from spcp.experiments.closed_loop import LOOP_OPTIONS, Painted, remove_painting
 from spcp.ingest.capture import load_capture
 from spcp.ingest.coverage import nearest_pre_index
 from spcp.ingest.mesh import Mesh, sample_mesh, visible_from
@@ -178,8 +177,7 @@ def run_mesh_case(out_dir: str | os.PathLike, model_dir: str | os.PathLike,
     trajs = found.trajectories()
     use = [(t, p) for t, p in zip(trajs, paints) if t is not None]
     painted_dir = out / "painted-chosen"
-    if painted_dir.exists():
-        shutil.rmtree(painted_dir)
+    remove_painting(painted_dir, f"{case}-chosen")
     if not use:
         raise InputError("case", f"the chosen solution of {case} never opens the gun")
     paint_capture(target_dir, [t for t, _ in use], [p for _, p in use], painted_dir,

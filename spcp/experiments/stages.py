@@ -24,8 +24,11 @@ from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import write_text
 from spcp._plumbing.jsonable import jsonable
 from spcp._plumbing.progress import pbar
+from spcp._plumbing.runs import file_record, folder_records
 
 STAMPS = ".stamps"
+#: a stage folder's record of the files its stage wrote (written when the stage finishes)
+STAGE_MARKER = ".spcp-stage"
 
 
 @dataclass(frozen=True)
@@ -77,20 +80,93 @@ class Context:
     sizes: Sizes
     seed: int
     infos: dict[str, dict] = field(default_factory=dict)
+    made: list[Path] = field(default_factory=list)
 
     def fresh(self, rel: str) -> Path:
         """``out/rel`` emptied and created, for a stage that is about to (re)write it.
 
         A stage's folder counts only once its stamp is written (after the stage returns), so
-        an interrupted stage is found unfinished and redone from an empty folder.
+        an interrupted stage is found unfinished and redone from an empty folder. It is
+        emptied only when it holds nothing but what a stage wrote (:func:`stage_foreign`).
+
+        Raises:
+            InputError: the folder holds a file its stage did not write, or one changed since.
         """
         target = self.out / rel
         if target.is_dir():
+            why = stage_foreign(target)
+            if why is not None:
+                raise InputError(target, why)
             shutil.rmtree(target)
         elif target.exists():
-            target.unlink()
+            raise InputError(target, "is a file where a stage writes a folder; move it")
         target.mkdir(parents=True)
+        self.made.append(target)
         return target
+
+    def record_made(self) -> None:
+        """Write each folder's record of what its stage wrote (:data:`STAGE_MARKER`), once the
+        stage has finished."""
+        for folder in self.made:
+            if folder.is_dir():
+                write_text(folder / STAGE_MARKER, json.dumps(
+                    {"format": "spcp-stage/1", "files": folder_records(folder)}, indent=1,
+                    sort_keys=True) + "\n")
+        self.made.clear()
+
+
+def _recorded(folder: Path) -> dict[str, dict] | None:
+    try:
+        d = json.loads((folder / STAGE_MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    files = d.get("files") if isinstance(d, dict) else None
+    return files if isinstance(files, dict) else None
+
+
+def stage_foreign(folder: str | os.PathLike) -> str | None:
+    """Why a stage folder may not be emptied, or None when it may.
+
+    With its record (:data:`STAGE_MARKER`, and those of stage folders inside it) every file
+    must be one its stage wrote, unchanged. Without one (a stage that was interrupted, or a
+    run of an older version) it may hold no capture that is not a booth capture (a capture
+    folder without ``truth.npz``): reproduce writes only booth captures, and a capture is
+    never removed.
+    """
+    root = Path(folder)
+    records: dict[str, dict] = {}
+    marked = False
+    for dirpath, dirnames, filenames in os.walk(root):
+        d = Path(dirpath)
+        if STAGE_MARKER in filenames:
+            rec = _recorded(d)
+            if rec is not None:
+                marked = True
+                prefix = d.relative_to(root).as_posix()
+                records.update({(k if prefix == "." else f"{prefix}/{k}"): v
+                                for k, v in rec.items()})
+        if "capture.json" in filenames and not (d / "truth.npz").is_file():
+            rel = d.relative_to(root).as_posix()
+            return (f"holds the capture folder {rel}, which spcp reproduce did not write; a "
+                    f"capture is never removed (move it)")
+    if not marked:
+        return None
+    for dirpath, _, filenames in os.walk(root):
+        for name in filenames:
+            p = Path(dirpath) / name
+            rel = p.relative_to(root).as_posix()
+            if name == STAGE_MARKER:
+                continue
+            rec = records.get(rel)
+            if rec is None or p.is_symlink() or not p.is_file():
+                return f"holds {rel}, which spcp reproduce did not write; move it"
+            try:
+                same = file_record(p) == rec
+            except OSError as e:
+                return f"cannot read {rel} ({(e.strerror or type(e).__name__).lower()})"
+            if not same:
+                return f"holds {rel}, changed since spcp reproduce wrote it; move it"
+    return None
 
 
 @dataclass(frozen=True)
@@ -167,6 +243,7 @@ def run_stages(out: str | os.PathLike, stages: list[Stage], *, sizes: Sizes, see
             missing = [o for o in stage.outputs if not (out / o).exists()]
             if missing:
                 raise RuntimeError(f"stage {stage.name} did not write {missing}")
+            ctx.record_made()
             stamp = {"stage": stage.name, "options": options, "deps": deps, "info": info,
                      "seconds": round(seconds, 3),
                      "finished": time.strftime("%Y-%m-%dT%H:%M:%S")}
