@@ -173,11 +173,15 @@ def compare_models(datasets: dict[str, Path], test_dirs: list[Path], out: Path, 
         model.save(folder)
         write_model_gun(folder, df.attrs.get("spcp"))
         sc = score_captures(folder, test_dirs, model=model)
-        res[name] = {"rmse": sc["rmse"], "floor_rmse": sc["floor_rmse"], "ratio": sc["ratio"],
-                     "n": sc["n"], "train_s": time.perf_counter() - t0}
+        res[name] = {k: sc[k] for k in ("rmse", "floor_rmse", "ratio", "n", "core_rmse",
+                                         "core_floor_rmse", "core_n")}
+        res[name]["train_s"] = time.perf_counter() - t0
     for name in ("rig", "raw"):
         if name in res and "ideal" in res:
             res[f"{name}_over_ideal"] = res[name]["rmse"] / res["ideal"]["rmse"]
+            # the core points (the floor within 0.02 of the truth): where the spraying's
+            # random errors matter little, so the model's own error shows
+            res[f"{name}_over_ideal_core"] = res[name]["core_rmse"] / res["ideal"]["core_rmse"]
     return res
 
 
@@ -270,15 +274,19 @@ def main(argv=None) -> int:
             print(f"  model {m['kind']} on {len(m['test_captures'])} new captures: RMSE "
                   + ", ".join(f"{k} {m[k]['rmse']:.4f}" for k in ("ideal", "rig", "raw"))
                   + f" (floor {m['ideal']['floor_rmse']:.4f}); rig/ideal "
-                  f"{m['rig_over_ideal']:.3f}, raw/ideal {m['raw_over_ideal']:.3f}")
+                  f"{m['rig_over_ideal']:.3f}, raw/ideal {m['raw_over_ideal']:.3f}; core "
+                  + ", ".join(f"{k} {m[k]['core_rmse']:.4f}" for k in ("ideal", "rig", "raw"))
+                  + f" (floor {m['ideal']['core_floor_rmse']:.4f}): rig/ideal "
+                  f"{m['rig_over_ideal_core']:.3f}, raw/ideal {m['raw_over_ideal_core']:.3f}")
         else:
             print(f"  model: {m}")
     models = [e["model"] for e in report["seeds"].values() if isinstance(e["model"], dict)]
     if models:
-        r = [m["rig_over_ideal"] for m in models]
-        report["rig_over_ideal"] = _summary(r)
-        print(f"rig/ideal over {len(r)} seeds: mean {np.mean(r):.3f}, min {min(r):.3f}, "
-              f"max {max(r):.3f} (goal: at most 1.05)")
+        for key in ("rig_over_ideal", "rig_over_ideal_core"):
+            r = [m[key] for m in models]
+            report[key] = _summary(r)
+            print(f"{key} over {len(r)} seeds: mean {np.mean(r):.3f}, min {min(r):.3f}, "
+                  f"max {max(r):.3f} (goal: at most 1.05)")
     path = root / "bench_rig.json"
     path.write_text(json.dumps(report, indent=1, default=float) + "\n", encoding="utf-8")
     print(f"wrote {path}")
