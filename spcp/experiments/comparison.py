@@ -66,7 +66,8 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
                    dataset_path: str | os.PathLike | None = None, quick: bool = False,
                    seed: int = 0, epochs: int | None = None,
                    capture_dirs: list[str | os.PathLike] | None = None,
-                   kinds: tuple[str, ...] = MODEL_KINDS, n_seeds: int = N_SEEDS) -> dict:
+                   kinds: tuple[str, ...] = MODEL_KINDS, n_seeds: int = N_SEEDS,
+                   points: int | None = None) -> dict:
     """Train and test every model on one group, on ``n_seeds`` seeds, and write Tables 3, 4, 6
     and Fig. 13 with the spread over the seeds.
 
@@ -92,6 +93,8 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
             unless the captures were generated here).
         kinds: the model kinds to run.
         n_seeds: runs per model (at least 1; the spread needs 2, the tables' default is 3).
+        points: points per generated booth capture (None: 1500 in quick mode, the booth's
+            default otherwise); unused with ``dataset_path``.
 
     Returns:
         The JSON-able result, also written to ``comparison.json``: ``group``, ``dataset``,
@@ -110,7 +113,8 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     if dataset_path is None:
-        capture_dirs = list(_booth_captures(group, out, seed, 1500 if quick else None))
+        n = points if points is not None else (1500 if quick else None)
+        capture_dirs = list(_booth_captures(group, out, seed, n))
         palette = load_palette()
         # Sec. 2.3 step b, taken further (GROUP_CALIBRATION): each capture's simulated film is
         # fitted to its color change (spcp.ingest.profile: aim, flow, footprint, beta) before the
