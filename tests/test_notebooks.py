@@ -9,11 +9,18 @@ cell, the pyplot figures the cell opened and left bound to a name of the noteboo
 Figures that library code opens and closes on its own (files it writes) are not the cell's.
 Notebooks write outside ``results/`` (where ``spcp reproduce`` writes by default), so ``make
 test`` and ``make reproduce`` run in either order.
+
+Two more checks read what a run leaves: progress (a cell shows at most
+:data:`MAX_PROGRESS` progress bars once it ran: one per long step, inner loops' bars quiet or
+removed) and the notebooks' stated claims (:data:`CLAIMS`: each sentence that compares
+computed numbers must agree with the numbers printed beside it, in whichever mode ran).
 """
 from __future__ import annotations
 
 import json
 import re
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import nbformat
@@ -105,10 +112,24 @@ def test_runs_in_fresh_kernel(path: Path, tmp_path: Path, monkeypatch) -> None:
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
     assert not errors, f"{path.name}: {errors[0].get('ename')}: {errors[0].get('evalue')}"
-    problems = output_problems(nb) + missing_figures(nb, figures)
+    problems = output_problems(nb) + missing_figures(nb, figures) + claim_problems(nb, path.stem)
     if problems and path.stem in NOT_YET_CLEAN:  # it ran without error; its outputs are owed
         pytest.xfail(f"{NOT_YET_CLEAN[path.stem]}:\n" + "\n".join(problems))
     assert not problems, f"{path.name}:\n" + "\n".join(problems)
+
+
+class _Client(NotebookClient):
+    """nbclient that also notes the widgets the kernel closed (a tqdm.auto bar with
+    ``leave=False`` closes its widget when done: a browser removes it from the page)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.closed: set[str] = set()
+
+    def handle_comm_msg(self, outs, msg, cell_index):
+        if msg["msg_type"] == "comm_close":
+            self.closed.add(msg["content"]["comm_id"])
+        super().handle_comm_msg(outs, msg, cell_index)
 
 
 def run_probed(nb, cwd: Path, teardown: str | None = None, timeout_s: int = 300):
@@ -119,8 +140,10 @@ def run_probed(nb, cwd: Path, teardown: str | None = None, timeout_s: int = 300)
     if teardown:  # the harness closes what Run All leaves open
         nb.cells.append(nbformat.v4.new_code_cell(teardown))
     nb.cells.append(nbformat.v4.new_code_cell(FIGURE_REPORT))
-    NotebookClient(nb, timeout=timeout_s, kernel_name="python3",
-                   resources={"metadata": {"path": str(cwd)}}).execute()
+    client = _Client(nb, timeout=timeout_s, kernel_name="python3",
+                     resources={"metadata": {"path": str(cwd)}})
+    client.execute()
+    nb.metadata["spcp_closed_widgets"] = sorted(client.closed)  # in memory only
     report = "".join(o.get("text", "") for o in nb.cells[-1].get("outputs", []))
     m = re.search(r"SPCP_FIGURES=(\{.*\})", report)
     assert m, f"the figure probe did not report: {report!r}"
@@ -191,6 +214,112 @@ def output_problems(nb) -> list[str]:
                     bad = unrounded(re.sub(r"<[^>]+>", " ", text))
                     if bad:
                         problems.append(f"code cell {i}: table with unrounded numbers {bad[:3]}")
+    for i, n in enumerate(progress_displays(nb)):
+        if n > MAX_PROGRESS:
+            problems.append(f"code cell {i} leaves {n} progress bars (at most {MAX_PROGRESS}: "
+                            "one per long step, inner bars quiet or leave=False)")
+    return problems
+
+
+#: progress bars one code cell may leave on the page once it ran
+MAX_PROGRESS = 2
+
+
+def progress_displays(nb) -> list[int]:
+    """Per code cell, the progress bars it leaves shown: displayed widgets that are a
+    progress bar or a box holding one (tqdm.auto's), less those the kernel closed."""
+    state = (nb.metadata.get("widgets", {})
+             .get("application/vnd.jupyter.widget-state+json", {}).get("state", {}))
+    closed = set(nb.metadata.get("spcp_closed_widgets", []))
+
+    def is_progress(mid: str) -> bool:
+        w = state.get(mid, {})
+        if w.get("model_name", "").endswith("ProgressModel"):
+            return True
+        kids = w.get("state", {}).get("children", [])
+        return any(isinstance(k, str) and is_progress(k[len("IPY_MODEL_"):]) for k in kids)
+
+    counts = []
+    for cell in (c for c in nb.cells if c.cell_type == "code"):
+        ids = [o.get("data", {}).get("application/vnd.jupyter.widget-view+json", {})
+               .get("model_id") for o in cell.get("outputs", [])]
+        counts.append(sum(1 for m in ids if m and m not in closed and is_progress(m)))
+    return counts
+
+
+@dataclass(frozen=True)
+class Claim:
+    """A sentence a notebook states about its own results, and how to check it.
+
+    ``said`` is searched in the notebook's markdown and text outputs (all of them, in order,
+    as one text); each match must satisfy ``holds`` (on the match's groups). A claim whose
+    sentence is missing is a problem too: a reworded sentence must bring its check along.
+    """
+    notebook: str
+    what: str
+    said: re.Pattern
+    holds: Callable[[re.Match], bool]
+
+
+def _f(m: re.Match, name: str) -> float:
+    return float(m.group(name))
+
+
+NUM = r"-?\d+(?:\.\d+)?"
+#: the notebooks' stated comparisons of computed numbers (the sentences are printed by code
+#: from the numbers, so they hold in both modes; these checks catch a sentence that does not)
+CLAIMS = [
+    Claim("03_cross_section", "the better of SPCP-ANN and the linear baseline on the section",
+          re.compile(rf"RMSE along the section: SPCP-ANN (?P<ann>{NUM}), linear in thickness "
+                     rf"(?P<lin>{NUM}) .*?: (?P<who>SPCP-ANN|the linear baseline) follows the "
+                     r"actual color more closely"),
+          lambda m: (m["who"] == "SPCP-ANN") == (_f(m, "ann") < _f(m, "lin"))),
+    Claim("04_training", "Fig. 13's finding, per group",
+          re.compile(rf"SPCP-ANN at epoch \d+: (?P<ann>{NUM}); best of the baselines from epoch "
+                     rf"\d+ on: mlp (?P<mlp>{NUM}), mlp-pso (?P<pso>{NUM}): the paper's finding "
+                     r"(?P<v>holds|does not hold) here"),
+          lambda m: (m["v"] == "holds") == (_f(m, "ann") < min(_f(m, "mlp"), _f(m, "pso")))),
+    Claim("05_metric_tables", "the ranking: models in order of mean RMSE, the first named first",
+          re.compile(r"over \d+ seeds?: (?P<sentence>[^\n]+)\n  mean test RMSE / noise floor: "
+                     r"(?P<ratios>[^\n]+)"),
+          lambda m: _ranking_holds(m["sentence"], m["ratios"])),
+    Claim("08_trajectory_optimization", "NSGA-II leaves the initial trajectory for a better one",
+          re.compile(rf"initial trajectory: f1 (?P<f0>{NUM}).*?chosen f1 (?P<f1>{NUM})", re.S),
+          lambda m: _f(m, "f1") < _f(m, "f0")),
+]
+
+
+def _ranking_holds(sentence: str, ratios: str) -> bool:
+    """05's ranking sentence ("Random Forest 0.0187 ± 0.0013 (...); AdaBoost ...; X ranks
+    first: ...") against its ratio line ("Random Forest 1.02, AdaBoost 7.31, ..."): the same
+    models in the same order, means and ratios ascending, and a model said to rank first is
+    the first."""
+    means = re.findall(rf"(?:^|; )(.+?) ({NUM}) ± ", sentence)
+    shown = re.findall(rf"(?:^|, )(.+?) ({NUM})(?=, |$)", ratios)
+    first = re.search(r"(?:^|\. )([^.;]+?) ranks first", sentence)
+    values = [float(v) for _, v in means], [float(v) for _, v in shown]
+    return (bool(means) and [k for k, _ in means] == [k for k, _ in shown]
+            and all(v == sorted(v) for v in values)
+            and (first is None or first.group(1) == means[0][0]))
+
+
+def claim_problems(nb, stem: str) -> list[str]:
+    """Claims of notebook ``stem`` (:data:`CLAIMS`) that its text or numbers contradict."""
+    parts = []
+    for cell in nb.cells:
+        if cell.cell_type == "markdown":
+            parts.append(cell.source)
+        elif cell.cell_type == "code":
+            parts += [t for o in cell.get("outputs", []) for k, t in _texts(o)
+                      if k in ("stdout", "stderr", "stream", "text/plain")]
+    text = "\n".join(parts)
+    problems = []
+    for claim in (c for c in CLAIMS if c.notebook == stem):
+        found = list(claim.said.finditer(text))
+        if not found:
+            problems.append(f"claim '{claim.what}': its sentence is not in the notebook")
+        problems += [f"claim '{claim.what}' disagrees with its numbers: {m.group(0)!r}"
+                     for m in found if not claim.holds(m)]
     return problems
 
 
@@ -276,3 +405,99 @@ def test_notebook_writes_then_reproduce_in_the_default_folder(path: Path, tmp_pa
         reports = reproduce(results, sizes="tiny", only=["booth"])
         assert [r.name for r in reports] == ["booth"]
     assert (target / "written-by-a-notebook.txt").exists()
+
+
+def _printed(*texts: str, markdown: str = ""):
+    """A notebook whose one code cell printed ``texts`` (FAST MODE first)."""
+    cell = nbformat.v4.new_code_cell("x")
+    cell.outputs = [nbformat.v4.new_output("stream", name="stdout", text=t)
+                    for t in ("FAST MODE: x\n", *texts)]
+    return nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell(markdown), cell])
+
+
+RANKING = ("group A: test RMSE, mean ± std (min-max) over 2 seeds: Random Forest 0.0187 ± 0.0013 "
+           "(0.0178-0.0195); Kubelka-Munk layer (km, not the paper's) 0.1548 ± 0.0042 "
+           "(0.1518-0.1578); LR 0.3150 ± 0.0303 (0.2936-0.3364). Random Forest ranks first: its "
+           "worst seed beats every other model's best.\n"
+           "  mean test RMSE / noise floor: Random Forest 1.10, Kubelka-Munk layer (km, not the "
+           "paper's) 9.11, LR 18.53\n")
+
+
+@pytest.mark.parametrize("stem,right,wrong", [
+    ("03_cross_section",
+     "RMSE along the section: SPCP-ANN 0.0504, linear in thickness 0.1233 (fit on ['1-9']): "
+     "SPCP-ANN follows the actual color more closely here\n",
+     # issue 23's case: the text said the model wins where the linear baseline did
+     "RMSE along the section: SPCP-ANN 0.0954, linear in thickness 0.0656 (fit on ['1-9']): "
+     "SPCP-ANN follows the actual color more closely here\n"),
+    ("04_training",
+     "group A: SPCP-ANN at epoch 4: 0.1000; best of the baselines from epoch 4 on: mlp 0.2000, "
+     "mlp-pso 0.3000: the paper's finding holds here\n",
+     "group A: SPCP-ANN at epoch 4: 0.2500; best of the baselines from epoch 4 on: mlp 0.2000, "
+     "mlp-pso 0.3000: the paper's finding holds here\n"),
+    ("05_metric_tables", RANKING, RANKING.replace("Random Forest ranks", "LR ranks")),
+    ("05_metric_tables", RANKING, RANKING.replace("LR 18.53", "LR 8.53")),
+    ("08_trajectory_optimization",
+     "initial trajectory: f1 0.5753, f2 5.72 s\n48 evaluations; chosen f1 0.2840, f2 1.52 s\n",
+     # issue 23's case: NSGA-II kept the initial path, the figure showed before = after
+     "initial trajectory: f1 0.5753, f2 5.72 s\n48 evaluations; chosen f1 0.5753, f2 5.72 s\n"),
+])
+def test_claim_check_fails_on_a_planted_wrong_claim(stem: str, right: str, wrong: str) -> None:
+    assert claim_problems(_printed(right), stem) == []
+    problems = claim_problems(_printed(right, wrong), stem)   # one wrong sentence is enough
+    assert len(problems) == 1 and "disagrees with its numbers" in problems[0], problems
+    missing = claim_problems(_printed("something else\n"), stem)
+    assert len(missing) == 1 and "not in the notebook" in missing[0], missing
+
+
+def test_every_claim_names_a_notebook() -> None:
+    assert {c.notebook for c in CLAIMS} <= {p.stem for p in NOTEBOOKS}
+
+
+def _progress_notebook(n_bars: int, closed: int = 0):
+    """One code cell showing ``n_bars`` tqdm-style bars (a box holding a FloatProgress), the
+    first ``closed`` of them closed by the kernel, and one other widget."""
+    state, outputs = {}, []
+    for i in range(n_bars):
+        state[f"p{i}"] = {"model_name": "FloatProgressModel", "state": {}}
+        state[f"h{i}"] = {"model_name": "HBoxModel",
+                          "state": {"children": [f"IPY_MODEL_l{i}", f"IPY_MODEL_p{i}"]}}
+        state[f"l{i}"] = {"model_name": "HTMLModel", "state": {}}
+        outputs.append(nbformat.v4.new_output(
+            "display_data", {"application/vnd.jupyter.widget-view+json": {"model_id": f"h{i}"},
+                             "text/plain": "bar"}))
+    state["s"] = {"model_name": "FloatSliderModel", "state": {}}
+    outputs.append(nbformat.v4.new_output(
+        "display_data", {"application/vnd.jupyter.widget-view+json": {"model_id": "s"}}))
+    outputs.insert(0, nbformat.v4.new_output("stream", name="stdout", text="FAST MODE: x"))
+    cell = nbformat.v4.new_code_cell("x")
+    cell.outputs = outputs
+    nb = nbformat.v4.new_notebook(cells=[cell])
+    nb.metadata["widgets"] = {"application/vnd.jupyter.widget-state+json": {"state": state}}
+    nb.metadata["spcp_closed_widgets"] = [f"h{i}" for i in range(closed)]
+    return nb
+
+
+def test_progress_check_counts_bars_left_on_the_page() -> None:
+    assert progress_displays(_progress_notebook(3)) == [3]
+    problems = output_problems(_progress_notebook(MAX_PROGRESS + 1))
+    assert len(problems) == 1 and "progress bars" in problems[0], problems
+    assert output_problems(_progress_notebook(MAX_PROGRESS)) == []
+    assert output_problems(_progress_notebook(MAX_PROGRESS + 3, closed=3)) == []
+
+
+@pytest.mark.slow
+def test_progress_check_in_a_kernel(tmp_path: Path) -> None:
+    """tqdm.auto bars in a real kernel: finished bars that stay count, ``leave=False`` ones
+    (closed by the kernel, so removed from the page) do not, nor do bars nested in an open one
+    that spcp's ``pbar`` keeps quiet."""
+    cells = [
+        "from tqdm.auto import tqdm\nfrom spcp._plumbing.progress import pbar",
+        "for _ in range(3):\n    for i in tqdm(range(3)):\n        pass",
+        "for _ in range(3):\n    for i in tqdm(range(3), leave=False):\n        pass",
+        "for _ in tqdm(range(2)):\n    for _ in range(3):\n        for i in pbar(range(3)):\n"
+        "            pass",
+    ]
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(c) for c in cells])
+    nb, _ = run_probed(nb, tmp_path, timeout_s=120)
+    assert progress_displays(nb) == [0, 3, 0, 1]
