@@ -67,7 +67,8 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
                    seed: int = 0, epochs: int | None = None,
                    capture_dirs: list[str | os.PathLike] | None = None,
                    kinds: tuple[str, ...] = MODEL_KINDS, n_seeds: int = N_SEEDS,
-                   points: int | None = None) -> dict:
+                   points: int | None = None,
+                   calibrate: bool | str = GROUP_CALIBRATION) -> dict:
     """Train and test every model on one group, on ``n_seeds`` seeds, and write Tables 3, 4, 6
     and Fig. 13 with the spread over the seeds.
 
@@ -84,8 +85,8 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
             models and every run's ``run.json``), ``table3|4|6.csv|md``, ``fig13.png``,
             ``comparison.json``.
         dataset_path: an existing dataset; None generates booth captures and the dataset,
-            calibrated as the group datasets are (``GROUP_CALIBRATION``: the spray profile),
-            and for group B only the crossed sprays' points over the gradient (Fig. 7 g).
+            calibrated with ``calibrate`` (by default as the group datasets are: the spray
+            profile), and for group B only the crossed sprays' points over the gradient (Fig. 7 g).
         quick: smoke-test sizes (fewer booth points and epochs, a tiny PSO budget).
         seed: booth and the first run's split and training; run i uses ``seed + i``.
         epochs: network epochs (overrides the mode's default).
@@ -95,6 +96,8 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
         n_seeds: runs per model (at least 1; the spread needs 2, the tables' default is 3).
         points: points per generated booth capture (None: 1500 in quick mode, the booth's
             default otherwise); unused with ``dataset_path``.
+        calibrate: the generated dataset's calibration (``build_dataset(calibrate=...)``;
+            default the group datasets' ``GROUP_CALIBRATION``); unused with ``dataset_path``.
 
     Returns:
         The JSON-able result, also written to ``comparison.json``: ``group``, ``dataset``,
@@ -124,7 +127,7 @@ def run_comparison(group: str, out_dir: str | os.PathLike, *,
         # booth's own captures come back unchanged
         caps = check_captures([load_capture(d, palette) for d in capture_dirs])
         df, norm = build_dataset(caps, seed=seed,
-                                 calibrate=GROUP_CALIBRATION, palette=palette,
+                                 calibrate=calibrate, palette=palette,
                                  overlap_only=True)
         dataset_path = out / "dataset.parquet"
         write_dataset(dataset_path, df, norm, palette)
