@@ -24,7 +24,7 @@ from spcp._plumbing.errors import InputError
 from spcp._plumbing.fileio import write_text
 from spcp._plumbing.jsonable import jsonable
 from spcp._plumbing.progress import pbar
-from spcp._plumbing.runs import file_record, folder_records
+from spcp._plumbing.runs import file_record
 
 STAMPS = ".stamps"
 #: a stage folder's record of the files its stage wrote (written when the stage finishes)
@@ -110,9 +110,21 @@ class Context:
         for folder in self.made:
             if folder.is_dir():
                 write_text(folder / STAGE_MARKER, json.dumps(
-                    {"format": "spcp-stage/1", "files": folder_records(folder)}, indent=1,
+                    {"format": "spcp-stage/1", "files": _records(folder)}, indent=1,
                     sort_keys=True) + "\n")
         self.made.clear()
+
+
+def _records(folder: Path) -> dict[str, dict]:
+    """Every regular file under ``folder`` (a command's own run markers included) but the
+    stage records -> :func:`spcp._plumbing.runs.file_record`, ``/``-separated paths."""
+    out = {}
+    for dirpath, _, filenames in os.walk(folder):
+        for name in filenames:
+            p = Path(dirpath) / name
+            if name != STAGE_MARKER and p.is_file() and not p.is_symlink():
+                out[p.relative_to(folder).as_posix()] = file_record(p)
+    return dict(sorted(out.items()))
 
 
 def _recorded(folder: Path) -> dict[str, dict] | None:
