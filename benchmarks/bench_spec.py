@@ -3,6 +3,7 @@ the booth, its dry film against the spec and its f1 beside the unconstrained run
 
     python benchmarks/bench_spec.py --root /tmp/spec [--case one] [--spec 15 40]
         [--variants m0:s1:f0.5,m0.1:s1:f0.5] [--pop 100] [--gens 100] [--points 1500]
+        [--model spcp-ann]
 
 Runs the closed loop (:mod:`spcp.experiments.closed_loop`: the booth paints the case's target
 on a plate, the search plans on predicted color from the default layouts, the chosen
@@ -35,17 +36,19 @@ def main() -> None:
     ap.add_argument("--gens", type=int, default=100)
     ap.add_argument("--points", type=int, default=1500)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--model", default=None, help="model kind (default: the product's)")
     ap.add_argument("--skip-free", action="store_true", help="no unconstrained run")
     a = ap.parse_args()
     from dataclasses import replace
 
     from spcp.experiments.closed_loop import LOOP_OPTIONS, build_model, format_summary, run_case
     from spcp.experiments.spec_loop import coat_area, run_spec_case
+    from spcp.models.protocol import PRODUCT_KIND
     from spcp.planning.spec import FilmSpec
 
     root = Path(a.root)
     t = time.perf_counter()
-    model = build_model(root, points=a.points)
+    model = build_model(root, points=a.points, kind=a.model or PRODUCT_KIND)
     print(f"model {model} ({time.perf_counter() - t:.0f} s)", flush=True)
     base = replace(LOOP_OPTIONS, pop_size=a.pop, n_gen=a.gens, seed=a.seed)
     tag = f"{a.pop}x{a.gens}-s{a.seed}"

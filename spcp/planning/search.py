@@ -416,6 +416,24 @@ CV_PENALTY = 1e6
 #: the violation's weights :func:`refine_chosen` steps through with constraints: the last
 #: closes what is left of the violation (a weight of 1e3 leaves a few 1e-6 against f1)
 PENALTY_STEPS = (1.0, 10.0, 100.0, 1e3, CV_PENALTY)
+#: the uniform speed factors :func:`film_scaled` tries (film ~ 1 / speed)
+FILM_FACTORS = np.geomspace(0.4, 2.5, 21)
+
+
+def film_scaled(objective: ColorObjective, x: np.ndarray) -> np.ndarray:
+    """``x`` with every pass's speeds divided by the one factor of :data:`FILM_FACTORS` (film
+    times the factor; speeds clipped to their bounds) that leaves the least constraint
+    violation (then the lowest f1): a start near the film the specs ask for that keeps the
+    path's shape, where the color optimum sprays too much or too little paint."""
+    x = np.clip(np.asarray(x, dtype=np.float64), objective.xl, objective.xu)
+    index = objective.split(np.arange(objective.n_var, dtype=np.float64))
+    speed = np.concatenate([p.path.split(b)[1][0] for p, b in
+                            zip(objective.passes, index)]).astype(np.int64)
+    X = np.repeat(x[None], len(FILM_FACTORS), axis=0)
+    X[:, speed] /= FILM_FACTORS[:, None]
+    X = np.clip(X, objective.xl, objective.xu)
+    F, G = objective.evaluate_fg(X)
+    return np.asarray(X[int(np.lexsort((F[:, 0], constraint_violation(G)))[0])])
 
 
 def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
@@ -478,15 +496,16 @@ def refine_chosen(objective: ColorObjective, res: OptimizationResult, *, max_ite
                           time_budget_s=time_budget_s)
         refined = [x_ref]
     else:
-        starts = [res.x_chosen] + ([res.x_free] if res.x_free is not None else [])
+        starts: list[tuple[np.ndarray, list[RefineInfo]]] = [(res.x_chosen, [])]
+        if res.x_free is not None:  # the color-first start: refined on color and time alone
+            x_color, ri = refine(objective, res.x_free, max_iter=max_iter,
+                                 time_budget_s=time_budget_s, cv_penalty=0.0)
+            # ... as it is, and its film brought to the specs by one speed factor
+            starts += [(x_color, [ri]), (film_scaled(objective, x_color), [])]
         refined, infos = [], []
-        per = max(3, int(max_iter) // len(PENALTY_STEPS))
-        for k, x0 in enumerate(starts):
-            x, steps = np.asarray(x0, dtype=np.float64), []
-            if k == 1:  # the color-first start: refined on color and time alone first
-                x, ri = refine(objective, x, max_iter=max_iter, time_budget_s=time_budget_s,
-                               cv_penalty=0.0)
-                steps.append(ri)
+        per = max(3, int(max_iter))
+        for x0, first in starts:
+            x, steps = np.asarray(x0, dtype=np.float64), list(first)
             for lam in PENALTY_STEPS:
                 x, ri = refine(objective, x, max_iter=per, time_budget_s=time_budget_s,
                                cv_penalty=lam)
