@@ -13,7 +13,8 @@ a film gun fitted to a gauged test painting gives the dry film; the "gauge" colu
 relative misfit to the readings). A variant
 ``[area:]eE:mM:sS:fF[:nocal]`` is the region (``area``: the case's coat area,
 :data:`spcp.experiments.spec_loop.COAT_AREAS`; else the target's painted region), its edge
-allowance E (mm), the planning margin M (``MX``: X at the band's top), the required share S, NSGA-II's free share F and,
+allowance E (mm), ``gG``: the coat area grown by G mm for planning (scored over
+the area itself), the planning margin M (``MX``: X at the band's top), the required share S, NSGA-II's free share F and,
 with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
 share of the target's region within the spec as predicted and as the booth laid it (its
 answer sheet: scoring only), and the path time.
@@ -43,7 +44,9 @@ def main() -> None:
 
     from spcp.experiments.closed_loop import LOOP_OPTIONS, build_model, format_summary, run_case
     from spcp.experiments.spec_loop import coat_area, run_spec_case
+    from spcp.ingest.capture import load_capture
     from spcp.models.protocol import PRODUCT_KIND
+    from spcp.planning.score import score_capture
     from spcp.planning.spec import FilmSpec
 
     root = Path(a.root)
@@ -60,10 +63,11 @@ def main() -> None:
         print(format_summary(s), flush=True)
     for v in a.variants.split(","):
         parts = dict((p[0], p[1:]) for p in v.split(":") if p and p not in ("nocal", "area"))
-        margin, share, free, edge_mm = (float(parts.get(k, d)) for k, d in (
-            ("m", 0), ("s", 1), ("f", 0.5), ("e", 0)))
+        margin, share, free, edge_mm, grow_mm = (float(parts.get(k, d)) for k, d in (
+            ("m", 0), ("s", 1), ("f", 0.5), ("e", 0), ("g", 0)))
         margin_max = float(parts["M"]) if "M" in parts else None
-        region = coat_area(a.case) if "area" in v.split(":") else "target"
+        region = coat_area(a.case, grow_m=grow_mm * 1e-3) if "area" in v.split(":") \
+            else "target"
         spec = FilmSpec(a.spec[0], a.spec[1], region, name="coat area" if "area" in v else "",
                         margin=margin, margin_max=margin_max, share=share,
                         edge_m=edge_mm * 1e-3)
@@ -71,6 +75,14 @@ def main() -> None:
         s, cal = run_spec_case(root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}", model,
                                a.case, spec, replace(base, free_share=free),
                                calibrate="nocal" not in v)
+        if grow_mm > 0:  # planned over a grown area: scored over the coat area itself
+            folder = root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}" / "painted-chosen-1"
+            target = load_capture(folder.parent / "target").post
+            rep = score_capture(folder, target.points_m, target.colors,
+                                specs=[FilmSpec(a.spec[0], a.spec[1], coat_area(a.case))])
+            c = s.chosen
+            s = replace(s, rounds=s.rounds[:-1] + (replace(c, scores=replace(
+                c.scores, painted_in_spec=(float(rep["spec"][0]["in_spec"]),))),))
         rows.append((v, time.perf_counter() - t, s, cal))
         print(format_summary(s), f"film gun {cal['film_gun']}", flush=True)
     print(f"\ncase {a.case}, spec {a.spec[0]:g}-{a.spec[1]:g} um over the target's region, "

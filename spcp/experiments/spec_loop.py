@@ -54,14 +54,18 @@ GAUGE_READINGS = 40
 COAT_AREAS = {"coat": (-0.05, 0.03, -0.03, 0.02)}
 
 
-def coat_area(case: str, *, step_m: float = 0.002) -> np.ndarray:
+def coat_area(case: str, *, step_m: float = 0.002, grow_m: float = 0.0) -> np.ndarray:
     """(R, 3) a grid of points over a case's coat area on the plate (the spec's region
-    cloud, :class:`spcp.planning.spec.FilmSpec`), camera frame, m."""
+    cloud, :class:`spcp.planning.spec.FilmSpec`), camera frame, m; ``grow_m`` widens it by
+    that much on every side (a planning region larger than the one a spec is scored on)."""
 
     if case not in COAT_AREAS:
         raise InputError("case", f"no coat area for case {case!r} (one of "
                                  f"{', '.join(COAT_AREAS)})")
+    if not (np.isfinite(grow_m) and 0 <= grow_m <= 0.05):
+        raise InputError("grow_m", f"must be in [0, 0.05] m, got {grow_m}")
     u0, u1, v0, v1 = COAT_AREAS[case]
+    u0, u1, v0, v1 = u0 - grow_m, u1 + grow_m, v0 - grow_m, v1 + grow_m
     work = protocols.workpiece("B")
     gu, gv = np.meshgrid(np.arange(u0, u1 + 1e-9, step_m), np.arange(v0, v1 + 1e-9, step_m),
                          indexing="ij")

@@ -486,11 +486,12 @@ def refine_chosen(objective: ColorObjective, res: OptimizationResult, *, max_ite
 
     With film-thickness constraints the refinement also starts from the lowest-f1 solution
     of NSGA-II's unconstrained generations (``res.x_free``, first refined on color and time
-    alone for ``max_iter`` iterations), and from each start it raises the violation's weight
-    step by step (:data:`PENALTY_STEPS`, a fifth of the iterations each): a start that
+    alone for ``max_iter`` iterations), as it is and with its film brought to the specs by
+    one speed factor (:func:`film_scaled`), and from each start it raises the violation's
+    weight step by step (:data:`PENALTY_STEPS`, ``max_iter`` iterations each): a start that
     misses the spec first trades a little color for much of the violation, and only the last
-    step insists on meeting it. Both refined solutions join the front; the info is the
-    better one's (feasible first, then the score)."""
+    step insists on meeting it. Every refined solution joins the front; the info is the
+    best one's (feasible first, then the score)."""
     if not objective.n_constr:
         x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter,
                           time_budget_s=time_budget_s)
