@@ -13,9 +13,9 @@ a film gun fitted to a gauged test painting gives the dry film; the "gauge" colu
 relative misfit to the readings). A variant
 ``[area:]eE:mM:sS:fF[:nocal]`` is the region (``area``: the case's coat area,
 :data:`spcp.experiments.spec_loop.COAT_AREAS`; else the target's painted region), its edge
-allowance E (mm), ``gG``: the coat area grown by G mm for planning (scored over
-the area itself), the planning margin M (``MX``: X at the band's top), the required share S, NSGA-II's free share F and,
-with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
+allowance E (mm), ``gG``: the coat area grown by G mm for planning (scored over the area
+itself), the planning margin M (``MX``: X at the band's top), the required share S,
+NSGA-II's free share F and, with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
 share of the target's region within the spec as predicted and as the booth laid it (its
 answer sheet: scoring only), and the path time.
 """
