@@ -151,3 +151,26 @@ def test_a_spec_changes_the_plan_and_the_plan_meets_it():
     np.testing.assert_array_equal(cls, classify(t, [spec], case.objective.spec_masks))
     assert set(np.unique(cls)) <= {IN_SPEC, OUTSIDE}
     assert res.F_chosen[0] >= res_free.F_chosen[0] - 0.01  # the spec costs color, if any
+
+
+def test_film_scaled_changes_only_speeds_and_never_adds_violation():
+    from spcp.planning.search import FILM_FACTORS, film_scaled
+
+    case = _spec_case(FilmSpec(5, 12))  # the initial raster sprays more than this band
+    obj = case.objective
+    x0 = case.x_initial
+    _, G0 = obj.evaluate_fg(x0[None])
+    assert constraint_violation(G0)[0] > 0
+    x = film_scaled(obj, x0)
+    H0, v0, c0 = obj.passes[0].path.split(x0)
+    H, v, c = obj.passes[0].path.split(x)
+    np.testing.assert_array_equal(H, H0)  # heights and gun states as they were
+    np.testing.assert_array_equal(c, c0)
+    assert np.all(v >= obj.bounds.speed_m_s[0] - 1e-12) and np.all(v <= obj.bounds.speed_m_s[1])
+    ratio = v0 / v  # one factor of FILM_FACTORS (where no bound clipped it)
+    free = (v > obj.bounds.speed_m_s[0] + 1e-9) & (v < obj.bounds.speed_m_s[1] - 1e-9)
+    assert free.any() and np.ptp(ratio[free]) < 1e-9
+    assert np.min(np.abs(FILM_FACTORS - ratio[free][0])) < 1e-9
+    assert ratio[free][0] < 1  # a thinner film: faster
+    _, G = obj.evaluate_fg(x[None])
+    assert constraint_violation(G)[0] < constraint_violation(G0)[0]
