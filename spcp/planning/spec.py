@@ -51,8 +51,8 @@ MAX_SPEC_UM = 10_000.0
 
 #: the planning margins ``spcp optimize --spec`` uses by default at the band's lower and
 #: upper end (:attr:`FilmSpec.margin`, :attr:`FilmSpec.margin_max`): chosen on the closed
-#: loop's development case "coat", where every painted point out of the spec was too thin
-#: (docs/optimization.md)
+#: loop's development case "coat", where nearly every painted point out of the spec was too
+#: thin (docs/optimization.md)
 DEFAULT_MARGIN = 0.2
 DEFAULT_MARGIN_MAX = 0.0
 
