@@ -3,6 +3,7 @@ the booth, its dry film against the spec and its f1 beside the unconstrained run
 
     python benchmarks/bench_spec.py --root /tmp/spec [--case one] [--spec 15 40]
         [--variants m0:s1:f0.5,m0.1:s1:f0.5] [--pop 100] [--gens 100] [--points 1500]
+        [--model spcp-ann]
 
 Runs the closed loop (:mod:`spcp.experiments.closed_loop`: the booth paints the case's target
 on a plate, the search plans on predicted color from the default layouts, the chosen
@@ -12,8 +13,9 @@ a film gun fitted to a gauged test painting gives the dry film; the "gauge" colu
 relative misfit to the readings). A variant
 ``[area:]eE:mM:sS:fF[:nocal]`` is the region (``area``: the case's coat area,
 :data:`spcp.experiments.spec_loop.COAT_AREAS`; else the target's painted region), its edge
-allowance E (mm), the planning margin M (``MX``: X at the band's top), the required share S, NSGA-II's free share F and,
-with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
+allowance E (mm), ``gG``: the coat area grown by G mm for planning (scored over the area
+itself), the planning margin M (``MX``: X at the band's top), the required share S,
+NSGA-II's free share F and, with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
 share of the target's region within the spec as predicted and as the booth laid it (its
 answer sheet: scoring only), and the path time.
 """
@@ -35,17 +37,21 @@ def main() -> None:
     ap.add_argument("--gens", type=int, default=100)
     ap.add_argument("--points", type=int, default=1500)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--model", default=None, help="model kind (default: the product's)")
     ap.add_argument("--skip-free", action="store_true", help="no unconstrained run")
     a = ap.parse_args()
     from dataclasses import replace
 
     from spcp.experiments.closed_loop import LOOP_OPTIONS, build_model, format_summary, run_case
     from spcp.experiments.spec_loop import coat_area, run_spec_case
+    from spcp.ingest.capture import load_capture
+    from spcp.models.protocol import PRODUCT_KIND
+    from spcp.planning.score import score_capture
     from spcp.planning.spec import FilmSpec
 
     root = Path(a.root)
     t = time.perf_counter()
-    model = build_model(root, points=a.points)
+    model = build_model(root, points=a.points, kind=a.model or PRODUCT_KIND)
     print(f"model {model} ({time.perf_counter() - t:.0f} s)", flush=True)
     base = replace(LOOP_OPTIONS, pop_size=a.pop, n_gen=a.gens, seed=a.seed)
     tag = f"{a.pop}x{a.gens}-s{a.seed}"
@@ -57,10 +63,11 @@ def main() -> None:
         print(format_summary(s), flush=True)
     for v in a.variants.split(","):
         parts = dict((p[0], p[1:]) for p in v.split(":") if p and p not in ("nocal", "area"))
-        margin, share, free, edge_mm = (float(parts.get(k, d)) for k, d in (
-            ("m", 0), ("s", 1), ("f", 0.5), ("e", 0)))
+        margin, share, free, edge_mm, grow_mm = (float(parts.get(k, d)) for k, d in (
+            ("m", 0), ("s", 1), ("f", 0.5), ("e", 0), ("g", 0)))
         margin_max = float(parts["M"]) if "M" in parts else None
-        region = coat_area(a.case) if "area" in v.split(":") else "target"
+        region = coat_area(a.case, grow_m=grow_mm * 1e-3) if "area" in v.split(":") \
+            else "target"
         spec = FilmSpec(a.spec[0], a.spec[1], region, name="coat area" if "area" in v else "",
                         margin=margin, margin_max=margin_max, share=share,
                         edge_m=edge_mm * 1e-3)
@@ -68,6 +75,14 @@ def main() -> None:
         s, cal = run_spec_case(root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}", model,
                                a.case, spec, replace(base, free_share=free),
                                calibrate="nocal" not in v)
+        if grow_mm > 0:  # planned over a grown area: scored over the coat area itself
+            folder = root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}" / "painted-chosen-1"
+            target = load_capture(folder.parent / "target").post
+            rep = score_capture(folder, target.points_m, target.colors,
+                                specs=[FilmSpec(a.spec[0], a.spec[1], coat_area(a.case))])
+            c = s.chosen
+            s = replace(s, rounds=s.rounds[:-1] + (replace(c, scores=replace(
+                c.scores, painted_in_spec=(float(rep["spec"][0]["in_spec"]),))),))
         rows.append((v, time.perf_counter() - t, s, cal))
         print(format_summary(s), f"film gun {cal['film_gun']}", flush=True)
     print(f"\ncase {a.case}, spec {a.spec[0]:g}-{a.spec[1]:g} um over the target's region, "
