@@ -18,6 +18,7 @@ import os
 import zipfile
 import zlib
 from dataclasses import asdict, dataclass
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -358,3 +359,17 @@ def write_group(group: str, out_dir: str | os.PathLike, *, seed: int = 0,
         _write_index(out, [{"id": st.id, "base": st.base, "paint": st.paint,
                             "height_cm": f"{st.height_cm:g}", "folder": st.id}])
     return written
+
+
+def check_painting(trajectories: Sequence, paints: Sequence[str], out: Path) -> None:
+    """One paint per trajectory, and an output folder that is new or empty (a painting of the
+    booth's: spcp.booth.paint, spcp.booth.mesh).
+
+    Raises:
+        InputError: the counts differ or are zero, or ``out`` exists and is not empty.
+    """
+    if len(trajectories) != len(paints) or not paints:
+        raise InputError("paints", f"give one paint per trajectory ({len(trajectories)} "
+                                   f"trajectories, {len(paints)} paints)")
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError(out, "already exists; a capture is never overwritten")

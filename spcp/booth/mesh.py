@@ -36,7 +36,8 @@ from spcp._plumbing.errors import InputError
 from spcp._plumbing.lazy_open3d import import_open3d
 from spcp.booth import protocols, spectra
 from spcp.booth.deposition import Sight, realize
-from spcp.booth.generate import camera_json, layer_thickness_um, npz_bytes, step_rng, surface_colors
+from spcp.booth.generate import (camera_json, check_painting, layer_thickness_um, npz_bytes,
+                                 step_rng, surface_colors)
 from spcp.booth.paints import booth_paint
 from spcp.booth.sensor import D435I, grid_step_px, raycasting_scene, scan, sense
 from spcp.booth.workpieces import Workpiece
@@ -147,11 +148,7 @@ def paint_mesh(mesh: Mesh, trajectories: Sequence[Trajectory], paints: Sequence[
             folder, a part the camera does not see.
     """
     out = Path(out_dir)
-    if len(trajectories) != len(paints) or not paints:
-        raise InputError("paints", f"give one paint per trajectory ({len(trajectories)} "
-                                   f"trajectories, {len(paints)} paints)")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(out, "already exists; a capture is never overwritten")
+    check_painting(trajectories, paints, out)
     if coat not in spectra.PATCHES:
         raise InputError("coat", f"unknown base coat {coat!r} (one of "
                                  f"{', '.join(spectra.PATCHES)})")

@@ -35,8 +35,8 @@ from spcp._plumbing.errors import InputError
 from spcp._plumbing.validate import MAX_SEED, input_stat
 from spcp.booth import protocols
 from spcp.booth.deposition import SprayPattern, realize
-from spcp.booth.generate import (camera_json, layer_thickness_um, npz_bytes, spraying, step_rng,
-                                 surface_colors)
+from spcp.booth.generate import (camera_json, check_painting, layer_thickness_um, npz_bytes,
+                                 spraying, step_rng, surface_colors)
 from spcp.booth.mesh import paint_mesh
 from spcp.booth.paints import booth_paint
 from spcp.booth.sensor import D435I, sense
@@ -103,11 +103,7 @@ def paint_capture(capture_dir: str | os.PathLike, trajectories: list, paints: li
     """
     folder = Path(capture_dir)
     out = Path(out_dir)
-    if len(trajectories) != len(paints) or not paints:
-        raise InputError("paints", f"give one paint per trajectory ({len(trajectories)} "
-                                    f"trajectories, {len(paints)} paints)")
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise InputError(out, "already exists; a capture is never overwritten")
+    check_painting(trajectories, paints, out)
     cap = load_capture(folder)
     booth = (cap.meta.extra or {}).get("booth")
     if isinstance(booth, dict) and booth.get("group") == "mesh":

@@ -49,6 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "sprayed too, and no rows of those layers themselves")
     parser.add_argument("--palette", metavar="FILE", default=None,
                         help="palette JSON with extra paint names (default: built-in paints)")
+    add_rig_arguments(parser)
+
+
+def add_rig_arguments(parser: argparse.ArgumentParser) -> None:
+    """--register, --exposure and --frames: how a real rig's captures are checked
+    (``spcp.ingest.rig``; spcp ingest and spcp score)."""
     parser.add_argument("--register", choices=("auto", "none"), default="auto",
                         help="align each post cloud onto its pre cloud first (auto, the "
                              "default: kept as it is when the motion is below noise) or not")

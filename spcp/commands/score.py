@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import argparse
 
+from spcp.commands.ingest import add_rig_arguments
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("capture", metavar="CAPTURE", help="an spcp-capture/1 folder")
@@ -31,15 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the film at each post point, um (.npy; default: the booth's "
                              "truth.npz, else simulated)")
     parser.add_argument("--json", action="store_true", help="print JSON")
-    parser.add_argument("--register", choices=("auto", "none"), default="auto",
-                        help="align the post cloud onto the pre cloud first (auto, the "
-                             "default: kept as it is when the motion is below noise) or not")
-    parser.add_argument("--exposure", choices=("gain", "gain-offset", "matrix", "none"),
-                        default="gain",
-                        help="fit the post exposure to the pre exposure where the spray "
-                             "cannot have reached (default gain) or not")
-    parser.add_argument("--frames", type=int, default=10, metavar="N",
-                        help="average up to N frames of each cloud (default 10)")
+    add_rig_arguments(parser)
 
 
 #: the library's parameter names and the flags they come from (errors name the flag)

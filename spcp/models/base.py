@@ -210,15 +210,27 @@ class ColorModel:
         Returns:
             (N, 3) float64 color in [0, 1].
         """
+        def blended(base: np.ndarray, t: np.ndarray, cls: np.ndarray) -> np.ndarray:
+            X = features(base, self.thickness_norm(t), cls, self.n_classes)
+            w = thin_film_weight(t, self.thin_film_um())[:, None]
+            return base + w * (self.predict(X) - base)
+
+        return self._paint_wet(base_rgb, thickness_um, paint_class, blended)
+
+    @staticmethod
+    def _paint_wet(base_rgb: np.ndarray, thickness_um: np.ndarray,
+                   paint_class: int | np.ndarray,
+                   paint: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+                   ) -> np.ndarray:
+        """(N, 3) float64: the base where the film is <= 0, ``paint(base, t, class)`` of the
+        wet points elsewhere (a kind's predict_painted)."""
         base = np.asarray(base_rgb, dtype=np.float64)
         t = np.asarray(thickness_um, dtype=np.float64).reshape(-1)
         cls = np.broadcast_to(np.asarray(paint_class, dtype=np.int64), t.shape)
         out = base.copy()
         wet = t > 0
         if wet.any():
-            X = features(base[wet], self.thickness_norm(t[wet]), cls[wet], self.n_classes)
-            w = thin_film_weight(t[wet], self.thin_film_um())[:, None]
-            out[wet] = base[wet] + w * (self.predict(X) - base[wet])
+            out[wet] = paint(base[wet], t[wet], cls[wet])
         return out
 
     def thin_film_um(self) -> float:

@@ -186,16 +186,9 @@ class KMModel(TorchColorModel):
         with thickness <= 0 keep their base color."""
         if self.normalization is None:
             raise ValueError(f"{self.name}: model has no thickness normalization")
-        base = np.asarray(base_rgb, dtype=np.float64)
-        t = np.asarray(thickness_um, dtype=np.float64).reshape(-1)
-        cls = np.broadcast_to(np.asarray(paint_class, dtype=np.int64), t.shape)
-        out = base.copy()
-        wet = t > 0
-        if wet.any():
-            X = features(base[wet], self.normalization.normalize(t[wet]), cls[wet],
-                         self.n_classes)
-            out[wet] = self.predict(X)
-        return out
+        norm = self.normalization
+        return self._paint_wet(base_rgb, thickness_um, paint_class, lambda base, t, cls: (
+            self.predict(features(base, norm.normalize(t), cls, self.n_classes))))
 
     def optical_constants(self) -> dict[str, np.ndarray]:
         """Per paint class the learned masstone R_inf (linear, per band) and S (1/um)."""
