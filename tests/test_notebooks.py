@@ -19,12 +19,16 @@ from __future__ import annotations
 
 import json
 import re
+import sys
+import time
+from queue import Empty
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import nbformat
 import pytest
+import zmq
 from nbclient import NotebookClient
 from nbclient.exceptions import CellExecutionError, CellTimeoutError
 
@@ -94,10 +98,10 @@ def test_runs_in_fresh_kernel(path: Path, tmp_path: Path, monkeypatch) -> None:
                  "MKL_NUM_THREADS": "1", "SPCP_WORKDIR": str(tmp_path)}.items():
         monkeypatch.setenv(k, v)
     # A cell that displays ipywidgets can, rarely, leave nbclient waiting for a message that
-    # the (idle) kernel already sent (jupyter/nbclient#312); seen here once in a full CI run
-    # and never when rerun. A cell timeout well above any fast-mode cell turns that hang
-    # into a timeout, and the notebook then gets one more run in a fresh kernel. An error in
-    # a cell is never retried.
+    # the (idle) kernel already sent (jupyter/nbclient#312; 1 run of 03 in 4 once). The
+    # client polls in slices (_poll_in_slices), which picks such a message up; should a hang
+    # remain, a cell timeout well above any fast-mode cell turns it into a timeout, and the
+    # notebook then gets one more run in a fresh kernel. An error in a cell is never retried.
     for attempt in (1, 2):
         nb = nbformat.read(path, as_version=4)
         try:
@@ -118,13 +122,50 @@ def test_runs_in_fresh_kernel(path: Path, tmp_path: Path, monkeypatch) -> None:
     assert not problems, f"{path.name}:\n" + "\n".join(problems)
 
 
+#: The longest single wait on a kernel channel (s); see :func:`_poll_in_slices`.
+POLL_SLICE_S = 1.0
+
+
+def _poll_in_slices(channel, missed: list[str]) -> None:
+    """Make ``channel.get_msg(timeout)`` wait in slices of :data:`POLL_SLICE_S`, each a fresh
+    poll of the socket, until its message comes or its own timeout ends.
+
+    One wait for the whole timeout can miss a message that is already there: the hang of
+    jupyter/nbclient#312 (a cell displaying ipywidgets, nbclient still waiting on a reply the
+    idle kernel sent). A fresh poll sees a pending message at once. A slice that ran out while
+    the socket had a message pending (ZMQ_EVENTS says so) is noted in ``missed``."""
+    get = channel.get_msg
+
+    async def get_msg(timeout: float | None = None):
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            left = POLL_SLICE_S if deadline is None else deadline - time.monotonic()
+            try:
+                return await get(timeout=max(0.0, min(POLL_SLICE_S, left)))
+            except Empty:
+                if channel.socket is not None and channel.socket.get(zmq.EVENTS) & zmq.POLLIN:
+                    missed.append(f"{type(channel).__name__} {time.strftime('%H:%M:%S')}")
+                elif deadline is not None and time.monotonic() >= deadline:
+                    raise
+
+    channel.get_msg = get_msg
+
+
 class _Client(NotebookClient):
     """nbclient that also notes the widgets the kernel closed (a tqdm.auto bar with
-    ``leave=False`` closes its widget when done: a browser removes it from the page)."""
+    ``leave=False`` closes its widget when done: a browser removes it from the page), and
+    polls the kernel's channels in slices (:func:`_poll_in_slices`)."""
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.closed: set[str] = set()
+        self.missed: list[str] = []
+
+    async def async_start_new_kernel_client(self):
+        kc = await super().async_start_new_kernel_client()
+        _poll_in_slices(kc.shell_channel, self.missed)
+        _poll_in_slices(kc.iopub_channel, self.missed)
+        return kc
 
     def handle_comm_msg(self, outs, msg, cell_index):
         if msg["msg_type"] == "comm_close":
@@ -144,6 +185,7 @@ def run_probed(nb, cwd: Path, teardown: str | None = None, timeout_s: int = 300)
                      resources={"metadata": {"path": str(cwd)}})
     client.execute()
     nb.metadata["spcp_closed_widgets"] = sorted(client.closed)  # in memory only
+    nb.metadata["spcp_missed_polls"] = list(client.missed)  # in memory only
     report = "".join(o.get("text", "") for o in nb.cells[-1].get("outputs", []))
     m = re.search(r"SPCP_FIGURES=(\{.*\})", report)
     assert m, f"the figure probe did not report: {report!r}"
@@ -501,3 +543,47 @@ def test_progress_check_in_a_kernel(tmp_path: Path) -> None:
     nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(c) for c in cells])
     nb, _ = run_probed(nb, tmp_path, timeout_s=120)
     assert progress_displays(nb) == [0, 3, 0, 1]
+
+
+def test_poll_in_slices_returns_a_pending_message_and_keeps_the_timeout(monkeypatch) -> None:
+    """The harness's sliced wait: each slice is one poll of at most POLL_SLICE_S; a message
+    that a slice's poll missed while the socket had it pending is returned by the next one
+    (and noted); with nothing there the caller's timeout still ends the wait with Empty."""
+    import asyncio
+
+    monkeypatch.setattr(sys.modules[__name__], "POLL_SLICE_S", 0.01)
+
+    class Socket:
+        def __init__(self):
+            self.pending = False
+
+        def get(self, option):
+            assert option == zmq.EVENTS
+            return zmq.POLLIN if self.pending else 0
+
+    class Channel:
+        def __init__(self, miss: int | None):
+            self.socket, self.miss, self.waits = Socket(), miss, []
+
+        async def get_msg(self, timeout=None):
+            self.waits.append(timeout)
+            if self.miss is not None and len(self.waits) > self.miss:
+                return {"msg": "reply"}
+            if self.miss is not None and len(self.waits) == self.miss:
+                self.socket.pending = True  # it arrived, but this poll did not see it
+            await asyncio.sleep(timeout)
+            raise Empty
+
+    missed: list[str] = []
+    ch = Channel(miss=3)
+    _poll_in_slices(ch, missed)
+    assert asyncio.run(ch.get_msg(timeout=None)) == {"msg": "reply"}
+    assert ch.waits == [0.01] * 4 and len(missed) == 1 and "Channel" in missed[0]
+
+    quiet = Channel(miss=None)
+    _poll_in_slices(quiet, missed)
+    t0 = time.monotonic()
+    with pytest.raises(Empty):
+        asyncio.run(quiet.get_msg(timeout=0.05))
+    assert 0.05 <= time.monotonic() - t0 < 1.0
+    assert all(w <= 0.01 for w in quiet.waits) and len(quiet.waits) >= 5 and len(missed) == 1
