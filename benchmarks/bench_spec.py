@@ -15,7 +15,8 @@ relative misfit to the readings). A variant
 :data:`spcp.experiments.spec_loop.COAT_AREAS`; else the target's painted region), its edge
 allowance E (mm), ``gG``: the coat area grown by G mm for planning (scored over the area
 itself), the planning margin M (``MX``: X at the band's top), the required share S,
-NSGA-II's free share F and, with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
+NSGA-II's free share F, with ``nocal`` no gauge calibration and with ``nostart`` no search
+from the spec's coating raster (:mod:`spcp.planning.spec_raster`). Prints per run the predicted and painted f1, the
 share of the target's region within the spec as predicted and as the booth laid it (its
 answer sheet: scoring only), and the path time.
 """
@@ -62,7 +63,9 @@ def main() -> None:
         rows.append(("free", time.perf_counter() - t, s, None))
         print(format_summary(s), flush=True)
     for v in a.variants.split(","):
-        parts = dict((p[0], p[1:]) for p in v.split(":") if p and p not in ("nocal", "area"))
+        flags = v.split(":")
+        parts = dict((p[0], p[1:]) for p in flags if p and p not in ("nocal", "area",
+                                                                       "nostart"))
         margin, share, free, edge_mm, grow_mm = (float(parts.get(k, d)) for k, d in (
             ("m", 0), ("s", 1), ("f", 0.5), ("e", 0), ("g", 0)))
         margin_max = float(parts["M"]) if "M" in parts else None
@@ -73,7 +76,8 @@ def main() -> None:
                         edge_m=edge_mm * 1e-3)
         t = time.perf_counter()
         s, cal = run_spec_case(root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}", model,
-                               a.case, spec, replace(base, free_share=free),
+                               a.case, spec, replace(base, free_share=free,
+                                                     spec_start="nostart" not in flags),
                                calibrate="nocal" not in v)
         if grow_mm > 0:  # planned over a grown area: scored over the coat area itself
             folder = root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}" / "painted-chosen-1"
@@ -85,6 +89,10 @@ def main() -> None:
                 c.scores, painted_in_spec=(float(rep["spec"][0]["in_spec"]),))),))
         rows.append((v, time.perf_counter() - t, s, cal))
         print(format_summary(s), f"film gun {cal['film_gun']}", flush=True)
+        print(f"  layouts: " + ", ".join(
+            f"{k} pred f1 {t.predicted_f1:.3f} cv {t.cv:.2g} ({t.search_s:.0f} s)"
+            for k, t in s.chosen.search.layouts.items()) + f"; won: {s.chosen.search.layout}",
+            flush=True)
     print(f"\ncase {a.case}, spec {a.spec[0]:g}-{a.spec[1]:g} um over the target's region, "
           f"pop {a.pop} x {a.gens}, seed {a.seed}")
     print(f"{'run':16s} {'wall s':>7s} {'gauge':>6s} {'pred f1':>8s} {'painted f1':>10s} "

@@ -51,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="dry film spec over the part's points near CLOUD, um (repeatable)")
     p.add_argument("--spec-margin", type=float, nargs="+", default=None, metavar="F",
                    help="plan to the spec narrowed by this share of the thickness at its "
-                        "lower end (and a second value at its upper end; default 0.2 0)")
+                        "lower end (and a second value at its upper end; default 0.2 0.15)")
     p.add_argument("--spec-edge", type=float, default=0.0, metavar="M",
                    help="leave the spec region's points within this distance of its edge "
                         "out, m (default 0)")

@@ -26,6 +26,7 @@ from spcp.planning.optimize import FREE_SHARE, OptimizationResult
 from spcp.planning.search import (STRATEGIES, SolveInfo, check_layouts, polish, solve,
                                   solve_layouts)
 from spcp.planning.spec import FilmSpec, SpecReport, spec_report
+from spcp.planning.spec_raster import plan_spec_start
 
 
 @dataclass(frozen=True)
@@ -38,8 +39,8 @@ class PlanOptions:
         strategy: ``"full"`` (seeded from the target, knots at its edges, refined after
             NSGA-II), ``"seeded"`` (without the refinement) or ``"nsga"`` (NSGA-II alone).
         layouts: initial paths to search from (names of ``spcp.planning.search.LAYOUTS``;
-            None: ``DEFAULT_LAYOUTS``); the lowest predicted f1 wins. Not with a given
-            trajectory, which is the path itself.
+            None: ``DEFAULT_LAYOUTS``); the lowest predicted f1 wins (with specs, a solution
+            that meets them first). Not with a given trajectory, which is the path itself.
         pop_size, n_gen, seed: NSGA-II's population, generations and seed.
         refine_iter: iterations of the full strategy's refinement.
         polish_iter: further refinement iterations of the winner (full strategy only).
@@ -53,6 +54,9 @@ class PlanOptions:
         film_gun: the gun that simulates the dry film the specs constrain, fitted to a test
             painting's gauge readings (:func:`spcp.planning.recalibrate.fit_dft_gun`); None:
             the planning gun's own film.
+        spec_start: with specs (and no given trajectory), also search from a coating raster
+            designed from the specs' regions and the film gun
+            (:func:`spcp.planning.spec_raster.plan_spec_start`, the layout ``"spec"``).
     """
 
     bounds: Bounds = field(default_factory=Bounds)
@@ -70,6 +74,7 @@ class PlanOptions:
     specs: tuple[FilmSpec, ...] = ()
     free_share: float = FREE_SHARE
     film_gun: Gun | None = None
+    spec_start: bool = True
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "specs", tuple(self.specs))
@@ -181,9 +186,19 @@ def plan(model: ColorModel, part: Part, target: Cloud, paints: Sequence[str], gu
         case = build(opts.path.sweep if isinstance(opts.path.sweep, str) else None,
                      opts.path.spacing_m)
         return plan_on(case, opts, client=client)
+    spec_case = None
+    if opts.specs and opts.spec_start:
+        def spec_case() -> OptimizationCase:
+            start = plan_spec_start(model, part, target, paints, gun, opts.specs, opts.bounds,
+                                    film_gun=opts.film_gun)
+            path = replace(opts.path, sweep=None, spacing_m=None)
+            return make_case(model, part, target, paints, gun, bounds=opts.bounds, path=path,
+                             trajectory=start.trajectory, pass_guns=pass_guns,
+                             chunk=opts.chunk, show_progress=opts.show_progress,
+                             specs=opts.specs, film_gun=opts.film_gun)
     case, res, info, first = solve_layouts(build, opts.path.spacing_m or gun.radius_m,
                                            layouts=opts.layouts, polish_iter=opts.polish_iter,
-                                           client=client, **kw)
+                                           client=client, spec_case=spec_case, **kw)
     return Plan(case, res, info, first)
 
 

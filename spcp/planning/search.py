@@ -259,10 +259,12 @@ def _at_knots(path: ControlPath, values_per_sample: np.ndarray) -> np.ndarray:
     return np.asarray((W.T @ values_per_sample) / np.maximum(W.sum(axis=0), 1e-12))
 
 
-def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict[str, np.ndarray]:
+def retarget(case: OptimizationCase, *, guard_share: float = 0.5,
+             move_knots: bool = True) -> dict[str, np.ndarray]:
     """Re-place the knots of the case's path at the target's edges; returns the wishes.
 
-    The initial decision vector is re-sampled at the new knots (its anchor values kept).
+    The initial decision vector is re-sampled at the new knots (its anchor values kept);
+    ``move_knots=False`` keeps the knots and the initial vector as they are.
 
     Returns:
         ``{"films", "wish", "factor", "knots_m"}`` for :func:`seed_population`.
@@ -273,7 +275,7 @@ def retarget(case: OptimizationCase, *, guard_share: float = 0.5) -> dict[str, n
     path = obj.passes[0].path
     same_path = all(p.path is path for p in obj.passes)
     out = {"films": films, "wish": wish, "factor": factor, "knots_m": path.knots_m}
-    if not same_path:
+    if not same_path or not move_knots:
         return out
     gun = obj.passes[0].gun
     H0 = float(np.median(path.split(obj.split(case.x_initial)[0])[0]))
@@ -439,8 +441,8 @@ def film_scaled(objective: ColorObjective, x: np.ndarray) -> np.ndarray:
 def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed: int = 0,
           strategy: str = "full", n_seeds: int | None = None, refine_iter: int = 40,
           client: Any = None, time_budget_s: float | None = None,
-          show_progress: bool = False, free_share: float = FREE_SHARE
-          ) -> tuple[OptimizationResult, SolveInfo]:
+          show_progress: bool = False, free_share: float = FREE_SHARE,
+          from_initial: bool = False) -> tuple[OptimizationResult, SolveInfo]:
     """NSGA-II on the case, optionally seeded from the target and refined afterwards.
 
     Args:
@@ -451,6 +453,9 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
         client, time_budget_s, free_share: as for :func:`spcp.planning.optimize.optimize`
             (with a budget the refinement keeps to it: solutions over the budget are not
             refined into).
+        from_initial: the case's initial path is a designed start (a spec's coating raster,
+            :mod:`spcp.planning.spec_raster`): its knots stay where they are, and with
+            constraints the refinement also starts from its initial decision vector.
 
     Returns:
         (:class:`spcp.planning.optimize.OptimizationResult`, :class:`SolveInfo`).
@@ -462,7 +467,7 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
     extra = None
     t0 = time.perf_counter()
     if strategy != "nsga":
-        wishes = retarget(case)
+        wishes = retarget(case, move_knots=not from_initial)
         extra = seed_population(case, wishes, n_seeds or max(2, pop_size // 4), seed)
     info.seed_s = time.perf_counter() - t0
     obj = case.objective
@@ -473,13 +478,14 @@ def solve(case: OptimizationCase, *, pop_size: int = 100, n_gen: int = 100, seed
     info.nsga_chosen_f1 = float(res.F_chosen[0])
     if strategy == "full":
         res, info.refine = refine_chosen(obj, res, max_iter=refine_iter,
-                                         time_budget_s=time_budget_s)
+                                         time_budget_s=time_budget_s,
+                                         starts=(case.x_initial,) if from_initial else ())
     info.total_s = time.perf_counter() - t0
     return res, info
 
 
 def refine_chosen(objective: ColorObjective, res: OptimizationResult, *, max_iter: int = 40,
-                  time_budget_s: float | None = None
+                  time_budget_s: float | None = None, starts: Sequence[np.ndarray] = ()
                   ) -> tuple[OptimizationResult, RefineInfo]:
     """:func:`refine` from a result's chosen solution; the refined solution joins the front
     and the choice is made again. Returns (the new result, the refinement's info).
@@ -490,22 +496,24 @@ def refine_chosen(objective: ColorObjective, res: OptimizationResult, *, max_ite
     one speed factor (:func:`film_scaled`), and from each start it raises the violation's
     weight step by step (:data:`PENALTY_STEPS`, ``max_iter`` iterations each): a start that
     misses the spec first trades a little color for much of the violation, and only the last
-    step insists on meeting it. Every refined solution joins the front; the info is the
-    best one's (feasible first, then the score)."""
+    step insists on meeting it; ``starts`` are further such starts (a spec's coating
+    raster, :func:`solve`'s ``from_initial``). Every refined solution joins the front; the
+    info is the best one's (feasible first, then the score)."""
     if not objective.n_constr:
         x_ref, r = refine(objective, res.x_chosen, max_iter=max_iter,
                           time_budget_s=time_budget_s)
         refined = [x_ref]
     else:
-        starts: list[tuple[np.ndarray, list[RefineInfo]]] = [(res.x_chosen, [])]
+        starts_: list[tuple[np.ndarray, list[RefineInfo]]] = [(res.x_chosen, [])]
         if res.x_free is not None:  # the color-first start: refined on color and time alone
             x_color, ri = refine(objective, res.x_free, max_iter=max_iter,
                                  time_budget_s=time_budget_s, cv_penalty=0.0)
             # ... as it is, and its film brought to the specs by one speed factor
-            starts += [(x_color, [ri]), (film_scaled(objective, x_color), [])]
+            starts_ += [(x_color, [ri]), (film_scaled(objective, x_color), [])]
+        starts_ += [(np.asarray(x0, dtype=np.float64), []) for x0 in starts]
         refined, infos = [], []
         per = max(3, int(max_iter))
-        for x0, first in starts:
+        for x0, first in starts_:
             x, steps = np.asarray(x0, dtype=np.float64), list(first)
             for lam in PENALTY_STEPS:
                 x, ri = refine(objective, x, max_iter=per, time_budget_s=time_budget_s,
@@ -592,8 +600,13 @@ def _rank(f_chosen: np.ndarray, budget_s: float | None, cv: float = 0.0
 CaseBuilder = Callable[[str | None, float], OptimizationCase]
 
 
+#: the name under which :func:`solve_layouts` reports a spec's coating raster
+SPEC_LAYOUT = "spec"
+
+
 def solve_layouts(build: CaseBuilder, radius_m: float, *, layouts: Sequence[str] | None = None,
-                  polish_iter: int = 0, **solve_kw: Any
+                  polish_iter: int = 0,
+                  spec_case: Callable[[], OptimizationCase] | None = None, **solve_kw: Any
                   ) -> tuple[OptimizationCase, OptimizationResult, SolveInfo, OptimizationCase]:
     """:func:`solve` from each initial path of ``layouts`` (names of :data:`LAYOUTS`, default
     :data:`DEFAULT_LAYOUTS`); the result whose chosen solution has the lowest predicted f1
@@ -608,6 +621,9 @@ def solve_layouts(build: CaseBuilder, radius_m: float, *, layouts: Sequence[str]
             by default the gun's cone radius), metres.
         polish_iter: with the ``full`` strategy, further :func:`refine` iterations of the
             winner's chosen solution (:func:`refine_chosen`); its info as ``polish``.
+        spec_case: builds one more case, searched after the layouts as
+            :data:`SPEC_LAYOUT` with :func:`solve`'s ``from_initial``: its initial path is a
+            film-thickness spec's coating raster (:mod:`spcp.planning.spec_raster`).
         **solve_kw: passed to :func:`solve`.
 
     Returns:
@@ -621,13 +637,19 @@ def solve_layouts(build: CaseBuilder, radius_m: float, *, layouts: Sequence[str]
     best: tuple[OptimizationCase, OptimizationResult, SolveInfo] | None = None
     first: OptimizationCase | None = None
     tried: dict[str, LayoutTrial] = {}
-    for name in names:
+    def layout_case(name: str) -> Callable[[], OptimizationCase]:
         sweep, share = table[name]
+        return lambda: build(sweep, share * float(radius_m))
+
+    runs = [(name, layout_case(name)) for name in names]
+    if spec_case is not None:
+        runs.append((SPEC_LAYOUT, spec_case))
+    for name, make in runs:
         t0 = time.perf_counter()
-        case = build(sweep, share * float(radius_m))
+        case = make()
         first = case if first is None else first
         setup_s = time.perf_counter() - t0
-        res, info = solve(case, **solve_kw)
+        res, info = solve(case, from_initial=name == SPEC_LAYOUT, **solve_kw)
         f = res.F_chosen
         tried[name] = LayoutTrial(setup_s, info.total_s,
                                   int(case.objective.passes[0].path.n_samples), float(f[0]),

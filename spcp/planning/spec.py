@@ -51,10 +51,12 @@ MAX_SPEC_UM = 10_000.0
 
 #: the planning margins ``spcp optimize --spec`` uses by default at the band's lower and
 #: upper end (:attr:`FilmSpec.margin`, :attr:`FilmSpec.margin_max`): chosen on the closed
-#: loop's development case "coat", where nearly every painted point out of the spec was too
-#: thin (docs/optimization.md)
+#: loop's development case "coat": the lower one where nearly every painted point out of the
+#: spec was too thin, the upper one once the search started from the spec's coating raster
+#: (:mod:`spcp.planning.spec_raster`), whose refined plans then erred too thick
+#: (docs/optimization.md)
 DEFAULT_MARGIN = 0.2
-DEFAULT_MARGIN_MAX = 0.0
+DEFAULT_MARGIN_MAX = 0.15
 
 
 def changed_region(points_m: np.ndarray, base_rgb: np.ndarray, target_rgb: np.ndarray,
