@@ -49,6 +49,9 @@ SHARE_SLACK = 0.01
 FILM_SCALES = np.geomspace(0.2, 5.0, 61)
 #: nozzle travel between the raster's poses, m
 POSE_STEP_M = 0.002
+#: a part point faces the way the region does when its normal is within 45 degrees of the
+#: region's mean normal (the surface :func:`coat_raster` follows and aims at)
+FACING_COS = float(np.cos(np.radians(45.0)))
 
 
 @dataclass(frozen=True)
@@ -133,14 +136,23 @@ def coat_raster(points_m: np.ndarray, normals: np.ndarray, mask: np.ndarray, *,
     w_rows = np.array([0.5 * (w_lo + w_hi)]) if rows == 1 or w_hi <= w_lo \
         else np.linspace(w_lo, w_hi, rows)
     half = 0.5 * (w_rows[1] - w_rows[0]) if len(w_rows) > 1 else 0.5 * (rw.max() - rw.min())
+    # the surface the raster follows: the part's points facing the way the region does (not
+    # a solid's side faces beyond the region's edge, which the rows must not aim at)
+    facing = nrm @ n >= FACING_COS
+    pts, nrm = pts[facing], nrm[facing]
+    pu, pw = (pts - centre) @ u, (pts - centre) @ w
     tree = cKDTree(pts)
     k = min(8, len(pts))
     pos, on = [], []
     for i, wk in enumerate(w_rows):
         near = np.abs(rw - wk) <= max(half, 1e-4)
         u0, u1 = (ru[near].min(), ru[near].max()) if near.any() else (ru.min(), ru.max())
-        us = np.linspace(u0 - overrun_m, u1 + overrun_m,
-                         max(2, int(np.ceil((u1 - u0 + 2 * overrun_m) / step_m)) + 1))
+        # past the region's ends by the overrun, but not past the part's facing surface
+        band = np.abs(pw - wk) <= max(half, 1e-4)
+        a, b = u0 - overrun_m, u1 + overrun_m
+        if band.any():
+            a, b = max(a, min(u0, float(pu[band].min()))), min(b, max(u1, float(pu[band].max())))
+        us = np.linspace(a, b, max(2, int(np.ceil((b - a) / step_m)) + 1))
         if i % 2 == 1:
             us = us[::-1]
         q = centre + us[:, None] * u + wk * w
