@@ -5,6 +5,9 @@ the booth, its dry film against the spec and its f1 beside the unconstrained run
         [--variants m0:s1:f0.5,m0.1:s1:f0.5] [--pop 100] [--gens 100] [--points 1500]
         [--model spcp-ann]
 
+The README's measurement: ``--case coat --model spcp-ann --variants area:m0.2:M0.15:f0.5``
+with ``--seed 0`` and ``--seed 1``.
+
 Runs the closed loop (:mod:`spcp.experiments.closed_loop`: the booth paints the case's target
 on a plate, the search plans on predicted color from the default layouts, the chosen
 trajectory is painted in the booth and scored) once without a spec and once per variant with
@@ -16,9 +19,10 @@ relative misfit to the readings). A variant
 allowance E (mm), ``gG``: the coat area grown by G mm for planning (scored over the area
 itself), the planning margin M (``MX``: X at the band's top), the required share S,
 NSGA-II's free share F, with ``nocal`` no gauge calibration and with ``nostart`` no search
-from the spec's coating raster (:mod:`spcp.planning.spec_raster`). Prints per run the predicted and painted f1, the
-share of the target's region within the spec as predicted and as the booth laid it (its
-answer sheet: scoring only), and the path time.
+from the spec's coating raster (:mod:`spcp.planning.spec_raster`). Prints per run the
+predicted and painted f1, the share of the target's region within the spec as predicted and
+as the booth laid it (its answer sheet: scoring only), the path time and, per layout, its
+predicted f1 and violation.
 """
 from __future__ import annotations
 

@@ -234,9 +234,10 @@ def spec_start(points_m: np.ndarray, normals: np.ndarray, mask: np.ndarray,
                     outside = float(np.mean(film[~m]) * scales[i]) if (~m).any() else 0.0
                     traj = coat_raster(pts, nrm, m, height_m=h, rows=rows, inset_m=inset,
                                        overrun_m=ov * r, speed_m_s=speed)
+                    pitch = (width - 2 * inset) / max(rows - 1, 1)
                     cands.append((float(share[i]), outside, SpecStart(
-                        traj, h, speed, rows, (width - 2 * inset) / max(rows - 1, 1), inset, ov * r,
-                        float(share[i]), outside, float("nan"), 0)))
+                        traj, h, speed, rows, pitch, inset, ov * r, float(share[i]), outside,
+                        float("nan"), 0)))
     best_share = max(c[0] for c in cands)
     near = [c for c in cands if c[0] >= best_share - SHARE_SLACK]
     if color_error is not None:
