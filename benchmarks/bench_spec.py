@@ -5,6 +5,9 @@ the booth, its dry film against the spec and its f1 beside the unconstrained run
         [--variants m0:s1:f0.5,m0.1:s1:f0.5] [--pop 100] [--gens 100] [--points 1500]
         [--model spcp-ann]
 
+The README's measurement: ``--case coat --model spcp-ann --variants area:m0.2:M0.15:f0.5``
+with ``--seed 0`` and ``--seed 1``.
+
 Runs the closed loop (:mod:`spcp.experiments.closed_loop`: the booth paints the case's target
 on a plate, the search plans on predicted color from the default layouts, the chosen
 trajectory is painted in the booth and scored) once without a spec and once per variant with
@@ -15,9 +18,11 @@ relative misfit to the readings). A variant
 :data:`spcp.experiments.spec_loop.COAT_AREAS`; else the target's painted region), its edge
 allowance E (mm), ``gG``: the coat area grown by G mm for planning (scored over the area
 itself), the planning margin M (``MX``: X at the band's top), the required share S,
-NSGA-II's free share F and, with ``nocal``, no gauge calibration. Prints per run the predicted and painted f1, the
-share of the target's region within the spec as predicted and as the booth laid it (its
-answer sheet: scoring only), and the path time.
+NSGA-II's free share F, with ``nocal`` no gauge calibration and with ``nostart`` no search
+from the spec's coating raster (:mod:`spcp.planning.spec_raster`). Prints per run the
+predicted and painted f1, the share of the target's region within the spec as predicted and
+as the booth laid it (its answer sheet: scoring only), the path time and, per layout, its
+predicted f1 and violation.
 """
 from __future__ import annotations
 
@@ -62,7 +67,9 @@ def main() -> None:
         rows.append(("free", time.perf_counter() - t, s, None))
         print(format_summary(s), flush=True)
     for v in a.variants.split(","):
-        parts = dict((p[0], p[1:]) for p in v.split(":") if p and p not in ("nocal", "area"))
+        flags = v.split(":")
+        parts = dict((p[0], p[1:]) for p in flags if p and p not in ("nocal", "area",
+                                                                       "nostart"))
         margin, share, free, edge_mm, grow_mm = (float(parts.get(k, d)) for k, d in (
             ("m", 0), ("s", 1), ("f", 0.5), ("e", 0), ("g", 0)))
         margin_max = float(parts["M"]) if "M" in parts else None
@@ -73,7 +80,8 @@ def main() -> None:
                         edge_m=edge_mm * 1e-3)
         t = time.perf_counter()
         s, cal = run_spec_case(root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}", model,
-                               a.case, spec, replace(base, free_share=free),
+                               a.case, spec, replace(base, free_share=free,
+                                                     spec_start="nostart" not in flags),
                                calibrate="nocal" not in v)
         if grow_mm > 0:  # planned over a grown area: scored over the coat area itself
             folder = root / f"{a.case}-spec-{v.replace(':', '_')}-{tag}" / "painted-chosen-1"
@@ -85,6 +93,10 @@ def main() -> None:
                 c.scores, painted_in_spec=(float(rep["spec"][0]["in_spec"]),))),))
         rows.append((v, time.perf_counter() - t, s, cal))
         print(format_summary(s), f"film gun {cal['film_gun']}", flush=True)
+        print(f"  layouts: " + ", ".join(
+            f"{k} pred f1 {t.predicted_f1:.3f} cv {t.cv:.2g} ({t.search_s:.0f} s)"
+            for k, t in s.chosen.search.layouts.items()) + f"; won: {s.chosen.search.layout}",
+            flush=True)
     print(f"\ncase {a.case}, spec {a.spec[0]:g}-{a.spec[1]:g} um over the target's region, "
           f"pop {a.pop} x {a.gens}, seed {a.seed}")
     print(f"{'run':16s} {'wall s':>7s} {'gauge':>6s} {'pred f1':>8s} {'painted f1':>10s} "
