@@ -196,6 +196,43 @@ def _test_captures(root: Path, points: int | None) -> list[Path]:
 # ------------------------------------------------------------------------------------------
 
 
+def _registration_only(a) -> int:
+    """The rig check of each seed's ideal and real-rig captures, the applied motion against
+    the booth's (what registration changes; minutes instead of the whole benchmark)."""
+    from spcp.ingest.capture import load_capture
+    from spcp.ingest.rig import check_captures
+
+    root = Path(a.out)
+    root.mkdir(parents=True, exist_ok=True)
+    only = a.only.split(",") if a.only else None
+    report: dict = {"group": a.group, "points": a.points, "seeds": {}}
+    for seed in (int(s) for s in a.seeds.split(",")):
+        ideal = check_captures([load_capture(d) for d in
+                                _captures(root, a.group, seed, a.points, only, rig=False)])
+        rig = check_captures([load_capture(d) for d in
+                              _captures(root, a.group, seed, a.points, only, rig=True)])
+        changed = [c.meta.id for c in ideal if c.rig.changed]
+        regs = [_registration_errors(c) | {"edge_pairs": c.rig.registration.edge_pairs}
+                for c in rig]
+        s = {k: _summary([r[k] for r in regs]) for k in
+             ("rotation_err_deg", "tilt_err_deg", "spin_err_deg", "normal_err_mm",
+              "inplane_err_mm", "translation_err_mm")}
+        report["seeds"][seed] = {"ideal_changed_by_rig_check": changed, "registration": regs,
+                                 "summary": s}
+        print(f"seed {seed}: ideal captures changed by the rig check: {changed or 'none'}")
+        print(f"  spin err median {s['spin_err_deg']['median']:.3f} max "
+              f"{s['spin_err_deg']['max']:.3f} deg, within 0.1 deg: "
+              f"{sum(r['spin_err_deg'] < 0.1 for r in regs)}/{len(regs)}; tilt max "
+              f"{s['tilt_err_deg']['max']:.3f} deg; in-plane err median "
+              f"{s['inplane_err_mm']['median']:.3f} max {s['inplane_err_mm']['max']:.3f} mm, "
+              f"within 0.3 mm: {sum(r['inplane_err_mm'] < 0.3 for r in regs)}/{len(regs)}; "
+              f"along the normal max {s['normal_err_mm']['max']:.3f} mm")
+    path = root / "bench_rig_registration.json"
+    path.write_text(json.dumps(report, indent=1, default=float) + "\n", encoding="utf-8")
+    print(f"wrote {path}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results-bench/rig", help="working folder")
@@ -206,7 +243,12 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=None, help="capture ids, comma-separated")
     ap.add_argument("--no-model", dest="model", action="store_false",
                     help="skip the model comparison (training and scoring)")
+    ap.add_argument("--registration-only", action="store_true",
+                    help="only the rig check and the recovered motion (no datasets, no "
+                         "exposure models, no model); writes OUT/bench_rig_registration.json")
     a = ap.parse_args(argv)
+    if a.registration_only:
+        return _registration_only(a)
     from spcp.ingest.capture import load_capture
     from spcp.ingest.rig import check_capture
 

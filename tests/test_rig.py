@@ -24,7 +24,6 @@ from spcp.ingest.rig_report import report_rows, rig_table
 from spcp.physics.color import linear_to_srgb, srgb_to_linear
 from spcp.physics.guns import BetaGun
 from spcp.physics.rigid import rigid_motion, rotation_angle_deg, rotation_vector
-from spcp.physics.spacing import point_spacing_m
 from spcp.physics.trajectory import Trajectory
 
 SPCP = [sys.executable, "-m", "spcp.cli"]
@@ -85,26 +84,29 @@ def test_real_rig_captures_are_deterministic_and_hold_frames(rig_captures, tmp_p
 
 
 def test_ingest_undoes_the_rig_on_the_lure(rig_captures):
-    """The lure's surface fixes all six directions: within 0.1 deg and 0.3 mm; gains 1 %."""
+    """The lure's surface fixes all six directions: within 0.1 deg and 0.3 mm; gains 1 %. Its
+    outline is curved and its surface fixes everything: the plate's edge fits stay out."""
     cap, e = _recovery(rig_captures["lure"])
     assert cap.rig.registration.applied and cap.rig.registration.surface_dof == 6
+    assert cap.rig.registration.edge_pairs == 0
     assert e["rot"] < 0.1 and e["trans_mm"] < 0.3, e
     assert e["gain_err"].max() < 0.01, e
     assert cap.rig.exposure.applied
 
 
 def test_ingest_undoes_the_rig_on_a_plate(rig_captures):
-    """A plate's surface fixes its tilt and its normal translation (within 0.1 deg and 0.3 mm);
-    its spin and in-plane shift come from its outline, sampled every 1.8 mm here, to what that
-    sampling resolves: about a spacing (docs/capture-format.md, benchmarks/bench_rig.py)."""
+    """A plate's surface fixes its tilt and its normal translation; its spin and in-plane
+    shift come from its four straight edges, each fitted to the pixels that saw it
+    (spcp.ingest.edges): all within 0.1 deg and 0.3 mm on these two plates, where the
+    outline's points alone left 0.42 and 0.08 deg (benchmarks/bench_rig.py gives the
+    distribution over 72 plates: docs/capture-format.md)."""
     for folder in rig_captures["plates"]:
         cap, e = _recovery(folder)
         reg = cap.rig.registration
         assert reg.applied and reg.surface_dof == 3 and reg.free_dof_fixed == 3
+        assert reg.edge_pairs == 4, (folder.name, reg.to_dict())
         assert e["tilt"] < 0.1 and e["normal_mm"] < 0.3, (folder.name, e)
-        s = point_spacing_m(cap.pre.points_m)
-        assert e["inplane_mm"] < 1e3 * 1.2 * s and e["spin"] < math.degrees(1.2 * s / 0.07), \
-            (folder.name, e)
+        assert e["spin"] < 0.1 and e["inplane_mm"] < 0.3, (folder.name, e)
         assert e["gain_err"].max() < 0.01, (folder.name, e)
         assert cap.frames["post"].frames == 10
         assert cap.frames["post"].averaged_depth_noise_m < 0.4 * cap.frames["post"].depth_noise_m

@@ -11,6 +11,12 @@ iterations over nearest-neighbour correspondences (ICP), with three kinds of res
   translation and two tilts; a cylinder leaves its axis), the cloud's outline does the rest:
   post boundary points against the pre outline, measured along the outline's in-plane normal
   (point-to-line). The outline of a plate is its physical edge.
+- **edges**: a flat part seen on a camera's pixel grid whose outline is made of long straight
+  edges (a plate) has them fitted, each to the pixels that saw it and the ones that did not
+  (:mod:`spcp.ingest.edges`: a fraction of a pixel where the grid's steps along the edge pin
+  it); once the surface has seen such a part move, its free directions (the spin about its
+  normal, the in-plane position) are taken from the post edges against the pre edges
+  (:func:`spcp.ingest.edges.edge_motion`) instead of the outline's points.
 - **color**: also only in those free directions, the luminance of post points that the spray
   cannot have reached against the pre cloud's luminance and its gradient in the tangent plane
   (the color term of Park, Zhou and Koltun's colored ICP, 2017), so that a textured surface is
@@ -43,9 +49,15 @@ The result keeps the identity when the motion is below noise: ``R = I, t = 0`` a
   two samplings of one plate. Once the surface has seen the part move, the free part is
   applied above :data:`MOVED_RESOLUTION` spacings (and kept as it was below).
 
-So a capture that did not move (the booth's own captures) is left exactly as it was; a
-plate's in-plane position is known only as well as its outline resolves it (about a point
-spacing; the calibration's aim shift takes up what is left, docs/capture-format.md).
+With the plate's edges (the surface saw the part move, and both clouds have straight edges
+on a pixel grid) the free part is applied whatever its size, with the edges' covariance as
+its uncertainty: on the booth's real-rig plates the spin is then known to a median 0.05 deg
+and the in-plane position to 0.06 mm (docs/capture-format.md). Without them (a pure in-plane
+slide the surface did not see, a resampled cloud, a curved outline) the outline's estimate
+decides as above, and a plate's in-plane position is known only as well as its outline
+resolves it (about a point spacing; the calibration's aim shift takes up what is left). So a
+capture that did not move (the booth's own captures) is left exactly as it was: the edges are
+asked only once the surface has seen motion.
 
 It refuses (:class:`InputError`) an alignment it cannot trust: less than
 :data:`MIN_OVERLAP` of the post points near the pre surface, a residual above
@@ -64,6 +76,7 @@ import numpy as np
 from spcp._plumbing.errors import InputError
 from spcp._plumbing.lazy_open3d import import_open3d
 from spcp.ingest.clouds import Cloud
+from spcp.ingest.edges import Edge, EdgeMotion, edge_motion, plate_edges
 from spcp.ingest.icp import (JACKKNIFE_SECTORS, Target, free_basis, free_jackknife,
                              hotelling_limit, iterate, terms, transform)
 from spcp.ingest.local_fits import NEIGHBOURS, linear_luminance, outline, shape_normals, \
@@ -123,6 +136,8 @@ class Registration:
         iterations: Gauss-Newton iterations over all correspondence levels.
         method: ``"local"`` (from the identity) or ``"fpfh"`` (global start, then local).
         warnings: what the report should say.
+        edge_pairs: straight edges matched between the clouds whose fits
+            (:mod:`spcp.ingest.edges`) gave the free directions (0: outline and color did).
     """
 
     rotation: np.ndarray
@@ -145,6 +160,7 @@ class Registration:
     iterations: int
     method: str = "local"
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    edge_pairs: int = 0
 
     @property
     def rotation_deg(self) -> float:
@@ -179,7 +195,8 @@ class Registration:
                 "free_significance": float(self.free_significance),
                 "outline_points": int(self.outline_points),
                 "color_points": int(self.color_points), "iterations": int(self.iterations),
-                "method": self.method, "warnings": list(self.warnings)}
+                "method": self.method, "warnings": list(self.warnings),
+                "edge_pairs": int(self.edge_pairs)}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Registration":
@@ -200,7 +217,8 @@ class Registration:
                    outline_points=int(d["outline_points"]),
                    color_points=int(d["color_points"]), iterations=int(d["iterations"]),
                    method=str(d.get("method", "local")),
-                   warnings=tuple(d.get("warnings", ())))
+                   warnings=tuple(d.get("warnings", ())),
+                   edge_pairs=int(d.get("edge_pairs", 0)))
 
 
 def identity(noise_m: float = float("nan"), warnings: tuple[str, ...] = ()) -> Registration:
@@ -290,12 +308,28 @@ def register_clouds(pre: Cloud, post: Cloud, *, pre_free: np.ndarray | None = No
     levels.append(d_final)
     color = use_color and prob.textured and int(prob.free.sum()) > 50
     setup = _Setup(prob, src, src_edge, src_lum, floors, color, scale, noise, spacing, d_final)
+    edges: dict[str, list[Edge] | None] = {}
 
     def attempt(rot0, trans0, method):
         rot, trans, iters, conv, basis = iterate(prob, src, src_edge, src_lum, rot0, trans0,
                                                   levels, floors, color, scale,
                                                   tol_m=5e-3 * spacing)
-        return _assess(setup, rot, trans, iters, conv, method, basis)
+        reg = _assess(setup, rot, trans, iters, conv, method, basis)
+        if not _moved_flat(reg):
+            return reg
+        # a flat part that moved: its straight edges, if it has them, fix the spin and the
+        # in-plane position far better than the outline's points (spcp.ingest.edges)
+        if not edges:
+            edges["pre"] = plate_edges(pre.points_m)
+            edges["post"] = plate_edges(post.points_m) if edges["pre"] else None
+        pre_e, post_e = edges["pre"], edges["post"]
+        if not pre_e or not post_e:
+            return reg
+        found = edge_motion(pre_e, post_e, rot, trans, src.mean(axis=0), scale, basis[1])
+        if found is None:
+            return reg
+        return _assess(setup, found.rotation, found.translation_m, iters, conv, method, basis,
+                       found)
 
     reg = attempt(np.eye(3), np.zeros(3), "local")
     if _refusal(reg) is not None:
@@ -327,9 +361,17 @@ class _Setup:
     d_final: float
 
 
+def _moved_flat(reg: Registration) -> bool:
+    """Whether the surface of a flat part (3 directions fixed) saw it move."""
+    return (reg.surface_dof == 3 and "did not converge" not in reg.warnings
+            and reg.significance > CHI2_1E4[2])
+
+
 def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converged: bool,
-            method: str, basis: tuple[np.ndarray, np.ndarray]) -> Registration:
-    """Residuals, overlap, the identity decision and warnings of a finished alignment."""
+            method: str, basis: tuple[np.ndarray, np.ndarray],
+            edges: EdgeMotion | None = None) -> Registration:
+    """Residuals, overlap, the identity decision and warnings of a finished alignment
+    (``edges``: its free part came from the plate's edges, with their covariance)."""
     moved = transform(st.src, rot, trans)
     surface, others, ok = terms(st.prob, moved, st.src_edge, st.src_lum, st.d_final,
                                  st.floors, st.color)
@@ -353,7 +395,7 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
         chi2 = float(a @ (uc.T @ hs @ uc) @ a)
     free_motion, free_sd, free_t2 = 0.0, float("nan"), 0.0
     olist = list(others.values())
-    free = free_basis(olist, st.scale, basis)
+    free = uf if edges is not None else free_basis(olist, st.scale, basis)
     fixed = free.shape[1]
     significant = n_c > 0 and chi2 > CHI2_1E4[n_c - 1]
     free_sig = False
@@ -362,7 +404,7 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
         d_free = (x - xc) / st.scale
         disp = np.cross(d_free[:3], st.src - center) + d_free[3:]
         free_motion = float(np.max(np.linalg.norm(disp, axis=1)))
-        cov = free_jackknife(olist, st.scale, free)
+        cov = edges.cov if edges is not None else free_jackknife(olist, st.scale, free)
         # the outline's quantization: an in-plane motion below FREE_RESOLUTION spacings is
         # no motion when nothing else moved; once the surface has seen the part move, the
         # outline's estimate is used above MOVED_RESOLUTION spacings
@@ -374,6 +416,9 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
             free_t2 = float(b @ np.linalg.lstsq(cov, b, rcond=None)[0])
             free_sig = (free_t2 > hotelling_limit(fixed, JACKKNIFE_SECTORS)
                         and free_motion > floor)
+            if edges is not None:
+                # the surface saw the part move: the edges' estimate is the best there is
+                free_sig, floor = significant, 0.0
     applied = bool(significant or free_sig)
     warnings = []
     if uf.shape[1] and fixed < uf.shape[1]:
@@ -385,7 +430,8 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
                         f"calibration's aim shift takes it)")
     elif fixed and free_sig and np.isfinite(free_sd) and free_sd > 0.3e-3:
         warnings.append(f"the in-plane position is known to +-{1e3 * free_sd:.2f} mm only "
-                        f"(from the outline; the calibration's aim shift takes the rest)")
+                        f"(from the {'edges' if edges is not None else 'outline'}; the "
+                        f"calibration's aim shift takes the rest)")
     eye, zero = np.eye(3), np.zeros(3)
     whole = applied and (significant or not uf.shape[1]) and (free_sig or not fixed)
     r_app, t_app = (rot, trans) if whole else (eye, zero)
@@ -404,7 +450,8 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
                         free_significance=free_t2,
                         outline_points=int(others["outline"].n) if "outline" in others else 0,
                         color_points=int(others["color"].n) if "color" in others else 0,
-                        iterations=int(iters), method=method, warnings=tuple(warnings))
+                        iterations=int(iters), method=method, warnings=tuple(warnings),
+                        edge_pairs=edges.pairs if edges is not None else 0)
 
 
 def _outline_share(others: dict, free: np.ndarray, scale: np.ndarray) -> float:
