@@ -129,9 +129,10 @@ class Registration:
         free_dof_fixed: how many of the others the outline and color fixed.
         significance: chi-square of the surface's estimate (against its 1e-4 tail
             ``CHI2_1E4[surface_dof - 1]``); free_motion_m: the largest point displacement of
-            the free directions' part of the estimate, m; free_sd_m: its jackknife standard
-            deviation (the largest, at one cloud radius), m; free_significance: Hotelling's
-            T^2 of that part against the jackknife covariance.
+            the free directions' part of the estimate, m; free_sd_m: its standard deviation
+            (the largest, at one cloud radius; from a jackknife of the outline, or from the
+            edges' fits when ``edge_pairs``), m; free_significance: Hotelling's T^2 of that
+            part against that covariance.
         outline_points: post boundary points used; color_points: post points used for color.
         iterations: Gauss-Newton iterations over all correspondence levels.
         method: ``"local"`` (from the identity) or ``"fpfh"`` (global start, then local).
@@ -407,7 +408,7 @@ def _assess(st: _Setup, rot: np.ndarray, trans: np.ndarray, iters: int, converge
         cov = edges.cov if edges is not None else free_jackknife(olist, st.scale, free)
         # the outline's quantization: an in-plane motion below FREE_RESOLUTION spacings is
         # no motion when nothing else moved; once the surface has seen the part move, the
-        # outline's estimate is used above MOVED_RESOLUTION spacings
+        # outline's estimate is used above MOVED_RESOLUTION spacings (the edges' at any size)
         floor = (FREE_RESOLUTION if not significant else MOVED_RESOLUTION) * st.spacing \
             * _outline_share(others, free, st.scale)
         if cov is not None:
