@@ -162,7 +162,6 @@ def plate_edges(points_m: np.ndarray, lattice: Lattice | None = None) -> list[Ed
     centroid = pts.mean(axis=0)
     _, _, vt = np.linalg.svd(pts - centroid, full_matrices=False)
     plane_n = vt[2]
-    occupied = set(map(tuple, ij.tolist()))
     # a polygon turns by a corner between its long stretches; a curved outline simplified to
     # stretches turns by little between them
     heading = np.degrees(np.arctan2(seg[long, 1], seg[long, 0]))
@@ -172,7 +171,7 @@ def plate_edges(points_m: np.ndarray, lattice: Lattice | None = None) -> list[Ed
     edges = []
     for k in np.flatnonzero(long):
         try:
-            e = _fit_edge(ij, occupied, corners[k], corners[(k + 1) % len(corners)])
+            e = _fit_edge(ij, corners[k], corners[(k + 1) % len(corners)])
         except _Curved:
             return None
         if e is None:
@@ -234,10 +233,12 @@ def _dp(poly: np.ndarray, chain: list[int], tol: float) -> list[int]:
     return left[:-1] + right
 
 
-def _fit_edge(ij: np.ndarray, occupied: set, a: np.ndarray, b: np.ndarray):
-    """The candidates for the edge along the hull stretch a -> b (counterclockwise: the part
-    on the left): their middle's two ends (pixels), the ends' uncertainty along the columns
-    (pixels), the columns used and counted, and the outward step of one pixel along them."""
+def _fit_edge(ij: np.ndarray, a: np.ndarray, b: np.ndarray):
+    """The edge along the hull stretch a -> b (counterclockwise: the part on the left): its
+    two ends (pixels; the candidates' weighted mean, :func:`_posterior`), their (2, 2)
+    covariance along the columns (pixels^2), the columns used and those with no pixel dropped
+    at the best line, and the outward step of one pixel along the columns. None when too few
+    columns; :class:`_Curved` when the stretch bows."""
     d = b - a
     major = 0 if abs(d[0]) >= abs(d[1]) else 1
     minor = 1 - major
