@@ -16,6 +16,14 @@ floor on the same rows. The control is the same models given the booth's TRUE th
         [--pattern {gaussian,foreign}]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
+
+Protocol of issue 20's last gap (the film on a foreign spray), written before its first number:
+FOREIGN's (booth seed 12) test rows had been scored twice, so a new calibration design is
+chosen on validation rows only (``--split val``: FOREIGN's validation rows and the
+development booth's group A, ``--pattern default`` at booth seed 0), never on test rows; a
+candidate that wins there is scored once on FOREIGN2's (booth seed 13) test rows, fixed in a
+commit before any capture of it, beside the default ``profile``; three seeds (0, 1, 2) for
+every figure, mean and min-max.
 """
 from __future__ import annotations
 
@@ -41,10 +49,22 @@ HELD_OUT = HELD_OUT_PATTERN
 #: designed on. Its booth seed is 12.
 FOREIGN = SprayPattern(weights=(0.8, 0.2), sigmas=(0.22, 0.75), tan_major=0.27,
                        tan_minor=0.22, roll_deg=70.0, loss_length_m=0.3, flow_sigma=0.05)
-PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN}
+#: The judge of issue 20's last gap (a third foreign spray), fixed on 2026-12-20 in a commit
+#: made before any capture of it existed, any number was measured on it, or the calibration
+#: candidates it judges (``profile-radial``) were written: a flat-topped core with a steep
+#: shoulder and a faint wide halo (a difference of Gaussians plus a wide one, so the profile
+#: stays near 1 to rho ~ 0.3, falls to half by rho ~ 0.5, and keeps about 1 % out to rho
+#: ~ 0.8: neither a beta shape nor FOREIGN's narrow core with a skirt), on an ellipse of
+#: edge tangents 0.25 x 0.23 rolled -15 deg, a transfer loss length of 0.5 m, 3.5 % flow
+#: errors. FOREIGN's test rows were scored twice before it existed; designs are chosen on
+#: validation rows (FOREIGN's, the development group's) and scored once on FOREIGN2's test
+#: rows. Its booth seed is 13.
+FOREIGN2 = SprayPattern(weights=(2.5, -1.6, 0.1), sigmas=(0.40, 0.31, 1.5), tan_major=0.25,
+                        tan_minor=0.23, roll_deg=-15.0, loss_length_m=0.5, flow_sigma=0.035)
+PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2}
 #: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
-BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12}
+BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13}
 MODES = ("coverage", "profile", "profile-gauss")
 
 
