@@ -13,7 +13,7 @@ floor on the same rows. The control is the same models given the booth's TRUE th
 
     .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
         [--kinds spcp-ann,rf] [--epochs 40] [--modes coverage,profile,true]
-        [--pattern {gaussian,foreign}]
+        [--pattern {gaussian,foreign,foreign2,default}] [--split {test,val}]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
 
@@ -61,11 +61,16 @@ FOREIGN = SprayPattern(weights=(0.8, 0.2), sigmas=(0.22, 0.75), tan_major=0.27,
 #: rows. Its booth seed is 13.
 FOREIGN2 = SprayPattern(weights=(2.5, -1.6, 0.1), sigmas=(0.40, 0.31, 1.5), tan_major=0.25,
                         tan_minor=0.23, roll_deg=-15.0, loss_length_m=0.5, flow_sigma=0.035)
-PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2}
+#: The project's own booth gun (``--pattern default`` at booth seed 0: the development group
+#: A, for choosing a design on its validation rows).
+PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2,
+            "default": SprayPattern()}
 #: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
-BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13}
-MODES = ("coverage", "profile", "profile-gauss")
+BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "default": 0}
+MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
+#: modes built only when asked for (--modes)
+OPTIONAL_MODES = ("profile-gauss", "profile-radial")
 
 
 def _captures(caps_dir: Path, points: int | None, booth_seed: int,
@@ -108,16 +113,23 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=None, help="points per capture "
                     "(default: the booth's full size)")
     ap.add_argument("--pattern", choices=sorted(PATTERNS), default="gaussian",
-                    help="the held-out true gun (default gaussian: HELD_OUT; foreign: FOREIGN)")
+                    help="the held-out true gun (default gaussian: HELD_OUT; foreign: "
+                         "FOREIGN; foreign2: FOREIGN2; default: the booth's own gun, booth "
+                         "seed 0, the development group A)")
     ap.add_argument("--booth-seed", type=int, default=None,
-                    help="booth seed (default: the pattern's, 11 or 12)")
+                    help="booth seed (default: the pattern's, 11, 12, 13 or 0)")
+    ap.add_argument("--split", choices=("test", "val"), default="test",
+                    help="rows scored: test (default) or val (the networks' best-epoch "
+                         "validation rows: for choosing a design without looking at test rows)")
     ap.add_argument("--seeds", default="0,1,2", help="split and training seeds")
     ap.add_argument("--kinds", default="spcp-ann,rf", help="comma-separated model kinds")
     ap.add_argument("--epochs", type=int, default=None, help="network epochs "
                     "(default: the comparison's full setting)")
     ap.add_argument("--modes", default="coverage,profile,true",
-                    help="thickness sources to train on: coverage, profile, profile-gauss "
-                         "(calibrations; profile-gauss: the flexible radial profile), "
+                    help="thickness sources to train on: coverage, profile, profile-gauss, "
+                         "profile-radial (calibrations; profile-gauss: the beta cone times a "
+                         "Gaussian factor; profile-radial: a measured piecewise-linear "
+                         "radial profile), "
                          "true (the control: the booth's true thickness, coverage rows)")
     ap.add_argument("--out", default="/tmp/bench_heldout", help="work folder")
     a = ap.parse_args(argv)
@@ -135,7 +147,7 @@ def main(argv=None) -> int:
     seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
     wanted = [m for m in a.modes.split(",") if m]
     if not wanted or set(wanted) - {*MODES, "true"}:
-        ap.error(f"--modes: use coverage, profile, true (got {a.modes!r})")
+        ap.error(f"--modes: use {', '.join(MODES)}, true (got {a.modes!r})")
     kinds = [k for k in a.kinds.split(",") if k]
     pattern = PATTERNS[a.pattern]
     if a.booth_seed is None:
@@ -151,9 +163,10 @@ def main(argv=None) -> int:
     result: dict = {"pattern": asdict(pattern), "booth_seed": a.booth_seed,
                     "points": a.points or "full", "captures": len(caps), "seeds": seeds,
                     "kinds": kinds, "epochs": settings["spcp-ann"]["epochs"],
+                    "split": a.split,
                     "booth_s": booth_s, "modes": {}}
     frames = {}
-    built = [m for m in MODES if m != "profile-gauss" or m in wanted]
+    built = [m for m in MODES if m not in OPTIONAL_MODES or m in wanted]
     for mode in built:
         df, norm, seconds = _dataset(out, mode, caps, palette, seeds[0])
         frames[mode] = (df, norm)
@@ -177,18 +190,18 @@ def main(argv=None) -> int:
         df, norm = frames[mode]
         rows = df.copy()
         rows["split"] = split_labels(len(df), s)   # seed s's split (seeds[0]: the dataset's)
-        floor = noise_floor(rows, dirs, "test")
+        floor = noise_floor(rows, dirs, a.split)
         res = result["modes"][mode]
         res.setdefault("floor", []).append(floor["rmse"])
         for kind in kinds:
             t1 = time.perf_counter()
             model, _ = train_model(kind, rows, norm, palette, seed=s, **settings[kind])
-            m = evaluate_model(model, rows, "test")
+            m = evaluate_model(model, rows, a.split)
             run = res.setdefault("models", {}).setdefault(kind, {"runs": []})
             run["runs"].append({"seed": s, "rmse": m["rmse"], "floor": floor["rmse"],
                                 "x_floor": m["rmse"] / floor["rmse"], "n": m["n"],
                                 "train_s": time.perf_counter() - t1})
-            print(f"  {mode} {kind} seed {s}: RMSE {m['rmse']:.4f}, floor {floor['rmse']:.4f}, "
+            print(f"  {mode} {kind} seed {s}, {a.split} rows: RMSE {m['rmse']:.4f}, floor {floor['rmse']:.4f}, "
                   f"{m['rmse'] / floor['rmse']:.3f}x", flush=True)
     for res in result["modes"].values():
         for run in res.get("models", {}).values():
@@ -199,7 +212,7 @@ def main(argv=None) -> int:
           f"{a.booth_seed}, true gun {a.pattern}: Gaussians {pattern.weights} sigma "
           f"{pattern.sigmas}, tan {pattern.tan_major}/{pattern.tan_minor}, roll "
           f"{pattern.roll_deg:g} deg; "
-          f"seeds {seeds}, {result['epochs']} network epochs")
+          f"seeds {seeds}, {result['epochs']} network epochs, scored on the {a.split} rows")
     for mode in built:
         r = result["modes"][mode]
         q = r["ratio"]
@@ -218,16 +231,18 @@ def main(argv=None) -> int:
                   f"{rm['min']:>8.4f}-{rm['max']:.4f}{xf['mean']:>13.2f}x"
                   f"{xf['min']:>7.2f}-{xf['max']:.2f}x   "
                   + " ".join(f"{v:.3f}" for v in xf["values"]))
-    (out / "bench_heldout.json").write_text(json.dumps(result, indent=1, default=float))
+    name = "bench_heldout.json" if a.split == "test" else f"bench_heldout-{a.split}.json"
+    (out / name).write_text(json.dumps(result, indent=1, default=float))
     done = {m: r["models"] for m, r in result["modes"].items() if r.get("models")}
     print(json.dumps({"bench": "heldout", "points": a.points or "full", "seeds": seeds,
+                      "pattern": a.pattern, "split": a.split,
                       "x_floor": {m: {k: [round(v, 3) for v in run["x_floor"]["values"]]
                                       for k, run in models.items()}
                                   for m, models in done.items()},
                       "rmse": {m: {k: [round(v, 5) for v in run["rmse"]["values"]]
                                    for k, run in models.items()}
                                for m, models in done.items()}}))
-    print(f"wrote {out / 'bench_heldout.json'}")
+    print(f"wrote {out / name}")
     return 0
 
 

@@ -40,7 +40,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="calibrate the simulation first: 'profile' (default: aim, flow, footprint "
                              "radii, roll and beta fitted to the color change, pooled per gun), "
                              "'profile-gauss' (the same, the beta profile times a Gaussian "
-                             "factor), "
+                             "factor), 'profile-radial' (the same, a measured non-increasing "
+                             "piecewise-linear radial profile in place of beta), "
                              "'coverage' (each capture's aim shift and spray radius fitted to "
                              "its changed region) or 'none' (capture.json's gun as recorded)")
     parser.add_argument("--overlap-only", action="store_true",
@@ -146,7 +147,9 @@ def _profile_line(cid: str, c: dict) -> str:
              f"{g['roll_deg']:+.0f} deg" if "radius_minor_m" in g
              else f"tan {g['radius_m'] / h:.3f}")
     shift_mm = [1e3 * float(x) for x in c["shift_m"]]
-    return (f"profile {cid}: {shape}, beta {g.get('beta', float('nan')):.2f}, flow "
+    prof = (f"radial profile {'/'.join(f'{v:.2f}' for v in g['knots'])}" if g.get("knots")
+            else f"beta {g.get('beta', float('nan')):.2f}")
+    return (f"profile {cid}: {shape}, {prof}, flow "
             f"x{c['flow_factor']:.3f}, shift |{math.hypot(*shift_mm):.2f}| mm, "
             f"IoU {c['iou_before']:.3f} -> {c['iou_after']:.3f}, color residual "
             f"{c['residual_before']:.4f} -> {c['residual_after']:.4f}"

@@ -33,6 +33,7 @@ from spcp.ingest.coverage import (STEP_M, Calibration, calibrate_coverage, neare
 from spcp.ingest.normals import estimate_normals
 from spcp.ingest.palette import Palette, checked_paints, load_palette
 from spcp.ingest.profile import ProfileFit, fit_profiles
+from spcp.ingest.profile_shape import RADIAL_KNOTS
 from spcp.ingest.record import CaptureRecord, DatasetRecord
 from spcp.ingest.schema import SPLITS, Normalization
 from spcp.physics.deposition import thickness_um
@@ -150,8 +151,11 @@ def _check_layer_order(below: dict[str, tuple[str, ...]], by_id: dict[str, Captu
 
 #: ``build_dataset(calibrate=...)``: step b's coverage fit (True means it), the spray-profile
 #: fit (:mod:`spcp.ingest.profile`), the same with the flexible radial profile (the beta cone
-#: times a Gaussian factor, "profile-gauss"), or none (False / None / "none")
-CALIBRATE_MODES = ("coverage", "profile", "profile-gauss", "none")
+#: times a Gaussian factor, "profile-gauss"), the same with a measured radial profile (a
+#: non-increasing piecewise-linear function of the elliptical radius in place of the beta
+#: exponent, "profile-radial"), or none (False / None / "none")
+CALIBRATE_MODES = ("coverage", "profile", "profile-gauss", "profile-radial", "none")
+PROFILE_MODES = ("profile", "profile-gauss", "profile-radial")
 
 
 def calibrate_mode(calibrate: bool | str | None) -> str:
@@ -312,9 +316,10 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     for cid, cap in pbar(by_id.items(), total=len(by_id), desc="captures", unit="capture"):
         normals[cid] = estimate_normals(cap.post.points_m)
         sims[cid] = _simulation(cap, mode, normals[cid])
-    if mode in ("profile", "profile-gauss"):
+    if mode in PROFILE_MODES:
         fits = fit_profiles(list(by_id.values()), normals=[normals[c] for c in by_id],
-                            exclude=fit_exclude, kappa=mode == "profile-gauss")
+                            exclude=fit_exclude, kappa=mode == "profile-gauss",
+                            knots=RADIAL_KNOTS if mode == "profile-radial" else 0)
         sims = {cid: (f.gun, f.apply(by_id[cid].trajectory), f) for cid, f in fits.items()}
     parts: list[dict] = []
     infos: dict[str, CaptureRecord] = {}
@@ -353,7 +358,7 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     # (only the profile modes are recorded: the other modes' datasets stay byte for byte what
     # they were)
     df.attrs["spcp"] = DatasetRecord(int(seed), infos,
-                                     calibrate=mode if mode in ("profile", "profile-gauss")
+                                     calibrate=mode if mode in PROFILE_MODES
                                      else None, overlap_only=bool(bases)).to_attrs()
     return df, norm
 

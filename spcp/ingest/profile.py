@@ -5,7 +5,8 @@ cone's radius). Here the whole film is fitted to the color change between pre an
 the aim (an in-plane shift of the path, as :func:`spcp.ingest.coverage.shift_trajectory`), and per
 gun the footprint's two radii and orientation (:class:`spcp.physics.guns.EllipticBetaGun`; one
 radius, a round :class:`~spcp.physics.guns.BetaGun`, with ``elliptic=False``) and the profile
-exponent beta of Eq. 5. The film enters through a nuisance color model, per paint and per
+exponent beta of Eq. 5 (or, with ``knots``, a measured non-increasing radial profile in its
+place; :mod:`spcp.ingest.profile_shape` lays the shape parameters out). The film enters through a nuisance color model, per paint and per
 channel, on linearized sRGB (Eq. 1 with coth)::
 
     R_c(t) = KM(R_g,c, R_inf,c, S_c t)
@@ -40,10 +41,10 @@ from spcp.ingest.capture import Capture
 from spcp.ingest.coverage import (STEP_M, calibrate_coverage, color_change, nearest_pre_index,
                                   plane_basis, region_iou, shift_trajectory)
 from spcp.ingest.normals import estimate_normals
+from spcp.ingest.profile_shape import RADIAL_KNOTS, ShapeLayout
 from spcp.physics.color import linear_to_srgb, srgb_to_linear
 from spcp.physics.deposition import thickness_um
-from spcp.physics.guns import (BetaGun, EllipticBetaGun, GaussianGun, Gun, gun_from_dict,
-                               gun_to_dict, same_gun_entry)
+from spcp.physics.guns import BetaGun, GaussianGun, Gun, gun_from_dict, gun_to_dict, same_gun_entry
 from spcp.physics.kubelka_munk import layer_reflectance
 from spcp.physics.trajectory import Samples, Trajectory, discretize
 
@@ -59,18 +60,6 @@ MAX_FAR = 500                 # points beyond it (the film must stay zero there)
 AIM_BOUND_MM = 6.0            # aim refined within +-6 mm of the coverage calibration's
 
 
-RADIUS_BOUNDS = (0.5, 2.0)    # mean radius within this factor of the coverage radius
-
-
-MAX_ELLIPTICITY = 0.7         # |ln(major / minor)| at most this (2:1)
-
-
-BETA_BOUNDS = (1.05, 12.0)
-
-
-KAPPA_BOUNDS = (0.0, 12.0)    # the Gaussian factor exp(-kappa rho^2) of a flexible profile
-
-
 FLOW_BOUNDS = (0.5, 2.0)      # relative flow of one capture in a pooled fit
 
 
@@ -78,9 +67,6 @@ FLOW_BOUNDS = (0.5, 2.0)      # relative flow of one capture in a pooled fit
 #: (measured: 0, 60 and 120 deg gave the same fit, to 0.8 deg of roll, on 7 booth captures of
 #: groups A and B, at 3x the time); pass more to fit_profiles for a harder case.
 ROLL_STARTS_DEG: tuple[float, ...] = (0.0,)
-
-
-START_ELLIPTICITY = 0.08
 
 
 _ANCHOR_WEIGHT = 100.0        # residual weight pinning the geometric-mean flow (pooled)
@@ -268,49 +254,6 @@ def _prepare(capture: Capture, normals: np.ndarray | None, seed: int,
                  srgb_to_linear(base), post.colors[idx], {})
 
 
-# --------------------------------------------------------------------------- gun shape
-def _shape_x0(radius_m: float, height_m: float, beta: float, roll_deg: float,
-              elliptic: bool, kappa: bool = False) -> np.ndarray:
-    """Shape parameters: ln(tan of the mean radius), beta[, e1, e2] with
-    (e1, e2) = eps (cos 2 roll, sin 2 roll), eps = ln(major / minor) (no roll singularity away
-    from the round cone, and roll's 180 deg period built in)."""
-    x = [math.log(radius_m / height_m), beta]
-    if elliptic:
-        a = math.radians(2 * roll_deg)
-        x += [START_ELLIPTICITY * math.cos(a), START_ELLIPTICITY * math.sin(a)]
-    if kappa:        # the flexible profile starts as the beta cone, at the footprint's edge
-        x += [0.0]
-    return np.array(x)
-
-
-def _shape_bounds(tan_start: float, elliptic: bool, kappa: bool = False
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    lo = [math.log(tan_start * RADIUS_BOUNDS[0]), BETA_BOUNDS[0]]
-    hi = [math.log(tan_start * RADIUS_BOUNDS[1]), BETA_BOUNDS[1]]
-    if elliptic:
-        lo += [-MAX_ELLIPTICITY] * 2
-        hi += [MAX_ELLIPTICITY] * 2
-    if kappa:
-        lo += [KAPPA_BOUNDS[0]]
-        hi += [KAPPA_BOUNDS[1]]
-    return np.array(lo), np.array(hi)
-
-
-def _make_gun(shape: np.ndarray, height_m: float, rate_um_s: float) -> Gun:
-    """The deposition gun of shape parameters at a calibration height and rate."""
-    tan, beta = math.exp(shape[0]), float(shape[1])
-    kappa = float(shape[4]) if len(shape) == 5 else 0.0
-    if len(shape) == 2:
-        return BetaGun(rate_um_s=rate_um_s, radius_m=tan * height_m, height_m=height_m,
-                       beta=beta)
-    eps = math.hypot(shape[2], shape[3])
-    roll = 0.5 * math.degrees(math.atan2(shape[3], shape[2]))
-    r = tan * height_m
-    return EllipticBetaGun(rate_um_s=rate_um_s, radius_m=r * math.exp(eps / 2),
-                        radius_minor_m=r * math.exp(-eps / 2), roll_deg=roll,
-                        height_m=height_m, beta=beta, kappa=max(kappa, 0.0))
-
-
 def _start_beta(gun) -> float:
     if isinstance(gun, GaussianGun):   # R = 3 sigma: (1 - r^2/R^2)^(b-1) ~ exp(-r^2/2 sigma^2)
         return 1.0 + 4.5
@@ -323,10 +266,11 @@ class _Problem:
     per paint the color model (6); residuals are sRGB differences of the fit points."""
 
     def __init__(self, data: list[_Data], elliptic: bool, fit_flow: bool,
-                 kappa: bool = False):
+                 kappa: bool = False, knots: int = 0):
         self.data = data
         self.elliptic, self.kappa = elliptic, kappa and elliptic
-        self.n_shape = (4 if elliptic else 2) + (1 if self.kappa else 0)
+        self.layout = ShapeLayout(elliptic, self.kappa, knots if elliptic else 0)
+        self.n_shape = self.layout.n
         self.fit_flow = fit_flow
         self.paints = sorted({d.capture.meta.paint for d in data})
         self.n_cap = 3 if fit_flow else 2
@@ -362,7 +306,7 @@ class _Problem:
         key = tuple(np.round(np.concatenate([shape, uv_mm]), 12))
         hit = d.cache.get(key)
         if hit is None:
-            hit = d.film(_make_gun(shape, d.height_m, float(d.gun0.rate_um_s)),
+            hit = d.film(self.layout.gun(shape, d.height_m, float(d.gun0.rate_um_s)),
                          self.shift(d, uv_mm))
             if len(d.cache) > 8:
                 d.cache.clear()
@@ -403,7 +347,7 @@ class _Problem:
         return sp
 
     def bounds(self, tan_start: float) -> tuple[np.ndarray, np.ndarray]:
-        s_lo, s_hi = _shape_bounds(tan_start, self.elliptic, self.kappa)
+        s_lo, s_hi = self.layout.bounds(tan_start)
         c_lo = [-AIM_BOUND_MM] * 2 + ([math.log(FLOW_BOUNDS[0])] if self.fit_flow else [])
         c_hi = [AIM_BOUND_MM] * 2 + ([math.log(FLOW_BOUNDS[1])] if self.fit_flow else [])
         lo = np.concatenate([s_lo, np.tile(c_lo, len(self.data)),
@@ -413,8 +357,7 @@ class _Problem:
         return lo, hi
 
     def x_scale(self) -> np.ndarray:
-        s = [0.05, 0.3] + ([0.05, 0.05] if self.elliptic else []) + \
-            ([0.5] if self.kappa else [])
+        s = self.layout.x_scale()
         c = [0.5, 0.5] + ([0.03] if self.fit_flow else [])
         return np.concatenate([s, np.tile(c, len(self.data)), np.tile([0.5] * 6,
                                                                       len(self.paints))])
@@ -485,8 +428,8 @@ def _group_records(prob: _Problem, x: np.ndarray, before: dict[str, tuple[float,
     for i, d in enumerate(prob.data):
         n = prob.rows[i]
         rate0 = float(d.gun0.rate_um_s)
-        gun = _make_gun(shape, d.height_m, rate0 * float(flows[i]))
-        pooled = _make_gun(shape, d.height_m, rate0)
+        gun = prob.layout.gun(shape, d.height_m, rate0 * float(flows[i]))
+        pooled = prob.layout.gun(shape, d.height_m, rate0)
         shift = prob.shift(d, caps[i, :2])
         r_inf, s = _color_params(colors[d.capture.meta.paint])
         cid = d.capture.meta.id
@@ -526,7 +469,7 @@ def _starts(prob: _Problem, data: list[_Data], shapes: Sequence[np.ndarray] | No
     elliptic = prob.elliptic
     if shapes is None:
         rolls = tuple(roll_starts_deg) if elliptic else (0.0,)
-        shapes = [_shape_x0(tan_start, 1.0, beta, r, elliptic, prob.kappa) for r in rolls]
+        shapes = [prob.layout.x0(tan_start, 1.0, beta, r) for r in rolls]
     starts = []
     for s in shapes:
         x = np.zeros(prob.n)
@@ -538,7 +481,7 @@ def _starts(prob: _Problem, data: list[_Data], shapes: Sequence[np.ndarray] | No
 def fit_profile(capture: Capture, *, normals: np.ndarray | None = None,
                 elliptic: bool = True, seed: int = 0, max_nfev: int = 200,
                 roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG,
-                kappa: bool = False) -> ProfileFit:
+                kappa: bool = False, knots: int = 0) -> ProfileFit:
     """Fit one capture's aim, footprint shape and exponent to its color change.
 
     The flow is capture.json's rate (S absorbs any error in it; see the module text).
@@ -557,7 +500,8 @@ def fit_profile(capture: Capture, *, normals: np.ndarray | None = None,
     """
     return fit_profiles([capture], normals=None if normals is None else [normals],
                         elliptic=elliptic, seed=seed, max_nfev=max_nfev, pooled=False,
-                        roll_starts_deg=roll_starts_deg, kappa=kappa)[capture.meta.id]
+                        roll_starts_deg=roll_starts_deg, kappa=kappa,
+                        knots=knots)[capture.meta.id]
 
 
 def gun_groups(captures: Sequence[Capture]) -> list[list[int]]:
@@ -579,7 +523,7 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
                  elliptic: bool = True, seed: int = 0, max_nfev: int = 200,
                  pooled: bool = True, roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG,
                  exclude: dict[str, np.ndarray] | None = None,
-                 kappa: bool = False) -> dict[str, ProfileFit]:
+                 kappa: bool = False, knots: int = 0) -> dict[str, ProfileFit]:
     """Fit the film of several captures, pooled per gun.
 
     Each capture is first fitted alone (:func:`fit_profile`'s problem); with ``pooled``,
@@ -602,6 +546,12 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
         kappa: (elliptic only) fit the flexible radial profile, the beta cone times a
             Gaussian factor exp(-kappa rho^2) (:class:`spcp.physics.guns.EllipticBetaGun`'s
             ``kappa``), for sprays whose profile a beta shape cannot follow.
+        knots: (elliptic only) with n > 0, fit the measured radial profile instead of the
+            beta exponent: a non-increasing piecewise-linear function of the normalized
+            elliptical radius rho through n knots evenly spaced inside the edge
+            (:class:`spcp.physics.guns.EllipticBetaGun`'s ``knots``, with beta 1), by the same
+            color-residual least squares (pooled per gun like the shape; :data:`RADIAL_KNOTS`
+            is the dataset's ``profile-radial``).
     Returns:
         Capture id -> :class:`ProfileFit`, in the order given.
     Raises:
@@ -614,7 +564,7 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
     single: dict[str, ProfileFit] = {}
     shapes: dict[str, np.ndarray] = {}
     for d in pbar(data, desc="profile: per capture", leave=False):
-        prob = _Problem([d], elliptic, fit_flow=False, kappa=kappa)
+        prob = _Problem([d], elliptic, fit_flow=False, kappa=kappa, knots=knots)
         starts, tan_start = _starts(prob, [d], None, roll_starts_deg)
         x = _solve(prob, starts, tan_start, max_nfev)
         shapes[d.capture.meta.id] = x[:prob.n_shape]
@@ -627,7 +577,7 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
         if len(members) == 1:
             out.update({members[0].capture.meta.id: single[members[0].capture.meta.id]})
             continue
-        prob = _Problem(members, elliptic, fit_flow=True, kappa=kappa)
+        prob = _Problem(members, elliptic, fit_flow=True, kappa=kappa, knots=knots)
         s = np.stack([shapes[d.capture.meta.id] for d in members])
         starts, tan_start = _starts(prob, members, [np.median(s, axis=0)])
         for i, d in enumerate(members):   # each capture's own aim as its start

@@ -96,6 +96,10 @@ def consensus_gun(guns: dict[str, dict]) -> dict | None:
             beta=float(np.median([g.beta for g in betas]))))
     ellipses = [g for g in parsed if isinstance(g, EllipticBetaGun)]
     if len(ellipses) == len(parsed):
+        if len({len(g.knots) for g in ellipses}) != 1:
+            return None                       # measured radial factors of different sizes
+        knots = tuple(float(v) for v in np.median([g.knots for g in ellipses], axis=0)) \
+            if ellipses[0].knots else ()
         # The roll's mean direction modulo 180 deg (doubled angles), not a plain median.
         doubled = np.radians(2.0 * np.array([g.roll_deg for g in ellipses]))
         roll = 0.5 * float(np.degrees(np.arctan2(np.sin(doubled).mean(), np.cos(doubled).mean())))
@@ -105,7 +109,7 @@ def consensus_gun(guns: dict[str, dict]) -> dict | None:
             radius_minor_m=float(np.median([g.radius_minor_m * h / g.height_m
                                             for g in ellipses])),
             roll_deg=roll, height_m=h, beta=float(np.median([g.beta for g in ellipses])),
-            kappa=float(np.median([g.kappa for g in ellipses]))))
+            kappa=float(np.median([g.kappa for g in ellipses])), knots=knots))
     gaussians = [g for g in parsed if isinstance(g, GaussianGun)]
     return gun_to_dict(GaussianGun(rate_um_s=rate, sigma_m=float(np.median(
         [g.sigma_m * h / g.height_m for g in gaussians])), height_m=h))

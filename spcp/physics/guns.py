@@ -21,6 +21,7 @@ from spcp._plumbing.errors import InputError
 
 GAUSSIAN_CUT_SIGMAS = 3.0   # the Gaussian cone ends at r = 3 sigma (98.9 % of its paint)
 KAPPA_MAX = 50.0            # the elliptic beta gun's Gaussian factor, exp(-kappa rho^2)
+MAX_KNOTS = 32              # the elliptic beta gun's measured radial factor, knots inside the edge
 
 
 #: Sane physical ranges of gun parameters (name -> (min, max, unit)); values outside them
@@ -198,12 +199,15 @@ class EllipticBetaGun:
     """Elliptical beta-distribution spray cone, calibrated on a plane square to the gun.
 
     On the calibration plane at ``height_m`` the film grows at
-    ``rate_um_s * (1 - rho^2) ** (beta - 1) * exp(-kappa rho^2)``, rho^2 = (x / a)^2 +
-    (y / b)^2, inside the ellipse, with (x, y) the in-plane coordinates along the pattern's
+    ``rate_um_s * (1 - rho^2) ** (beta - 1) * exp(-kappa rho^2) * f(rho)``, rho^2 = (x / a)^2
+    + (y / b)^2, inside the ellipse, with (x, y) the in-plane coordinates along the pattern's
     major and minor axes (:func:`pattern_frame`). ``kappa = 0`` (the default) is the plain
     elliptical beta cone; ``kappa > 0`` adds a Gaussian factor, so that a profile can fall fast
     near the axis and still reach a wider edge (a core with a thin skirt, which a beta shape
-    can only match by a wrong edge; issue 20).
+    can only match by a wrong edge; issue 20). ``knots`` (default none: f = 1) is a measured
+    radial factor: f is piecewise linear in rho through (0, 1), (k / (n + 1), knots[k - 1])
+    for k = 1..n and (1, 0); with ``beta = 1`` and ``kappa = 0`` it is the whole radial shape
+    (the spray-profile calibration's ``profile-radial``, which keeps the knots non-increasing).
     Off the plane the rate is carried along the rays as Eq. 5 does: a ray at s = ray . axis
     with in-plane components (x_ray, y_ray) hits the plane at (x_ray, y_ray) H / s. A major
     radius smaller than the minor one is normalized on construction (the two are swapped and
@@ -218,6 +222,7 @@ class EllipticBetaGun:
         height_m: H, calibration distance, m.
         beta: beta >= 1 (2 gives the paper's parabolic profile).
         kappa: the Gaussian factor's exponent, >= 0 (0: a plain beta cone).
+        knots: the radial factor's values inside the edge, each in [0, 1] (empty: none).
     """
 
     rate_um_s: float
@@ -227,6 +232,7 @@ class EllipticBetaGun:
     height_m: float
     beta: float = 2.0
     kappa: float = 0.0
+    knots: tuple[float, ...] = ()
 
     def __post_init__(self) -> None:
         _check_positive("gun", rate_um_s=self.rate_um_s, radius_m=self.radius_m,
@@ -240,6 +246,14 @@ class EllipticBetaGun:
         if isinstance(k, bool) or not isinstance(k, numbers.Real) or not math.isfinite(k) \
                 or not 0.0 <= k <= KAPPA_MAX:
             raise InputError("gun", f"kappa must be a number in [0, {KAPPA_MAX:g}], got {k!r}")
+        kn = self.knots
+        if isinstance(kn, (str, bytes)) or not isinstance(kn, (tuple, list)) \
+                or len(kn) > MAX_KNOTS or not all(
+                    not isinstance(v, bool) and isinstance(v, numbers.Real)
+                    and math.isfinite(v) and 0.0 <= v <= 1.0 for v in kn):
+            raise InputError("gun", f"knots must be at most {MAX_KNOTS} numbers in [0, 1], "
+                                    f"got {kn!r}")
+        object.__setattr__(self, "knots", tuple(float(v) for v in kn))
         if self.radius_minor_m > self.radius_m:      # the same ellipse, major axis first
             roll = float(roll) + 90.0
             major, minor = self.radius_minor_m, self.radius_m
@@ -257,10 +271,10 @@ class EllipticBetaGun:
     def output_um_m2_s(self) -> float:
         """Paint output as film volume per second, um * m^2 / s: A pi a b / beta with no
         Gaussian factor, A pi a b int_0^1 (1 - u)^(beta - 1) e^(-kappa u) du with one."""
-        if self.kappa == 0.0:
+        if self.kappa == 0.0 and not self.knots:
             return self.rate_um_s * math.pi * self.radius_m * self.radius_minor_m / self.beta
         u = (np.arange(4096) + 0.5) / 4096          # midpoint rule on u = rho^2
-        integral = float(np.mean((1.0 - u) ** (self.beta - 1.0) * np.exp(-self.kappa * u)))
+        integral = float(np.mean(self.shape_of_rho2(u)))
         return self.rate_um_s * math.pi * self.radius_m * self.radius_minor_m * integral
 
     def profile_xy_um_s(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
@@ -273,16 +287,28 @@ class EllipticBetaGun:
     def shape_of_rho2(self, q: np.ndarray) -> np.ndarray:
         """Profile / A from rho^2 = (x/a)^2 + (y/b)^2, in place (hot loop of thickness_um)."""
         gauss = np.exp(-self.kappa * q) if self.kappa != 0.0 else None
+        if self.knots:
+            gauss = self.radial_factor(q) if gauss is None else gauss * self.radial_factor(q)
         q *= -1.0
         q += 1.0
         if self.beta == 1.0:                   # uniform ellipse, edge included
-            return (q >= 0.0).astype(float)
+            inside = (q >= 0.0).astype(float)
+            return inside if gauss is None else inside * gauss
         np.maximum(q, 0.0, out=q)
         if self.beta != 2.0:
             q **= self.beta - 1.0
         if gauss is not None:
             q *= gauss
         return q
+
+    def radial_factor(self, rho2: np.ndarray) -> np.ndarray:
+        """The measured radial factor f at rho^2 (1 with no knots; 0 from the edge on)."""
+        rho2 = np.asarray(rho2, dtype=float)
+        if not self.knots:
+            return np.where(rho2 <= 1.0, 1.0, 0.0)
+        n = len(self.knots)
+        return np.asarray(np.interp(np.sqrt(np.maximum(rho2, 0.0)), np.linspace(0.0, 1.0, n + 2),
+                         (1.0, *self.knots, 0.0), right=0.0))
 
 
 Gun = BetaGun | GaussianGun | EllipticBetaGun
@@ -326,11 +352,18 @@ def gun_from_dict(d: Mapping[str, Any], source: str | os.PathLike[str] | None = 
 
 def gun_to_dict(gun: Gun) -> dict[str, Any]:
     """The capture.json ``"gun"`` entry of a gun (inverse of :func:`gun_from_dict`); an
-    elliptic beta gun without a Gaussian factor is written without ``kappa``, as before it
-    had one."""
+    elliptic beta gun without a Gaussian factor or knots is written without ``kappa`` /
+    ``knots``, as before it had them."""
     model = {cls: name for name, cls in _MODELS.items()}[type(gun)]
-    return {"model": model, **{f.name: float(getattr(gun, f.name)) for f in fields(gun)
-                               if not (f.name == "kappa" and getattr(gun, f.name) == 0.0)}}
+    out: dict[str, Any] = {"model": model}
+    for f in fields(gun):
+        v = getattr(gun, f.name)
+        if f.name == "knots":
+            if v:
+                out["knots"] = [float(x) for x in v]
+        elif not (f.name == "kappa" and v == 0.0):
+            out[f.name] = float(v)
+    return out
 
 
 #: two guns are the same when their height-independent descriptions agree to this
@@ -350,7 +383,7 @@ def gun_entry_key(g: Mapping[str, Any]) -> tuple[Any, ...]:
         # The roll last, modulo 180 deg (an ellipse rolled by 180 deg is the same one).
         return ("elliptic-beta", gun.rate_um_s * h * h, gun.radius_m / h,
                 gun.radius_minor_m / h, float(gun.beta), float(gun.kappa),
-                float(gun.roll_deg) % 180.0)
+                *gun.knots, float(gun.roll_deg) % 180.0)
     return ("gaussian", gun.rate_um_s * h * h, gun.sigma_m / h)
 
 
@@ -358,7 +391,7 @@ def same_gun_entry(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
     """Whether two capture.json gun entries describe the same cone (:func:`gun_entry_key`),
     within :data:`SAME_GUN_RTOL`."""
     ca, cb = gun_entry_key(a), gun_entry_key(b)
-    if ca[0] != cb[0]:
+    if ca[0] != cb[0] or len(ca) != len(cb):
         return False
     values = list(zip(ca[1:], cb[1:]))
     if ca[0] == "elliptic-beta":
