@@ -103,6 +103,11 @@ def _dataset(out: Path, mode: str, caps, palette, seed: int):
     return df, norm, seconds
 
 
+def _keys(df) -> list[tuple]:
+    """Each row's post point: (capture, x, y, z), the same in every dataset of a capture."""
+    return list(zip(df["capture"], df["x"].round(9), df["y"].round(9), df["z"].round(9)))
+
+
 def _spread(values: list[float]) -> dict:
     return {"mean": float(np.mean(values)), "min": float(min(values)),
             "max": float(max(values)), "values": [float(v) for v in values]}
@@ -131,6 +136,12 @@ def main(argv=None) -> int:
                          "Gaussian factor; profile-radial: a measured piecewise-linear "
                          "radial profile), "
                          "true (the control: the booth's true thickness, coverage rows)")
+    ap.add_argument("--point-split", action="store_true",
+                    help="draw seed s's split over the post points of all trained modes' "
+                         "datasets together (a point has one label in every dataset) and also "
+                         "score every model on the split's rows that all those datasets have "
+                         "(calibrations whose footprints differ keep different rows: a wider "
+                         "one adds rows of bare base, easy to predict)")
     ap.add_argument("--out", default="/tmp/bench_heldout", help="work folder")
     a = ap.parse_args(argv)
 
@@ -185,11 +196,18 @@ def main(argv=None) -> int:
         result["modes"]["true t"] = {"rows": len(frames["true t"][0])}
     trained = [m for m in frames if (m if m in MODES else "true") in wanted]
 
+    keys = {m: _keys(frames[m][0]) for m in trained}
+    union = sorted(set().union(*keys.values())) if a.point_split else []
+    shared = set.intersection(*(set(k) for k in keys.values())) if a.point_split else set()
     jobs = [(m, s) for m in trained for s in seeds]
     for mode, s in pbar(jobs, total=len(jobs), desc="held-out runs"):
         df, norm = frames[mode]
         rows = df.copy()
-        rows["split"] = split_labels(len(df), s)   # seed s's split (seeds[0]: the dataset's)
+        if a.point_split:                          # one label per point, in every dataset
+            label = dict(zip(union, split_labels(len(union), s)))
+            rows["split"] = [label[k] for k in keys[mode]]
+        else:
+            rows["split"] = split_labels(len(df), s)   # seed s's split (seeds[0]: the dataset's)
         floor = noise_floor(rows, dirs, a.split)
         res = result["modes"][mode]
         res.setdefault("floor", []).append(floor["rmse"])
@@ -201,12 +219,24 @@ def main(argv=None) -> int:
             run["runs"].append({"seed": s, "rmse": m["rmse"], "floor": floor["rmse"],
                                 "x_floor": m["rmse"] / floor["rmse"], "n": m["n"],
                                 "train_s": time.perf_counter() - t1})
+            if a.point_split:
+                both = rows[np.array([k in shared for k in keys[mode]])]
+                ms, fs = evaluate_model(model, both, a.split), noise_floor(both, dirs, a.split)
+                run["runs"][-1].update({"shared_rmse": ms["rmse"], "shared_floor": fs["rmse"],
+                                        "shared_x_floor": ms["rmse"] / fs["rmse"],
+                                        "shared_n": ms["n"]})
+                print(f"  {mode} {kind} seed {s}, the {ms['n']} {a.split} rows every dataset "
+                      f"has: RMSE {ms['rmse']:.4f}, floor {fs['rmse']:.4f}, "
+                      f"{ms['rmse'] / fs['rmse']:.3f}x", flush=True)
             print(f"  {mode} {kind} seed {s}, {a.split} rows: RMSE {m['rmse']:.4f}, floor {floor['rmse']:.4f}, "
                   f"{m['rmse'] / floor['rmse']:.3f}x", flush=True)
     for res in result["modes"].values():
         for run in res.get("models", {}).values():
             run["rmse"] = _spread([r["rmse"] for r in run["runs"]])
             run["x_floor"] = _spread([r["x_floor"] for r in run["runs"]])
+            if a.point_split:
+                run["shared_x_floor"] = _spread([r["shared_x_floor"] for r in run["runs"]])
+                run["shared_rmse"] = _spread([r["shared_rmse"] for r in run["runs"]])
 
     print(f"held-out group A: {len(caps)} captures, points {a.points or 'full'}, booth seed "
           f"{a.booth_seed}, true gun {a.pattern}: Gaussians {pattern.weights} sigma "
@@ -231,7 +261,14 @@ def main(argv=None) -> int:
                   f"{rm['min']:>8.4f}-{rm['max']:.4f}{xf['mean']:>13.2f}x"
                   f"{xf['min']:>7.2f}-{xf['max']:.2f}x   "
                   + " ".join(f"{v:.3f}" for v in xf["values"]))
-    name = "bench_heldout.json" if a.split == "test" else f"bench_heldout-{a.split}.json"
+            if a.point_split:
+                sx = run["shared_x_floor"]
+                print(f"{'':<10}{'':<10}{'shared rows':>8}{run['shared_rmse']['mean']:>11.4f}"
+                      f"{'':>16}{sx['mean']:>13.2f}x{sx['min']:>7.2f}-{sx['max']:.2f}x   "
+                      + " ".join(f"{v:.3f}" for v in sx["values"]))
+    name = ("bench_heldout" + ("" if a.split == "test" else f"-{a.split}")
+            + ("-point-split" if a.point_split else "") + ".json")
+    result["point_split"] = a.point_split
     (out / name).write_text(json.dumps(result, indent=1, default=float))
     done = {m: r["models"] for m, r in result["modes"].items() if r.get("models")}
     print(json.dumps({"bench": "heldout", "points": a.points or "full", "seeds": seeds,

@@ -78,11 +78,13 @@ def test_radial_layout_is_monotone_everywhere_inside_its_bounds():
 NON_BETA = {"weights": (0.75, 0.25), "sigmas": (0.2, 0.7)}
 
 
+@pytest.mark.slow
 def test_measured_radial_profile_follows_a_non_beta_spray_better_than_the_beta_cone(
         tmp_path_factory):
     """Booth dwells painted by a non-beta elliptical spray: the measured radial profile
-    (``knots``) leaves a film closer to the true one (read here only, to score) than the beta
-    cone, its knots are non-increasing, and its gun round-trips through capture.json's entry."""
+    (``knots``) leaves a film closer in shape to the true one (read here only, to score) than
+    the beta cone, its knots are non-increasing, and its gun round-trips through capture.json's
+    entry."""
     from spcp.booth.deposition import Spraying, SprayPattern, true_thickness_um
     from spcp.ingest.profile_shape import RADIAL_KNOTS
     from spcp.physics.deposition import thickness_um
@@ -101,7 +103,7 @@ def test_measured_radial_profile_follows_a_non_beta_spray_better_than_the_beta_c
     caps = _booth_spots(tmp_path_factory.mktemp("booth-non-beta"), film)
     errors = {}
     for knots in (0, RADIAL_KNOTS):
-        fits = fit_profiles(caps, knots=knots)
+        fits = fit_profiles(caps, knots=knots, pooled=False)   # each capture alone: cheaper
         sq, n = 0.0, 0
         for cap in caps:
             f = fits[cap.meta.id]
@@ -109,7 +111,11 @@ def test_measured_radial_profile_follows_a_non_beta_spray_better_than_the_beta_c
             moved = dataclasses.replace(s, position_m=s.position_m + np.asarray(f.shift_m))
             t = thickness_um(f.gun, cap.post.points_m, estimate_normals(cap.post.points_m),
                              moved)
-            sq += float(np.sum((t - truth[cap.meta.id]) ** 2))
+            true = truth[cap.meta.id]
+            # absolute flow is not identifiable from color (spcp.ingest.profile): the film's
+            # shape is scored, at its best scale against the truth
+            t = t * float(t @ true) / float(t @ t)
+            sq += float(np.sum((t - true) ** 2))
             n += len(t)
             if knots:
                 k = np.asarray(f.gun.knots)
@@ -119,4 +125,6 @@ def test_measured_radial_profile_follows_a_non_beta_spray_better_than_the_beta_c
         errors[knots] = math.sqrt(sq / n)
     # the measured profile's film error is well below the beta cone's (the check can fail:
     # a profile no better than the cone's gives a ratio near 1)
+    print(f"film RMSE against the truth, um: beta cone {errors[0]:.4f}, measured radial "
+          f"profile {errors[RADIAL_KNOTS]:.4f}")
     assert errors[RADIAL_KNOTS] < 0.8 * errors[0], errors
