@@ -311,4 +311,3 @@ def test_flexible_profile_gun_is_the_beta_cone_at_kappa_zero_and_conserves_paint
     cell = (x[0, 1] - x[0, 0]) * (y[1, 0] - y[0, 0])
     total = gk.profile_xy_um_s(x, y).sum() * cell
     assert total == pytest.approx(gk.output_um_m2_s, rel=2e-3)
-

@@ -128,3 +128,16 @@ def test_measured_radial_profile_follows_a_non_beta_spray_better_than_the_beta_c
     print(f"film RMSE against the truth, um: beta cone {errors[0]:.4f}, measured radial "
           f"profile {errors[RADIAL_KNOTS]:.4f}")
     assert errors[RADIAL_KNOTS] < 0.8 * errors[0], errors
+
+
+def test_profile_radial_is_a_calibrate_mode_of_the_dataset_and_the_ingest_command():
+    from spcp.commands import ingest
+    from spcp.ingest.dataset import CALIBRATE_MODES, PROFILE_MODES, calibrate_mode
+
+    assert calibrate_mode("profile-radial") == "profile-radial"
+    assert "profile-radial" in CALIBRATE_MODES and "profile-radial" in PROFILE_MODES
+    g = gun_to_dict(_gun(beta=1.0, knots=(0.9, 0.5, 0.2)))
+    line = ingest._profile_line("c", {"gun": g, "shift_m": [0.0, 0.0, 0.0], "flow_factor": 1.0,
+                                      "iou_before": 0.8, "iou_after": 0.9,
+                                      "residual_before": 0.1, "residual_after": 0.02})
+    assert "radial profile 0.90/0.50/0.20" in line and "beta" not in line
