@@ -24,6 +24,17 @@ development booth's group A, ``--pattern default`` at booth seed 0), never on te
 candidate that wins there is scored once on FOREIGN2's (booth seed 13) test rows, fixed in a
 commit before any capture of it, beside the default ``profile``; three seeds (0, 1, 2) for
 every figure, mean and min-max.
+The runs of that protocol (README, docs/models.md), in this order::
+
+    bench_heldout.py --pattern foreign --points 3000 --split val --kinds spcp-ann \
+        --modes profile,profile-radial
+    bench_heldout.py --pattern default --points 3000 --split val --point-split \
+        --kinds spcp-ann --modes profile,profile-radial
+    bench_heldout.py --pattern foreign2 --points 3000 --kinds spcp-ann \
+        --modes profile,profile-radial                        # the judge, once
+    bench_heldout.py --pattern foreign --points 3000 --kinds spcp-ann --modes profile-radial
+    bench_heldout.py --pattern foreign2 --points 3000 --split val --kinds spcp-ann \
+        --modes profile,profile-radial                        # afterwards, a check
 """
 from __future__ import annotations
 
