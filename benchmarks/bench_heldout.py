@@ -13,9 +13,28 @@ floor on the same rows. The control is the same models given the booth's TRUE th
 
     .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
         [--kinds spcp-ann,rf] [--epochs 40] [--modes coverage,profile,true]
-        [--pattern {gaussian,foreign}]
+        [--pattern {gaussian,foreign,foreign2,default}] [--split {test,val}]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
+
+Protocol of issue 20's last gap (the film on a foreign spray), written before its first number:
+FOREIGN's (booth seed 12) test rows had been scored twice, so a new calibration design is
+chosen on validation rows only (``--split val``: FOREIGN's validation rows and the
+development booth's group A, ``--pattern default`` at booth seed 0), never on test rows; a
+candidate that wins there is scored once on FOREIGN2's (booth seed 13) test rows, fixed in a
+commit before any capture of it, beside the default ``profile``; three seeds (0, 1, 2) for
+every figure, mean and min-max.
+The runs of that protocol (README, docs/models.md), in this order::
+
+    bench_heldout.py --pattern foreign --points 3000 --split val --kinds spcp-ann \
+        --modes profile,profile-radial
+    bench_heldout.py --pattern default --points 3000 --split val --point-split \
+        --kinds spcp-ann --modes profile,profile-radial
+    bench_heldout.py --pattern foreign2 --points 3000 --kinds spcp-ann \
+        --modes profile,profile-radial                        # the judge, once
+    bench_heldout.py --pattern foreign --points 3000 --kinds spcp-ann --modes profile-radial
+    bench_heldout.py --pattern foreign2 --points 3000 --split val --kinds spcp-ann \
+        --modes profile,profile-radial                        # afterwards, a check
 """
 from __future__ import annotations
 
@@ -41,11 +60,28 @@ HELD_OUT = HELD_OUT_PATTERN
 #: designed on. Its booth seed is 12.
 FOREIGN = SprayPattern(weights=(0.8, 0.2), sigmas=(0.22, 0.75), tan_major=0.27,
                        tan_minor=0.22, roll_deg=70.0, loss_length_m=0.3, flow_sigma=0.05)
-PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN}
+#: The judge of issue 20's last gap (a third foreign spray), fixed on 2026-12-20 in a commit
+#: made before any capture of it existed, any number was measured on it, or the calibration
+#: candidates it judges (``profile-radial``) were written: a flat-topped core with a steep
+#: shoulder and a faint wide halo (a difference of Gaussians plus a wide one, so the profile
+#: stays near 1 to rho ~ 0.3, falls to half by rho ~ 0.5, and keeps about 1 % out to rho
+#: ~ 0.8: neither a beta shape nor FOREIGN's narrow core with a skirt), on an ellipse of
+#: edge tangents 0.25 x 0.23 rolled -15 deg, a transfer loss length of 0.5 m, 3.5 % flow
+#: errors. FOREIGN's test rows were scored twice before it existed; designs are chosen on
+#: validation rows (FOREIGN's, the development group's) and scored once on FOREIGN2's test
+#: rows. Its booth seed is 13.
+FOREIGN2 = SprayPattern(weights=(2.5, -1.6, 0.1), sigmas=(0.40, 0.31, 1.5), tan_major=0.25,
+                        tan_minor=0.23, roll_deg=-15.0, loss_length_m=0.5, flow_sigma=0.035)
+#: The project's own booth gun (``--pattern default`` at booth seed 0: the development group
+#: A, for choosing a design on its validation rows).
+PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2,
+            "default": SprayPattern()}
 #: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
-BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12}
-MODES = ("coverage", "profile", "profile-gauss")
+BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "default": 0}
+MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
+#: modes built only when asked for (--modes)
+OPTIONAL_MODES = ("profile-gauss", "profile-radial")
 
 
 def _captures(caps_dir: Path, points: int | None, booth_seed: int,
@@ -78,6 +114,11 @@ def _dataset(out: Path, mode: str, caps, palette, seed: int):
     return df, norm, seconds
 
 
+def _keys(df) -> list[tuple]:
+    """Each row's post point: (capture, x, y, z), the same in every dataset of a capture."""
+    return list(zip(df["capture"], df["x"].round(9), df["y"].round(9), df["z"].round(9)))
+
+
 def _spread(values: list[float]) -> dict:
     return {"mean": float(np.mean(values)), "min": float(min(values)),
             "max": float(max(values)), "values": [float(v) for v in values]}
@@ -88,17 +129,30 @@ def main(argv=None) -> int:
     ap.add_argument("--points", type=int, default=None, help="points per capture "
                     "(default: the booth's full size)")
     ap.add_argument("--pattern", choices=sorted(PATTERNS), default="gaussian",
-                    help="the held-out true gun (default gaussian: HELD_OUT; foreign: FOREIGN)")
+                    help="the held-out true gun (default gaussian: HELD_OUT; foreign: "
+                         "FOREIGN; foreign2: FOREIGN2; default: the booth's own gun, booth "
+                         "seed 0, the development group A)")
     ap.add_argument("--booth-seed", type=int, default=None,
-                    help="booth seed (default: the pattern's, 11 or 12)")
+                    help="booth seed (default: the pattern's, 11, 12, 13 or 0)")
+    ap.add_argument("--split", choices=("test", "val"), default="test",
+                    help="rows scored: test (default) or val (the networks' best-epoch "
+                         "validation rows: for choosing a design without looking at test rows)")
     ap.add_argument("--seeds", default="0,1,2", help="split and training seeds")
     ap.add_argument("--kinds", default="spcp-ann,rf", help="comma-separated model kinds")
     ap.add_argument("--epochs", type=int, default=None, help="network epochs "
                     "(default: the comparison's full setting)")
     ap.add_argument("--modes", default="coverage,profile,true",
-                    help="thickness sources to train on: coverage, profile, profile-gauss "
-                         "(calibrations; profile-gauss: the flexible radial profile), "
+                    help="thickness sources to train on: coverage, profile, profile-gauss, "
+                         "profile-radial (calibrations; profile-gauss: the beta cone times a "
+                         "Gaussian factor; profile-radial: a measured piecewise-linear "
+                         "radial profile), "
                          "true (the control: the booth's true thickness, coverage rows)")
+    ap.add_argument("--point-split", action="store_true",
+                    help="draw seed s's split over the post points of all trained modes' "
+                         "datasets together (a point has one label in every dataset) and also "
+                         "score every model on the split's rows that all those datasets have "
+                         "(calibrations whose footprints differ keep different rows: a wider "
+                         "one adds rows of bare base, easy to predict)")
     ap.add_argument("--out", default="/tmp/bench_heldout", help="work folder")
     a = ap.parse_args(argv)
 
@@ -115,7 +169,7 @@ def main(argv=None) -> int:
     seeds = [int(s) for s in a.seeds.split(",") if s.strip()]
     wanted = [m for m in a.modes.split(",") if m]
     if not wanted or set(wanted) - {*MODES, "true"}:
-        ap.error(f"--modes: use coverage, profile, true (got {a.modes!r})")
+        ap.error(f"--modes: use {', '.join(MODES)}, true (got {a.modes!r})")
     kinds = [k for k in a.kinds.split(",") if k]
     pattern = PATTERNS[a.pattern]
     if a.booth_seed is None:
@@ -131,9 +185,10 @@ def main(argv=None) -> int:
     result: dict = {"pattern": asdict(pattern), "booth_seed": a.booth_seed,
                     "points": a.points or "full", "captures": len(caps), "seeds": seeds,
                     "kinds": kinds, "epochs": settings["spcp-ann"]["epochs"],
+                    "split": a.split,
                     "booth_s": booth_s, "modes": {}}
     frames = {}
-    built = [m for m in MODES if m != "profile-gauss" or m in wanted]
+    built = [m for m in MODES if m not in OPTIONAL_MODES or m in wanted]
     for mode in built:
         df, norm, seconds = _dataset(out, mode, caps, palette, seeds[0])
         frames[mode] = (df, norm)
@@ -152,34 +207,53 @@ def main(argv=None) -> int:
         result["modes"]["true t"] = {"rows": len(frames["true t"][0])}
     trained = [m for m in frames if (m if m in MODES else "true") in wanted]
 
+    keys = {m: _keys(frames[m][0]) for m in trained}
+    union = sorted(set().union(*keys.values())) if a.point_split else []
+    shared = set.intersection(*(set(k) for k in keys.values())) if a.point_split else set()
     jobs = [(m, s) for m in trained for s in seeds]
     for mode, s in pbar(jobs, total=len(jobs), desc="held-out runs"):
         df, norm = frames[mode]
         rows = df.copy()
-        rows["split"] = split_labels(len(df), s)   # seed s's split (seeds[0]: the dataset's)
-        floor = noise_floor(rows, dirs, "test")
+        if a.point_split:                          # one label per point, in every dataset
+            label = dict(zip(union, split_labels(len(union), s)))
+            rows["split"] = [label[k] for k in keys[mode]]
+        else:
+            rows["split"] = split_labels(len(df), s)   # seed s's split (seeds[0]: the dataset's)
+        floor = noise_floor(rows, dirs, a.split)
         res = result["modes"][mode]
         res.setdefault("floor", []).append(floor["rmse"])
         for kind in kinds:
             t1 = time.perf_counter()
             model, _ = train_model(kind, rows, norm, palette, seed=s, **settings[kind])
-            m = evaluate_model(model, rows, "test")
+            m = evaluate_model(model, rows, a.split)
             run = res.setdefault("models", {}).setdefault(kind, {"runs": []})
             run["runs"].append({"seed": s, "rmse": m["rmse"], "floor": floor["rmse"],
                                 "x_floor": m["rmse"] / floor["rmse"], "n": m["n"],
                                 "train_s": time.perf_counter() - t1})
-            print(f"  {mode} {kind} seed {s}: RMSE {m['rmse']:.4f}, floor {floor['rmse']:.4f}, "
+            if a.point_split:
+                both = rows[np.array([k in shared for k in keys[mode]])]
+                ms, fs = evaluate_model(model, both, a.split), noise_floor(both, dirs, a.split)
+                run["runs"][-1].update({"shared_rmse": ms["rmse"], "shared_floor": fs["rmse"],
+                                        "shared_x_floor": ms["rmse"] / fs["rmse"],
+                                        "shared_n": ms["n"]})
+                print(f"  {mode} {kind} seed {s}, the {ms['n']} {a.split} rows every dataset "
+                      f"has: RMSE {ms['rmse']:.4f}, floor {fs['rmse']:.4f}, "
+                      f"{ms['rmse'] / fs['rmse']:.3f}x", flush=True)
+            print(f"  {mode} {kind} seed {s}, {a.split} rows: RMSE {m['rmse']:.4f}, floor {floor['rmse']:.4f}, "
                   f"{m['rmse'] / floor['rmse']:.3f}x", flush=True)
     for res in result["modes"].values():
         for run in res.get("models", {}).values():
             run["rmse"] = _spread([r["rmse"] for r in run["runs"]])
             run["x_floor"] = _spread([r["x_floor"] for r in run["runs"]])
+            if a.point_split:
+                run["shared_x_floor"] = _spread([r["shared_x_floor"] for r in run["runs"]])
+                run["shared_rmse"] = _spread([r["shared_rmse"] for r in run["runs"]])
 
     print(f"held-out group A: {len(caps)} captures, points {a.points or 'full'}, booth seed "
           f"{a.booth_seed}, true gun {a.pattern}: Gaussians {pattern.weights} sigma "
           f"{pattern.sigmas}, tan {pattern.tan_major}/{pattern.tan_minor}, roll "
           f"{pattern.roll_deg:g} deg; "
-          f"seeds {seeds}, {result['epochs']} network epochs")
+          f"seeds {seeds}, {result['epochs']} network epochs, scored on the {a.split} rows")
     for mode in built:
         r = result["modes"][mode]
         q = r["ratio"]
@@ -198,16 +272,25 @@ def main(argv=None) -> int:
                   f"{rm['min']:>8.4f}-{rm['max']:.4f}{xf['mean']:>13.2f}x"
                   f"{xf['min']:>7.2f}-{xf['max']:.2f}x   "
                   + " ".join(f"{v:.3f}" for v in xf["values"]))
-    (out / "bench_heldout.json").write_text(json.dumps(result, indent=1, default=float))
+            if a.point_split:
+                sx = run["shared_x_floor"]
+                print(f"{'':<10}{'':<10}{'shared rows':>8}{run['shared_rmse']['mean']:>11.4f}"
+                      f"{'':>16}{sx['mean']:>13.2f}x{sx['min']:>7.2f}-{sx['max']:.2f}x   "
+                      + " ".join(f"{v:.3f}" for v in sx["values"]))
+    name = ("bench_heldout" + ("" if a.split == "test" else f"-{a.split}")
+            + ("-point-split" if a.point_split else "") + ".json")
+    result["point_split"] = a.point_split
+    (out / name).write_text(json.dumps(result, indent=1, default=float))
     done = {m: r["models"] for m, r in result["modes"].items() if r.get("models")}
     print(json.dumps({"bench": "heldout", "points": a.points or "full", "seeds": seeds,
+                      "pattern": a.pattern, "split": a.split,
                       "x_floor": {m: {k: [round(v, 3) for v in run["x_floor"]["values"]]
                                       for k, run in models.items()}
                                   for m, models in done.items()},
                       "rmse": {m: {k: [round(v, 5) for v in run["rmse"]["values"]]
                                    for k, run in models.items()}
                                for m, models in done.items()}}))
-    print(f"wrote {out / 'bench_heldout.json'}")
+    print(f"wrote {out / name}")
     return 0
 
 
