@@ -962,6 +962,11 @@ def test_gun_text_rounds_with_units() -> None:
     text = gun_text(EllipticBetaGun(rate_um_s=95.123456, radius_m=0.031234, radius_minor_m=0.0271,
                                     roll_deg=25.0123, height_m=0.1, beta=4.1923))
     assert not re.search(r"\d\.\d{3,}", text) and "roll 25.0°" in text and "mm" in text
+    assert "knots" not in text and "()" not in text
+    text = gun_text(EllipticBetaGun(rate_um_s=95.0, radius_m=0.031, radius_minor_m=0.027,
+                                    roll_deg=25.0, height_m=0.1, beta=4.0,
+                                    knots=(0.9, 0.7, 0.4)))
+    assert "measured radial profile (3 knots)" in text and "0.9" not in text
 
 
 def test_panel_words_have_no_cli_flags(editor) -> None:

@@ -460,6 +460,10 @@ def gun_text(gun: Gun) -> str:
     for name, v in values.items():
         if name == "height_m":
             continue
+        if isinstance(v, tuple):  # a measured radial profile's knots (empty: none)
+            if v:
+                parts.append(f"measured radial profile ({len(v)} knots)")
+            continue
         if name.endswith("_um_s"):
             parts.append(f"{v:.0f} µm/s")
         elif name.endswith("_m"):
