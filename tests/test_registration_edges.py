@@ -4,11 +4,13 @@ curved outlines and clouds off a pixel grid left to the outline term."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from spcp.ingest.clouds import Cloud
+from spcp.ingest.clouds import Cloud, load_cloud_frames, save_cloud
 from spcp.ingest.edges import pixel_lattice, plate_edges
 from spcp.ingest.registration import register_clouds
 from spcp.physics.rigid import rigid_motion, rotation_angle_deg, rotation_vector
@@ -140,11 +142,61 @@ def test_edges_with_dropped_pixels_beat_the_outline(monkeypatch):
                       for seed in range(10)])
     import spcp.ingest.registration as registration
 
-    monkeypatch.setattr(registration, "plate_edges", lambda points: None)
+    monkeypatch.setattr(registration, "plate_edges", lambda points, **kw: None)
     outline = np.array([_planted(seed, 0.38)[1]["spin"] for seed in range(10)])
     assert (found[:, 0] < 0.1).sum() >= 7 and found[:, 0].max() < 0.3, found[:, 0]
     assert (found[:, 1] < 0.3).all(), found[:, 1]
     assert np.median(found[:, 0]) < 0.5 * np.median(outline), (found[:, 0], outline)
+
+
+def _framed_plate(rng, offset, folder: Path, stem: str, motion=None, frames=10):
+    """The plate recorded in ``frames`` frames as the booth's real rig records it (each
+    outline pixel, one with fewer than 8 hit neighbours, dropped in each frame with
+    probability 0.5), written as ``stem.000.ply``, ... and read back averaged (ingest's
+    path: :func:`load_cloud_frames`)."""
+    full = _camera_plate(rng, offset, motion, noise_m=0.0).points_m
+    lat = pixel_lattice(full)
+    assert lat is not None
+    have = {(int(a), int(b)) for a, b in lat.index.tolist()}
+    outline = np.array([sum((a + i, b + j) in have for i in (-1, 0, 1) for j in (-1, 0, 1)) < 9
+                        for a, b in lat.index.tolist()])
+    files = []
+    for f in range(frames):
+        keep = ~(outline & (rng.random(len(full)) < 0.5))
+        pts = full[keep] * (1.0 + 1e-4 / full[keep, 2:3]
+                            * rng.standard_normal((int(keep.sum()), 1)))
+        col = np.clip(0.5 + 0.004 * rng.standard_normal((len(pts), 3)), 0, 1)
+        files.append(folder / f"{stem}.{f:03d}.ply")
+        save_cloud(files[-1], Cloud(pts, col))
+    return load_cloud_frames(files)[0], int(outline.sum())
+
+
+def test_pixels_seen_in_some_frames_pin_the_edges(tmp_path):
+    """Ten frames whose outline pixels flicker (half the frames each): about 38 % of them are
+    seen too rarely to enter the averaged cloud, but nearly all are seen in some frame; the
+    edge fit counts those (Cloud.fringe_m) as hits, and the spin is within 0.1 deg on every
+    planting, its median well under that of the averaged cloud's pixels alone (the edges'
+    fit before: up to 0.11 deg on these plantings, edges within a degree of the pixel rows)."""
+    rot, trans = _motion()
+    found, alone = [], []
+    for seed in range(6):
+        rng = np.random.default_rng(seed)
+        d = tmp_path / str(seed)
+        d.mkdir()
+        pre, n_pre = _framed_plate(rng, rng.uniform(0, 1, 2), d, "pre")
+        post, _ = _framed_plate(rng, rng.uniform(0, 1, 2), d, "post", (rot, trans))
+        assert pre.fringe_m is not None and post.fringe_m is not None
+        assert 0.25 * n_pre < len(pre.fringe_m) < 0.5 * n_pre      # binomial(10, 0.5) < 5
+        normal = _plate_frame()[3]
+        reg = register_clouds(pre, post)
+        assert reg.edge_pairs == 4
+        found.append(_errors(reg, rot, trans, CENTER, normal))
+        old = register_clouds(replace(pre, fringe_m=None), replace(post, fringe_m=None))
+        alone.append(_errors(old, rot, trans, CENTER, normal)["spin"])
+    spin = np.array([e["spin"] for e in found])
+    assert (spin < 0.1).all(), spin
+    assert all(e["inplane_mm"] < 0.3 and e["tilt"] < 0.05 for e in found), found
+    assert np.median(spin) < 0.6 * np.median(alone), (spin, alone)
 
 
 def test_unmoved_plate_on_two_grids_keeps_the_identity():

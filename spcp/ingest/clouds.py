@@ -15,7 +15,7 @@ import io
 import os
 import sys
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterator
 
@@ -51,6 +51,11 @@ class Cloud:
     #: kept, when stray far points were dropped on reading (:func:`drop_outliers`); None
     #: when every point was kept
     kept: np.ndarray | None = None
+    #: (K, 3) m: pixels that saw the part in some of the averaged frames but too few to be
+    #: kept (:attr:`spcp.ingest.frames.StackAverage.fringe`, mostly its outline), at their
+    #: mean depth; only the plate-edge fit reads them (:mod:`spcp.ingest.edges`), never a
+    #: dataset. None: one frame, or a cloud made otherwise
+    fringe_m: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.points_m)
@@ -380,7 +385,10 @@ def _read_bag(path: Path, frames: int = 1) -> tuple[Cloud, FrameStats]:
     v, u = np.divmod(seen[avg.keep], depths[0].shape[1])
     zk = avg.depth_m[avg.keep]
     points = np.column_stack([(u - cx) * zk / fx, (v - cy) * zk / fy, zk])
-    return _validated(path, points, avg.colors[avg.keep]), avg.stats
+    vf, uf = np.divmod(seen[avg.fringe], depths[0].shape[1])
+    zf = avg.fringe_depth_m[avg.fringe]
+    fringe = np.column_stack([(uf - cx) * zf / fx, (vf - cy) * zf / fy, zf])
+    return _with_fringe(_validated(path, points, avg.colors[avg.keep]), fringe), avg.stats
 
 
 def load_cloud_frames(paths: str | os.PathLike | list, frames: int = DEFAULT_FRAMES
@@ -420,7 +428,14 @@ def load_cloud_frames(paths: str | os.PathLike | list, frames: int = DEFAULT_FRA
     avg = average_stack(depth, cols)
     zk = avg.depth_m[avg.keep]
     points = np.column_stack([rays[avg.keep] * zk[:, None], zk])
-    return _validated(files[0], points, avg.colors[avg.keep]), avg.stats
+    zf = avg.fringe_depth_m[avg.fringe]
+    fringe = np.column_stack([rays[avg.fringe] * zf[:, None], zf])
+    return _with_fringe(_validated(files[0], points, avg.colors[avg.keep]), fringe), avg.stats
+
+
+def _with_fringe(cloud: Cloud, fringe_m: np.ndarray) -> Cloud:
+    """``cloud`` with the averaged frames' fringe pixels (:attr:`Cloud.fringe_m`) beside it."""
+    return replace(cloud, fringe_m=np.ascontiguousarray(fringe_m, dtype=np.float64))
 
 
 def _checked(p: Path) -> Path:

@@ -11,7 +11,11 @@ With fewer steps (an edge within about a degree of the rows, over 80 pixels) the
 up to a pixel at the edge's ends, and the fit says so. :func:`plate_edges`:
 
 1. puts the cloud's rays (x/z, y/z) on a regular grid (:func:`pixel_lattice`; a cloud that is
-   not on one, a resampled, merged or moved cloud, has no edges here);
+   not on one, a resampled, merged or moved cloud, has no edges here), with the pixels of its
+   fringe that touch them (:attr:`spcp.ingest.clouds.Cloud.fringe_m`: an averaged cloud's
+   pixels that saw the part in too few of its frames to be kept; at an edge, which a sensor
+   sees flickering, 38 % of the pixels on the booth's real rig, 0.1 % of them missing in
+   every frame);
 2. simplifies the convex hull of the hit pixels to its long straight stretches (at least
    :data:`MIN_EDGE_PX` pixels, together :data:`MIN_STRAIGHT_SHARE` of the perimeter, turning
    by :data:`MIN_TURN_DEG` at least between them, none bowed: a plate's outline; a disc's or
@@ -22,7 +26,8 @@ up to a pixel at the edge's ends, and the fit says so. :func:`plate_edges`:
    with an unknown probability q, so a line ``G`` dropped pixels beyond the hits of ``N``
    columns has the likelihood ``q**G (1-q)**N``, over a uniform prior of q
    ``B(G + 1, N + 1)``; their weighted mean and covariance give where the edge crosses its
-   first and last column (:func:`_posterior`);
+   first and last column (:func:`_posterior`; with the fringe, few pixels are missing and
+   the weights favour the lines that leave none, Dorst and Smeulders' preimage);
 4. carries that onto the cloud's plane (a least-squares plane of all its points: flat parts
    only): the edge's ends as 3-D points where their pixels' rays meet the plane, their
    covariance across the edge in m^2.
@@ -139,14 +144,23 @@ def pixel_lattice(points_m: np.ndarray) -> Lattice | None:
     return Lattice(pitch, offset, idx.astype(np.int64))
 
 
-def plate_edges(points_m: np.ndarray, lattice: Lattice | None = None) -> list[Edge] | None:
+def plate_edges(points_m: np.ndarray, lattice: Lattice | None = None,
+                fringe_m: np.ndarray | None = None) -> list[Edge] | None:
     """The long straight edges of a flat cloud (see the module), or None when the cloud is
-    not on a pixel grid or its outline is not made of long straight stretches."""
+    not on a pixel grid or its outline is not made of long straight stretches.
+
+    ``fringe_m`` (:attr:`spcp.ingest.clouds.Cloud.fringe_m`): pixels that saw the part in
+    some of the frames averaged into the cloud but too few to be kept in it; those on the
+    cloud's grid next to one of its pixels count as hits too (an edge's pixels flicker: the
+    booth's real rig drops 38 % of them from the average, but 0.1 % from every frame).
+    """
     pts = np.asarray(points_m, dtype=np.float64)
     lat = pixel_lattice(pts) if lattice is None else lattice
     if lat is None:
         return None
     ij = np.unique(lat.index, axis=0)
+    if fringe_m is not None and len(fringe_m):
+        ij = np.concatenate([ij, _fringe_pixels(lat, ij, np.asarray(fringe_m, np.float64))])
     try:
         hull = ConvexHull(ij.astype(np.float64))
     except (QhullError, ValueError):
@@ -190,6 +204,22 @@ def plate_edges(points_m: np.ndarray, lattice: Lattice | None = None) -> list[Ed
         c = np.maximum(np.abs(across @ normal), 1e-9 * size)
         edges.append(Edge(ends, normal, cov_px * np.outer(c, c), columns, counted))
     return edges or None
+
+
+def _fringe_pixels(lat: Lattice, ij: np.ndarray, fringe_m: np.ndarray) -> np.ndarray:
+    """(K, 2) lattice indices of the fringe points on the grid (within :data:`LATTICE_TOL`)
+    that are not pixels of ``ij`` and touch one of them (8-neighbours)."""
+    f = fringe_m[fringe_m[:, 2] > 0]
+    if not len(f):
+        return np.zeros((0, 2), dtype=np.int64)
+    frac = (f[:, :2] / f[:, 2:3] - lat.offset) / lat.pitch
+    idx = np.rint(frac)
+    on = np.abs(frac - idx).max(axis=1) < LATTICE_TOL
+    idx = np.unique(idx[on].astype(np.int64), axis=0)
+    have = {(int(a), int(b)) for a, b in ij.tolist()}
+    out = [(a, b) for a, b in idx.tolist() if (a, b) not in have
+           and any((a + da, b + db) in have for da in (-1, 0, 1) for db in (-1, 0, 1))]
+    return np.array(out, dtype=np.int64).reshape(-1, 2)
 
 
 class _Curved(Exception):

@@ -9,7 +9,10 @@ pixel's depth and color over the frames that saw it, after rejecting outliers: a
 depth is more than :data:`OUTLIER_SIGMAS` robust sigmas from the pixel's median depth (a
 flying pixel, a stereo mismatch) or whose color is that far from the pixel's median color (a
 glint). Each pixel seen in fewer than half the frames (flickering at the part's edge) is left
-out. The depth sigma is one for all pixels, scaled with z^2 (:func:`average_stack`), so
+out of the averaged cloud; those seen (an inlier) in at least one frame are the stack's
+*fringe* (:attr:`StackAverage.fringe`): where the part's outline lies, which the cloud's
+reader keeps beside the cloud for the plate-edge fit (:mod:`spcp.ingest.edges`) only. The
+depth sigma is one for all pixels, scaled with z^2 (:func:`average_stack`), so
 that ten samples suffice per pixel.
 
 Numpy only: the readers in :mod:`spcp.ingest.clouds` call it.
@@ -87,6 +90,9 @@ class StackAverage:
         keep: (M,) bool pixels kept.
         inliers: (M,) int samples averaged per pixel.
         stats: the :class:`FrameStats`.
+        fringe: (M,) bool pixels not kept that had an inlier sample in some frame (seen in
+            fewer than :data:`MIN_FRACTION` of the frames: mostly the part's outline).
+        fringe_depth_m: (M,) mean inlier depth of the fringe pixels, m (0 elsewhere).
     """
 
     depth_m: np.ndarray
@@ -94,6 +100,8 @@ class StackAverage:
     keep: np.ndarray
     inliers: np.ndarray
     stats: FrameStats
+    fringe: np.ndarray
+    fringe_depth_m: np.ndarray
 
 
 def average_stack(depth_m: np.ndarray, colors: np.ndarray, valid: np.ndarray | None = None
@@ -123,7 +131,8 @@ def average_stack(depth_m: np.ndarray, colors: np.ndarray, valid: np.ndarray | N
         keep = ok[0]
         stats = single_frame(int(keep.sum()), float(np.median(z[0, keep])) if keep.any() else 0.0)
         return StackAverage(np.where(keep, z[0], 0.0), np.asarray(colors[0], np.float64),
-                            keep, keep.astype(np.int64), stats)
+                            keep, keep.astype(np.int64), stats, np.zeros(m, dtype=bool),
+                            np.zeros(m))
     c = np.asarray(colors, dtype=np.float32)   # ten frames of a full image: half the memory
     zn = np.where(ok, z, np.nan)
     med = np.nanmedian(zn[:, seen], axis=0)
@@ -146,7 +155,9 @@ def average_stack(depth_m: np.ndarray, colors: np.ndarray, valid: np.ndarray | N
     count = inlier.sum(axis=0)
     keep = count >= max(1, math.ceil(MIN_FRACTION * f))
     w = inlier.astype(np.float64)
-    depth = np.where(keep, (np.where(inlier, z, 0.0)).sum(axis=0) / np.maximum(count, 1), 0.0)
+    mean_z = (np.where(inlier, z, 0.0)).sum(axis=0) / np.maximum(count, 1)
+    depth = np.where(keep, mean_z, 0.0)
+    fringe = (count >= 1) & ~keep
     col = (np.where(inlier[..., None], c, 0.0).sum(axis=0) / np.maximum(count, 1)[:, None])
     col = np.clip(col.astype(np.float64), 0.0, 1.0)
     z_typ = float(np.median(depth[keep])) if keep.any() else float("nan")
@@ -158,7 +169,8 @@ def average_stack(depth_m: np.ndarray, colors: np.ndarray, valid: np.ndarray | N
                        color_noise=float(np.mean(c_sigma)),
                        rejected=float(1.0 - w.sum() / max(int(ok.sum()), 1)),
                        median_depth_m=z_typ)
-    return StackAverage(depth, col, keep, count.astype(np.int64), stats)
+    return StackAverage(depth, col, keep, count.astype(np.int64), stats, fringe,
+                        np.where(fringe, mean_z, 0.0))
 
 
 def _pair_sigma(diff: np.ndarray) -> float:

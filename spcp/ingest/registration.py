@@ -14,7 +14,8 @@ iterations over nearest-neighbour correspondences (ICP), with three kinds of res
 - **edges**: a flat part seen on a camera's pixel grid whose outline is made of long straight
   edges (a plate) has them fitted, each to the pixels that saw it and the ones that did not
   (:mod:`spcp.ingest.edges`: a fraction of a pixel where the grid's steps along the edge pin
-  it); once the surface has seen such a part move, its free directions (the spin about its
+  it; an averaged cloud's pixels count with those seen in too few of its frames to be kept,
+  :attr:`spcp.ingest.clouds.Cloud.fringe_m`); once the surface has seen such a part move, its free directions (the spin about its
   normal, the in-plane position) are taken from the post edges against the pre edges
   (:func:`spcp.ingest.edges.edge_motion`) instead of the outline's points.
 - **color**: also only in those free directions, the luminance of post points that the spray
@@ -321,8 +322,9 @@ def register_clouds(pre: Cloud, post: Cloud, *, pre_free: np.ndarray | None = No
         # a flat part that moved: its straight edges, if it has them, fix the spin and the
         # in-plane position far better than the outline's points (spcp.ingest.edges)
         if not edges:
-            edges["pre"] = plate_edges(pre.points_m)
-            edges["post"] = plate_edges(post.points_m) if edges["pre"] else None
+            edges["pre"] = plate_edges(pre.points_m, fringe_m=pre.fringe_m)
+            edges["post"] = plate_edges(post.points_m, fringe_m=post.fringe_m) \
+                if edges["pre"] else None
         pre_e, post_e = edges["pre"], edges["post"]
         if not pre_e or not post_e:
             return reg
