@@ -52,8 +52,8 @@ The result keeps the identity when the motion is below noise: ``R = I, t = 0`` a
 
 With the plate's edges (the surface saw the part move, and both clouds have straight edges
 on a pixel grid) the free part is applied whatever its size, with the edges' covariance as
-its uncertainty: on the booth's real-rig plates the spin is then known to a median 0.05 deg
-and the in-plane position to 0.06 mm (docs/capture-format.md). Without them (a pure in-plane
+its uncertainty: on the booth's real-rig plates the spin is then known to a median 0.02 deg
+and the in-plane position to 0.02 mm (docs/capture-format.md). Without them (a pure in-plane
 slide the surface did not see, a resampled cloud, a curved outline) the outline's estimate
 decides as above, and a plate's in-plane position is known only as well as its outline
 resolves it (about a point spacing; the calibration's aim shift takes up what is left). So a
