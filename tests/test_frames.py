@@ -57,13 +57,16 @@ def test_pixels_seen_in_fewer_than_half_the_frames_are_left_out():
     avg = average_stack(z, c)
     assert MIN_FRACTION == 0.5
     assert avg.keep.tolist() == [True, False, True]
+    # pixel 1 saw the part: left out of the average, it is the stack's fringe (edge fit only)
+    assert avg.fringe.tolist() == [False, True, False]
+    assert avg.fringe_depth_m.tolist() == [0.0, 0.4, 0.0] and avg.depth_m[1] == 0.0
 
 
 def test_one_frame_is_read_as_it_is():
     z = np.array([[0.4, 0.0, 0.5]])
     c = np.random.default_rng(0).random((1, 3, 3))
     avg = average_stack(z, c)
-    assert avg.keep.tolist() == [True, False, True]
+    assert avg.keep.tolist() == [True, False, True] and not avg.fringe.any()
     assert avg.colors.dtype == np.float64 and np.array_equal(avg.colors, c[0])
     assert avg.stats.frames == 1 and np.isnan(avg.stats.depth_noise_m)
 
@@ -163,6 +166,11 @@ def test_a_real_rig_capture_loads_as_averaged_frames(tmp_path):
     assert one.frames["post"].frames == 1
     assert len(one.post) < len(cap.post) or not np.array_equal(one.post.points_m,
                                                               cap.post.points_m)
+    # the pixels seen in 1 of 4 frames are beside the cloud, not in it (one frame: none)
+    fringe = cap.pre.fringe_m
+    assert fringe is not None and len(fringe) > 0 and one.pre.fringe_m is None
+    assert not (np.linalg.norm(fringe[:, None] - cap.pre.points_m[None], axis=2)
+                < 1e-9).any()
     # an ideal capture is one frame, as before
     ideal = load_capture(write_group("A", tmp_path / "B", points=800, only=["1-9"])[0])
     assert ideal.frames["pre"].frames == 1 and np.isnan(ideal.frames["pre"].depth_noise_m)
