@@ -114,6 +114,11 @@ def target_passes(case: str) -> list[tuple[str, Trajectory]]:
     if case == "new-base":
         plate_c = protocols.workpiece("C")
         return [("blue", _plate_path(plate_c, (-0.02, 0.005), (-0.05, 0.04), 0.12, 0.07))]
+    # fixed 2026-12-20 before any run on it, a held-out case of the film-thickness spec (issue
+    # 22): blue in three overlapping rows over the plate's upper middle, its coat area
+    # (spec_loop.COAT_AREAS) between the outer rows' centre lines, 1 cm inside the rows' ends
+    if case == "held-coat":
+        return [("blue", _plate_path(work, (-0.01, 0.015, 0.04), (-0.04, 0.06), 0.13, 0.06))]
     raise InputError("case", f"unknown closed-loop case {case!r} (one of {', '.join(CASES)})")
 
 
@@ -139,7 +144,7 @@ def remove_painting(folder: Path, capture_id: str) -> None:
 
 #: the closed-loop cases (:func:`target_passes`)
 CASES = ("one", "two", "coat", "held-one", "held-two", "held-one-b", "held-two-b", "foreign-gun",
-         "new-base")
+         "new-base", "held-coat")
 
 
 @dataclass(frozen=True)

@@ -51,7 +51,8 @@ GAUGE_READINGS = 40
 #: drawing marks it, not to the tinted fringe a spray leaves around it (the film there falls
 #: to nothing while the color still changes): "coat" is the area between its outer rows'
 #: centre lines, 1 cm in from the rows' ends, fixed with the case before its first run.
-COAT_AREAS = {"coat": (-0.05, 0.03, -0.03, 0.02)}
+COAT_AREAS = {"coat": (-0.05, 0.03, -0.03, 0.02),
+              "held-coat": (-0.03, 0.05, -0.01, 0.04)}  # held out: fixed before its first run
 
 
 def coat_area(case: str, *, step_m: float = 0.002, grow_m: float = 0.0) -> np.ndarray:
