@@ -174,3 +174,23 @@ def test_film_scaled_changes_only_speeds_and_never_adds_violation():
     assert ratio[free][0] < 1  # a thinner film: faster
     _, G = obj.evaluate_fg(x[None])
     assert constraint_violation(G)[0] < constraint_violation(G0)[0]
+
+
+@pytest.mark.parametrize("case", ["coat", "held-coat"])
+def test_coat_area_lies_between_the_target_rows_on_the_plate(case) -> None:
+    """A spec case's coat area (spec_loop.COAT_AREAS) is on the plate, between the outer rows'
+    centre lines of its target (closed_loop.target_passes) and inside their ends."""
+    from spcp.booth import protocols
+    from spcp.experiments.closed_loop import target_passes
+    from spcp.experiments.spec_loop import coat_area
+
+    work = protocols.workpiece("B")
+    uv = lambda p: (np.asarray(p) - work.center_m) @ work.axes[:, :2]  # noqa: E731
+    area = uv(coat_area(case))
+    (paint, traj), = target_passes(case)
+    rows = uv(traj.position_m)  # the serpentine's corners: every row's two ends
+    half = 0.5 * protocols.PLATE_SIZE_M["B"]
+    assert np.all(np.abs(area) <= half)
+    assert np.isclose(area[:, 1].min(), rows[:, 1].min(), atol=1e-3)
+    assert np.isclose(area[:, 1].max(), rows[:, 1].max(), atol=1e-3)
+    assert rows[:, 0].min() < area[:, 0].min() and area[:, 0].max() < rows[:, 0].max()
