@@ -186,3 +186,67 @@ def test_real_bag_averages_the_frames_it_holds():
     assert np.array_equal(cloud.points_m, one.points_m)
     assert np.array_equal(cloud.colors, one.colors)
     assert 1.0 < stats.median_depth_m < 2.0
+
+
+class _Playback:
+    """A bag whose playback drops frames when the reader falls behind: ``empties`` empty frames
+    before each real one, as open3d's RSBagReader hands back on a loaded machine."""
+
+    def __init__(self, frames, empties):
+        self.queue = []
+        for f in frames:
+            self.queue += [None] * empties + [f]
+        self.metadata = type("Meta", (), {"depth_scale": 1000.0, "intrinsics": type(
+            "K", (), {"intrinsic_matrix": [[500.0, 0, 16], [0, 500.0, 12], [0, 0, 1]]})()})()
+
+    def open(self, path):
+        return True
+
+    def is_eof(self):
+        return not self.queue
+
+    def next_frame(self):
+        f = self.queue.pop(0)
+
+        class Frame:
+            def is_empty(self):
+                return f is None
+
+        fr = Frame()
+        if f is not None:
+            fr.depth, fr.color = f
+        return fr
+
+    def close(self):
+        pass
+
+
+def _fake_open3d(monkeypatch, playback):
+    import types
+
+    from spcp.ingest import clouds
+
+    o3d = types.SimpleNamespace(t=types.SimpleNamespace(io=types.SimpleNamespace(
+        RSBagReader=lambda: playback)))
+    monkeypatch.setattr(clouds, "import_open3d", lambda: o3d)
+
+
+def _bag_frames(n, seed=0):
+    rng = np.random.default_rng(seed)
+    depth = np.full((24, 32, 1), 800, dtype=np.uint16)
+    return [(depth + rng.integers(-2, 3, depth.shape).astype(np.uint16),
+             rng.integers(0, 256, (24, 32, 3), dtype=np.uint8)) for _ in range(n)]
+
+
+def test_bag_reader_skips_frames_the_playback_dropped(tmp_path, monkeypatch):
+    from spcp.ingest.clouds import MAX_EMPTY_FRAMES
+
+    bag = tmp_path / "part.bag"
+    bag.write_bytes(b"x")
+    frames = _bag_frames(3)
+    _fake_open3d(monkeypatch, _Playback(frames, empties=2))
+    cloud, stats = load_cloud_frames(bag, frames=3)
+    assert stats.frames == 3 and len(cloud) == 24 * 32      # every frame found past the drops
+    _fake_open3d(monkeypatch, _Playback(frames[:1], empties=MAX_EMPTY_FRAMES + 1))
+    with pytest.raises(InputError, match="bag holds no depth frame"):
+        load_cloud_frames(bag, frames=3)                     # a playback that never delivers

@@ -334,6 +334,12 @@ def _from_file(path: Path, points: np.ndarray, colors: np.ndarray | None) -> Clo
     return _validated(path, points, colors)
 
 
+#: empty frames in a row a bag's playback may return before the reader gives up: librealsense's
+#: playback thread drops frames when the reader falls behind (a loaded machine), and open3d's
+#: RSBagReader then hands back an empty frame before the end of the file
+MAX_EMPTY_FRAMES = 20
+
+
 def _read_bag(path: Path, frames: int = 1) -> tuple[Cloud, FrameStats]:
     """The first ``frames`` frames of a RealSense bag, averaged per pixel
     (:func:`spcp.ingest.frames.average_stack`) and back-projected with the recorded
@@ -357,10 +363,15 @@ def _read_bag(path: Path, frames: int = 1) -> tuple[Cloud, FrameStats]:
     try:
         with native_output() as said:
             meta = reader.metadata
+            empty = 0
             while len(depths) < max(1, frames) and not reader.is_eof():
                 frame = reader.next_frame()
-                if frame.is_empty():
-                    break
+                if frame.is_empty():     # playback fell behind the reader: a dropped frame
+                    empty += 1
+                    if empty > MAX_EMPTY_FRAMES:
+                        break
+                    continue
+                empty = 0
                 depth = np.asarray(frame.depth)
                 depths.append(depth.reshape(depth.shape[0], depth.shape[1]) if depth.size
                               else depth)
