@@ -13,7 +13,7 @@ floor on the same rows. The control is the same models given the booth's TRUE th
 
     .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
         [--kinds spcp-ann,rf] [--epochs 40] [--modes coverage,profile,true]
-        [--pattern {gaussian,foreign,foreign2,default}] [--split {test,val}]
+        [--pattern {gaussian,foreign,foreign2,foreign3,default}] [--split {test,val}]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
 
@@ -35,6 +35,10 @@ The runs of that protocol (README, docs/models.md), in this order::
     bench_heldout.py --pattern foreign --points 3000 --kinds spcp-ann --modes profile-radial
     bench_heldout.py --pattern foreign2 --points 3000 --split val --kinds spcp-ann \
         --modes profile,profile-radial                        # afterwards, a check
+
+The next round (FOREIGN2 seen on both splits): a design is chosen on the validation rows of
+FOREIGN, FOREIGN2 and the development group A only, and scored once on FOREIGN3's (booth
+seed 14) test rows, fixed in a commit before any capture of it, beside the default.
 """
 from __future__ import annotations
 
@@ -72,13 +76,26 @@ FOREIGN = SprayPattern(weights=(0.8, 0.2), sigmas=(0.22, 0.75), tan_major=0.27,
 #: rows. Its booth seed is 13.
 FOREIGN2 = SprayPattern(weights=(2.5, -1.6, 0.1), sigmas=(0.40, 0.31, 1.5), tan_major=0.25,
                         tan_minor=0.23, roll_deg=-15.0, loss_length_m=0.5, flow_sigma=0.035)
+#: The judge of the next design for that gap (a fourth foreign spray), fixed on 2026-12-20 in a
+#: commit made before any capture of it existed or any number was measured on it, and before
+#: the candidates it judges were measured anywhere: a fan-shaped footprint (edge tangents
+#: 0.30 x 0.19, an aspect of 1.6, rolled 40 deg), a flat top with a slight rise off the axis
+#: and a broad shoulder (the profile stays above 0.95 to rho ~ 0.2, is half at rho ~ 0.5 and
+#: about 10 % at rho ~ 0.75), a transfer loss length of 0.35 m, 4.5 % flow errors, 1.5 deg
+#: spray-axis errors. FOREIGN2's test and validation rows have both been scored, so the next
+#: design is chosen on validation rows (FOREIGN's, FOREIGN2's, the development group's) and
+#: scored once on FOREIGN3's test rows. Its booth seed is 14.
+FOREIGN3 = SprayPattern(weights=(1.3, -0.6, 0.3), sigmas=(0.45, 0.25, 0.9), tan_major=0.30,
+                        tan_minor=0.19, roll_deg=40.0, loss_length_m=0.35, flow_sigma=0.045,
+                        tilt_sigma_deg=1.5)
 #: The project's own booth gun (``--pattern default`` at booth seed 0: the development group
 #: A, for choosing a design on its validation rows).
 PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2,
-            "default": SprayPattern()}
+            "foreign3": FOREIGN3, "default": SprayPattern()}
 #: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
-BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "default": 0}
+BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "foreign3": 14,
+               "default": 0}
 MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
 #: modes built only when asked for (--modes)
 OPTIONAL_MODES = ("profile-gauss", "profile-radial")
@@ -130,10 +147,10 @@ def main(argv=None) -> int:
                     "(default: the booth's full size)")
     ap.add_argument("--pattern", choices=sorted(PATTERNS), default="gaussian",
                     help="the held-out true gun (default gaussian: HELD_OUT; foreign: "
-                         "FOREIGN; foreign2: FOREIGN2; default: the booth's own gun, booth "
+                         "FOREIGN; foreign2: FOREIGN2; foreign3: FOREIGN3; default: the booth's own gun, booth "
                          "seed 0, the development group A)")
     ap.add_argument("--booth-seed", type=int, default=None,
-                    help="booth seed (default: the pattern's, 11, 12, 13 or 0)")
+                    help="booth seed (default: the pattern's, 11, 12, 13, 14 or 0)")
     ap.add_argument("--split", choices=("test", "val"), default="test",
                     help="rows scored: test (default) or val (the networks' best-epoch "
                          "validation rows: for choosing a design without looking at test rows)")
