@@ -39,6 +39,20 @@ The runs of that protocol (README, docs/models.md), in this order::
 The next round (FOREIGN2 seen on both splits): a design is chosen on the validation rows of
 FOREIGN, FOREIGN2 and the development group A only, and scored once on FOREIGN3's (booth
 seed 14) test rows, fixed in a commit before any capture of it, beside the default.
+Its candidates, written down before their first number: SPCP-ANN's film input
+(``--thickness-input``: Eq. 11's min-max, the paper's, against ``log:1`` and ``log:0.1``,
+the log-scaled film at 1 um and 0.1 um), on the default ``profile`` calibration; the winner
+is the lowest mean validation ratio to the noise floor over the three datasets, seeds 0-2,
+and it must not be worse than min-max on the development group A beyond its seeds' spread::
+
+    bench_heldout.py --pattern foreign --points 3000 --split val --kinds spcp-ann \
+        --modes profile --thickness-input {minmax,log:1,log:0.1}
+    bench_heldout.py --pattern foreign2 --points 3000 --split val --kinds spcp-ann \
+        --modes profile --thickness-input {minmax,log:1,log:0.1}
+    bench_heldout.py --pattern default --points 3000 --split val --point-split \
+        --kinds spcp-ann --modes profile --thickness-input {minmax,log:1,log:0.1}
+    bench_heldout.py --pattern foreign3 --points 3000 --kinds spcp-ann --modes profile \
+        --thickness-input {minmax,WINNER}                     # the judge, once
 """
 from __future__ import annotations
 
@@ -97,6 +111,8 @@ BOOTH_SEED = 11
 BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "foreign3": 14,
                "default": 0}
 MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
+#: the kinds that take the --thickness-input hyperparameters (the torch networks)
+NETWORK_KINDS = ("spcp-ann", "mlp", "mlp-pso")
 #: modes built only when asked for (--modes)
 OPTIONAL_MODES = ("profile-gauss", "profile-radial")
 
@@ -170,6 +186,10 @@ def main(argv=None) -> int:
                          "score every model on the split's rows that all those datasets have "
                          "(calibrations whose footprints differ keep different rows: a wider "
                          "one adds rows of bare base, easy to predict)")
+    ap.add_argument("--thickness-input", default="minmax",
+                    help="the networks' film input: minmax (Eq. 11, the default) or log:S, "
+                         "ln(1 + t / S) / ln(1 + t_max / S) at the scale S um "
+                         "(spcp.models.networks.THICKNESS_INPUTS)")
     ap.add_argument("--out", default="/tmp/bench_heldout", help="work folder")
     a = ap.parse_args(argv)
 
@@ -188,6 +208,15 @@ def main(argv=None) -> int:
     if not wanted or set(wanted) - {*MODES, "true"}:
         ap.error(f"--modes: use {', '.join(MODES)}, true (got {a.modes!r})")
     kinds = [k for k in a.kinds.split(",") if k]
+    inputs: dict = {}
+    if a.thickness_input != "minmax":
+        how, _, scale = a.thickness_input.partition(":")
+        try:
+            inputs = {"thickness_input": how, "thickness_scale_um": float(scale or 1.0)}
+        except ValueError:
+            ap.error(f"--thickness-input: minmax or log:S, got {a.thickness_input!r}")
+        if how != "log":
+            ap.error(f"--thickness-input: minmax or log:S, got {a.thickness_input!r}")
     pattern = PATTERNS[a.pattern]
     if a.booth_seed is None:
         a.booth_seed = BOOTH_SEEDS[a.pattern]
@@ -202,6 +231,7 @@ def main(argv=None) -> int:
     result: dict = {"pattern": asdict(pattern), "booth_seed": a.booth_seed,
                     "points": a.points or "full", "captures": len(caps), "seeds": seeds,
                     "kinds": kinds, "epochs": settings["spcp-ann"]["epochs"],
+                    "thickness_input": a.thickness_input,
                     "split": a.split,
                     "booth_s": booth_s, "modes": {}}
     frames = {}
@@ -241,7 +271,8 @@ def main(argv=None) -> int:
         res.setdefault("floor", []).append(floor["rmse"])
         for kind in kinds:
             t1 = time.perf_counter()
-            model, _ = train_model(kind, rows, norm, palette, seed=s, **settings[kind])
+            hp = {**settings[kind], **(inputs if kind in NETWORK_KINDS else {})}
+            model, _ = train_model(kind, rows, norm, palette, seed=s, **hp)
             m = evaluate_model(model, rows, a.split)
             run = res.setdefault("models", {}).setdefault(kind, {"runs": []})
             run["runs"].append({"seed": s, "rmse": m["rmse"], "floor": floor["rmse"],
@@ -270,7 +301,8 @@ def main(argv=None) -> int:
           f"{a.booth_seed}, true gun {a.pattern}: Gaussians {pattern.weights} sigma "
           f"{pattern.sigmas}, tan {pattern.tan_major}/{pattern.tan_minor}, roll "
           f"{pattern.roll_deg:g} deg; "
-          f"seeds {seeds}, {result['epochs']} network epochs, scored on the {a.split} rows")
+          f"seeds {seeds}, {result['epochs']} network epochs, thickness input "
+          f"{a.thickness_input}, scored on the {a.split} rows")
     for mode in built:
         r = result["modes"][mode]
         q = r["ratio"]
@@ -295,7 +327,9 @@ def main(argv=None) -> int:
                       f"{'':>16}{sx['mean']:>13.2f}x{sx['min']:>7.2f}-{sx['max']:.2f}x   "
                       + " ".join(f"{v:.3f}" for v in sx["values"]))
     name = ("bench_heldout" + ("" if a.split == "test" else f"-{a.split}")
-            + ("-point-split" if a.point_split else "") + ".json")
+            + ("-point-split" if a.point_split else "")
+            + ("" if a.thickness_input == "minmax"
+               else "-" + a.thickness_input.replace(":", "")) + ".json")
     result["point_split"] = a.point_split
     (out / name).write_text(json.dumps(result, indent=1, default=float))
     done = {m: r["models"] for m, r in result["modes"].items() if r.get("models")}

@@ -31,6 +31,16 @@ from spcp.models.pso import search
 #: :func:`spcp.models.fit.fit_network`; 1.0 is the paper's constant rate)
 LR_FINAL = 0.01
 
+#: how a network sees the film (hyperparameter ``thickness_input``): ``"minmax"`` is Eq. 11's
+#: min-max normalized thickness, the paper's input and the default; ``"log"`` is
+#: ln(1 + t / s) / ln(1 + t_max / s) of the raw film t (um, recovered from Eq. 11 with the
+#: dataset's normalization) at the scale s = ``thickness_scale_um``: also 0 at t = 0 and 1 at
+#: the thickest training film, but it spreads the thin films where Kubelka-Munk's color moves
+#: fastest, which min-max squeezes into the bottom few percent of the input
+THICKNESS_INPUTS = ("minmax", "log")
+#: the input hyperparameters every network kind takes (their defaults: the paper's input)
+INPUT_DEFAULTS = {"thickness_input": "minmax", "thickness_scale_um": 1.0}
+
 
 class SPCPANNNet(nn.Module):
     """The SPCP-ANN network (Fig. 10, Eq. 15-21); input (B, 4 + C), output (B, 3)."""
@@ -64,7 +74,30 @@ class TorchColorModel(ColorModel):
 
     def __init__(self, n_classes: int, **kwargs: Any):
         super().__init__(n_classes, **kwargs)
+        if self.hp.get("thickness_input", "minmax") not in THICKNESS_INPUTS:
+            raise ValueError(f"{self.name}: thickness_input must be one of "
+                             f"{', '.join(THICKNESS_INPUTS)}, got {self.hp['thickness_input']!r}")
+        scale = self.hp.get("thickness_scale_um", 1.0)
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not scale > 0:
+            raise ValueError(f"{self.name}: thickness_scale_um must be a number > 0, got "
+                             f"{scale!r}")
         self.net: nn.Module = self.build()
+
+    def _inputs(self, X: np.ndarray) -> np.ndarray:
+        """The features as the network sees them: column 3 (Eq. 11's thickness) mapped by
+        :data:`THICKNESS_INPUTS`'s ``log`` when the model asks for it, else ``X`` itself."""
+        if self.hp.get("thickness_input", "minmax") == "minmax":
+            return X
+        n = self.normalization
+        if n is None:
+            raise ValueError(f"{self.name}: a log thickness input needs the dataset's "
+                             f"normalization")
+        s = float(self.hp["thickness_scale_um"])
+        t_max = max(float(n.thickness_max_um), 0.0)
+        t = n.thickness_min_um + X[:, 3].astype(np.float64) * (t_max - n.thickness_min_um)
+        X = X.copy()
+        X[:, 3] = np.log1p(np.clip(t, 0.0, None) / s) / max(np.log1p(t_max / s), 1e-12)
+        return X
 
     def build(self) -> nn.Module:
         raise NotImplementedError
@@ -77,7 +110,8 @@ class TorchColorModel(ColorModel):
         epochs = int(self.hp["epochs"] if epochs is None else epochs)
         torch.manual_seed(int(seed))
         self.net = self.build()  # initial weights from the seed
-        res = fit_network(self.net, X_train, Y_train, X_val, Y_val, epochs=epochs,
+        res = fit_network(self.net, self._inputs(X_train), Y_train, self._inputs(X_val), Y_val,
+                          epochs=epochs,
                           lr=self.lr, lr_final=float(self.hp["lr_final"]),
                           batch_size=int(self.hp["batch_size"]), seed=seed, desc=self.name)
         self.fitted = True
@@ -88,6 +122,7 @@ class TorchColorModel(ColorModel):
     @torch.no_grad()
     def _predict(self, X: np.ndarray) -> np.ndarray:
         self.net.eval()
+        X = self._inputs(X)
         out = [self.net(torch.from_numpy(X[s:s + 65536])).numpy()
                for s in range(0, X.shape[0], 65536)]
         return np.concatenate(out, axis=0).astype(np.float64) if out else np.zeros((0, 3))
@@ -110,7 +145,7 @@ class SPCPANN(TorchColorModel):
     name = "spcp-ann"
     DEFAULTS = {"width": 64, "hidden": 124, "blocks": 4, "block_layers": 2,
                 "branch_layers": 2, "lr": 1e-3, "lr_final": LR_FINAL, "batch_size": 512,
-                "epochs": 40}
+                "epochs": 40, **INPUT_DEFAULTS}
 
     def build(self) -> nn.Module:
         hp = self.hp
@@ -124,7 +159,7 @@ class MultiLayerMLP(TorchColorModel):
 
     name = "mlp"
     DEFAULTS = {"hidden": [194] * 5, "lr": 1e-3, "lr_final": LR_FINAL, "batch_size": 512,
-                "epochs": 40}
+                "epochs": 40, **INPUT_DEFAULTS}
 
     def build(self) -> nn.Module:
         return plain_mlp(self.n_features, [int(h) for h in self.hp["hidden"]])
@@ -143,7 +178,7 @@ class PSOMLP(TorchColorModel):
                 "epochs": 40,
                 "hidden_range": [4, 256], "log10_lr_range": [-4.0, -1.0],
                 "pso_pop": 8, "pso_generations": 5, "pso_epochs": 4, "pso_max_train": 20000,
-                "pso_result": None}
+                "pso_result": None, **INPUT_DEFAULTS}
 
     def build(self) -> nn.Module:
         h = self.hp["hidden"]
@@ -156,6 +191,7 @@ class PSOMLP(TorchColorModel):
     def fit(self, X_train, Y_train, X_val, Y_val, *, epochs=None, seed=0) -> dict:
         if self.hp["hidden"] is None or self.hp["lr"] is None:
             found = search(lambda hidden: plain_mlp(self.n_features, [hidden]), self.hp,
-                           X_train, Y_train, X_val, Y_val, seed=seed)
+                           self._inputs(X_train), Y_train, self._inputs(X_val), Y_val,
+                           seed=seed)
             self.hp.update(hidden=found["hidden"], lr=found["lr"], pso_result=found)
         return super().fit(X_train, Y_train, X_val, Y_val, epochs=epochs, seed=seed)
