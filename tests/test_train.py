@@ -183,6 +183,21 @@ def test_train_and_evaluate_commands(dataset_file, tmp_path, capsys):
     assert "best epoch 1 of 1" in capsys.readouterr().out
 
 
+def test_train_takes_the_networks_film_input(dataset_file, tmp_path, capsys):
+    net = tmp_path / "log"
+    assert main(["train", str(dataset_file), "--model", "spcp-ann", "--out", str(net),
+                 "--epochs", "1", "--thickness-input", "log:0.3"]) == 0
+    hp = json.loads((net / "model.json").read_text())["hyperparameters"]
+    assert hp["thickness_input"] == "log" and hp["thickness_scale_um"] == 0.3
+    capsys.readouterr()
+    for bad in (["--model", "spcp-ann", "--thickness-input", "log:0"],
+                ["--model", "spcp-ann", "--thickness-input", "cubic"],
+                ["--model", "rf", "--thickness-input", "log"]):
+        assert main(["train", str(dataset_file), "--out", str(tmp_path / "x"), *bad]) == 2
+        assert _one_error_line(capsys).startswith("spcp train: --thickness-input")
+    assert not (tmp_path / "x").exists()
+
+
 def _one_error_line(capsys) -> str:
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in err[0]

@@ -28,6 +28,37 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="network epochs (default: the model's own; ignored by lr, "
                              "adaboost, rf, svr)")
     parser.add_argument("--seed", type=int, default=0, help="seed (default 0)")
+    parser.add_argument("--thickness-input", default=None, metavar="minmax|log[:S]",
+                        help="how a network (spcp-ann, mlp, mlp-pso) sees the film: minmax, "
+                             "Eq. 11 (the default, the paper's), or log[:S], ln(1 + t/S) / "
+                             "ln(1 + t_max/S) at the scale S um (default 1), which spreads the "
+                             "thin films")
+
+
+#: the kinds that take --thickness-input (spcp.models.networks.INPUT_DEFAULTS)
+INPUT_KINDS = ("spcp-ann", "mlp", "mlp-pso")
+
+
+def thickness_input(text: str | None, kind: str) -> dict:
+    """The network hyperparameters of ``--thickness-input`` (InputError naming the flag)."""
+    from spcp._plumbing.errors import InputError
+
+    if text is None:
+        return {}
+    if kind not in INPUT_KINDS:
+        raise InputError("--thickness-input", f"only for the networks "
+                                              f"({', '.join(INPUT_KINDS)}), not {kind}")
+    how, sep, scale = text.partition(":")
+    if how == "minmax" and not sep:
+        return {"thickness_input": "minmax"}
+    try:
+        s = float(scale) if sep else 1.0
+    except ValueError:
+        s = float("nan")
+    if how != "log" or not (s > 0 and s < 1e6):
+        raise InputError("--thickness-input", f"use minmax, log or log:S with S > 0 um, "
+                                              f"got {text!r}")
+    return {"thickness_input": "log", "thickness_scale_um": s}
 
 
 #: the library's parameter names and the flags they come from (errors name the flag)
@@ -45,11 +76,12 @@ def run(args: argparse.Namespace) -> int:
     if args.epochs is not None and not 1 <= args.epochs <= 100_000:
         raise InputError("--epochs", f"must be in [1, 100000], got {args.epochs}")
     seed_value(args.seed, "--seed")
+    hp = thickness_input(args.thickness_input, args.model)
     output_folder(args.out, "train", recognise=(META,), legacy=MODEL_FILES)
     df, norm, palette = read_dataset(args.dataset)
     try:
         model, h = train_model(args.model, df, norm, palette, epochs=args.epochs,
-                               seed=args.seed)
+                               seed=args.seed, **hp)
     except InputError as e:
         if e.path is None:  # the dataset's rows: name the dataset
             raise InputError(args.dataset, e.problem) from None
