@@ -53,6 +53,11 @@ and it must not be worse than min-max on the development group A beyond its seed
         --kinds spcp-ann --modes profile --thickness-input {minmax,log:1,log:0.1}
     bench_heldout.py --pattern foreign3 --points 3000 --kinds spcp-ann --modes profile \
         --thickness-input {minmax,WINNER}                     # the judge, once
+
+Validation ratios measured (seeds 0-2, mean): FOREIGN 1.222 / 1.184 / 1.183, FOREIGN2 1.586 /
+1.189 / 1.184, group A 1.161 / 1.117 / 1.117 (minmax / log:1 / log:0.1); means 1.323 / 1.163 /
+1.161, so the winner is ``log:0.1`` (log:1 within 0.002 of it, inside the seeds' spread), and
+it is better than min-max on group A on every seed. Chosen before FOREIGN3 was scored.
 """
 from __future__ import annotations
 
