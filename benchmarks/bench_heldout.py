@@ -13,7 +13,7 @@ floor on the same rows. The control is the same models given the booth's TRUE th
 
     .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
         [--kinds spcp-ann,rf] [--epochs 40] [--modes coverage,profile,true]
-        [--pattern {gaussian,foreign,foreign2,foreign3,default}] [--split {test,val}]
+        [--pattern {gaussian,foreign,foreign2,foreign3,foreign4,default}] [--split {test,val}]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
 
@@ -58,6 +58,22 @@ Validation ratios measured (seeds 0-2, mean): FOREIGN 1.222 / 1.184 / 1.183, FOR
 1.189 / 1.184, group A 1.161 / 1.117 / 1.117 (minmax / log:1 / log:0.1); means 1.323 / 1.163 /
 1.161, so the winner is ``log:0.1`` (log:1 within 0.002 of it, inside the seeds' spread), and
 it is better than min-max on group A on every seed. Chosen before FOREIGN3 was scored.
+FOREIGN3's test rows, scored once after that: min-max 1.68x (1.46-1.81x), ``log:0.1`` 1.22x
+(1.19-1.24x): short of 1.2x on the mean (seed 0 meets it).
+
+The round after (FOREIGN3 seen on its test rows), written down before its first number: the
+calibration under the chosen input, ``profile`` against ``profile-radial`` (both with
+``--thickness-input log:0.1``), chosen on the validation rows of FOREIGN, FOREIGN2, FOREIGN3
+and group A by the same rule (lowest mean ratio over the four, seeds 0-2; not worse than
+``profile`` on group A beyond its seeds' spread), and scored once on FOREIGN4's (booth seed
+15) test rows, fixed in the commit that wrote this paragraph, before any capture of it::
+
+    bench_heldout.py --pattern {foreign,foreign2,foreign3} --points 3000 --split val \
+        --kinds spcp-ann --modes profile,profile-radial --thickness-input log:0.1
+    bench_heldout.py --pattern default --points 3000 --split val --point-split \
+        --kinds spcp-ann --modes profile,profile-radial --thickness-input log:0.1
+    bench_heldout.py --pattern foreign4 --points 3000 --kinds spcp-ann \
+        --modes profile,profile-radial --thickness-input log:0.1   # the judge, once
 """
 from __future__ import annotations
 
@@ -107,14 +123,23 @@ FOREIGN2 = SprayPattern(weights=(2.5, -1.6, 0.1), sigmas=(0.40, 0.31, 1.5), tan_
 FOREIGN3 = SprayPattern(weights=(1.3, -0.6, 0.3), sigmas=(0.45, 0.25, 0.9), tan_major=0.30,
                         tan_minor=0.19, roll_deg=40.0, loss_length_m=0.35, flow_sigma=0.045,
                         tilt_sigma_deg=1.5)
+#: The judge of the round after (a fifth foreign spray), fixed on 2026-12-20 in a commit made
+#: before any capture of it existed or any number was measured on it: a needle core over a
+#: broad cone (a narrow Gaussian on the axis over a wide one: the profile falls to 0.6 by rho
+#: ~ 0.2, then nearly linearly to 0.1 at rho ~ 0.7), on an ellipse of edge tangents 0.28 x
+#: 0.24 rolled -60 deg, a transfer loss length of 0.45 m, 5 % flow errors and 1.5 mm nozzle
+#: position errors. Its booth seed is 15.
+FOREIGN4 = SprayPattern(weights=(0.35, 0.65), sigmas=(0.10, 0.60), tan_major=0.28,
+                        tan_minor=0.24, roll_deg=-60.0, loss_length_m=0.45, flow_sigma=0.05,
+                        position_sigma_m=1.5e-3)
 #: The project's own booth gun (``--pattern default`` at booth seed 0: the development group
 #: A, for choosing a design on its validation rows).
 PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2,
-            "foreign3": FOREIGN3, "default": SprayPattern()}
+            "foreign3": FOREIGN3, "foreign4": FOREIGN4, "default": SprayPattern()}
 #: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
 BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "foreign3": 14,
-               "default": 0}
+               "foreign4": 15, "default": 0}
 MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
 #: the kinds that take the --thickness-input hyperparameters (the torch networks)
 NETWORK_KINDS = ("spcp-ann", "mlp", "mlp-pso")
@@ -168,10 +193,10 @@ def main(argv=None) -> int:
                     "(default: the booth's full size)")
     ap.add_argument("--pattern", choices=sorted(PATTERNS), default="gaussian",
                     help="the held-out true gun (default gaussian: HELD_OUT; foreign: "
-                         "FOREIGN; foreign2: FOREIGN2; foreign3: FOREIGN3; default: the booth's own gun, booth "
+                         "FOREIGN; foreign2..4: FOREIGN2..4; default: the booth's own gun, booth "
                          "seed 0, the development group A)")
     ap.add_argument("--booth-seed", type=int, default=None,
-                    help="booth seed (default: the pattern's, 11, 12, 13, 14 or 0)")
+                    help="booth seed (default: the pattern's, 11, 12-15 or 0)")
     ap.add_argument("--split", choices=("test", "val"), default="test",
                     help="rows scored: test (default) or val (the networks' best-epoch "
                          "validation rows: for choosing a design without looking at test rows)")
