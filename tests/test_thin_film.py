@@ -1,4 +1,5 @@
-"""Physical thin-film limits of ``predict_painted`` for all seven model kinds (issue 14).
+"""Physical thin-film limits of ``predict_painted`` for every model kind (issue 14), and SPCP-ANN
+with the log film input.
 
 A film of nanometres leaves the base visible (Kubelka-Munk, X -> 0): 1 nm within 0.02 of the
 base, 10 nm within 0.05, whatever the regressor learned at its thinnest training rows; the
@@ -24,15 +25,23 @@ def fitted():
 
     norm = Normalization(float(df.thickness_um.min()), float(df.thickness_um.max()))
     df["thickness_norm"] = norm.normalize(df["thickness_um"].to_numpy())
-    return fit_every_kind(df, norm, pal)
+    models = fit_every_kind(df, norm, pal)
+    from spcp.models.train import train_model
 
+    models["spcp-ann log"], _ = train_model("spcp-ann", df, norm, pal, seed=0, epochs=2,
+                                            thickness_input="log", thickness_scale_um=0.1)
+    return models
+
+
+#: every kind, and SPCP-ANN with the log film input
+KINDS = (*MODEL_KINDS, "spcp-ann log")
 
 #: bases from white to black and saturated colors, every paint of the synthetic set
 _BASES = np.array([[1.0, 1.0, 1.0], [0.0, 0.0, 0.0], [0.9, 0.1, 0.1], [0.1, 0.2, 0.8],
                    [0.5, 0.5, 0.5]])
 
 
-@pytest.mark.parametrize("kind", MODEL_KINDS)
+@pytest.mark.parametrize("kind", KINDS)
 def test_thin_film_limits(kind, fitted):
     m = fitted[kind]
     for paint in (0, 1, 3, 4):
@@ -43,7 +52,7 @@ def test_thin_film_limits(kind, fitted):
         np.testing.assert_array_equal(m.predict_painted(_BASES, np.zeros(5), paint), _BASES)
 
 
-@pytest.mark.parametrize("kind", MODEL_KINDS)
+@pytest.mark.parametrize("kind", KINDS)
 def test_continuous_and_saturating(kind, fitted):
     m = fitted[kind]
     base = np.repeat(_BASES[:1], 4001, axis=0)
