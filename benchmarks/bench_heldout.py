@@ -13,7 +13,7 @@ floor on the same rows. The control is the same models given the booth's TRUE th
 
     .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
         [--kinds spcp-ann,rf] [--epochs 40] [--modes coverage,profile,true]
-        [--pattern {gaussian,foreign,foreign2,foreign3,foreign4,default}] [--split {test,val}]
+        [--pattern {gaussian,foreign,foreign2..5,default}] [--split {test,val}]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
 
@@ -74,6 +74,24 @@ and group A by the same rule (lowest mean ratio over the four, seeds 0-2; not wo
         --kinds spcp-ann --modes profile,profile-radial --thickness-input log:0.1
     bench_heldout.py --pattern foreign4 --points 3000 --kinds spcp-ann \
         --modes profile,profile-radial --thickness-input log:0.1   # the judge, once
+
+Validation ratios measured (``profile`` / ``profile-radial``, seeds 0-2, mean): FOREIGN 1.183
+/ 1.202, FOREIGN2 1.184 / 1.264, FOREIGN3 1.205 / 1.448, group A 1.117 / 1.137: ``profile``
+stays. FOREIGN4's test rows, scored once: ``profile`` 1.203x (1.167-1.252x),
+``profile-radial`` 1.218x (1.21-1.23x); min-max under ``profile`` 1.36x.
+
+A third round, written down before its first number: ``profile`` against ``profile-gauss``
+(the beta cone times a Gaussian factor, which lost under min-max on FOREIGN's test rows),
+both under ``log:0.1``, on the validation rows of FOREIGN, FOREIGN2, FOREIGN3 and group A,
+by the same rule, and scored once on FOREIGN5's (booth seed 16) test rows, fixed in the
+commit that wrote this paragraph, before any capture of it::
+
+    bench_heldout.py --pattern {foreign,foreign2,foreign3} --points 3000 --split val \
+        --kinds spcp-ann --modes profile,profile-gauss --thickness-input log:0.1
+    bench_heldout.py --pattern default --points 3000 --split val --point-split \
+        --kinds spcp-ann --modes profile,profile-gauss --thickness-input log:0.1
+    bench_heldout.py --pattern foreign5 --points 3000 --kinds spcp-ann \
+        --modes profile,profile-gauss --thickness-input log:0.1    # the judge, once
 """
 from __future__ import annotations
 
@@ -132,14 +150,22 @@ FOREIGN3 = SprayPattern(weights=(1.3, -0.6, 0.3), sigmas=(0.45, 0.25, 0.9), tan_
 FOREIGN4 = SprayPattern(weights=(0.35, 0.65), sigmas=(0.10, 0.60), tan_major=0.28,
                         tan_minor=0.24, roll_deg=-60.0, loss_length_m=0.45, flow_sigma=0.05,
                         position_sigma_m=1.5e-3)
+#: The judge of the third round (a sixth foreign spray), fixed on 2026-12-20 in a commit made
+#: before any capture of it existed or any number was measured on it: a broad, rounded
+#: profile (two wide Gaussians: above 0.9 to rho ~ 0.15, half at rho ~ 0.43, 5 % at rho
+#: ~ 0.75) on a nearly round footprint (edge tangents 0.26 x 0.255 rolled 10 deg), a
+#: transfer loss length of 0.6 m, 4 % flow errors. Its booth seed is 16.
+FOREIGN5 = SprayPattern(weights=(0.7, 0.3), sigmas=(0.35, 0.80), tan_major=0.26,
+                        tan_minor=0.255, roll_deg=10.0, loss_length_m=0.6, flow_sigma=0.04)
 #: The project's own booth gun (``--pattern default`` at booth seed 0: the development group
 #: A, for choosing a design on its validation rows).
 PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2,
-            "foreign3": FOREIGN3, "foreign4": FOREIGN4, "default": SprayPattern()}
+            "foreign3": FOREIGN3, "foreign4": FOREIGN4,
+            "foreign5": FOREIGN5, "default": SprayPattern()}
 #: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
 BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "foreign3": 14,
-               "foreign4": 15, "default": 0}
+               "foreign4": 15, "foreign5": 16, "default": 0}
 MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
 #: the kinds that take the --thickness-input hyperparameters (the torch networks)
 NETWORK_KINDS = ("spcp-ann", "mlp", "mlp-pso")
@@ -193,10 +219,10 @@ def main(argv=None) -> int:
                     "(default: the booth's full size)")
     ap.add_argument("--pattern", choices=sorted(PATTERNS), default="gaussian",
                     help="the held-out true gun (default gaussian: HELD_OUT; foreign: "
-                         "FOREIGN; foreign2..4: FOREIGN2..4; default: the booth's own gun, booth "
+                         "FOREIGN; foreign2..5: FOREIGN2..5; default: the booth's own gun, booth "
                          "seed 0, the development group A)")
     ap.add_argument("--booth-seed", type=int, default=None,
-                    help="booth seed (default: the pattern's, 11, 12-15 or 0)")
+                    help="booth seed (default: the pattern's, 11, 12-16 or 0)")
     ap.add_argument("--split", choices=("test", "val"), default="test",
                     help="rows scored: test (default) or val (the networks' best-epoch "
                          "validation rows: for choosing a design without looking at test rows)")
