@@ -92,6 +92,12 @@ commit that wrote this paragraph, before any capture of it::
         --kinds spcp-ann --modes profile,profile-gauss --thickness-input log:0.1
     bench_heldout.py --pattern foreign5 --points 3000 --kinds spcp-ann \
         --modes profile,profile-gauss --thickness-input log:0.1    # the judge, once
+
+Validation ratios measured (``profile`` / ``profile-gauss``, seeds 0-2, mean): FOREIGN 1.183
+/ 1.177, FOREIGN2 1.184 / 1.202, FOREIGN3 1.205 / 1.249, group A 1.117 / 1.115; means 1.172
+/ 1.186: ``profile`` stays. FOREIGN5's test rows, scored once: ``profile`` 1.19x
+(1.17-1.22x), ``profile-gauss`` 1.22x (1.20-1.23x); min-max under ``profile`` 1.29x
+(1.24-1.34x).
 """
 from __future__ import annotations
 
