@@ -173,8 +173,6 @@ BOOTH_SEED = 11
 BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "foreign3": 14,
                "foreign4": 15, "foreign5": 16, "default": 0}
 MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
-#: the kinds that take the --thickness-input hyperparameters (the torch networks)
-NETWORK_KINDS = ("spcp-ann", "mlp", "mlp-pso")
 #: modes built only when asked for (--modes)
 OPTIONAL_MODES = ("profile-gauss", "profile-radial")
 
@@ -270,15 +268,13 @@ def main(argv=None) -> int:
     if not wanted or set(wanted) - {*MODES, "true"}:
         ap.error(f"--modes: use {', '.join(MODES)}, true (got {a.modes!r})")
     kinds = [k for k in a.kinds.split(",") if k]
-    inputs: dict = {}
-    if a.thickness_input != "minmax":
-        how, _, scale = a.thickness_input.partition(":")
-        try:
-            inputs = {"thickness_input": how, "thickness_scale_um": float(scale or 1.0)}
-        except ValueError:
-            ap.error(f"--thickness-input: minmax or log:S, got {a.thickness_input!r}")
-        if how != "log":
-            ap.error(f"--thickness-input: minmax or log:S, got {a.thickness_input!r}")
+    from spcp.models.networks import INPUT_KINDS, parse_thickness_input
+
+    try:
+        inputs = parse_thickness_input(a.thickness_input) \
+            if a.thickness_input != "minmax" else {}
+    except ValueError as e:
+        ap.error(f"--thickness-input: {e}")
     pattern = PATTERNS[a.pattern]
     if a.booth_seed is None:
         a.booth_seed = BOOTH_SEEDS[a.pattern]
@@ -333,7 +329,7 @@ def main(argv=None) -> int:
         res.setdefault("floor", []).append(floor["rmse"])
         for kind in kinds:
             t1 = time.perf_counter()
-            hp = {**settings[kind], **(inputs if kind in NETWORK_KINDS else {})}
+            hp = {**settings[kind], **(inputs if kind in INPUT_KINDS else {})}
             model, _ = train_model(kind, rows, norm, palette, seed=s, **hp)
             m = evaluate_model(model, rows, a.split)
             run = res.setdefault("models", {}).setdefault(kind, {"runs": []})

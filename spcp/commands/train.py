@@ -35,30 +35,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "thin films")
 
 
-#: the kinds that take --thickness-input (spcp.models.networks.INPUT_DEFAULTS)
-INPUT_KINDS = ("spcp-ann", "mlp", "mlp-pso")
-
-
 def thickness_input(text: str | None, kind: str) -> dict:
     """The network hyperparameters of ``--thickness-input`` (InputError naming the flag)."""
     from spcp._plumbing.errors import InputError
+    from spcp.models.networks import INPUT_KINDS, parse_thickness_input
 
     if text is None:
         return {}
     if kind not in INPUT_KINDS:
         raise InputError("--thickness-input", f"only for the networks "
                                               f"({', '.join(INPUT_KINDS)}), not {kind}")
-    how, sep, scale = text.partition(":")
-    if how == "minmax" and not sep:
-        return {"thickness_input": "minmax"}
     try:
-        s = float(scale) if sep else 1.0
-    except ValueError:
-        s = float("nan")
-    if how != "log" or not (s > 0 and s < 1e6):
-        raise InputError("--thickness-input", f"use minmax, log or log:S with S > 0 um, "
-                                              f"got {text!r}")
-    return {"thickness_input": "log", "thickness_scale_um": s}
+        return parse_thickness_input(text)
+    except ValueError as e:
+        raise InputError("--thickness-input", str(e)) from None
 
 
 #: the library's parameter names and the flags they come from (errors name the flag)

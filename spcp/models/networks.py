@@ -40,6 +40,27 @@ LR_FINAL = 0.01
 THICKNESS_INPUTS = ("minmax", "log")
 #: the input hyperparameters every network kind takes (their defaults: the paper's input)
 INPUT_DEFAULTS = {"thickness_input": "minmax", "thickness_scale_um": 1.0}
+#: the kinds that take them
+INPUT_KINDS = ("spcp-ann", "mlp", "mlp-pso")
+
+
+def parse_thickness_input(text: str) -> dict:
+    """The input hyperparameters of ``minmax``, ``log`` or ``log:S`` (S > 0 um; ``log`` is
+    ``log:1``), as ``spcp train --thickness-input`` and the benchmarks take them.
+
+    Raises:
+        ValueError: anything else.
+    """
+    how, sep, scale = text.partition(":")
+    if how == "minmax" and not sep:
+        return {"thickness_input": "minmax"}
+    try:
+        s = float(scale) if sep else 1.0
+    except ValueError:
+        s = float("nan")
+    if how != "log" or not (s > 0 and s < 1e6):
+        raise ValueError(f"use minmax, log or log:S with S > 0 um, got {text!r}")
+    return {"thickness_input": "log", "thickness_scale_um": s}
 
 
 class SPCPANNNet(nn.Module):
