@@ -28,6 +28,11 @@ and measures, against the booth's answer sheet (``truth.npz``, read here for sco
 
 Writes ``OUT/bench_rig.json``; the captures and datasets stay in OUT and are reused.
 
+Held-out seeds for the edges' exact posterior (``spcp.ingest.edges._exact_motion``, built on
+seeds 0-2 after their one miss, seed 1 plate 1-8, was diagnosed): booth seeds 3, 4 and 5,
+fixed in the commit that added it, before any of their captures was written or scored
+(``--seeds 3,4,5 --registration-only``); their numbers are reported as they come.
+
 The issue's model criterion (a model trained through ingest on rig captures predicts new
 captures within 1.05x of one trained on the ideal captures, three seeds): the product's kind
 is trained on each seed's three datasets and scored on group C's seven held-out test captures

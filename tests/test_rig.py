@@ -112,6 +112,25 @@ def test_ingest_undoes_the_rig_on_a_plate(rig_captures):
         assert cap.frames["post"].averaged_depth_noise_m < 0.4 * cap.frames["post"].depth_noise_m
 
 
+def test_a_plate_whose_edges_have_long_thin_preimages(tmp_path, monkeypatch):
+    """Booth seed 1's plate 1-8 (real rig): one pre edge lies 0.05 deg off the pixel rows, so
+    the lines its pixels allow form a long thin polygon, flat inside and sharp at its sides.
+    Combined through their means and covariances the four pairs of edges put the spin
+    0.17 deg off (and claimed 0.05 deg); weighed by the pixels themselves
+    (spcp.ingest.edges._exact_motion) it is within 0.1 deg, and at least twice as close."""
+    import spcp.ingest.registration as registration
+
+    folder = write_group("A", tmp_path / "A", seed=1, only=["1-8"], rig=RealRig())[0]
+    cap, exact = _recovery(folder)
+    assert cap.rig.registration.edge_pairs == 4
+    assert exact["spin"] < 0.1 and exact["inplane_mm"] < 0.3, exact
+    edge_motion = registration.edge_motion
+    monkeypatch.setattr(registration, "edge_motion",
+                        lambda *a, **k: edge_motion(*a, **{**k, "exact": False}))
+    _, summary = _recovery(folder)
+    assert exact["spin"] < 0.5 * summary["spin"], (exact, summary)
+
+
 def test_ideal_captures_go_through_the_check_untouched(small_capture, tmp_path):
     folders = [small_capture(), small_capture(kind="point", paint="blue", id="dot", seed=4)]
     folders += write_group("lure", tmp_path / "lure", points=3000)

@@ -33,14 +33,24 @@ up to a pixel at the edge's ends, and the fit says so. :func:`plate_edges`:
    covariance across the edge in m^2.
 
 :func:`edge_motion` turns the edges of the pre and the post cloud into the free part of a
-rigid alignment (a plate's spin about its normal and its in-plane position);
-:mod:`spcp.ingest.registration` asks it once the surface has seen a flat part move.
+rigid alignment (a plate's spin about its normal and its in-plane position): a Gauss-Newton
+fit of the edges' Gaussian summaries (their ends' means and covariances) gives a start, and
+the result is the posterior mean of the motion under the pixels' own likelihoods
+(:func:`_exact_motion`: each matched pair's pre candidates carried onto the post cloud and
+weighed by its pixels, a cross-correlation on a grid of lines 0.005 pixels fine, the pairs'
+product evaluated on a grid of motions). A preimage is a polygon of lines, flat inside and
+sharp at its sides, long and thin for an edge within a degree of the pixel rows; its mean
+and covariance lose the sides, and the summaries' fit of four such edges can land where
+none of them allows. :mod:`spcp.ingest.registration` asks it once the surface has seen a
+flat part move.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import map_coordinates
+from scipy.signal import fftconvolve
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 from scipy.special import gammaln
 
@@ -82,6 +92,60 @@ class Lattice:
 
 
 @dataclass(frozen=True)
+class EdgePixels:
+    """The pixels an edge was fitted on, so that any line can be weighed against them
+    (:func:`_line_loglik`): a line ``minor = sign * (b + t * (major - xc))`` on the pixel
+    grid, ``y`` each column's outermost hit (times ``sign``) at ``xs = major - xc``.
+
+    Attributes:
+        pitch, offset: the cloud's :class:`Lattice` (ray = offset + index * pitch).
+        major: the pixel axis the columns run along (0 or 1); sign: +1 when the part lies
+            towards smaller ``minor``.
+        xc: the columns' middle; xs, y: (n,) the columns and their outermost hits.
+        slope0: the hull stretch's slope (in ``sign`` units).
+        plane_point, plane_normal: the cloud's plane.
+    """
+
+    pitch: np.ndarray
+    offset: np.ndarray
+    major: int
+    sign: float
+    xc: float
+    xs: np.ndarray
+    y: np.ndarray
+    slope0: float
+    plane_point: np.ndarray
+    plane_normal: np.ndarray
+
+    @property
+    def span(self) -> float:
+        return max(float(self.xs[-1] - self.xs[0]), 1.0)
+
+    def line_params(self, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(t, b) of the lines through 3-D points ``p0``, ``p1`` ((K, 3) each, camera frame)
+        as this edge's pixels see them."""
+        q0 = (p0[:, :2] / p0[:, 2:3] - self.offset) / self.pitch
+        q1 = (p1[:, :2] / p1[:, 2:3] - self.offset) / self.pitch
+        mj, mn = self.major, 1 - self.major
+        slope = (q1[:, mn] - q0[:, mn]) / (q1[:, mj] - q0[:, mj])
+        at_xc = q0[:, mn] + slope * (self.xc - q0[:, mj])
+        return self.sign * slope, self.sign * at_xc
+
+    def line_points(self, t: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lines (t, b) on the cloud's plane: their points at the first and the last
+        column, (K, 3) each."""
+        out = []
+        for x in (float(self.xs[0]), float(self.xs[-1])):
+            idx = np.zeros((len(t), 2))
+            idx[:, self.major] = x + self.xc
+            idx[:, 1 - self.major] = self.sign * (b + t * x)
+            ray = np.column_stack([self.offset + idx * self.pitch, np.ones(len(t))])
+            out.append(ray * float(self.plane_point @ self.plane_normal)
+                       / (ray @ self.plane_normal)[:, None])
+        return out[0], out[1]
+
+
+@dataclass(frozen=True)
 class Edge:
     """One straight edge of a flat cloud, in the camera frame.
 
@@ -91,6 +155,7 @@ class Edge:
         cov_m2: (2, 2) covariance of the ends' positions along ``normal``, m^2.
         columns: pixel columns the edge was fitted on; counted: those whose next pixel was
             outside (the others' outermost pixel was missing).
+        pixels: what it was fitted on (:func:`edge_motion` weighs lines against them).
     """
 
     ends: np.ndarray
@@ -98,6 +163,7 @@ class Edge:
     cov_m2: np.ndarray
     columns: int
     counted: int
+    pixels: EdgePixels | None = None
 
     @property
     def direction(self) -> np.ndarray:
@@ -190,7 +256,7 @@ def plate_edges(points_m: np.ndarray, lattice: Lattice | None = None,
             return None
         if e is None:
             continue
-        ends_px, cov_px, columns, counted, step_px = e
+        ends_px, cov_px, columns, counted, step_px, px = e
         ends = np.array([_on_plane(lat, p, centroid, plane_n) for p in ends_px])
         # the outward normal in the plane, and what one pixel across the edge is there
         probe = np.array([_on_plane(lat, p + step_px, centroid, plane_n) for p in ends_px])
@@ -202,7 +268,8 @@ def plate_edges(points_m: np.ndarray, lattice: Lattice | None = None,
         if normal @ across.mean(axis=0) < 0:
             normal = -normal
         c = np.maximum(np.abs(across @ normal), 1e-9 * size)
-        edges.append(Edge(ends, normal, cov_px * np.outer(c, c), columns, counted))
+        pixels = EdgePixels(lat.pitch, lat.offset, *px, centroid, plane_n)
+        edges.append(Edge(ends, normal, cov_px * np.outer(c, c), columns, counted, pixels))
     return edges or None
 
 
@@ -267,8 +334,9 @@ def _fit_edge(ij: np.ndarray, a: np.ndarray, b: np.ndarray):
     """The edge along the hull stretch a -> b (counterclockwise: the part on the left): its
     two ends (pixels; the candidates' weighted mean, :func:`_posterior`), their (2, 2)
     covariance along the columns (pixels^2), the columns used and those with no pixel dropped
-    at the best line, and the outward step of one pixel along the columns. None when too few
-    columns; :class:`_Curved` when the stretch bows."""
+    at the best line, the outward step of one pixel along the columns, and the columns'
+    data (:class:`EdgePixels`' major, sign, xc, xs, y, slope0). None when too few columns;
+    :class:`_Curved` when the stretch bows."""
     d = b - a
     major = 0 if abs(d[0]) >= abs(d[1]) else 1
     minor = 1 - major
@@ -312,7 +380,7 @@ def _fit_edge(ij: np.ndarray, a: np.ndarray, b: np.ndarray):
     ends[:, minor] = sign * mean
     step = np.zeros(2)
     step[minor] = sign
-    return ends, cov, int(len(x)), counted, step
+    return ends, cov, int(len(x)), counted, step, (major, sign, xc, xs, yv, sign * slope0)
 
 
 def _posterior(xs: np.ndarray, y: np.ndarray, t0: float
@@ -330,15 +398,8 @@ def _posterior(xs: np.ndarray, y: np.ndarray, t0: float
     covariance of the ends (pixels along the columns) and each column's ``g`` at the best
     line.
     """
-    span = max(float(xs[-1] - xs[0]), 1.0)
-    ts = t0 + np.linspace(-4.0, 4.0, T_STEPS) / span
-    low = np.max(y[None, :] - ts[:, None] * xs[None, :], axis=1)          # (T,)
-    bs = low[:, None] + np.arange(0.0, B_RANGE, B_STEP)[None, :] + 0.5 * B_STEP   # (T, B)
-    gap = np.floor(bs[:, :, None] + (ts[:, None] * xs[None, :] - y[None, :])[:, None, :])
-    total = gap.sum(axis=2)                                                 # (T, B)
-    # q ** G (1 - q) ** N over a uniform prior of q: the Beta function B(G + 1, N + 1)
-    n = len(xs)
-    logw = gammaln(total + 1) - gammaln(total + n + 2)
+    ts, bs = _candidates(xs, y, t0)
+    logw, total = _line_loglik(xs, y, ts, bs)
     w = np.exp(logw - logw.max())
     w /= w.sum()
     ends_x = np.array([xs[0], xs[-1]])
@@ -348,7 +409,46 @@ def _posterior(xs: np.ndarray, y: np.ndarray, t0: float
     cov = np.einsum("tb,tbk,tbl->kl", w, dev, dev) + (B_STEP ** 2 / 12.0 + FLOOR_PX ** 2) \
         * np.eye(2)
     best = np.unravel_index(int(np.argmin(total)), total.shape)
-    return mean, cov, gap[best[0], best[1]]
+    return mean, cov, np.floor(bs[best] + ts[best[0]] * xs - y)
+
+
+def _candidates(xs: np.ndarray, y: np.ndarray, t0: float, t_steps: int = T_STEPS,
+                b_step: float = B_STEP) -> tuple[np.ndarray, np.ndarray]:
+    """The candidate lines' slopes (T,) and offsets (T, B): every column's outermost hit
+    inside, up to :data:`B_RANGE` pixels beyond the outermost of them."""
+    span = max(float(xs[-1] - xs[0]), 1.0)
+    ts = t0 + np.linspace(-4.0, 4.0, t_steps) / span
+    low = np.max(y[None, :] - ts[:, None] * xs[None, :], axis=1)          # (T,)
+    bs = low[:, None] + np.arange(0.0, B_RANGE, b_step)[None, :] + 0.5 * b_step   # (T, B)
+    return ts, bs
+
+
+def _line_loglik(xs: np.ndarray, y: np.ndarray, ts: np.ndarray, bs: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Log-likelihood of the lines ``b + t xs`` (slopes ``ts`` (T,), offsets ``bs`` (T, B)
+    per slope) given the columns' outermost hits ``y`` (see :func:`_posterior`): -inf where
+    a hit lies outside, else ``log B(G + 1, N + 1)``, G the pixels dropped between the hits
+    and the line (also returned, (T, B)). G is counted as ``sum over m >= 1 of the columns
+    with y - t xs <= b - m``, by sorted search, not column by column."""
+    ts = np.asarray(ts, dtype=np.float64)
+    bs = np.asarray(bs, dtype=np.float64)
+    n = len(xs)
+    r = np.sort(y[None, :] - ts[:, None] * xs[None, :], axis=1)          # (T, n)
+    inside = bs >= r[:, -1:]
+    # every row's values in its own band of the line, so that one search serves all rows
+    big = 2.0 * (float(np.abs(r).max()) + float(np.abs(bs).max())) + 16.0
+    rows = np.arange(len(ts), dtype=np.float64)[:, None] * big
+    flat = (r + rows).ravel()
+    base = np.arange(len(ts))[:, None] * n
+    total = np.zeros(bs.shape)
+    m_max = int(np.ceil(float(np.max(bs - r[:, :1])))) if bs.size else 0
+    for m in range(1, max(m_max, 0) + 1):
+        total += np.searchsorted(flat, (bs - m + rows).ravel(), side="right"
+                                 ).reshape(bs.shape) - base
+    total = np.where(inside, total, 0.0)
+    # q ** G (1 - q) ** N over a uniform prior of q: the Beta function B(G + 1, N + 1)
+    logw = np.where(inside, gammaln(total + 1) - gammaln(total + n + 2), -np.inf)
+    return logw, total
 
 
 #: a post edge is the pre edge's when, moved by the alignment found, its direction is within
@@ -381,14 +481,17 @@ class EdgeMotion:
 
 def edge_motion(pre_edges: list[Edge], post_edges: list[Edge], rotation: np.ndarray,
                 translation_m: np.ndarray, center: np.ndarray, scale: np.ndarray,
-                free: np.ndarray) -> EdgeMotion | None:
+                free: np.ndarray, exact: bool = True) -> EdgeMotion | None:
     """Refine an alignment ``p_pre = R p_post + t`` in its ``free`` directions ((6, d)
     orthonormal, coordinates scaled by ``scale``: rotations times the cloud's radius, about
     ``center`` of the post cloud) so that the post edges lie on the pre edges.
 
     Each matched pair gives two residuals: the moved post edge's ends from the pre edge's
-    line, along its outward normal, with the variance of both fits there. None when the
-    edges matched do not fix every free direction (fewer than two edges across each other).
+    line, along its outward normal, with the variance of both fits there; their Gauss-Newton
+    fit is the start. With ``exact`` (the default) the result is then the posterior mean
+    of the edges' pixel likelihoods themselves (:func:`_exact_motion`), where every edge
+    carries its pixels. None when the edges matched do not fix every free direction (fewer
+    than two edges across each other).
     """
     rot, trans = np.asarray(rotation, dtype=np.float64), np.asarray(translation_m, dtype=float)
     d = free.shape[1]
@@ -412,18 +515,200 @@ def edge_motion(pre_edges: list[Edge], post_edges: list[Edge], rotation: np.ndar
         if lam[0] <= 1e-9 * max(lam[-1], 1e-300):
             return None
         a = -np.linalg.solve(h, jf.T @ (w * res))
-        delta = (free @ a) * inv
-        moved_center = rot @ center + trans
-        dr = rodrigues(delta[:3])
-        rot = dr @ rot
-        trans = dr @ (trans - moved_center) + moved_center + delta[3:]
+        rot, trans = _moved(rot, trans, center, free, inv, a)
         cov = np.linalg.inv(h)
     _, res = _residuals(pre_edges, post_edges, pairs, rot, trans, center)
     chi2 = float(np.sum(res ** 2))
     dof = len(res) - d
     if dof > 0:
         cov = cov * max(1.0, chi2 / dof)
+    if exact:
+        found = _exact_motion(pre_edges, post_edges, pairs, rot, trans, center, free, inv,
+                              cov)
+        if found is not None:
+            rot, trans, cov = found
+            _, res = _residuals(pre_edges, post_edges, pairs, rot, trans, center)
+            chi2 = float(np.sum(res ** 2))
     return EdgeMotion(rot, trans, cov, len(pairs), chi2)
+
+
+def _moved(rot: np.ndarray, trans: np.ndarray, center: np.ndarray, free: np.ndarray,
+           inv: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The alignment moved by ``a`` in the ``free`` directions (scaled by ``1 / inv``; the
+    rotation about ``center`` of the post cloud where the alignment puts it)."""
+    delta = (free @ a) * inv
+    moved_center = rot @ center + trans
+    dr = rodrigues(delta[:3])
+    return dr @ rot, dr @ (trans - moved_center) + moved_center + delta[3:]
+
+
+#: the pre edge's candidate lines kept for :func:`_pair_table`: within this much of the best
+#: log-likelihood
+KEEP_LOG = 12.0
+#: :func:`_pair_table`'s grid of lines: offsets in steps of PAIR_STEP pixels, slopes that
+#: move the edge's ends by PAIR_STEP
+PAIR_STEP = 0.005
+#: a pair's likelihood is floored at this share of its best (an edge that no motion fits,
+#: a part's notch or a mismatch, then weighs alike everywhere instead of vetoing the rest)
+LIK_FLOOR = 1e-12
+#: :func:`_exact_motion`: grid points per free direction, passes, half-width in sd
+GRID_POINTS = 21
+GRID_PASSES = 5
+GRID_SD = 5.0
+
+
+@dataclass(frozen=True)
+class _PairTable:
+    """One matched pair's likelihood of the post edge's line shifted by (slope, offset)
+    cells from where the alignment found puts the pre edge's candidates, and how a motion
+    ``a`` in the free directions shifts it: ``cells = jac @ a``."""
+
+    loglik: np.ndarray      # (T, B) cells of shift, log LIK_FLOOR at least
+    jac: np.ndarray         # (2, d) cells per unit of a
+    zero: np.ndarray        # (2,) the index of no shift
+
+
+def _support(px: EdgePixels) -> tuple[float, float, float]:
+    """The lines an edge's pixels leave likely (within :data:`KEEP_LOG` of the best, on
+    :func:`_posterior`'s grid, a step wider): slopes from, to, and offsets up to how far
+    beyond the outermost hits (pixels)."""
+    ts, bs = _candidates(px.xs, px.y, px.slope0)
+    lw, _ = _line_loglik(px.xs, px.y, ts, bs)
+    sel = lw > lw.max() - KEEP_LOG
+    ti = np.flatnonzero(sel.any(axis=1))
+    bi = np.flatnonzero(sel.any(axis=0))
+    return (float(ts[max(ti[0] - 1, 0)]), float(ts[min(ti[-1] + 1, len(ts) - 1)]),
+            float((bi[-1] + 2) * B_STEP))
+
+
+def _fine(px: EdgePixels, dt: float, db: float, lo: float, hi: float, beyond: float
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """Slopes (T,) from ``lo`` to ``hi`` in steps of ``dt`` and, per slope, offsets (T, B)
+    from the outermost hits to ``beyond`` them in steps of ``db``."""
+    ts = np.arange(lo, hi + 0.5 * dt, dt)
+    low = np.max(px.y[None, :] - ts[:, None] * px.xs[None, :], axis=1)
+    return ts, low[:, None] + np.arange(0.0, beyond, db)[None, :] + 0.5 * db
+
+
+def _pair_table(p: EdgePixels, e: EdgePixels, rot: np.ndarray, trans: np.ndarray,
+                center: np.ndarray, free: np.ndarray, inv: np.ndarray) -> _PairTable | None:
+    """The pair's likelihood as a function of the post line's shift: the pre edge's
+    candidate lines (weighed by its pixels), moved onto the post cloud by the alignment
+    ``p_pre = R p_post + t``, and weighed there by the post edge's pixels, summed over the
+    candidates: a cross-correlation of the two on the post edge's grid of lines (cells of
+    :data:`PAIR_STEP` pixels: a preimage after a few steps is a few hundredths wide)."""
+    db = PAIR_STEP
+    lo, hi, beyond = _support(p)
+    t_pre, b_pre = _fine(p, 2.0 * db / p.span, db, lo, hi, beyond)
+    lw, _ = _line_loglik(p.xs, p.y, t_pre, b_pre)
+    keep = lw > lw.max() - KEEP_LOG
+    t_pre = np.broadcast_to(t_pre[:, None], b_pre.shape)[keep]
+    b_pre = b_pre[keep]
+    w = np.exp(lw[keep] - lw.max())
+
+    def on_post(rot_, trans_, t, b):
+        p0, p1 = p.line_points(t, b)
+        return e.line_params((p0 - trans_) @ rot_, (p1 - trans_) @ rot_)
+
+    tq, bq = on_post(rot, trans, t_pre, b_pre)
+    if not (np.isfinite(tq).all() and np.isfinite(bq).all()):
+        return None
+    dt = 2.0 * db / e.span
+    # the pre candidates on the post grid of cells (absolute indices: cell k is
+    # [k, k + 1) * step)
+    it, ib = np.floor(tq / dt).astype(np.int64), np.floor(bq / db).astype(np.int64)
+    i0 = np.array([it.min(), ib.min()])
+    hist = np.zeros((int(it.max() - i0[0]) + 1, int(ib.max() - i0[1]) + 1))
+    np.add.at(hist, (it - i0[0], ib - i0[1]), w)
+    # the post edge's likely lines on the same cells
+    lo_q, hi_q, beyond_q = _support(e)
+    t_cells = np.arange(int(np.floor(lo_q / dt)), int(np.ceil(hi_q / dt)) + 1)
+    tg = (t_cells + 0.5) * dt
+    low = np.max(e.y[None, :] - tg[:, None] * e.xs[None, :], axis=1)
+    b_cells = np.arange(int(np.floor(low.min() / db)),
+                        int(np.ceil((low.max() + beyond_q) / db)) + 1)
+    bg = np.broadcast_to((b_cells + 0.5) * db, (len(tg), len(b_cells)))
+    post, _ = _line_loglik(e.xs, e.y, tg, bg)
+    if not np.isfinite(post).any():
+        return None
+    post = np.exp(post - post[np.isfinite(post)].max())
+    corr = fftconvolve(post, hist[::-1, ::-1], mode="full")
+    top = float(corr.max())
+    if not top > 0:
+        return None
+    loglik = np.log(np.maximum(corr / top, LIK_FLOOR))
+    # index of shift 0 (cells): out[k] = sum_i hist[i] post[i + k - (n_hist - 1)]
+    zero = np.array(hist.shape, dtype=np.float64) - 1.0 + i0 - np.array([t_cells[0],
+                                                                           b_cells[0]])
+    # the shift a unit motion in each free direction gives, at the candidates' mean line
+    tm, bm = np.array([np.average(t_pre, weights=w)]), np.array([np.average(b_pre, weights=w)])
+    t0, b0 = on_post(rot, trans, tm, bm)
+    eps = 1e-6
+    jac = np.zeros((2, free.shape[1]))
+    for j in range(free.shape[1]):
+        step = np.zeros(free.shape[1])
+        step[j] = eps
+        r1, tr1 = _moved(rot, trans, center, free, inv, step)
+        t1, b1 = on_post(r1, tr1, tm, bm)
+        jac[:, j] = [float(t1[0] - t0[0]) / dt / eps, float(b1[0] - b0[0]) / db / eps]
+    return _PairTable(loglik, jac, zero)
+
+
+def _exact_motion(pre_edges: list[Edge], post_edges: list[Edge],
+                  pairs: list[tuple[int, int]], rot: np.ndarray, trans: np.ndarray,
+                  center: np.ndarray, free: np.ndarray, inv: np.ndarray, cov0: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The free part of the motion from the edges' pixels themselves rather than their
+    Gaussian summaries: the posterior of the motion ``a`` (flat prior) is the product of
+    the pairs' likelihoods (:func:`_pair_table`), evaluated on a grid around the Gaussian
+    fit's result (``cov0`` its covariance) and narrowed onto the posterior's mass in a few
+    passes; its mean and covariance. A preimage is a polygon of lines, flat inside and
+    sharp at its sides, and an edge within a degree of the pixel rows has a long thin one:
+    its mean and covariance lose the sides, and the Gaussian fit of several such edges can
+    land where none of them can be (0.17 deg off on a booth plate whose exact posterior
+    is 0.035 deg off). None when an edge lacks its pixels or no pair fits anywhere."""
+    tables = []
+    for i, k in pairs:
+        pp, pq = pre_edges[i].pixels, post_edges[k].pixels
+        if pp is None or pq is None:
+            return None
+        tab = _pair_table(pp, pq, rot, trans, center, free, inv)
+        if tab is None:
+            return None
+        tables.append(tab)
+    d = free.shape[1]
+    lam, vec = np.linalg.eigh(0.5 * (cov0 + cov0.T))
+    half = GRID_SD * np.sqrt(np.maximum(lam, 1e-30))
+    mid = np.zeros(d)
+    g = np.linspace(-1.0, 1.0, GRID_POINTS)
+    mesh = np.stack(np.meshgrid(*([g] * d), indexing="ij"), axis=-1).reshape(-1, d)
+    edge_of_grid = (np.abs(mesh) == 1.0).any(axis=1)
+    mean, cov = None, None
+    for _ in range(GRID_PASSES):
+        pts = mid + (mesh * half) @ vec.T                      # (M, d)
+        logp = np.zeros(len(pts))
+        for tab in tables:
+            cells = pts @ tab.jac.T + tab.zero                   # (M, 2)
+            logp += map_coordinates(tab.loglik, cells.T, order=1, mode="constant",
+                                    cval=float(np.log(LIK_FLOOR)))
+        if not (logp.max() > len(tables) * np.log(LIK_FLOOR) + 1.0):
+            return None                                          # every point at the floor
+        w = np.exp(logp - logp.max())
+        w /= w.sum()
+        mean = w @ pts
+        dev = pts - mean
+        cov = (dev * w[:, None]).T @ dev
+        if float(w[edge_of_grid].sum()) > 1e-3:
+            half = half * 2.0                                    # mass at the border: widen
+            continue
+        step = 2.0 / (GRID_POINTS - 1) * half.min()
+        lam, vec = np.linalg.eigh(cov)
+        half = np.maximum(GRID_SD * np.sqrt(np.maximum(lam, 0.0)), 1.25 * step)
+        mid = mean
+    if mean is None:
+        return None
+    rot_e, trans_e = _moved(rot, trans, center, free, inv, mean)
+    return rot_e, trans_e, cov
 
 
 def _match(pre_edges: list[Edge], post_edges: list[Edge], rot: np.ndarray, trans: np.ndarray
