@@ -13,7 +13,7 @@ floor on the same rows. The control is the same models given the booth's TRUE th
 
     .venv/bin/python benchmarks/bench_heldout.py [--points 2000] [--seeds 0,1,2]
         [--kinds spcp-ann,rf] [--epochs 40] [--modes coverage,profile,true]
-        [--pattern {gaussian,foreign,foreign2..5,default}] [--split {test,val}]
+        [--pattern {gaussian,foreign,foreign2..6,default}] [--split {test,val}]
 
 Goal (issue 11): SPCP-ANN within 1.2x the noise floor on these captures.
 
@@ -98,6 +98,27 @@ Validation ratios measured (``profile`` / ``profile-gauss``, seeds 0-2, mean): F
 / 1.186: ``profile`` stays. FOREIGN5's test rows, scored once: ``profile`` 1.19x
 (1.17-1.22x), ``profile-gauss`` 1.22x (1.20-1.23x); min-max under ``profile`` 1.29x
 (1.24-1.34x).
+
+Round 4, written on 2026-12-20 before its first number: what is left is the calibrated film's
+thin rim (under 0.6 um its true / simulated ratio scatters by 0.42 in the log on FOREIGN3,
+and about half of that scatter is per capture: the std of the captures' rim medians is
+0.13-0.31 against 0.27-0.31 within a capture on FOREIGN, FOREIGN2 and FOREIGN3, a
+diagnostic on the calibrated film against the booth's film, no model scored). The candidate
+is ``profile-size``: ``profile`` with each capture's footprint scaled by a factor of its own
+(within +-15 %, their geometric mean pinned per gun, as the flows are), so that each
+spraying's rim can sit where its colors put it; both under ``log:0.1``. It is chosen on the
+validation rows of FOREIGN, FOREIGN2, FOREIGN3, FOREIGN4, FOREIGN5 and group A by the same
+rule (the lowest mean ratio over the six, seeds 0-2; not worse than ``profile`` on group A
+beyond its seeds' spread), and scored once on FOREIGN6's (booth seed 17) test rows, fixed
+in the commit that wrote this paragraph, before any capture of it or any code of the
+candidate::
+
+    bench_heldout.py --pattern {foreign,foreign2,foreign3,foreign4,foreign5} --points 3000 \
+        --split val --kinds spcp-ann --modes profile,profile-size --thickness-input log:0.1
+    bench_heldout.py --pattern default --points 3000 --split val --point-split \
+        --kinds spcp-ann --modes profile,profile-size --thickness-input log:0.1
+    bench_heldout.py --pattern foreign6 --points 3000 --kinds spcp-ann \
+        --modes profile,profile-size --thickness-input log:0.1    # the judge, once
 """
 from __future__ import annotations
 
@@ -163,15 +184,24 @@ FOREIGN4 = SprayPattern(weights=(0.35, 0.65), sigmas=(0.10, 0.60), tan_major=0.2
 #: transfer loss length of 0.6 m, 4 % flow errors. Its booth seed is 16.
 FOREIGN5 = SprayPattern(weights=(0.7, 0.3), sigmas=(0.35, 0.80), tan_major=0.26,
                         tan_minor=0.255, roll_deg=10.0, loss_length_m=0.6, flow_sigma=0.04)
+#: The judge of the fourth round (a seventh foreign spray), fixed on 2026-12-20 in a commit
+#: made before any capture of it existed, any number was measured on it, or the candidate it
+#: judges was written: a peaked profile with a halo (three Gaussians: 0.87 at rho 0.15, half
+#: at rho ~ 0.37, 10 % at rho ~ 0.65), on an ellipse of edge tangents 0.29 x 0.22 rolled
+#: -35 deg, a transfer loss length of 0.5 m, 4.5 % flow errors, 1.2 deg spray-axis and
+#: 1.2 mm nozzle position errors. Its booth seed is 17.
+FOREIGN6 = SprayPattern(weights=(0.55, 0.35, 0.10), sigmas=(0.28, 0.55, 1.1), tan_major=0.29,
+                        tan_minor=0.22, roll_deg=-35.0, loss_length_m=0.5, flow_sigma=0.045,
+                        tilt_sigma_deg=1.2, position_sigma_m=1.2e-3)
 #: The project's own booth gun (``--pattern default`` at booth seed 0: the development group
 #: A, for choosing a design on its validation rows).
 PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2,
             "foreign3": FOREIGN3, "foreign4": FOREIGN4,
-            "foreign5": FOREIGN5, "default": SprayPattern()}
+            "foreign5": FOREIGN5, "foreign6": FOREIGN6, "default": SprayPattern()}
 #: Booth seed of the held-out captures (the project's captures use 0), per pattern.
 BOOTH_SEED = 11
 BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "foreign3": 14,
-               "foreign4": 15, "foreign5": 16, "default": 0}
+               "foreign4": 15, "foreign5": 16, "foreign6": 17, "default": 0}
 MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
 #: modes built only when asked for (--modes)
 OPTIONAL_MODES = ("profile-gauss", "profile-radial")
