@@ -119,6 +119,15 @@ candidate::
         --kinds spcp-ann --modes profile,profile-size --thickness-input log:0.1
     bench_heldout.py --pattern foreign6 --points 3000 --kinds spcp-ann \
         --modes profile,profile-size --thickness-input log:0.1    # the judge, once
+
+Validation ratios measured (``profile`` / ``profile-size``, seeds 0-2, mean and min-max):
+FOREIGN 1.183 (1.161-1.195) / 1.131 (1.102-1.148), FOREIGN2 1.184 (1.178-1.188) / 1.129
+(1.105-1.145), FOREIGN3 1.205 (1.197-1.221) / 1.184 (1.139-1.215), FOREIGN4 1.158
+(1.142-1.174) / 1.122 (1.118-1.130), FOREIGN5 1.193 (1.169-1.223) / 1.114 (1.105-1.122),
+group A 1.118 (1.106-1.128) / 1.124 (1.113-1.130); means over the six 1.174 / 1.134.
+``profile-size`` is lower on the mean and on every foreign spray, and on group A it is
+0.006 higher, inside ``profile``'s spread there (0.022): ``profile-size`` is chosen, before
+FOREIGN6 was written or scored.
 """
 from __future__ import annotations
 
@@ -202,9 +211,9 @@ PATTERNS = {"gaussian": HELD_OUT, "foreign": FOREIGN, "foreign2": FOREIGN2,
 BOOTH_SEED = 11
 BOOTH_SEEDS = {"gaussian": BOOTH_SEED, "foreign": 12, "foreign2": 13, "foreign3": 14,
                "foreign4": 15, "foreign5": 16, "foreign6": 17, "default": 0}
-MODES = ("coverage", "profile", "profile-gauss", "profile-radial")
+MODES = ("coverage", "profile", "profile-gauss", "profile-radial", "profile-size")
 #: modes built only when asked for (--modes)
-OPTIONAL_MODES = ("profile-gauss", "profile-radial")
+OPTIONAL_MODES = ("profile-gauss", "profile-radial", "profile-size")
 
 
 def _captures(caps_dir: Path, points: int | None, booth_seed: int,

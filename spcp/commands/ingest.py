@@ -42,6 +42,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "'profile-gauss' (the same, the beta profile times a Gaussian "
                              "factor), 'profile-radial' (the same, a measured non-increasing "
                              "piecewise-linear radial profile in place of beta), "
+                             "'profile-size' (the profile fit, each capture's footprint "
+                             "scaled by its own factor within 15 %%), "
                              "'coverage' (each capture's aim shift and spray radius fitted to "
                              "its changed region) or 'none' (capture.json's gun as recorded)")
     parser.add_argument("--overlap-only", action="store_true",

@@ -153,9 +153,11 @@ def _check_layer_order(below: dict[str, tuple[str, ...]], by_id: dict[str, Captu
 #: fit (:mod:`spcp.ingest.profile`), the same with the flexible radial profile (the beta cone
 #: times a Gaussian factor, "profile-gauss"), the same with a measured radial profile (a
 #: non-increasing piecewise-linear function of the elliptical radius in place of the beta
-#: exponent, "profile-radial"), or none (False / None / "none")
-CALIBRATE_MODES = ("coverage", "profile", "profile-gauss", "profile-radial", "none")
-PROFILE_MODES = ("profile", "profile-gauss", "profile-radial")
+#: exponent, "profile-radial"), the profile fit with each capture's footprint scaled by its
+#: own factor ("profile-size"), or none (False / None / "none")
+CALIBRATE_MODES = ("coverage", "profile", "profile-gauss", "profile-radial", "profile-size",
+                   "none")
+PROFILE_MODES = ("profile", "profile-gauss", "profile-radial", "profile-size")
 
 
 def calibrate_mode(calibrate: bool | str | None) -> str:
@@ -319,7 +321,8 @@ def build_dataset(captures: list[Capture], *, seed: int = 0, calibrate: bool | s
     if mode in PROFILE_MODES:
         fits = fit_profiles(list(by_id.values()), normals=[normals[c] for c in by_id],
                             exclude=fit_exclude, kappa=mode == "profile-gauss",
-                            knots=RADIAL_KNOTS if mode == "profile-radial" else 0)
+                            knots=RADIAL_KNOTS if mode == "profile-radial" else 0,
+                            size=mode == "profile-size")
         sims = {cid: (f.gun, f.apply(by_id[cid].trajectory), f) for cid, f in fits.items()}
     parts: list[dict] = []
     infos: dict[str, CaptureRecord] = {}

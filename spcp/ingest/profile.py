@@ -63,6 +63,11 @@ AIM_BOUND_MM = 6.0            # aim refined within +-6 mm of the coverage calibr
 FLOW_BOUNDS = (0.5, 2.0)      # relative flow of one capture in a pooled fit
 
 
+#: with ``size`` (the dataset's ``profile-size``): each capture's footprint scaled by a factor
+#: of its own within this bound (their geometric mean pinned at 1 per gun)
+SIZE_BOUND = 1.15
+
+
 #: starts of the footprint's orientation. One suffices with the doubled-angle parametrization
 #: (measured: 0, 60 and 120 deg gave the same fit, to 0.8 deg of roll, on 7 booth captures of
 #: groups A and B, at 3x the time); pass more to fit_profiles for a harder case.
@@ -262,23 +267,26 @@ def _start_beta(gun) -> float:
 
 # --------------------------------------------------------------------------- the fit
 class _Problem:
-    """The residual of one gun group: shape (shared), per capture aim (2, mm) and ln flow,
-    per paint the color model (6); residuals are sRGB differences of the fit points."""
+    """The residual of one gun group: shape (shared), per capture aim (2, mm), ln flow and
+    (with ``size``, pooled only) ln footprint scale, per paint the color model (6);
+    residuals are sRGB differences of the fit points."""
 
     def __init__(self, data: list[_Data], elliptic: bool, fit_flow: bool,
-                 kappa: bool = False, knots: int = 0):
+                 kappa: bool = False, knots: int = 0, size: bool = False):
         self.data = data
         self.elliptic, self.kappa = elliptic, kappa and elliptic
         self.layout = ShapeLayout(elliptic, self.kappa, knots if elliptic else 0)
         self.n_shape = self.layout.n
         self.fit_flow = fit_flow
         self.paints = sorted({d.capture.meta.paint for d in data})
-        self.n_cap = 3 if fit_flow else 2
+        self.size = bool(size and fit_flow and len(data) > 1)
+        self.n_cap = (3 if fit_flow else 2) + (1 if self.size else 0)
         self.o_cap = self.n_shape
         self.o_paint = self.o_cap + self.n_cap * len(data)
         self.n = self.o_paint + 6 * len(self.paints)
         self.rows = [3 * len(d.idx) for d in data]
         self.n_anchor = len(self.paints) if fit_flow and len(data) > 1 else 0
+        self.n_anchor_rows = self.n_anchor + (1 if self.size else 0)
 
     def split(self, x: np.ndarray):
         shape = x[:self.n_shape]
@@ -296,6 +304,25 @@ class _Problem:
             m = np.array([d.capture.meta.paint == p for d in self.data])
             lf[m] -= lf[m].mean()
         return np.exp(lf)
+
+    def sizes(self, caps: np.ndarray) -> np.ndarray:
+        """ln footprint scale per capture, their mean over the group pinned at 0."""
+        if not self.size:
+            return np.zeros(len(self.data))
+        return caps[:, 3] - caps[:, 3].mean()
+
+    def capture_shape(self, shape: np.ndarray, ln_size: float) -> np.ndarray:
+        """The shape with its mean radius scaled by exp(ln_size) (its first parameter is
+        ln tan of the mean radius)."""
+        if not ln_size:
+            return shape
+        out = np.array(shape, dtype=np.float64)
+        out[0] += ln_size
+        return out
+
+    def capture_film(self, i: int, shape: np.ndarray, caps: np.ndarray) -> np.ndarray:
+        """Capture i's film at flow 1: the shared shape at its own scale, its own aim."""
+        return self.film(i, self.capture_shape(shape, float(self.sizes(caps)[i])), caps[i, :2])
 
     def shift(self, d: _Data, uv_mm: np.ndarray) -> np.ndarray:
         return d.start_shift + (uv_mm / 1e3) @ d.basis
@@ -318,19 +345,21 @@ class _Problem:
         flows = self.flows(caps)
         out = []
         for i, d in enumerate(self.data):
-            t = flows[i] * self.film(i, shape, caps[i, :2])
+            t = flows[i] * self.capture_film(i, shape, caps)
             r_inf, s = _color_params(colors[d.capture.meta.paint])
             out.append((paint_color(d.base_lin, t, r_inf, s) - d.obs).ravel())
         if self.n_anchor:   # the raw ln flows' mean per paint near 0 (the gauge), weakly
             for p in self.paints:
                 m = np.array([d.capture.meta.paint == p for d in self.data])
                 out.append(np.array([_ANCHOR_WEIGHT * caps[m, 2].mean()]))
+        if self.size:       # the same for the raw ln scales over the group
+            out.append(np.array([_ANCHOR_WEIGHT * caps[:, 3].mean()]))
         return np.concatenate(out)
 
     def sparsity(self):
         from scipy.sparse import lil_matrix
 
-        rows = sum(self.rows) + self.n_anchor
+        rows = sum(self.rows) + self.n_anchor_rows
         sp = lil_matrix((rows, self.n), dtype=np.int8)
         r0 = 0
         for i, d in enumerate(self.data):
@@ -344,12 +373,17 @@ class _Problem:
             for i, d in enumerate(self.data):
                 if d.capture.meta.paint == p:
                     sp[r0 + k, self.o_cap + self.n_cap * i + 2] = 1
+        if self.size:
+            for i in range(len(self.data)):
+                sp[r0 + self.n_anchor, self.o_cap + self.n_cap * i + 3] = 1
         return sp
 
     def bounds(self, tan_start: float) -> tuple[np.ndarray, np.ndarray]:
         s_lo, s_hi = self.layout.bounds(tan_start)
-        c_lo = [-AIM_BOUND_MM] * 2 + ([math.log(FLOW_BOUNDS[0])] if self.fit_flow else [])
-        c_hi = [AIM_BOUND_MM] * 2 + ([math.log(FLOW_BOUNDS[1])] if self.fit_flow else [])
+        c_lo = [-AIM_BOUND_MM] * 2 + ([math.log(FLOW_BOUNDS[0])] if self.fit_flow else []) \
+            + ([-math.log(SIZE_BOUND)] if self.size else [])
+        c_hi = [AIM_BOUND_MM] * 2 + ([math.log(FLOW_BOUNDS[1])] if self.fit_flow else []) \
+            + ([math.log(SIZE_BOUND)] if self.size else [])
         lo = np.concatenate([s_lo, np.tile(c_lo, len(self.data)),
                              np.tile(_COLOR_BOUNDS[0], len(self.paints))])
         hi = np.concatenate([s_hi, np.tile(c_hi, len(self.data)),
@@ -358,7 +392,7 @@ class _Problem:
 
     def x_scale(self) -> np.ndarray:
         s = self.layout.x_scale()
-        c = [0.5, 0.5] + ([0.03] if self.fit_flow else [])
+        c = [0.5, 0.5] + ([0.03] if self.fit_flow else []) + ([0.03] if self.size else [])
         return np.concatenate([s, np.tile(c, len(self.data)), np.tile([0.5] * 6,
                                                                       len(self.paints))])
 
@@ -397,7 +431,7 @@ def _initial_colors(prob: _Problem, x: np.ndarray) -> np.ndarray:
     shape, caps, _ = prob.split(x)
     for k, p in enumerate(prob.paints):
         members = [i for i, d in enumerate(prob.data) if d.capture.meta.paint == p]
-        t = np.concatenate([prob.film(i, shape, caps[i, :2]) for i in members])
+        t = np.concatenate([prob.capture_film(i, shape, caps) for i in members])
         obs = np.concatenate([prob.data[i].obs for i in members])
         x[prob.o_paint + 6 * k:prob.o_paint + 6 * k + 6] = _color_x0(obs, t)
     return _colors_only(prob, x)
@@ -422,13 +456,15 @@ def _group_records(prob: _Problem, x: np.ndarray, before: dict[str, tuple[float,
                    ) -> dict[str, ProfileFit]:
     shape, caps, colors = prob.split(x)
     flows = prob.flows(caps)
+    sizes = prob.sizes(caps)
     res = prob.residual(x)
     out, r0 = {}, 0
     ids = tuple(d.capture.meta.id for d in prob.data)
     for i, d in enumerate(prob.data):
         n = prob.rows[i]
         rate0 = float(d.gun0.rate_um_s)
-        gun = prob.layout.gun(shape, d.height_m, rate0 * float(flows[i]))
+        gun = prob.layout.gun(prob.capture_shape(shape, float(sizes[i])), d.height_m,
+                              rate0 * float(flows[i]))
         pooled = prob.layout.gun(shape, d.height_m, rate0)
         shift = prob.shift(d, caps[i, :2])
         r_inf, s = _color_params(colors[d.capture.meta.paint])
@@ -523,7 +559,8 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
                  elliptic: bool = True, seed: int = 0, max_nfev: int = 200,
                  pooled: bool = True, roll_starts_deg: Sequence[float] = ROLL_STARTS_DEG,
                  exclude: dict[str, np.ndarray] | None = None,
-                 kappa: bool = False, knots: int = 0) -> dict[str, ProfileFit]:
+                 kappa: bool = False, knots: int = 0, size: bool = False
+                 ) -> dict[str, ProfileFit]:
     """Fit the film of several captures, pooled per gun.
 
     Each capture is first fitted alone (:func:`fit_profile`'s problem); with ``pooled``,
@@ -552,6 +589,10 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
             (:class:`spcp.physics.guns.EllipticBetaGun`'s ``knots``, with beta 1), by the same
             color-residual least squares (pooled per gun like the shape; :data:`RADIAL_KNOTS`
             is the dataset's ``profile-radial``).
+        size: (pooled only) each capture's footprint scaled by a factor of its own, within
+            :data:`SIZE_BOUND`, their geometric mean over the gun pinned at 1 (as the flows'
+            per paint): a spraying whose rim lies farther out or nearer in than its gun's
+            (the dataset's ``profile-size``). The pooled gun (the model's) is the shared shape.
     Returns:
         Capture id -> :class:`ProfileFit`, in the order given.
     Raises:
@@ -577,7 +618,7 @@ def fit_profiles(captures: Sequence[Capture], *, normals: Sequence[np.ndarray] |
         if len(members) == 1:
             out.update({members[0].capture.meta.id: single[members[0].capture.meta.id]})
             continue
-        prob = _Problem(members, elliptic, fit_flow=True, kappa=kappa, knots=knots)
+        prob = _Problem(members, elliptic, fit_flow=True, kappa=kappa, knots=knots, size=size)
         s = np.stack([shapes[d.capture.meta.id] for d in members])
         starts, tan_start = _starts(prob, members, [np.median(s, axis=0)])
         for i, d in enumerate(members):   # each capture's own aim as its start
