@@ -268,7 +268,9 @@ def plate_edges(points_m: np.ndarray, lattice: Lattice | None = None,
         if normal @ across.mean(axis=0) < 0:
             normal = -normal
         c = np.maximum(np.abs(across @ normal), 1e-9 * size)
-        pixels = EdgePixels(lat.pitch, lat.offset, *px, centroid, plane_n)
+        major, sign, xc, xs, yv, slope = px
+        pixels = EdgePixels(lat.pitch, lat.offset, major, sign, xc, xs, yv, slope, centroid,
+                            plane_n)
         edges.append(Edge(ends, normal, cov_px * np.outer(c, c), columns, counted, pixels))
     return edges or None
 
@@ -683,7 +685,7 @@ def _exact_motion(pre_edges: list[Edge], post_edges: list[Edge],
     g = np.linspace(-1.0, 1.0, GRID_POINTS)
     mesh = np.stack(np.meshgrid(*([g] * d), indexing="ij"), axis=-1).reshape(-1, d)
     edge_of_grid = (np.abs(mesh) == 1.0).any(axis=1)
-    mean, cov = None, None
+    mean, cov = np.zeros(d), np.asarray(cov0, dtype=np.float64)
     for _ in range(GRID_PASSES):
         pts = mid + (mesh * half) @ vec.T                      # (M, d)
         logp = np.zeros(len(pts))
@@ -705,8 +707,6 @@ def _exact_motion(pre_edges: list[Edge], post_edges: list[Edge],
         lam, vec = np.linalg.eigh(cov)
         half = np.maximum(GRID_SD * np.sqrt(np.maximum(lam, 0.0)), 1.25 * step)
         mid = mean
-    if mean is None:
-        return None
     rot_e, trans_e = _moved(rot, trans, center, free, inv, mean)
     return rot_e, trans_e, cov
 

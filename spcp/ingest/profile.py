@@ -21,7 +21,9 @@ Hence
   (:func:`spcp.physics.guns.same_gun_entry`, independent of the calibration height) share the
   footprint's shape and exponent; each keeps its own aim and flow; the paint model is shared per
   paint. Within each set of captures sharing a gun and a paint, the geometric-mean flow is anchored
-  at capture.json's rate, so only relative flows are fitted.
+  at capture.json's rate, so only relative flows are fitted. With ``size`` (the dataset's
+  ``profile-size``) each capture's footprint also takes a scale of its own, their geometric
+  mean over the gun pinned at 1.
 
 The fits are scipy's ``least_squares`` (trust-region reflective, bounds, x_scale), starting
 from the coverage calibration's aim and radius, with a slightly elliptical footprint at one or
