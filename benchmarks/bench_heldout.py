@@ -125,8 +125,9 @@ FOREIGN 1.183 (1.161-1.195) / 1.131 (1.102-1.148), FOREIGN2 1.184 (1.178-1.188) 
 (1.105-1.145), FOREIGN3 1.205 (1.197-1.221) / 1.184 (1.139-1.215), FOREIGN4 1.158
 (1.142-1.174) / 1.122 (1.118-1.130), FOREIGN5 1.193 (1.169-1.223) / 1.114 (1.105-1.122),
 group A 1.118 (1.106-1.128) / 1.124 (1.113-1.130); means over the six 1.174 / 1.134.
-``profile-size`` is lower on the mean and on every foreign spray, and on group A it is
-0.006 higher, inside ``profile``'s spread there (0.022): ``profile-size`` is chosen, before
+``profile-size`` is lower on the mean and on every foreign spray's mean (on 13 of the 15
+foreign seed runs; FOREIGN3's seeds 0 and 1 the other way, 1.215 / 1.197 and 1.198 / 1.197), and on group A it is
+0.006 higher (on each seed), inside ``profile``'s spread there (0.022): ``profile-size`` is chosen, before
 FOREIGN6 was written or scored. FOREIGN6's test rows, scored once: ``profile-size`` 1.11x
 (1.07-1.16x; 1.070 / 1.158 / 1.108), ``profile`` 1.24x (1.22-1.27x); ``profile-size`` with
 the min-max input 1.21x (1.15-1.29x). Afterwards, as checks (their test rows seen before):
